@@ -1,0 +1,32 @@
+"""``btfstudio bench STAGE --json``: measure a stage against its baseline in the same run.
+
+Each stage is a module in :mod:`btfstudio.benches` defining ``STAGE`` (the name), ``HELP``,
+``add_arguments(parser)`` and ``run(args) -> dict`` (the figures its issue names).
+"""
+from __future__ import annotations
+
+import json
+import sys
+
+
+def register(sub):
+    from ..cli import _discover, add_json_flag
+    p = sub.add_parser("bench", help="benchmark a stage against its baseline")
+    stages = p.add_subparsers(dest="stage", metavar="STAGE", required=True)
+    for mod in _discover("btfstudio.benches"):
+        if hasattr(mod, "STAGE"):
+            sp = stages.add_parser(mod.STAGE, help=getattr(mod, "HELP", ""))
+            add_json_flag(sp)
+            if hasattr(mod, "add_arguments"):
+                mod.add_arguments(sp)
+            sp.set_defaults(func=_runner(mod))
+
+
+def _runner(mod):
+    def run(args):
+        result = mod.run(args)
+        if not args.json:
+            for k, v in result.items():
+                print(f"{k}: {json.dumps(v, default=str)}")
+        return result
+    return run

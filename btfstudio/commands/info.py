@@ -1,0 +1,51 @@
+"""``btfstudio info PATH``: what a dataset (or capture session) holds."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..core.errors import InputError
+
+
+# Other kinds of folder (capture sessions, models) register a describer here: (predicate, function).
+DESCRIBERS: list = []
+
+
+def register(sub):
+    from ..cli import add_json_flag
+    p = sub.add_parser("info", help="describe a dataset, capture session or model")
+    p.add_argument("path")
+    add_json_flag(p)
+    p.set_defaults(func=run)
+
+
+def describe(path) -> dict:
+    from ..core import store
+    path = Path(path)
+    if store.is_dataset(path):
+        with store.open_dataset(path) as ds:
+            return ds.info()
+    _load_describers()
+    for pred, fn in DESCRIBERS:
+        if pred(path):
+            return fn(path)
+    raise InputError(path, "a BTF Studio dataset, capture session or model", "none of these" if path.exists()
+                     else "no such file or folder")
+
+
+def _load_describers():
+    # modules that know other folder kinds add themselves to DESCRIBERS on import
+    import importlib
+    for name in ("btfstudio.hardware.capture", "btfstudio.core.models_io"):
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            pass
+
+
+def run(args):
+    info = describe(args.path)
+    if not args.json:
+        for k, v in info.items():
+            print(f"{k}: {json.dumps(v, default=str) if isinstance(v, (list, dict)) else v}")
+    return info

@@ -1,0 +1,483 @@
+"""The BTF dataset on disk.
+
+Layout of a dataset folder (``*.btfd`` by convention)::
+
+    btf.json          metadata: format version, size, dtype, colour space, units, material,
+                      view and light directions (degrees), attributes, provenance (a list of steps)
+    images.raw        the rectified images, [view, light, H, W, 3], little-endian float32 (or float16),
+                      C order, preallocated (sparse) at creation
+    written.npy       bool [view, light]: which images hold data (rewritten atomically)
+    derived/NAME/NNN/ derived products (range maps, segmentations, models, ground truth): one folder
+                      per version holding meta.json (attributes, provenance) and one .npy per array
+
+Why not Zarr
+------------
+The three reads that matter are one image, one reflectance field (all lights of a view) and one
+ABRDF (all images at one pixel). With the images stored in [view, light, y, x, c] order, an image
+and a reflectance field are *one contiguous read* each, and an ABRDF is V·L strided reads of 12
+bytes through a memory map (one page each): every access is a direct offset computation with no
+decompression. A chunked Zarr array must pick one chunk shape: whole-image chunks make an ABRDF
+read decode the entire dataset, and small tiles make an image read touch many files and writes
+read-modify-write chunks shared by many images (we measured and documented the trade in
+``btfstudio bench store``). Writing one image is a single ``pwrite`` into its slot, so datasets
+are written by streaming with constant memory. Compression is left to derived models, which is
+where BTF Studio's compression lives; float16 storage halves the size when wanted.
+
+Crash safety
+------------
+An image is marked as written only after its bytes are flushed (``fdatasync``) and the mask is
+replaced atomically; a crash loses at most the images written since the last flush, never marks
+garbage as valid, and never touches other images. ``btf.json`` and derived products are written to
+temporary names and renamed.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import re
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from . import atomic
+from .errors import DatasetError
+from .geometry import HemisphereTriangulation, Sampling
+
+FORMAT = "btfstudio-dataset"
+FORMAT_VERSION = 1
+_DTYPES = {"float32": np.dtype("<f4"), "float16": np.dtype("<f2")}
+_NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+
+def software_version() -> str:
+    from .. import __version__
+    return __version__
+
+
+def now_iso() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def provenance_step(step: str, params: dict | None = None, inputs: Iterable[str] = (), **extra) -> dict:
+    """A provenance record: what ran, when, with which parameters, on what."""
+    rec = {"step": step, "time": now_iso(), "software": f"btfstudio {software_version()}",
+           "params": params or {}, "inputs": list(inputs)}
+    rec.update(extra)
+    return rec
+
+
+@dataclass
+class Derived:
+    """One version of a derived product."""
+
+    name: str
+    version: int
+    path: Path
+    meta: dict
+
+    @property
+    def attrs(self) -> dict:
+        return self.meta.get("attrs", {})
+
+    @property
+    def provenance(self) -> list:
+        return self.meta.get("provenance", [])
+
+    @property
+    def ground_truth(self) -> bool:
+        return bool(self.meta.get("ground_truth", False))
+
+    @property
+    def array_names(self) -> list[str]:
+        return list(self.meta.get("arrays", []))
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.array(key)
+
+    def array(self, key: str, mmap: bool = False) -> np.ndarray:
+        f = self.path / f"{key}.npy"
+        if not f.exists():
+            raise DatasetError(f, f"array {key!r} of derived product {self.name} v{self.version}",
+                               f"only {self.array_names}")
+        return np.load(f, mmap_mode="r" if mmap else None, allow_pickle=False)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: self.array(k) for k in self.array_names}
+
+
+class BTFDataset:
+    """A BTF dataset folder, opened lazily. Use :func:`create_dataset` or :func:`open_dataset`."""
+
+    def __init__(self, path, meta: dict, mode: str):
+        self.path = Path(path)
+        self.meta = meta
+        self.mode = mode
+        self._dtype = _DTYPES[meta["dtype"]]
+        self.views = Sampling.from_angles(meta.get("view_sampling", "views"), meta["views"])
+        self.lights = Sampling.from_angles(meta.get("light_sampling", "lights"), meta["lights"])
+        self._mask = np.load(self.path / "written.npy") if (self.path / "written.npy").exists() \
+            else np.zeros((len(self.views), len(self.lights)), bool)
+        self._fd = None
+        self._dirty = False
+        self._last_flush = time.monotonic()
+        self._lock = threading.Lock()
+        self.flush_interval = 2.0
+
+    # ----------------------------------------------------------------- properties
+    @property
+    def shape(self) -> tuple[int, int, int, int, int]:
+        return (len(self.views), len(self.lights), self.height, self.width, 3)
+
+    @property
+    def height(self) -> int:
+        return int(self.meta["height"])
+
+    @property
+    def width(self) -> int:
+        return int(self.meta["width"])
+
+    @property
+    def n_views(self) -> int:
+        return len(self.views)
+
+    @property
+    def n_lights(self) -> int:
+        return len(self.lights)
+
+    @property
+    def dtype(self) -> np.dtype:
+        return self._dtype
+
+    @property
+    def material(self) -> str:
+        return self.meta.get("material", "")
+
+    @property
+    def colour_space(self) -> str:
+        return self.meta.get("colour_space", "linear-rgb")
+
+    @property
+    def attrs(self) -> dict:
+        return self.meta.setdefault("attrs", {})
+
+    @property
+    def provenance(self) -> list:
+        return self.meta.setdefault("provenance", [])
+
+    @property
+    def written(self) -> np.ndarray:
+        """Copy of the bool [view, light] mask of images that hold data."""
+        return self._mask.copy()
+
+    @property
+    def complete(self) -> bool:
+        return bool(self._mask.all())
+
+    @property
+    def image_bytes(self) -> int:
+        return self.height * self.width * 3 * self._dtype.itemsize
+
+    @property
+    def nbytes(self) -> int:
+        return int(np.prod(self.shape)) * self._dtype.itemsize
+
+    def disk_bytes(self) -> int:
+        """Bytes actually allocated on disk (the image file is sparse until written)."""
+        total = 0
+        for f in self.path.rglob("*"):
+            if f.is_file():
+                st = f.stat()
+                total += getattr(st, "st_blocks", 0) * 512 or st.st_size
+        return total
+
+    def view_triangulation(self) -> HemisphereTriangulation:
+        return HemisphereTriangulation(self.views.vectors)
+
+    def light_triangulation(self) -> HemisphereTriangulation:
+        return HemisphereTriangulation(self.lights.vectors)
+
+    def __repr__(self):
+        return (f"BTFDataset({str(self.path)!r}, views={self.n_views}, lights={self.n_lights}, "
+                f"size={self.height}x{self.width}, dtype={self.meta['dtype']}, "
+                f"written={int(self._mask.sum())}/{self._mask.size})")
+
+    # ----------------------------------------------------------------- low level
+    def _image_file(self) -> Path:
+        return self.path / "images.raw"
+
+    def _offset(self, v: int, l: int) -> int:
+        return (v * self.n_lights + l) * self.image_bytes
+
+    def _check_index(self, v, l=None):
+        if not 0 <= v < self.n_views:
+            raise DatasetError(self.path, f"a view index in [0, {self.n_views})", f"{v}")
+        if l is not None and not 0 <= l < self.n_lights:
+            raise DatasetError(self.path, f"a light index in [0, {self.n_lights})", f"{l}")
+
+    def _memmap(self):
+        return np.memmap(self._image_file(), dtype=self._dtype, mode="r", shape=self.shape)
+
+    # ----------------------------------------------------------------- writing
+    def write_image(self, view: int, light: int, image) -> None:
+        """Write one image (H, W, 3) into its slot; streaming, constant memory."""
+        if self.mode == "r":
+            raise DatasetError(self.path, "a dataset opened for writing", "read-only mode")
+        self._check_index(view, light)
+        img = np.asarray(image)
+        if img.shape != (self.height, self.width, 3):
+            raise DatasetError(self.path, f"an image of shape {(self.height, self.width, 3)}",
+                               f"shape {img.shape}")
+        if not np.all(np.isfinite(img)):
+            raise DatasetError(self.path, "finite radiance values", "NaN or inf in the image")
+        data = np.ascontiguousarray(img, dtype=self._dtype).tobytes()
+        with self._lock:
+            if self._fd is None:
+                self._fd = os.open(self._image_file(), os.O_RDWR)
+            n = os.pwrite(self._fd, data, self._offset(view, light))
+            if n != len(data):
+                raise DatasetError(self._image_file(), f"{len(data)} bytes written", f"{n} (disk full?)")
+            self._mask[view, light] = True
+            self._dirty = True
+            if time.monotonic() - self._last_flush > self.flush_interval:
+                self._flush_locked()
+
+    def _flush_locked(self):
+        if self._fd is not None:
+            os.fdatasync(self._fd)
+        if self._dirty:
+            atomic.write_npy(self.path / "written.npy", self._mask, durable=False)
+            self._dirty = False
+        self._last_flush = time.monotonic()
+
+    def flush(self) -> None:
+        with self._lock:
+            self._flush_locked()
+
+    def save_meta(self) -> None:
+        atomic.write_json(self.path / "btf.json", self.meta)
+
+    def add_provenance(self, record: dict) -> None:
+        self.provenance.append(record)
+        self.save_meta()
+
+    def close(self) -> None:
+        if self.mode != "r":
+            self.flush()
+            self.save_meta()
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # ----------------------------------------------------------------- reading
+    def _require(self, mask_sel, what, allow_missing):
+        if not allow_missing and not np.all(mask_sel):
+            raise DatasetError(self.path, f"{what} to be written", f"{int(np.size(mask_sel) - np.sum(mask_sel))} "
+                               f"image(s) missing")
+
+    def read_image(self, view: int, light: int, *, allow_missing: bool = False) -> np.ndarray:
+        """One image, float32 (H, W, 3). Missing images raise, or are NaN with ``allow_missing``."""
+        self._check_index(view, light)
+        if not self._mask[view, light]:
+            self._require(False, f"image [view {view}, light {light}]", allow_missing)
+            return np.full((self.height, self.width, 3), np.nan, np.float32)
+        with open(self._image_file(), "rb") as fh:
+            buf = os.pread(fh.fileno(), self.image_bytes, self._offset(view, light))
+        return np.frombuffer(buf, self._dtype).reshape(self.height, self.width, 3).astype(np.float32)
+
+    def read_reflectance_field(self, view: int, *, allow_missing: bool = False) -> np.ndarray:
+        """All lights of one view, float32 (L, H, W, 3): one contiguous read."""
+        self._check_index(view)
+        self._require(self._mask[view], f"all lights of view {view}", allow_missing)
+        n = self.image_bytes * self.n_lights
+        with open(self._image_file(), "rb") as fh:
+            buf = os.pread(fh.fileno(), n, self._offset(view, 0))
+        rf = np.frombuffer(buf, self._dtype).reshape(self.n_lights, self.height, self.width, 3).astype(np.float32)
+        if not self._mask[view].all():
+            rf[~self._mask[view]] = np.nan
+        return rf
+
+    def read_abrdf(self, y: int, x: int, *, allow_missing: bool = False) -> np.ndarray:
+        """All images at one pixel, float32 (V, L, 3), through a memory map (one page per image)."""
+        if not (0 <= y < self.height and 0 <= x < self.width):
+            raise DatasetError(self.path, f"a pixel inside {self.height}x{self.width}", f"({y}, {x})")
+        self._require(self._mask, "every image", allow_missing)
+        mm = self._memmap()
+        try:
+            a = np.array(mm[:, :, y, x, :], dtype=np.float32)
+        finally:
+            del mm
+        if not self._mask.all():
+            a[~self._mask] = np.nan
+        return a
+
+    def read_window(self, y0: int, y1: int, x0: int, x1: int, views=None, lights=None,
+                    *, allow_missing: bool = False) -> np.ndarray:
+        """A spatial window of many images, float32 (V', L', y1-y0, x1-x0, 3)."""
+        views = np.arange(self.n_views) if views is None else np.atleast_1d(views)
+        lights = np.arange(self.n_lights) if lights is None else np.atleast_1d(lights)
+        self._require(self._mask[np.ix_(views, lights)], "the images of the window", allow_missing)
+        mm = self._memmap()
+        try:
+            out = np.empty((len(views), len(lights), y1 - y0, x1 - x0, 3), np.float32)
+            for a, v in enumerate(views):
+                out[a] = mm[v, lights, y0:y1, x0:x1, :]
+        finally:
+            del mm
+        return out
+
+    def iter_images(self):
+        """Yield (view, light, image) for every written image, in storage order."""
+        for v in range(self.n_views):
+            for l in range(self.n_lights):
+                if self._mask[v, l]:
+                    yield v, l, self.read_image(v, l)
+
+    # ----------------------------------------------------------------- derived products
+    def _derived_root(self) -> Path:
+        return self.path / "derived"
+
+    def derived_names(self) -> list[str]:
+        root = self._derived_root()
+        if not root.exists():
+            return []
+        return sorted(p.name for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")
+                      and self.derived_versions(p.name))
+
+    def derived_versions(self, name: str) -> list[int]:
+        d = self._derived_root() / name
+        if not d.exists():
+            return []
+        return sorted(int(p.name) for p in d.iterdir() if p.is_dir() and p.name.isdigit()
+                      and (p / "meta.json").exists())
+
+    def save_derived(self, name: str, arrays: dict, attrs: dict | None = None,
+                     provenance: list | dict | None = None, *, ground_truth: bool = False) -> Derived:
+        """Store a new version of a derived product, atomically; returns it."""
+        if not _NAME_RE.match(name):
+            raise DatasetError(self.path, "a derived product name of letters, digits, '_', '-', '.'", repr(name))
+        if self.mode == "r":
+            raise DatasetError(self.path, "a dataset opened for writing", "read-only mode")
+        if isinstance(provenance, dict):
+            provenance = [provenance]
+        base = self._derived_root() / name
+        base.mkdir(parents=True, exist_ok=True)
+        versions = self.derived_versions(name)
+        version = (versions[-1] + 1) if versions else 1
+        meta = {"name": name, "version": version, "created": now_iso(), "ground_truth": bool(ground_truth),
+                "dataset": {"path": str(self.path.resolve()), "material": self.material,
+                            "id": self.meta.get("id")},
+                "attrs": attrs or {}, "provenance": provenance or [], "arrays": sorted(arrays)}
+        target = base / f"{version:03d}"
+        with atomic.atomic_dir(target) as tmp:
+            for k, a in arrays.items():
+                if not _NAME_RE.match(k):
+                    raise DatasetError(self.path, "array names of letters, digits, '_', '-', '.'", repr(k))
+                with open(tmp / f"{k}.npy", "wb") as fh:
+                    np.save(fh, np.asarray(a), allow_pickle=False)
+            atomic.write_json(tmp / "meta.json", meta)
+        return Derived(name, version, target, meta)
+
+    def load_derived(self, name: str, version: int | None = None) -> Derived:
+        versions = self.derived_versions(name)
+        if not versions:
+            raise DatasetError(self.path, f"a derived product {name!r}", f"only {self.derived_names()}")
+        if version is None:
+            version = versions[-1]
+        if version not in versions:
+            raise DatasetError(self.path, f"version {version} of {name!r}", f"versions {versions}")
+        p = self._derived_root() / name / f"{version:03d}"
+        return Derived(name, version, p, json.loads((p / "meta.json").read_text()))
+
+    def has_derived(self, name: str) -> bool:
+        return bool(self.derived_versions(name))
+
+    # ----------------------------------------------------------------- summary
+    def info(self) -> dict:
+        return {"path": str(self.path), "views": self.n_views, "lights": self.n_lights,
+                "height": self.height, "width": self.width, "dtype": self.meta["dtype"],
+                "colour_space": self.colour_space, "units": self.meta.get("units"),
+                "material": self.material, "bytes": self.nbytes,
+                "written": int(self._mask.sum()), "derived": self.derived_names()}
+
+
+def create_dataset(path, views, lights, height: int, width: int, *, dtype: str = "float32",
+                   material: str = "", colour_space: str = "linear-rgb",
+                   units: str = "relative radiance", attrs: dict | None = None,
+                   provenance: list | dict | None = None, overwrite: bool = False) -> BTFDataset:
+    """Create an empty dataset folder and open it for writing.
+
+    ``views`` and ``lights`` are :class:`Sampling` objects or (N, 2) arrays of (θ, φ) in degrees.
+    """
+    path = Path(path)
+    if dtype not in _DTYPES:
+        raise DatasetError(path, f"dtype in {sorted(_DTYPES)}", repr(dtype))
+    if height <= 0 or width <= 0:
+        raise DatasetError(path, "a positive image size", f"{height}x{width}")
+    if path.exists():
+        if not overwrite and any(path.iterdir()):
+            raise DatasetError(path, "a new or empty folder for the dataset", "an existing non-empty folder")
+        if overwrite and (path / "btf.json").exists():
+            import shutil
+            shutil.rmtree(path)
+    path.mkdir(parents=True, exist_ok=True)
+    vs = views if isinstance(views, Sampling) else Sampling.from_angles("views", views)
+    ls = lights if isinstance(lights, Sampling) else Sampling.from_angles("lights", lights)
+    if isinstance(provenance, dict):
+        provenance = [provenance]
+    meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "id": os.urandom(8).hex(),
+            "created": now_iso(), "material": material, "height": int(height), "width": int(width),
+            "channels": 3, "dtype": dtype, "byte_order": "little", "layout": "view,light,y,x,c",
+            "colour_space": colour_space, "units": units,
+            "view_sampling": vs.name, "light_sampling": ls.name,
+            "views": vs.angles_deg.tolist(), "lights": ls.angles_deg.tolist(),
+            "attrs": attrs or {}, "provenance": provenance or []}
+    nbytes = len(vs) * len(ls) * height * width * 3 * _DTYPES[dtype].itemsize
+    with open(path / "images.raw", "wb") as fh:
+        fh.truncate(nbytes)
+    atomic.write_npy(path / "written.npy", np.zeros((len(vs), len(ls)), bool))
+    atomic.write_json(path / "btf.json", meta)
+    return BTFDataset(path, meta, "w")
+
+
+def open_dataset(path, mode: str = "r") -> BTFDataset:
+    """Open a dataset folder lazily (``mode`` 'r' or 'a')."""
+    path = Path(path)
+    f = path / "btf.json"
+    if not f.exists():
+        raise DatasetError(path, "a BTF Studio dataset folder with btf.json", "no btf.json" if path.exists()
+                           else "no such folder")
+    try:
+        meta = json.loads(f.read_text())
+    except (OSError, ValueError) as exc:
+        raise DatasetError(f, "a JSON metadata file", f"unreadable content ({exc})") from exc
+    if meta.get("format") != FORMAT:
+        raise DatasetError(f, f"format {FORMAT!r}", repr(meta.get("format")))
+    if int(meta.get("format_version", 0)) > FORMAT_VERSION:
+        raise DatasetError(f, f"format version ≤ {FORMAT_VERSION}", str(meta.get("format_version")))
+    for key in ("height", "width", "dtype", "views", "lights"):
+        if key not in meta:
+            raise DatasetError(f, f"metadata key {key!r}", "it missing")
+    ds = BTFDataset(path, meta, mode)
+    raw = path / "images.raw"
+    if not raw.exists() or raw.stat().st_size != ds.nbytes:
+        raise DatasetError(raw, f"an image file of {ds.nbytes} bytes",
+                           f"{raw.stat().st_size} bytes" if raw.exists() else "no file")
+    if ds._mask.shape != (ds.n_views, ds.n_lights):
+        raise DatasetError(path / "written.npy", f"a mask of shape {(ds.n_views, ds.n_lights)}",
+                           f"shape {ds._mask.shape}")
+    return ds
+
+
+def is_dataset(path) -> bool:
+    return (Path(path) / "btf.json").exists()
