@@ -1,0 +1,223 @@
+"""The application context shared by the main window and every panel.
+
+:class:`AppContext` holds what panels have in common: the job runner, the current dataset (with a
+signal when it changes), the log, settings and the recent-files list. Panels receive it as ``ctx``.
+"""
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+from pathlib import Path
+
+from PySide6.QtCore import QObject, QSettings, Signal, Slot
+
+from ..core.store import BTFDataset, open_dataset
+from .jobs import JobRunner
+
+log = logging.getLogger("btfstudio.app")
+
+ORGANISATION = "BTFStudio"
+APPLICATION = "BTFStudio"
+LEVELS = {"debug": logging.DEBUG, "info": logging.INFO, "warning": logging.WARNING,
+          "error": logging.ERROR, "critical": logging.CRITICAL}
+
+
+class QtLogHandler(logging.Handler):
+    """A :mod:`logging` handler that forwards records to :attr:`AppContext.message_logged`.
+
+    Safe from any thread: the signal is queued to the GUI thread.
+    """
+
+    def __init__(self, ctx: "AppContext", level: int = logging.INFO):
+        super().__init__(level)
+        self.ctx = ctx
+        self.setFormatter(logging.Formatter("%(message)s"))
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            msg = self.format(record)
+            self.ctx._record(record.levelname.lower(), msg, record.created, record.name)
+        except RuntimeError:  # the context's C++ object is gone (application shutting down)
+            pass
+        except Exception:
+            self.handleError(record)
+
+
+class AppContext(QObject):
+    """State shared by the workstation's panels.
+
+    Parameters
+    ----------
+    settings : QSettings, optional
+        Default: ``QSettings("BTFStudio", "BTFStudio")`` (native format). Tests pass an INI-file
+        QSettings in a temporary folder.
+    jobs : JobRunner, optional
+        Default: a new runner.
+    capture_logging : bool
+        Attach a handler to the root logger so that Python logging (``btfstudio.*`` at INFO and above,
+        everything else at WARNING and above) reaches :attr:`message_logged` and the log dock.
+    parent : QObject, optional
+
+    Signals
+    -------
+    dataset_changed(object)
+        The new current :class:`~btfstudio.core.store.BTFDataset`, or None when closed.
+    message_logged(level: str, message: str, time: float, source: str)
+        Every log message (from :meth:`log` or Python logging), on the GUI thread.
+    recent_files_changed(list)
+        The recent-files list after a change.
+    """
+
+    dataset_changed = Signal(object)
+    message_logged = Signal(str, str, float, str)
+    recent_files_changed = Signal(list)
+
+    MAX_RECENT = 10
+
+    def __init__(self, settings: QSettings | None = None, jobs: JobRunner | None = None,
+                 capture_logging: bool = True, parent: QObject | None = None):
+        super().__init__(parent)
+        self.settings = settings if settings is not None else QSettings(ORGANISATION, APPLICATION)
+        self.jobs = jobs if jobs is not None else JobRunner(parent=self)
+        self.dataset: BTFDataset | None = None
+        self.records: collections.deque = collections.deque(maxlen=5000)
+        self._records_lock = threading.Lock()
+        self._handler: QtLogHandler | None = None
+        if capture_logging:
+            self.attach_logging()
+
+    # ------------------------------------------------------------------ logging
+    def log(self, msg: str, level: str = "info") -> None:
+        """Log ``msg`` at ``level`` ('debug', 'info', 'warning', 'error') to the log dock and Python logging."""
+        lv = LEVELS.get(str(level).lower())
+        if lv is None:
+            raise ValueError(f"log level must be one of {sorted(LEVELS)}, not {level!r}")
+        if self._handler is not None and lv >= logging.INFO and log.isEnabledFor(lv):
+            log.log(lv, msg)   # the attached handler records it
+        else:
+            log.log(lv, msg)
+            self._record(str(level).lower(), msg, time.time(), log.name)
+
+    def _record(self, level: str, msg: str, created: float, source: str) -> None:
+        with self._records_lock:
+            self.records.append((created, level, msg, source))
+        self.message_logged.emit(level, msg, created, source)
+
+    def attach_logging(self) -> None:
+        """Forward Python logging to :attr:`message_logged` (idempotent)."""
+        if self._handler is not None:
+            return
+        self._handler = QtLogHandler(self, logging.DEBUG)
+        self._handler.addFilter(_level_filter)
+        root = logging.getLogger()
+        root.addHandler(self._handler)
+        pkg = logging.getLogger("btfstudio")
+        if pkg.level == logging.NOTSET or pkg.level > logging.INFO:
+            pkg.setLevel(logging.INFO)
+        self.destroyed.connect(_detach_handler(self._handler))
+
+    def detach_logging(self) -> None:
+        """Stop forwarding Python logging (the main window does it on close)."""
+        if self._handler is not None:
+            logging.getLogger().removeHandler(self._handler)
+            self._handler = None
+
+    # ------------------------------------------------------------------ dataset
+    def open_dataset(self, path) -> BTFDataset:
+        """Open the dataset folder ``path`` read-only, make it current and add it to the recent files.
+
+        Opening is lazy (metadata and write mask only), so it runs on the GUI thread.
+
+        Raises
+        ------
+        btfstudio.core.errors.DatasetError
+            When ``path`` is not a readable dataset (the current dataset stays).
+        """
+        path = Path(path)
+        try:
+            ds = open_dataset(path, "r")
+        except Exception as exc:
+            self.log(f"could not open {path}: {exc}", "error")
+            raise
+        self.set_dataset(ds)
+        self.add_recent_file(path)
+        info = ds.info()
+        self.log(f"opened {path} ({info['views']} views × {info['lights']} lights, "
+                 f"{info['height']}×{info['width']} px, {info['material'] or 'unnamed material'})")
+        return ds
+
+    def set_dataset(self, ds: BTFDataset | None) -> None:
+        """Make ``ds`` (an open dataset, or None) current and emit :attr:`dataset_changed`."""
+        old = self.dataset
+        self.dataset = ds
+        if old is not None and old is not ds:
+            try:
+                old.close()
+            except Exception as exc:  # closing a read-only dataset should not fail; never block the switch
+                log.warning("closing %s: %s", old.path, exc)
+        self.dataset_changed.emit(ds)
+
+    def close_dataset(self) -> None:
+        self.set_dataset(None)
+
+    # ------------------------------------------------------------- recent files
+    def recent_files(self) -> list[str]:
+        """Recently opened datasets, most recent first (at most :attr:`MAX_RECENT`)."""
+        value = self.settings.value("recent_files", [])
+        if value is None:
+            return []
+        if isinstance(value, str):
+            value = [value] if value else []
+        return [str(v) for v in value][: self.MAX_RECENT]
+
+    def add_recent_file(self, path) -> list[str]:
+        p = str(Path(path).resolve())
+        files = [p] + [f for f in self.recent_files() if f != p]
+        return self._set_recent(files[: self.MAX_RECENT])
+
+    def remove_recent_file(self, path) -> list[str]:
+        p = str(Path(path).resolve())
+        return self._set_recent([f for f in self.recent_files() if f != p and f != str(path)])
+
+    def clear_recent_files(self) -> list[str]:
+        return self._set_recent([])
+
+    def _set_recent(self, files: list[str]) -> list[str]:
+        self.settings.setValue("recent_files", files)
+        self.settings.sync()
+        self.recent_files_changed.emit(list(files))
+        return files
+
+    # ----------------------------------------------------------------- settings
+    def setting(self, key: str, default=None, type=None):
+        """``settings.value(key, default)`` converted to ``type`` (bool/int/float/str) when given."""
+        v = self.settings.value(key, default)
+        if type is None or v is None:
+            return v
+        if type is bool:
+            return v if isinstance(v, bool) else str(v).lower() in ("1", "true", "yes", "on")
+        return type(v)
+
+    def shutdown(self) -> None:
+        """Cancel jobs, wait for the workers, close the dataset and stop capturing logging."""
+        self.jobs.shutdown()
+        if self.dataset is not None:
+            try:
+                self.dataset.close()
+            except Exception:
+                pass
+        self.detach_logging()
+
+
+def _level_filter(record: logging.LogRecord) -> bool:
+    if record.name == "btfstudio" or record.name.startswith("btfstudio."):
+        return record.levelno >= logging.INFO
+    return record.levelno >= logging.WARNING
+
+
+def _detach_handler(handler: logging.Handler):
+    def detach(*_):
+        logging.getLogger().removeHandler(handler)
+    return detach

@@ -1,0 +1,97 @@
+"""Which dataset importers of :mod:`btfstudio.core.formats` are installed, and running one.
+
+The File ▸ Import dialog lists the formats whose reader module imports and provides an import
+function; :func:`run_import` is the job body (it only dispatches to the core reader).
+"""
+from __future__ import annotations
+
+import importlib
+import inspect
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..core.errors import InputError
+
+
+@dataclass(frozen=True)
+class ImportFormat:
+    """A dataset format the workstation can import.
+
+    Attributes
+    ----------
+    name : str
+        Module name in :mod:`btfstudio.core.formats` (also the CLI's ``btfstudio import NAME``).
+    label : str
+        Shown in the dialog.
+    source_kind : str
+        'folder' or 'file': what the user picks as the source.
+    file_filter : str
+        Qt file-dialog filter for file sources.
+    """
+
+    name: str
+    label: str
+    source_kind: str
+    file_filter: str = "All files (*)"
+
+
+KNOWN_FORMATS = (
+    ImportFormat("utia", "UTIA folder (PNG / EXR)", "folder"),
+    ImportFormat("ubo2003", "UBO2003 zip (JPEG)", "file", "UBO2003 archives (*.zip);;All files (*)"),
+    ImportFormat("ubo2014", "UBO2014 .btf (Bonn)", "file", "Bonn BTF files (*.btf);;All files (*)"),
+)
+
+#: Names tried, in order, for a format module's import function ``fn(src, out, progress=...)``.
+_FUNCTION_NAMES = ("import_{name}", "import_dataset", "import_to_dataset", "read_{name}", "import_")
+
+
+def find_importer(name: str):
+    """The import function of ``btfstudio.core.formats.<name>``, or None when it is not installed."""
+    try:
+        mod = importlib.import_module(f"btfstudio.core.formats.{name}")
+    except ImportError:
+        return None
+    for pattern in _FUNCTION_NAMES:
+        fn = getattr(mod, pattern.format(name=name), None)
+        if callable(fn):
+            return fn
+    return None
+
+
+def available_formats() -> list[ImportFormat]:
+    """The known formats whose reader is installed."""
+    return [f for f in KNOWN_FORMATS if find_importer(f.name) is not None]
+
+
+def run_import(name: str, src, out, progress=None, **options):
+    """Import ``src`` (format ``name``) into a new dataset folder ``out``; returns the folder path.
+
+    Parameters
+    ----------
+    name : str
+        A format of :data:`KNOWN_FORMATS`.
+    src, out : path
+        Source file or folder, and the dataset folder to create.
+    progress : btfstudio.core.jobs.Progress, optional
+    **options
+        Passed to the reader (those it accepts).
+    """
+    fn = find_importer(name)
+    if fn is None:
+        raise InputError(f"btfstudio.core.formats.{name}", "an installed reader for this format",
+                         "no such reader")
+    try:
+        params = inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        params = {}
+    kwargs = {k: v for k, v in options.items() if k in params}
+    if "progress" in params:
+        kwargs["progress"] = progress
+    result = fn(src, out, **kwargs)
+    if result is None:
+        return str(Path(out))
+    path = getattr(result, "path", result)
+    close = getattr(result, "close", None)
+    if callable(close):
+        close()
+    return str(path)

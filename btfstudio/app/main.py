@@ -1,0 +1,478 @@
+"""The workstation's main window and entry point.
+
+:func:`run_app` creates the ``QApplication`` and a :class:`MainWindow`: a workflow sidebar (one entry
+per available panel, see :mod:`btfstudio.app.panels`), the panel stack, a log dock that also shows
+Python logging, a status bar with the active background job (progress, ETA, Cancel), and the File
+menu (Open dataset, Import, Recent files, Settings, Quit) and Help menu.
+"""
+from __future__ import annotations
+
+import html
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+from PySide6.QtCore import QSettings, QSize, Qt, Slot
+from PySide6.QtGui import QAction, QColor, QIcon, QKeySequence
+from PySide6.QtWidgets import (QApplication, QDialog, QDialogButtonBox, QDockWidget, QFileDialog,
+                               QFormLayout, QHBoxLayout, QLabel, QListWidget, QListWidgetItem,
+                               QMainWindow, QMessageBox, QPlainTextEdit, QComboBox, QSpinBox,
+                               QSplitter, QStackedWidget, QVBoxLayout, QWidget, QCheckBox, QPushButton)
+
+from .. import __version__
+from ..core.errors import BTFStudioError, Cancelled
+from . import importers
+from .context import AppContext
+from .jobs import JobStatusWidget
+from .panels import available_panels, skipped as skipped_panels
+
+log = logging.getLogger("btfstudio.app")
+
+ICON_PATH = Path(__file__).resolve().parent.parent / "resources" / "icons" / "btfstudio.svg"
+
+LEVEL_COLOURS = {"debug": "#888888", "info": "#202020", "warning": "#a06000", "error": "#c00000",
+                 "critical": "#c00000"}
+
+
+def app_icon() -> QIcon:
+    return QIcon(str(ICON_PATH)) if ICON_PATH.exists() else QIcon()
+
+
+class LogDock(QDockWidget):
+    """A dock showing every message of the context log (``ctx.log`` and Python logging)."""
+
+    def __init__(self, ctx: AppContext, parent=None):
+        super().__init__("Log", parent)
+        self.setObjectName("log_dock")
+        self.ctx = ctx
+        self.view = QPlainTextEdit()
+        self.view.setReadOnly(True)
+        self.view.setMaximumBlockCount(5000)
+        self.view.setObjectName("log_view")
+        self.setWidget(self.view)
+        with ctx._records_lock:
+            history = list(ctx.records)
+        for created, level, msg, source in history:
+            self.append(level, msg, created, source)
+        ctx.message_logged.connect(self.append)
+
+    @Slot(str, str, float, str)
+    def append(self, level: str, message: str, created: float, source: str = "") -> None:
+        stamp = time.strftime("%H:%M:%S", time.localtime(created))
+        colour = LEVEL_COLOURS.get(level, "#202020")
+        tag = "" if level == "info" else f"{level.upper()}: "
+        text = html.escape(message).replace("\n", "<br>")
+        self.view.appendHtml(f'<span style="color:#777">{stamp}</span> '
+                             f'<span style="color:{colour}">{tag}{text}</span>')
+
+    def text(self) -> str:
+        return self.view.toPlainText()
+
+
+class SettingsDialog(QDialog):
+    """Edits the workstation settings kept in ``ctx.settings``."""
+
+    def __init__(self, ctx: AppContext, parent=None):
+        super().__init__(parent)
+        self.setWindowTitle("Settings")
+        self.ctx = ctx
+        form = QFormLayout(self)
+        self.threads = QSpinBox()
+        self.threads.setRange(1, max(1, os.cpu_count() or 1) * 2)
+        self.threads.setValue(ctx.setting("jobs/max_threads", ctx.jobs.pool.maxThreadCount(), int))
+        self.threads.setToolTip("Background jobs that may run at once; more wait in a queue")
+        form.addRow("Background job threads", self.threads)
+        self.max_recent = QSpinBox()
+        self.max_recent.setRange(1, 50)
+        self.max_recent.setValue(ctx.setting("recent/max", ctx.MAX_RECENT, int))
+        form.addRow("Recent files kept", self.max_recent)
+        self.restore_last = QCheckBox("Reopen the last dataset at start")
+        self.restore_last.setChecked(ctx.setting("startup/reopen_last", False, bool))
+        form.addRow("", self.restore_last)
+        self.log_level = QComboBox()
+        self.log_level.addItems(["debug", "info", "warning", "error"])
+        self.log_level.setCurrentText(ctx.setting("log/level", "info", str))
+        self.log_level.setToolTip("Lowest level of btfstudio messages shown in the log dock")
+        form.addRow("Log level", self.log_level)
+        clear = QPushButton("Clear recent files")
+        clear.clicked.connect(ctx.clear_recent_files)
+        form.addRow("", clear)
+        buttons = QDialogButtonBox(QDialogButtonBox.Ok | QDialogButtonBox.Cancel)
+        buttons.accepted.connect(self.accept)
+        buttons.rejected.connect(self.reject)
+        form.addRow(buttons)
+
+    def accept(self) -> None:
+        apply_settings(self.ctx, max_threads=self.threads.value(), max_recent=self.max_recent.value(),
+                       reopen_last=self.restore_last.isChecked(), log_level=self.log_level.currentText())
+        super().accept()
+
+
+def apply_settings(ctx: AppContext, max_threads: int | None = None, max_recent: int | None = None,
+                   reopen_last: bool | None = None, log_level: str | None = None) -> None:
+    """Store settings and apply them to the running context (arguments left None are unchanged)."""
+    s = ctx.settings
+    if max_threads is not None:
+        s.setValue("jobs/max_threads", int(max_threads))
+    if max_recent is not None:
+        s.setValue("recent/max", int(max_recent))
+    if reopen_last is not None:
+        s.setValue("startup/reopen_last", bool(reopen_last))
+    if log_level is not None:
+        s.setValue("log/level", str(log_level))
+    s.sync()
+    _apply_settings_to_context(ctx)
+
+
+def _apply_settings_to_context(ctx: AppContext) -> None:
+    threads = ctx.setting("jobs/max_threads", None)
+    if threads is not None:
+        ctx.jobs.pool.setMaxThreadCount(max(1, int(threads)))
+    ctx.MAX_RECENT = ctx.setting("recent/max", AppContext.MAX_RECENT, int)
+    level = ctx.setting("log/level", "info", str)
+    logging.getLogger("btfstudio").setLevel(getattr(logging, level.upper(), logging.INFO))
+
+
+class ImportDialog(QDialog):
+    """Choose a format, a source and an output dataset folder for an import job."""
+
+    def __init__(self, ctx: AppContext, formats: list[importers.ImportFormat], parent=None):
+        super().__init__(parent)
+        self.setWindowTitle("Import dataset")
+        self.ctx = ctx
+        self.formats = formats
+        form = QFormLayout(self)
+        self.format = QComboBox()
+        for f in formats:
+            self.format.addItem(f.label, f.name)
+        form.addRow("Format", self.format)
+        self.src = QLabel("(none)")
+        src_btn = QPushButton("Choose source…")
+        src_btn.clicked.connect(self._choose_src)
+        row = QHBoxLayout()
+        row.addWidget(self.src, 1)
+        row.addWidget(src_btn)
+        form.addRow("Source", row)
+        self.out = QLabel("(none)")
+        out_btn = QPushButton("Choose output folder…")
+        out_btn.clicked.connect(self._choose_out)
+        row2 = QHBoxLayout()
+        row2.addWidget(self.out, 1)
+        row2.addWidget(out_btn)
+        form.addRow("Dataset folder", row2)
+        self.buttons = QDialogButtonBox(QDialogButtonBox.Ok | QDialogButtonBox.Cancel)
+        self.buttons.accepted.connect(self.accept)
+        self.buttons.rejected.connect(self.reject)
+        form.addRow(self.buttons)
+        self.src_path: str | None = None
+        self.out_path: str | None = None
+        self._update()
+
+    @property
+    def chosen(self) -> importers.ImportFormat:
+        return self.formats[self.format.currentIndex()]
+
+    def _choose_src(self):
+        f = self.chosen
+        start = self.ctx.setting("paths/import_dir", str(Path.home()), str)
+        if f.source_kind == "folder":
+            p = QFileDialog.getExistingDirectory(self, f"{f.label} folder", start)
+        else:
+            p, _ = QFileDialog.getOpenFileName(self, f"{f.label} file", start, f.file_filter)
+        if p:
+            self.src_path = p
+            self.src.setText(p)
+            self.ctx.settings.setValue("paths/import_dir", str(Path(p).parent))
+            if self.out_path is None:
+                self.out_path = str(Path(p).with_suffix("")) + ".btfds"
+                self.out.setText(self.out_path)
+        self._update()
+
+    def _choose_out(self):
+        start = str(Path(self.src_path).parent) if self.src_path else str(Path.home())
+        p, _ = QFileDialog.getSaveFileName(self, "New dataset folder", start)
+        if p:
+            self.out_path = p
+            self.out.setText(p)
+        self._update()
+
+    def _update(self):
+        self.buttons.button(QDialogButtonBox.Ok).setEnabled(bool(self.src_path and self.out_path))
+
+
+class MainWindow(QMainWindow):
+    """The workstation window: workflow sidebar, panel stack, log dock, job status bar, menus.
+
+    Parameters
+    ----------
+    ctx : AppContext, optional
+        Default: a new context with the user's settings.
+    panels : list of Panel classes, optional
+        Default: :func:`btfstudio.app.panels.available_panels`.
+    """
+
+    def __init__(self, ctx: AppContext | None = None, panels: list | None = None, parent=None):
+        super().__init__(parent)
+        self.ctx = ctx if ctx is not None else AppContext()
+        _apply_settings_to_context(self.ctx)
+        self.setWindowTitle(f"BTF Studio {__version__}")
+        self.setWindowIcon(app_icon())
+        self.resize(1400, 900)
+
+        self.sidebar = QListWidget()
+        self.sidebar.setObjectName("workflow_sidebar")
+        self.sidebar.setIconSize(QSize(20, 20))
+        self.sidebar.setMinimumWidth(150)
+        self.sidebar.setMaximumWidth(240)
+        self.stack = QStackedWidget()
+        self.stack.setObjectName("panel_stack")
+        splitter = QSplitter(Qt.Horizontal)
+        splitter.addWidget(self.sidebar)
+        splitter.addWidget(self.stack)
+        splitter.setStretchFactor(1, 1)
+        splitter.setSizes([180, 1220])
+        self.setCentralWidget(splitter)
+
+        self.log_dock = LogDock(self.ctx, self)
+        self.addDockWidget(Qt.BottomDockWidgetArea, self.log_dock)
+        self.job_status = JobStatusWidget(self.ctx.jobs)
+        self.statusBar().addPermanentWidget(self.job_status)
+        self.dataset_label = QLabel("No dataset")
+        self.statusBar().addWidget(self.dataset_label)
+
+        self.panels = []
+        self._build_panels(available_panels() if panels is None else panels)
+        self.sidebar.currentRowChanged.connect(self._show_panel)
+        if self.sidebar.count():
+            self.sidebar.setCurrentRow(0)
+        else:
+            empty = QLabel("No workflow panels are available in this installation.")
+            empty.setAlignment(Qt.AlignCenter)
+            self.stack.addWidget(empty)
+
+        self._build_menus()
+        self.ctx.dataset_changed.connect(self._on_dataset_changed)
+        self.ctx.recent_files_changed.connect(self._rebuild_recent_menu)
+        geom = self.ctx.settings.value("window/geometry")
+        if geom is not None:
+            try:
+                self.restoreGeometry(geom)
+            except TypeError:
+                pass
+        for name, reason in skipped_panels.items():
+            self.ctx.log(f"panel {name} left out: {reason}", "warning")
+        self.ctx.log(f"BTF Studio {__version__} ready: {len(self.panels)} panels "
+                     f"({', '.join(p.TITLE for p in self.panels) or 'none'})")
+
+    # ------------------------------------------------------------------ panels
+    def _build_panels(self, classes) -> None:
+        for cls in classes:
+            try:
+                panel = cls(self.ctx)
+            except Exception as exc:  # one broken panel must not stop the workstation
+                log.error("panel %s failed to start: %s: %s", getattr(cls, "TITLE", cls), type(exc).__name__, exc)
+                continue
+            self.panels.append(panel)
+            self.stack.addWidget(panel)
+            item = QListWidgetItem(cls.TITLE or cls.__name__)
+            if getattr(cls, "DESCRIPTION", ""):
+                item.setToolTip(cls.DESCRIPTION)
+            self.sidebar.addItem(item)
+
+    def panel_titles(self) -> list[str]:
+        return [self.sidebar.item(i).text() for i in range(self.sidebar.count())]
+
+    def panel(self, title: str):
+        """The panel instance with the given TITLE (KeyError when absent)."""
+        for p in self.panels:
+            if p.TITLE == title:
+                return p
+        raise KeyError(title)
+
+    def show_panel(self, title: str):
+        p = self.panel(title)
+        self.sidebar.setCurrentRow(self.panels.index(p))
+        return p
+
+    @Slot(int)
+    def _show_panel(self, row: int) -> None:
+        if 0 <= row < len(self.panels):
+            self.stack.setCurrentWidget(self.panels[row])
+            try:
+                self.panels[row].activated()
+            except Exception as exc:
+                log.error("panel %s: activated() raised %s", self.panels[row].TITLE, exc)
+
+    # ------------------------------------------------------------------- menus
+    def _build_menus(self) -> None:
+        mb = self.menuBar()
+        fm = mb.addMenu("&File")
+        self.act_open = QAction("&Open dataset…", self)
+        self.act_open.setShortcut(QKeySequence.Open)
+        self.act_open.triggered.connect(self.open_dataset_dialog)
+        fm.addAction(self.act_open)
+        self.import_formats = importers.available_formats()
+        self.act_import = QAction("&Import…", self)
+        self.act_import.setShortcut(QKeySequence("Ctrl+I"))
+        self.act_import.triggered.connect(self.import_dialog)
+        self.act_import.setEnabled(bool(self.import_formats))
+        if not self.import_formats:
+            self.act_import.setToolTip("No format readers are installed (btfstudio.core.formats)")
+        fm.addAction(self.act_import)
+        self.recent_menu = fm.addMenu("Recent files")
+        self._rebuild_recent_menu()
+        self.act_close = QAction("&Close dataset", self)
+        self.act_close.triggered.connect(self.ctx.close_dataset)
+        fm.addAction(self.act_close)
+        fm.addSeparator()
+        self.act_settings = QAction("&Settings…", self)
+        self.act_settings.setShortcut(QKeySequence.Preferences)
+        self.act_settings.triggered.connect(self.settings_dialog)
+        fm.addAction(self.act_settings)
+        fm.addSeparator()
+        self.act_quit = QAction("&Quit", self)
+        self.act_quit.setShortcut(QKeySequence.Quit)
+        self.act_quit.triggered.connect(self.close)
+        fm.addAction(self.act_quit)
+
+        vm = mb.addMenu("&View")
+        vm.addAction(self.log_dock.toggleViewAction())
+
+        hm = mb.addMenu("&Help")
+        self.act_about = QAction("&About BTF Studio", self)
+        self.act_about.triggered.connect(self.about)
+        hm.addAction(self.act_about)
+
+    @Slot()
+    def _rebuild_recent_menu(self, *_):
+        self.recent_menu.clear()
+        files = self.ctx.recent_files()
+        for f in files:
+            act = QAction(f, self.recent_menu)
+            act.triggered.connect(lambda checked=False, p=f: self.open_dataset(p))
+            self.recent_menu.addAction(act)
+        if not files:
+            act = QAction("(none)", self.recent_menu)
+            act.setEnabled(False)
+            self.recent_menu.addAction(act)
+        else:
+            self.recent_menu.addSeparator()
+            self.recent_menu.addAction("Clear list", self.ctx.clear_recent_files)
+
+    # ----------------------------------------------------------------- actions
+    def open_dataset(self, path) -> bool:
+        """Open a dataset folder; on failure show why (and drop it from the recent files)."""
+        try:
+            self.ctx.open_dataset(path)
+            return True
+        except BTFStudioError as exc:
+            if str(path) in self.ctx.recent_files() or str(Path(path).resolve()) in self.ctx.recent_files():
+                self.ctx.remove_recent_file(path)
+            QMessageBox.warning(self, "Open dataset", str(exc))
+            return False
+
+    @Slot()
+    def open_dataset_dialog(self) -> None:
+        start = self.ctx.setting("paths/open_dir", str(Path.home()), str)
+        p = QFileDialog.getExistingDirectory(self, "Open BTF dataset folder", start)
+        if p:
+            self.ctx.settings.setValue("paths/open_dir", str(Path(p).parent))
+            self.open_dataset(p)
+
+    @Slot()
+    def import_dialog(self) -> None:
+        if not self.import_formats:
+            QMessageBox.information(self, "Import", "No format readers are installed.")
+            return
+        dlg = ImportDialog(self.ctx, self.import_formats, self)
+        if dlg.exec() == QDialog.Accepted:
+            self.start_import(dlg.chosen, dlg.src_path, dlg.out_path)
+
+    def start_import(self, fmt: importers.ImportFormat, src, out, open_when_done: bool = True):
+        """Import ``src`` in format ``fmt`` into the dataset folder ``out`` as a background job."""
+        def done(path):
+            self.ctx.log(f"imported {src} → {path}")
+            if open_when_done:
+                self.open_dataset(path)
+
+        def failed(exc):
+            if isinstance(exc, Cancelled):
+                self.ctx.log(f"import of {src} cancelled", "warning")
+            else:
+                self.ctx.log(f"import of {src} failed: {exc}", "error")
+                QMessageBox.warning(self, "Import", str(exc))
+
+        return self.ctx.jobs.submit(importers.run_import, fmt.name, str(src), str(out),
+                                    title=f"Import {fmt.label}", on_done=done, on_error=failed)
+
+    @Slot()
+    def settings_dialog(self) -> None:
+        SettingsDialog(self.ctx, self).exec()
+
+    @Slot()
+    def about(self) -> None:
+        QMessageBox.about(self, "About BTF Studio",
+                          f"<b>BTF Studio {__version__}</b><p>Measurement-to-model workstation for "
+                          "Bidirectional Texture Functions: capture, rectify, analyse, model, view.</p>"
+                          "<p>The science follows J. Filip, <i>Colour Rough Textures Modelling</i> (2005).</p>"
+                          f"<p>Python {sys.version.split()[0]}, Qt {_qt_version()}</p>")
+
+    @Slot(object)
+    def _on_dataset_changed(self, ds) -> None:
+        if ds is None:
+            self.dataset_label.setText("No dataset")
+            self.setWindowTitle(f"BTF Studio {__version__}")
+        else:
+            self.dataset_label.setText(f"{ds.material or Path(ds.path).name}: {ds.n_views}×{ds.n_lights} "
+                                       f"images of {ds.height}×{ds.width}")
+            self.setWindowTitle(f"BTF Studio {__version__} — {Path(ds.path).name}")
+            self.ctx.settings.setValue("startup/last_dataset", str(ds.path))
+
+    def closeEvent(self, event) -> None:
+        self.ctx.settings.setValue("window/geometry", self.saveGeometry())
+        for p in self.panels:
+            try:
+                p.shutdown()
+            except Exception as exc:
+                log.warning("panel %s: shutdown() raised %s", p.TITLE, exc)
+        self.ctx.shutdown()
+        super().closeEvent(event)
+
+
+def _qt_version() -> str:
+    from PySide6.QtCore import qVersion
+    return qVersion()
+
+
+def run_app(argv=None, dataset=None) -> int:
+    """Open the workstation and run the Qt event loop until the window closes.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Qt arguments (default: ``sys.argv[:1]``).
+    dataset : path, optional
+        A dataset folder to open at start.
+
+    Returns
+    -------
+    int
+        The application's exit code.
+    """
+    argv = list(sys.argv[:1] if argv is None else argv) or ["btfstudio"]
+    app = QApplication.instance() or QApplication(argv)
+    app.setOrganizationName("BTFStudio")
+    app.setApplicationName("BTFStudio")
+    app.setApplicationDisplayName("BTF Studio")
+    app.setWindowIcon(app_icon())
+    win = MainWindow()
+    win.show()
+    if dataset is not None:
+        win.open_dataset(dataset)
+    elif win.ctx.setting("startup/reopen_last", False, bool):
+        last = win.ctx.setting("startup/last_dataset", None)
+        if last and Path(last).exists():
+            win.open_dataset(last)
+    return int(app.exec())
