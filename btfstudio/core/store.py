@@ -14,8 +14,8 @@ Why not Zarr
 ------------
 The three reads that matter are one image, one reflectance field (all lights of a view) and one
 ABRDF (all images at one pixel). With the images stored in [view, light, y, x, c] order, an image
-and a reflectance field are *one contiguous read* each, and an ABRDF is V·L strided reads of 12
-bytes through a memory map (one page each): every access is a direct offset computation with no
+and a reflectance field are *one contiguous read* each, and an ABRDF is V·L reads of 12 bytes
+(one page each through a memory map advised for random access, unmapped after the read): every access is a direct offset computation with no
 decompression. A chunked Zarr array must pick one chunk shape: whole-image chunks make an ABRDF
 read decode the entire dataset, and small tiles make an image read touch many files and writes
 read-modify-write chunks shared by many images (we measured and documented the trade in
@@ -312,11 +312,24 @@ class BTFDataset:
         if not (0 <= y < self.height and 0 <= x < self.width):
             raise DatasetError(self.path, f"a pixel inside {self.height}x{self.width}", f"({y}, {x})")
         self._require(self._mask, "every image", allow_missing)
-        mm = self._memmap()
+        # a private read-only map, advised MADV_RANDOM so only the page holding the pixel is faulted in
+        # for each image (no read-ahead), then unmapped: resident memory stays at V*L pages at most,
+        # independent of the image size, and is released on return.
+        import mmap as _mmap
+        px = 3 * self._dtype.itemsize
+        within = (y * self.width + x) * px
+        with open(self._image_file(), "rb") as fh:
+            mm = _mmap.mmap(fh.fileno(), 0, access=_mmap.ACCESS_READ)
         try:
-            a = np.array(mm[:, :, y, x, :], dtype=np.float32)
+            if hasattr(mm, "madvise"):
+                mm.madvise(_mmap.MADV_RANDOM)
+            flat = np.frombuffer(mm, dtype=np.uint8)
+            idx = (np.arange(self.n_views * self.n_lights, dtype=np.int64) * self.image_bytes + within)
+            raw = flat[idx[:, None] + np.arange(px)]
+            a = raw.view(self._dtype).reshape(self.n_views, self.n_lights, 3).astype(np.float32)
+            del flat, raw
         finally:
-            del mm
+            mm.close()
         if not self._mask.all():
             a[~self._mask] = np.nan
         return a

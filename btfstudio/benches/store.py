@@ -1,0 +1,164 @@
+"""``btfstudio bench store``: stream-write an 81 × 81 dataset and time the three reads.
+
+Figures: write time, the time to read one image, one reflectance field (81 lights of a view) and one
+ABRDF (all 6561 images at one pixel), each as the median over several random picks, with the page
+cache warm (second touch) and, where the kernel lets us drop it, cold; the peak Python heap during
+the run (tracemalloc) and the process's peak RSS growth, at two dataset sizes, to show memory does not
+grow with the dataset. The Zarr baselines store the same data with the two natural chunkings
+(one image per chunk; one view × 32² tile per chunk) and time the same three reads.
+"""
+from __future__ import annotations
+
+import resource
+import shutil
+import statistics
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+STAGE = "store"
+HELP = "dataset store: streaming write and the three reads on an 81 x 81 dataset"
+
+
+def add_arguments(p):
+    p.add_argument("--size", type=int, default=128, help="image size (default 128)")
+    p.add_argument("--directions", default="bonn81")
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--no-zarr", action="store_true", help="skip the Zarr baselines")
+    p.add_argument("--dir", default=None, help="scratch folder (default: a temp folder)")
+
+
+def _drop_caches() -> bool:
+    try:
+        import os
+        os.sync()
+        with open("/proc/sys/vm/drop_caches", "w") as fh:
+            fh.write("1\n")
+        return True
+    except OSError:
+        return False
+
+
+def _median_time(fn, picks):
+    ts = []
+    for p in picks:
+        t0 = time.perf_counter()
+        fn(*p)
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts)
+
+
+def _rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _image(v, l, size, rng_base):
+    rng = np.random.default_rng(rng_base + v * 1000 + l)
+    return rng.random((size, size, 3), dtype=np.float32)
+
+
+def _bench_ours(root: Path, views, lights, size, repeats, seed):
+    from ..core import store
+    tracemalloc.start()
+    rss0 = _rss_mb()
+    t0 = time.perf_counter()
+    ds = store.create_dataset(root / "bench.btfd", views, lights, size, size, material="bench")
+    for v in range(len(views)):
+        for l in range(len(lights)):
+            ds.write_image(v, l, _image(v, l, size, seed))
+    ds.close()
+    t_write = time.perf_counter() - t0
+    _, heap_peak_write = tracemalloc.get_traced_memory()
+    tracemalloc.reset_peak()
+    ds = store.open_dataset(root / "bench.btfd")
+    rng = np.random.default_rng(seed)
+    img_picks = [(int(rng.integers(len(views))), int(rng.integers(len(lights)))) for _ in range(repeats)]
+    rf_picks = [(int(rng.integers(len(views))),) for _ in range(repeats)]
+    px_picks = [(int(rng.integers(size)), int(rng.integers(size))) for _ in range(repeats)]
+    cold = _drop_caches()
+    res = {}
+    if cold:
+        res["cold_image_ms"] = _median_time(ds.read_image, img_picks[:1]) * 1e3
+        _drop_caches()
+        res["cold_reflectance_field_ms"] = _median_time(ds.read_reflectance_field, rf_picks[:1]) * 1e3
+        _drop_caches()
+        res["cold_abrdf_ms"] = _median_time(ds.read_abrdf, px_picks[:1]) * 1e3
+    for fn, picks, key in ((ds.read_image, img_picks, "image_ms"),
+                           (ds.read_reflectance_field, rf_picks, "reflectance_field_ms"),
+                           (ds.read_abrdf, px_picks, "abrdf_ms")):
+        fn(*picks[0])  # warm
+        res[key] = _median_time(fn, picks) * 1e3
+    # correctness of what was timed
+    v, l = img_picks[0]
+    assert np.array_equal(ds.read_image(v, l), _image(v, l, size, seed))
+    y, x = px_picks[0]
+    assert np.array_equal(ds.read_abrdf(y, x)[v, l], _image(v, l, size, seed)[y, x])
+    _, heap_peak_read = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    res.update({"write_s": t_write, "write_mb_per_s": ds.nbytes / 2**20 / t_write,
+                "dataset_mb": ds.nbytes / 2**20, "heap_peak_write_mb": heap_peak_write / 2**20,
+                "heap_peak_read_mb": heap_peak_read / 2**20, "rss_growth_mb": _rss_mb() - rss0,
+                "cache_dropped": cold})
+    return res
+
+
+def _bench_zarr(root: Path, views, lights, size, repeats, seed, chunks, label):
+    import zarr
+    V, L = len(views), len(lights)
+    path = root / f"{label}.zarr"
+    arr = zarr.create_array(store=str(path), shape=(V, L, size, size, 3), chunks=chunks, dtype="f4",
+                            compressors=None, overwrite=True)
+    t0 = time.perf_counter()
+    if chunks[1] == 1:
+        for v in range(V):
+            for l in range(L):
+                arr[v, l] = _image(v, l, size, seed)
+    else:  # tile chunks span all lights: stream a view at a time (its best case)
+        for v in range(V):
+            arr[v] = np.stack([_image(v, l, size, seed) for l in range(L)])
+    t_write = time.perf_counter() - t0
+    rng = np.random.default_rng(seed)
+    img_picks = [(int(rng.integers(V)), int(rng.integers(L))) for _ in range(repeats)]
+    rf_picks = [(int(rng.integers(V)),) for _ in range(repeats)]
+    px_picks = [(int(rng.integers(size)), int(rng.integers(size))) for _ in range(max(1, repeats // 2))]
+    res = {"write_s": t_write}
+    for fn, picks, key in ((lambda v, l: arr[v, l], img_picks, "image_ms"),
+                           (lambda v: arr[v], rf_picks, "reflectance_field_ms"),
+                           (lambda y, x: arr[:, :, y, x], px_picks, "abrdf_ms")):
+        fn(*picks[0])
+        res[key] = _median_time(fn, picks) * 1e3
+    res["chunks"] = list(chunks)
+    shutil.rmtree(path, ignore_errors=True)
+    return res
+
+
+def run(args) -> dict:
+    from ..core import geometry
+    views = lights = geometry.sampling(args.directions)
+    tmp = Path(tempfile.mkdtemp(prefix="btf-bench-store-", dir=args.dir))
+    seed = 7
+    try:
+        ours = _bench_ours(tmp, views, lights, args.size, args.repeats, seed)
+        shutil.rmtree(tmp / "bench.btfd", ignore_errors=True)
+        small = _bench_ours(tmp, views, lights, max(8, args.size // 4), 3, seed)
+        shutil.rmtree(tmp / "bench.btfd", ignore_errors=True)
+        out = {"views": len(views), "lights": len(lights), "size": args.size,
+               "chunking": "none: [view, light, y, x, c] float32 in one preallocated file; an image and a "
+                           "reflectance field are one contiguous read, an ABRDF V*L strided reads via mmap",
+               "ours": ours,
+               "memory_vs_size": {f"{max(8, args.size // 4)}px_heap_peak_mb": small["heap_peak_write_mb"],
+                                  f"{args.size}px_heap_peak_mb": ours["heap_peak_write_mb"]}}
+        if not args.no_zarr:
+            out["zarr_image_chunks"] = _bench_zarr(tmp, views, lights, args.size, args.repeats, seed,
+                                                   (1, 1, args.size, args.size, 3), "img")
+            out["zarr_tile_chunks"] = _bench_zarr(tmp, views, lights, args.size, args.repeats, seed,
+                                                  (1, len(lights), 32, 32, 3), "tile")
+        for k in ("image_ms", "reflectance_field_ms", "abrdf_ms", "write_s"):
+            out[k] = ours[k]
+        out["peak_heap_mb"] = max(ours["heap_peak_write_mb"], ours["heap_peak_read_mb"])
+        return out
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
