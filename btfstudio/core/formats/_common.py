@@ -1,0 +1,146 @@
+"""Shared machinery of the format readers and writers.
+
+* :func:`staged_dataset`: every import writes into a hidden temporary folder beside the target and
+  renames it onto the target only when the whole import succeeded; on any error the temporary folder
+  is deleted, so a failed import writes nothing and never damages an existing dataset.
+* :func:`make_sampling`: a direction list as a :class:`~btfstudio.core.geometry.Sampling`, named after a
+  built-in sampling (``bonn81`` ...) when it is exactly that set.
+* :func:`resize_image`: the ``size`` knob of every importer (area resampling or centre crop).
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Iterator
+
+import cv2
+import numpy as np
+
+from ..errors import DatasetError, FormatError, InputError
+from ..geometry import SAMPLINGS, Sampling
+
+#: largest image side an importer accepts (guards against hostile headers asking for huge buffers)
+MAX_SIDE = 1 << 15
+
+
+def parse_size(size) -> tuple[int, int] | None:
+    """``None``, ``N``, ``(H, W)`` or the string ``'N'`` / ``'HxW'`` to (H, W)."""
+    if size is None:
+        return None
+    if isinstance(size, str):
+        m = re.fullmatch(r"\s*(\d+)\s*(?:[xX]\s*(\d+))?\s*", size)
+        if not m:
+            raise InputError("--size", "N or HxW (pixels)", repr(size))
+        h = int(m.group(1))
+        w = int(m.group(2) or m.group(1))
+    elif np.isscalar(size):
+        h = w = int(size)
+    else:
+        h, w = (int(s) for s in size)
+    if not (0 < h <= MAX_SIDE and 0 < w <= MAX_SIDE):
+        raise InputError("size", f"a positive image size up to {MAX_SIDE}", f"{h}x{w}")
+    return h, w
+
+
+def resize_image(img: np.ndarray, size: tuple[int, int] | None, mode: str = "area") -> np.ndarray:
+    """Bring an (H, W, 3) image to ``size`` = (H', W').
+
+    ``mode='area'`` resamples the whole image (cv2.INTER_AREA when shrinking, bilinear when growing);
+    ``mode='crop'`` keeps the texel resolution and cuts the centre H'×W' window (which must fit).
+    """
+    if size is None or tuple(img.shape[:2]) == tuple(size):
+        return img
+    h, w = size
+    if mode == "crop":
+        H, W = img.shape[:2]
+        if h > H or w > W:
+            raise InputError("size", f"a crop no larger than the {H}x{W} source images", f"{h}x{w}")
+        y0, x0 = (H - h) // 2, (W - w) // 2
+        return np.ascontiguousarray(img[y0:y0 + h, x0:x0 + w])
+    if mode != "area":
+        raise InputError("resize mode", "'area' or 'crop'", repr(mode))
+    interp = cv2.INTER_AREA if (h <= img.shape[0] and w <= img.shape[1]) else cv2.INTER_LINEAR
+    return cv2.resize(np.ascontiguousarray(img, dtype=np.float32), (w, h), interpolation=interp)
+
+
+def make_sampling(name: str, angles_deg) -> Sampling:
+    """A Sampling of (θ, φ) degree pairs; named after a built-in sampling when it is exactly that one
+    (same directions in the same order)."""
+    a = np.asarray(angles_deg, dtype=np.float64).reshape(-1, 2)
+    for key, fn in SAMPLINGS.items():
+        s = fn()
+        if len(s) == len(a) and np.allclose(s.angles_deg, a, atol=1e-6):
+            return s
+    return Sampling.from_angles(name, a)
+
+
+def sort_directions(angles) -> list[tuple[float, float]]:
+    """Directions (θ, φ) in degrees sorted by ring then azimuth (the bonn81 order)."""
+    return sorted({(float(t), float(p) % 360.0) for t, p in angles})
+
+
+@contextlib.contextmanager
+def staged_dataset(out, *, overwrite: bool = False) -> Iterator[Path]:
+    """Yield a fresh temporary folder beside ``out`` to build a dataset in; rename it to ``out`` on success.
+
+    On an exception the temporary folder is deleted and ``out`` is untouched. With ``overwrite`` an
+    existing dataset at ``out`` is replaced only after the new one is complete.
+    """
+    out = Path(out)
+    if out.exists() and not overwrite and (not out.is_dir() or any(out.iterdir())):
+        raise DatasetError(out, "a new dataset path (or overwrite=True)", "an existing file or non-empty folder")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".importing", dir=out.parent))
+    try:
+        ds_dir = tmp / "dataset"
+        yield ds_dir
+        old = None
+        if out.exists():
+            if out.is_dir() and not any(out.iterdir()):
+                out.rmdir()
+            else:
+                old = tmp / "previous"
+                os.rename(out, old)
+        os.rename(ds_dir, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def check_image_shape(img: np.ndarray, expected: tuple[int, int] | None, source, what: str) -> tuple[int, int]:
+    """Raise FormatError unless ``img`` is (H, W, 3) with the size of the first image."""
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise FormatError(source, f"an RGB image for {what}", f"shape {img.shape}")
+    if not (0 < img.shape[0] <= MAX_SIDE and 0 < img.shape[1] <= MAX_SIDE):
+        raise FormatError(source, f"an image side in [1, {MAX_SIDE}]", f"{img.shape[0]}x{img.shape[1]}")
+    if expected is not None and tuple(img.shape[:2]) != tuple(expected):
+        raise FormatError(source, f"an image of {expected[0]}x{expected[1]} pixels like the first one",
+                          f"{img.shape[0]}x{img.shape[1]} for {what}")
+    return int(img.shape[0]), int(img.shape[1])
+
+
+def check_finite(img: np.ndarray, source, what: str) -> None:
+    if not np.all(np.isfinite(img)):
+        raise FormatError(source, f"finite pixel values in {what}", "NaN or infinity")
+
+
+def angle_tag(value: float, source="direction") -> int:
+    """An angle in degrees as the integer of a UTIA/UBO2003 file name (must be integral within 1e-6°)."""
+    r = int(round(float(value)))
+    if abs(r - float(value)) > 1e-6 or not 0 <= r <= 999:
+        raise InputError(source, "integral angles in [0, 999]° (the file names hold 3 digits)", f"{value}°")
+    return r % 360 if r >= 360 else r
+
+
+def select(indices, n: int, what: str):
+    """Validate an optional index list (None = all)."""
+    if indices is None:
+        return list(range(n))
+    idx = [int(i) for i in np.atleast_1d(indices)]
+    for i in idx:
+        if not 0 <= i < n:
+            raise InputError(what, f"indices in [0, {n})", str(i))
+    return idx
