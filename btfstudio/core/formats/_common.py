@@ -144,3 +144,10 @@ def select(indices, n: int, what: str):
         if not 0 <= i < n:
             raise InputError(what, f"indices in [0, {n})", str(i))
     return idx
+
+
+def public_mode(path) -> None:
+    """mkstemp/mkdtemp make 0600/0700 entries; give an exported file or folder the umask-derived mode."""
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(path, (0o777 if Path(path).is_dir() else 0o666) & ~mask)

@@ -31,7 +31,7 @@ from ..imageio import decode_image_linear
 from ..jobs import report
 from ..store import create_dataset, open_dataset, provenance_step
 from ._common import (angle_tag, check_finite, check_image_shape, make_sampling, parse_size, resize_image,
-                      select, sort_directions, staged_dataset)
+                      public_mode as _public_mode, select, sort_directions, staged_dataset)
 from .exr import read_exr, write_exr
 
 VIEW_RE = re.compile(r"^tv(\d{3})_pv(\d{3})$")
@@ -267,10 +267,3 @@ class _replace_dir:
         shutil.rmtree(old, ignore_errors=True)
         return False
 
-
-def _public_mode(path: Path) -> None:
-    """mkdtemp makes 0700 folders; give the exported folder the usual umask-derived mode."""
-    import os
-    mask = os.umask(0)
-    os.umask(mask)
-    os.chmod(path, 0o777 & ~mask)
