@@ -95,7 +95,7 @@ def light_vectors(lights) -> np.ndarray:
 
 
 def check_lights(L, *, source: str = "light set", min_lights: int = 3, rank_tol: float = 1e-3,
-                 cond_warn: float = 3.0, grazing_deg: float = 75.0) -> dict:
+                 cond_warn: float = 4.0, grazing_deg: float = 75.0) -> dict:
     """Check that a light set determines normals; warn when it is ill-conditioned.
 
     Parameters
@@ -108,12 +108,13 @@ def check_lights(L, *, source: str = "light set", min_lights: int = 3, rank_tol:
     rank_tol : float, default 1e-3
         Lights are *coplanar* (degenerate) when the smallest singular value of ``L`` is below
         ``rank_tol`` times the largest.
-    cond_warn : float, default 3.0
+    cond_warn : float, default 4.0
         A :class:`NumericalWarning` is raised when the condition number ``σ_max/σ_min`` of ``L``
-        exceeds this (it is 1.4 for three lights at θ = 45° spread evenly, 2.6 at θ = 75°, 4.4 at 80°,
-        ∞ at the horizon), or when most lights are grazing.
+        exceeds this. For three lights spread evenly in azimuth it is 3.9 at θ = 20°, 1.4 at 45°, 2.6 at
+        75°, 4.0 at 80°, 40 at 89° (1.12 for bonn81, 1.41 for the sparse sampling).
     grazing_deg : float, default 75.0
-        Lights at or beyond this polar angle count as grazing.
+        Lights at or beyond this polar angle count as grazing; a set where more than half are grazing
+        always gets a :class:`NumericalWarning`.
 
     Returns
     -------
@@ -133,10 +134,15 @@ def check_lights(L, *, source: str = "light set", min_lights: int = 3, rank_tol:
                          f"coplanar directions (singular values {np.array2string(s, precision=3)})")
     cond = float(s[0] / s[-1])
     n_graz = int(np.sum(theta >= grazing_deg - 1e-9))
-    if cond > cond_warn or n_graz > n / 2:
-        warnings.warn(f"{source}: ill-conditioned for photometric stereo (condition number {cond:.2f}, "
-                      f"{n_graz}/{n} lights at θ ≥ {grazing_deg:g}°, grazing); the normals' tilt and the "
-                      f"albedo amplify noise by about {cond:.1f}x", NumericalWarning, stacklevel=3)
+    if n_graz > n / 2:
+        warnings.warn(f"{source}: {n_graz}/{n} lights at grazing angles (θ ≥ {grazing_deg:g}°, up to "
+                      f"{theta.max():.1f}°): shading there is dominated by shadows and masking and the normals "
+                      f"are unreliable (condition number {cond:.2f})", NumericalWarning, stacklevel=3)
+    elif cond > cond_warn:
+        where = "near the horizon" if np.mean(theta) > 45 else "near the zenith"
+        warnings.warn(f"{source}: ill-conditioned for photometric stereo (condition number {cond:.2f}, lights "
+                      f"clustered {where}); the normals and albedo amplify noise by about {cond:.1f}x",
+                      NumericalWarning, stacklevel=3)
     return {"condition": cond, "n_lights": n, "n_grazing": n_graz}
 
 
@@ -176,7 +182,7 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
                        saturation="auto", black_level: float = 1e-6, shadow_fraction: float = 0.05,
                        trim_high: float = 0.1, iterations: int = 6, tukey_c: float = 4.685,
                        noise_floor: float = 0.01, min_inliers: int = 4, min_nz: float = 1e-2,
-                       min_variation: float = 1e-3, cond_warn: float = 3.0, grazing_deg: float = 75.0,
+                       min_variation: float = 1e-3, cond_warn: float = 4.0, grazing_deg: float = 75.0,
                        source: str = "images") -> PSResult:
     """Normals and albedo per pixel from ``N ≥ 3`` images of one view under known lights.
 
@@ -194,7 +200,7 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
         Also fit one normal per colour channel (``PSResult.normals_channel``).
     saturation : float, None or "auto", default "auto"
         Readings at or above this value (in any channel) are clipped and not used. "auto" takes the
-        images' maximum when at least 0.1% of the readings sit exactly on it (a clipped sensor);
+        images' maximum when at least 1% of the readings sit exactly on it (a clipped sensor);
         None disables the test.
     black_level : float, default 1e-6
         A pixel whose brightest usable grey reading is at or below this is black: normal +z, albedo 0.
@@ -214,8 +220,10 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
     min_nz : float, default 1e-2
         Normals are clamped to ``n_z ≥ min_nz`` (a height field faces the viewer).
     min_variation : float, default 1e-3
-        A pixel whose usable readings vary by less than this fraction of their maximum has no shading
-        information (constant image): flagged invalid.
+        A pixel whose readings vary by less than this fraction of their maximum has no shading
+        information (constant or fully saturated images): flagged invalid with a warning when such
+        pixels are more than 1% of the image or have fewer than 3 unsaturated readings (isolated ones
+        are consistent with a normal along the light set's axis and are kept).
     cond_warn, grazing_deg : float
         See :func:`check_lights`.
     source : str
@@ -258,7 +266,8 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
     sat_level = None
     if saturation == "auto":
         top = float(np.max(Yc)) if Yc.size else 0.0
-        if top > 0 and np.mean(Yc == top) >= 1e-3:
+        frac_top = float(np.mean(Yc == top)) if top > 0 else 0.0
+        if 1e-2 <= frac_top < 0.99:                       # not when the images are constant
             sat_level = top
     elif saturation is not None:
         sat_level = float(saturation)
@@ -276,14 +285,19 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
         Yc = np.maximum(Yc, 0.0)
     P = Y.shape[0]
 
-    # ---- pixel classes
-    Yu = np.where(usable, Y, 0.0)
-    ymax = Yu.max(axis=1) if N else np.zeros(P)
-    ymin = np.where(usable, Y, np.inf).min(axis=1)
+    # ---- pixel classes (from all finite readings, saturated ones included)
+    Yf = np.where(finite, Y, 0.0)
+    fmax = Yf.max(axis=1) if N else np.zeros(P)
+    fmin = np.where(finite, Y, np.inf).min(axis=1)
+    ymax = np.where(usable, Y, 0.0).max(axis=1) if N else np.zeros(P)
     n_use = usable.sum(axis=1)
-    black = ymax <= black_level
-    few = (n_use < 3) & ~black
-    flat = (~black & ~few) & ((ymax - ymin) <= min_variation * ymax)
+    black = fmax <= black_level
+    flat = ~black & ((fmax - fmin) <= min_variation * fmax)
+    # isolated pixels whose readings coincide are consistent with a normal along the light set's axis;
+    # many of them mean constant (or fully saturated) images without shading information
+    if flat.mean() <= 0.01 and not (n_use[flat] < 3).any():
+        flat = np.zeros_like(flat)
+    few = (n_use < 3) & ~black & ~flat
 
     # ---- plain least squares on all usable readings
     Wls = usable.astype(np.float64)
@@ -329,6 +343,15 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
         Wfinal = np.where(use_r[:, None], Wr, Wls)
         ok = ok | use_r
 
+    # ---- fallback for pixels without a determined fit: least squares on every finite reading
+    if not ok.all():
+        Wf = finite.astype(np.float64)
+        gf, okf = _weighted_solve(L, Y, Wf)
+        fb = ~ok & okf
+        g = np.where(fb[:, None], gf, g)
+        Wfinal = np.where(fb[:, None], Wf, Wfinal)
+        ok = ok | fb
+
     # ---- normals, clamping, fallbacks
     rho_g = np.linalg.norm(g, axis=1)
     nrm = g / np.maximum(rho_g, 1e-300)[:, None]
@@ -353,7 +376,7 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
     if black.any():
         warn(f"{int(black.sum())} black pixel(s) (no reading above {black_level:g}): normal set to +z, albedo 0")
     if few.any():
-        warn(f"{int(few.sum())} pixel(s) with fewer than 3 usable readings: least-squares fallback, flagged invalid")
+        warn(f"{int(few.sum())} pixel(s) with fewer than 3 usable readings: least squares on all readings, flagged invalid")
     if flat.any():
         warn(f"{int(flat.sum())} pixel(s) without shading variation (constant or saturated images): "
              f"normals undetermined, flagged invalid")
