@@ -148,6 +148,29 @@ class AppContext(QObject):
                  f"{info['height']}×{info['width']} px, {info['material'] or 'unnamed material'})")
         return ds
 
+    def open_dataset_job(self, path, on_done=None, on_error=None):
+        """Open ``path`` in a background job, then make it current (on the GUI thread).
+
+        Use for datasets on slow or network storage. ``on_done(ds)`` / ``on_error(exc)`` follow; an error
+        is logged either way. Returns the :class:`~btfstudio.app.jobs.Job`.
+        """
+        path = Path(path)
+
+        def done(ds):
+            self.set_dataset(ds)
+            self.add_recent_file(path)
+            self.log(f"opened {path}")
+            if on_done is not None:
+                on_done(ds)
+
+        def failed(exc):
+            self.log(f"could not open {path}: {exc}", "error")
+            if on_error is not None:
+                on_error(exc)
+
+        return self.jobs.submit(_open_checked, str(path), title=f"Open {path.name}", on_done=done,
+                                on_error=failed)
+
     def set_dataset(self, ds: BTFDataset | None) -> None:
         """Make ``ds`` (an open dataset, or None) current and emit :attr:`dataset_changed`."""
         old = self.dataset
@@ -221,3 +244,13 @@ def _detach_handler(handler: logging.Handler):
     def detach(*_):
         logging.getLogger().removeHandler(handler)
     return detach
+
+
+def _open_checked(path, progress=None):
+    """Open a dataset read-only (job body of :meth:`AppContext.open_dataset_job`)."""
+    if progress is not None:
+        progress.update(0, 1, f"opening {path}")
+    ds = open_dataset(path, "r")
+    if progress is not None:
+        progress.update(1, 1, "opened")
+    return ds

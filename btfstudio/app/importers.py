@@ -88,10 +88,9 @@ def run_import(name: str, src, out, progress=None, **options):
     if "progress" in params:
         kwargs["progress"] = progress
     result = fn(src, out, **kwargs)
-    if result is None:
-        return str(Path(out))
-    path = getattr(result, "path", result)
-    close = getattr(result, "close", None)
+    if isinstance(result, dict):      # a summary of the import
+        return str(result.get("dataset") or result.get("path") or out)
+    close = getattr(result, "close", None)   # an open dataset
     if callable(close):
         close()
-    return str(path)
+    return str(getattr(result, "path", None) or out)

@@ -11,6 +11,9 @@ thread as queued signals (throttled), carrying the fraction, message and ETA; :m
 the job's :class:`~btfstudio.core.jobs.CancelToken`, so the next ``progress.update`` (or
 ``progress.check()``) raises :class:`~btfstudio.core.errors.Cancelled` inside the worker.
 
+A function without a ``progress`` parameter (nor ``**kwargs``) is called without it: it cannot report
+progress or be interrupted, but its result still arrives on the GUI thread.
+
 ``on_done(result)`` and ``on_error(exc)`` are always called on the GUI thread. A cancelled job calls
 ``on_error`` with the :class:`~btfstudio.core.errors.Cancelled` exception (check ``job.state ==
 'cancelled'`` or ``isinstance(exc, Cancelled)`` to tell it from a failure). :class:`JobStatusWidget` is
@@ -21,6 +24,7 @@ ended and its callbacks have run.
 """
 from __future__ import annotations
 
+import inspect
 import itertools
 import logging
 import threading
@@ -155,7 +159,10 @@ class Job(QObject):
         try:
             self.token.raise_if_cancelled()
             self._w_started.emit()
-            result = self.fn(*self.args, progress=progress, **self.kwargs)
+            if _accepts_progress(self.fn):
+                result = self.fn(*self.args, progress=progress, **self.kwargs)
+            else:  # a quick function without a progress parameter: run it as it is
+                result = self.fn(*self.args, **self.kwargs)
         except BaseException as exc:  # delivered to the GUI thread, never lost in the pool
             tb = "" if isinstance(exc, Cancelled) else traceback.format_exc()
             self._w_finished.emit(None, exc, tb)
@@ -247,6 +254,7 @@ class JobRunner(QObject):
         self.jobs: list[Job] = []     # active jobs, oldest first
         self.history: list[Job] = []  # ended jobs, oldest first (capped)
         self.history_limit = 200
+        self.log_min_seconds = 0.5   # successful jobs shorter than this are logged at debug level
 
     def submit(self, fn: Callable, *args, title: str = "", on_done: Callable | None = None,
                on_error: Callable | None = None, **kwargs) -> Job:
@@ -273,7 +281,7 @@ class JobRunner(QObject):
         job = Job(fn, args, kwargs, title=title, on_done=on_done, on_error=on_error, parent=self)
         job.ended.connect(self._on_job_ended)
         self.jobs.append(job)
-        log.info("job started: %s", job.title)
+        log.debug("job started: %s", job.title)
         self.job_added.emit(job)
         self.active_changed.emit(len(self.jobs))
         self.pool.start(_Runnable(job))
@@ -310,8 +318,9 @@ class JobRunner(QObject):
             self.jobs.remove(job)
         self.history.append(job)
         del self.history[:-self.history_limit]
-        if job.state == DONE:
-            log.info("job done: %s (%.1f s)", job.title, job.elapsed)
+        if job.state == DONE:   # quick jobs (browsing) would flood the log at info level
+            log.log(logging.INFO if job.elapsed >= self.log_min_seconds else logging.DEBUG,
+                    "job done: %s (%.1f s)", job.title, job.elapsed)
         elif job.state == CANCELLED:
             log.info("job cancelled: %s", job.title)
         else:
@@ -322,6 +331,15 @@ class JobRunner(QObject):
                 log.warning(msg)
         self.job_ended.emit(job)
         self.active_changed.emit(len(self.jobs))
+
+
+def _accepts_progress(fn) -> bool:
+    """Whether ``fn`` takes a ``progress`` keyword (explicitly or through ``**kwargs``)."""
+    try:
+        params = inspect.signature(fn).parameters
+    except (TypeError, ValueError):   # builtins without a signature: assume the documented contract
+        return True
+    return "progress" in params or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
 
 
 def _spin_until(cond: Callable[[], bool], timeout: float) -> bool:

@@ -9,22 +9,21 @@ from __future__ import annotations
 
 import html
 import logging
-import os
 import sys
 import time
 from pathlib import Path
 
-from PySide6.QtCore import QSettings, QSize, Qt, Slot
-from PySide6.QtGui import QAction, QColor, QIcon, QKeySequence
-from PySide6.QtWidgets import (QApplication, QDialog, QDialogButtonBox, QDockWidget, QFileDialog,
-                               QFormLayout, QHBoxLayout, QLabel, QListWidget, QListWidgetItem,
-                               QMainWindow, QMessageBox, QPlainTextEdit, QComboBox, QSpinBox,
-                               QSplitter, QStackedWidget, QVBoxLayout, QWidget, QCheckBox, QPushButton)
+from PySide6.QtCore import QSize, Qt, Slot
+from PySide6.QtGui import QAction, QIcon, QKeySequence
+from PySide6.QtWidgets import (QApplication, QDialog, QDockWidget, QFileDialog, QLabel, QListWidget,
+                               QListWidgetItem, QMainWindow, QMessageBox, QPlainTextEdit, QSplitter,
+                               QStackedWidget)
 
 from .. import __version__
-from ..core.errors import BTFStudioError, Cancelled
+from ..core.errors import BTFStudioError
 from . import importers
 from .context import AppContext
+from .dialogs import ImportDialog, SettingsDialog, apply_settings_to_context, start_import
 from .jobs import JobStatusWidget
 from .panels import available_panels, skipped as skipped_panels
 
@@ -71,137 +70,6 @@ class LogDock(QDockWidget):
         return self.view.toPlainText()
 
 
-class SettingsDialog(QDialog):
-    """Edits the workstation settings kept in ``ctx.settings``."""
-
-    def __init__(self, ctx: AppContext, parent=None):
-        super().__init__(parent)
-        self.setWindowTitle("Settings")
-        self.ctx = ctx
-        form = QFormLayout(self)
-        self.threads = QSpinBox()
-        self.threads.setRange(1, max(1, os.cpu_count() or 1) * 2)
-        self.threads.setValue(ctx.setting("jobs/max_threads", ctx.jobs.pool.maxThreadCount(), int))
-        self.threads.setToolTip("Background jobs that may run at once; more wait in a queue")
-        form.addRow("Background job threads", self.threads)
-        self.max_recent = QSpinBox()
-        self.max_recent.setRange(1, 50)
-        self.max_recent.setValue(ctx.setting("recent/max", ctx.MAX_RECENT, int))
-        form.addRow("Recent files kept", self.max_recent)
-        self.restore_last = QCheckBox("Reopen the last dataset at start")
-        self.restore_last.setChecked(ctx.setting("startup/reopen_last", False, bool))
-        form.addRow("", self.restore_last)
-        self.log_level = QComboBox()
-        self.log_level.addItems(["debug", "info", "warning", "error"])
-        self.log_level.setCurrentText(ctx.setting("log/level", "info", str))
-        self.log_level.setToolTip("Lowest level of btfstudio messages shown in the log dock")
-        form.addRow("Log level", self.log_level)
-        clear = QPushButton("Clear recent files")
-        clear.clicked.connect(ctx.clear_recent_files)
-        form.addRow("", clear)
-        buttons = QDialogButtonBox(QDialogButtonBox.Ok | QDialogButtonBox.Cancel)
-        buttons.accepted.connect(self.accept)
-        buttons.rejected.connect(self.reject)
-        form.addRow(buttons)
-
-    def accept(self) -> None:
-        apply_settings(self.ctx, max_threads=self.threads.value(), max_recent=self.max_recent.value(),
-                       reopen_last=self.restore_last.isChecked(), log_level=self.log_level.currentText())
-        super().accept()
-
-
-def apply_settings(ctx: AppContext, max_threads: int | None = None, max_recent: int | None = None,
-                   reopen_last: bool | None = None, log_level: str | None = None) -> None:
-    """Store settings and apply them to the running context (arguments left None are unchanged)."""
-    s = ctx.settings
-    if max_threads is not None:
-        s.setValue("jobs/max_threads", int(max_threads))
-    if max_recent is not None:
-        s.setValue("recent/max", int(max_recent))
-    if reopen_last is not None:
-        s.setValue("startup/reopen_last", bool(reopen_last))
-    if log_level is not None:
-        s.setValue("log/level", str(log_level))
-    s.sync()
-    _apply_settings_to_context(ctx)
-
-
-def _apply_settings_to_context(ctx: AppContext) -> None:
-    threads = ctx.setting("jobs/max_threads", None)
-    if threads is not None:
-        ctx.jobs.pool.setMaxThreadCount(max(1, int(threads)))
-    ctx.MAX_RECENT = ctx.setting("recent/max", AppContext.MAX_RECENT, int)
-    level = ctx.setting("log/level", "info", str)
-    logging.getLogger("btfstudio").setLevel(getattr(logging, level.upper(), logging.INFO))
-
-
-class ImportDialog(QDialog):
-    """Choose a format, a source and an output dataset folder for an import job."""
-
-    def __init__(self, ctx: AppContext, formats: list[importers.ImportFormat], parent=None):
-        super().__init__(parent)
-        self.setWindowTitle("Import dataset")
-        self.ctx = ctx
-        self.formats = formats
-        form = QFormLayout(self)
-        self.format = QComboBox()
-        for f in formats:
-            self.format.addItem(f.label, f.name)
-        form.addRow("Format", self.format)
-        self.src = QLabel("(none)")
-        src_btn = QPushButton("Choose source…")
-        src_btn.clicked.connect(self._choose_src)
-        row = QHBoxLayout()
-        row.addWidget(self.src, 1)
-        row.addWidget(src_btn)
-        form.addRow("Source", row)
-        self.out = QLabel("(none)")
-        out_btn = QPushButton("Choose output folder…")
-        out_btn.clicked.connect(self._choose_out)
-        row2 = QHBoxLayout()
-        row2.addWidget(self.out, 1)
-        row2.addWidget(out_btn)
-        form.addRow("Dataset folder", row2)
-        self.buttons = QDialogButtonBox(QDialogButtonBox.Ok | QDialogButtonBox.Cancel)
-        self.buttons.accepted.connect(self.accept)
-        self.buttons.rejected.connect(self.reject)
-        form.addRow(self.buttons)
-        self.src_path: str | None = None
-        self.out_path: str | None = None
-        self._update()
-
-    @property
-    def chosen(self) -> importers.ImportFormat:
-        return self.formats[self.format.currentIndex()]
-
-    def _choose_src(self):
-        f = self.chosen
-        start = self.ctx.setting("paths/import_dir", str(Path.home()), str)
-        if f.source_kind == "folder":
-            p = QFileDialog.getExistingDirectory(self, f"{f.label} folder", start)
-        else:
-            p, _ = QFileDialog.getOpenFileName(self, f"{f.label} file", start, f.file_filter)
-        if p:
-            self.src_path = p
-            self.src.setText(p)
-            self.ctx.settings.setValue("paths/import_dir", str(Path(p).parent))
-            if self.out_path is None:
-                self.out_path = str(Path(p).with_suffix("")) + ".btfds"
-                self.out.setText(self.out_path)
-        self._update()
-
-    def _choose_out(self):
-        start = str(Path(self.src_path).parent) if self.src_path else str(Path.home())
-        p, _ = QFileDialog.getSaveFileName(self, "New dataset folder", start)
-        if p:
-            self.out_path = p
-            self.out.setText(p)
-        self._update()
-
-    def _update(self):
-        self.buttons.button(QDialogButtonBox.Ok).setEnabled(bool(self.src_path and self.out_path))
-
-
 class MainWindow(QMainWindow):
     """The workstation window: workflow sidebar, panel stack, log dock, job status bar, menus.
 
@@ -216,7 +84,7 @@ class MainWindow(QMainWindow):
     def __init__(self, ctx: AppContext | None = None, panels: list | None = None, parent=None):
         super().__init__(parent)
         self.ctx = ctx if ctx is not None else AppContext()
-        _apply_settings_to_context(self.ctx)
+        apply_settings_to_context(self.ctx)
         self.setWindowTitle(f"BTF Studio {__version__}")
         self.setWindowIcon(app_icon())
         self.resize(1400, 900)
@@ -237,6 +105,7 @@ class MainWindow(QMainWindow):
 
         self.log_dock = LogDock(self.ctx, self)
         self.addDockWidget(Qt.BottomDockWidgetArea, self.log_dock)
+        self.resizeDocks([self.log_dock], [140], Qt.Vertical)
         self.job_status = JobStatusWidget(self.ctx.jobs)
         self.statusBar().addPermanentWidget(self.job_status)
         self.dataset_label = QLabel("No dataset")
@@ -392,20 +261,7 @@ class MainWindow(QMainWindow):
 
     def start_import(self, fmt: importers.ImportFormat, src, out, open_when_done: bool = True):
         """Import ``src`` in format ``fmt`` into the dataset folder ``out`` as a background job."""
-        def done(path):
-            self.ctx.log(f"imported {src} → {path}")
-            if open_when_done:
-                self.open_dataset(path)
-
-        def failed(exc):
-            if isinstance(exc, Cancelled):
-                self.ctx.log(f"import of {src} cancelled", "warning")
-            else:
-                self.ctx.log(f"import of {src} failed: {exc}", "error")
-                QMessageBox.warning(self, "Import", str(exc))
-
-        return self.ctx.jobs.submit(importers.run_import, fmt.name, str(src), str(out),
-                                    title=f"Import {fmt.label}", on_done=done, on_error=failed)
+        return start_import(self.ctx, fmt, src, out, parent=self, open_when_done=open_when_done)
 
     @Slot()
     def settings_dialog(self) -> None:
