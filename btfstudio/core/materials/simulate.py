@@ -1,0 +1,170 @@
+"""Simulated BTF datasets of the virtual materials, with their ground truth, and contact sheets."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DatasetError, InputError
+from ..geometry import Sampling, sampling as named_sampling
+from ..store import BTFDataset, create_dataset, is_dataset, open_dataset, provenance_step
+from .material import Material
+from .presets import make_material
+from .render import _shade_view, prepare_view
+
+__all__ = ["ground_truth", "simulate_dataset", "contact_sheet", "DEFAULT_SHEET_PAIRS"]
+
+_RENDER_KEYS = ("shadows", "masking", "subsurface", "interreflection", "step_px", "shadow_softness_px")
+
+
+def ground_truth(material: Material) -> dict:
+    """The material's true maps: ``height`` (H, W) in sample widths, ``normals`` (H, W, 3),
+    ``albedo`` (H, W, 3) and every reflectance parameter map of :data:`PARAM_NAMES` (H, W)."""
+    gt = {"height": material.height.astype(np.float32), "normals": material.normals.astype(np.float32),
+          "albedo": material.albedo.astype(np.float32)}
+    for k, v in material.params.items():
+        gt[k] = np.asarray(v, np.float32)
+    return gt
+
+
+def _as_sampling(s, what: str) -> Sampling:
+    if isinstance(s, Sampling):
+        return s
+    if isinstance(s, str):
+        return named_sampling(s)
+    a = np.asarray(s, np.float64)
+    if a.ndim != 2 or a.shape[1] != 2:
+        raise InputError(f"{what} directions", "a Sampling, a sampling name or an (N, 2) array of (θ, φ)°",
+                         f"shape {a.shape}")
+    return Sampling.from_angles(what, a)
+
+
+def simulate_dataset(preset, size: int, views, lights, out, seed: int = 0, progress=None, *,
+                     dtype: str = "float32", overwrite: bool = False, **render_options) -> BTFDataset:
+    """Render a complete BTF dataset of a virtual material, streaming image by image.
+
+    Parameters
+    ----------
+    preset : a preset name (see :data:`PRESETS`) or a :class:`Material` (then ``size``/``seed``
+        are taken from it).
+    size : pixels per sample width.
+    views, lights : :class:`~btfstudio.core.geometry.Sampling` (or a sampling name, or (N, 2)
+        arrays of (θ, φ) in degrees).
+    out : dataset folder to create.
+    seed : material seed.
+    progress : optional :class:`~btfstudio.core.jobs.Progress` (cancellable).
+    dtype : 'float32' or 'float16' storage.
+    overwrite : replace an existing dataset at ``out`` instead of resuming it.
+    **render_options : passed to the renderer (``shadows``, ``masking``, ``subsurface``,
+        ``interreflection``, ``step_px``, ``shadow_softness_px``).
+
+    Returns
+    -------
+    The dataset, reopened read-only. Its ``ground_truth`` derived product (marked as ground truth)
+    holds :func:`ground_truth`.
+
+    Notes
+    -----
+    Resumable: if ``out`` already holds an unfinished dataset of the same material, sampling and
+    options, only the missing images are rendered (the dataset's write mask says which).
+    """
+    bad = sorted(set(render_options) - set(_RENDER_KEYS))
+    if bad:
+        raise InputError("simulate_dataset", f"render options among {', '.join(_RENDER_KEYS)}", ", ".join(bad))
+    mat = preset if isinstance(preset, Material) else make_material(preset, size, seed)
+    vs, ls = _as_sampling(views, "view"), _as_sampling(lights, "light")
+    out = Path(out)
+    params = {"preset": mat.preset, "size": int(mat.size), "seed": int(mat.seed),
+              "views": vs.name, "lights": ls.name, "dtype": dtype,
+              "render": {k: render_options[k] for k in sorted(render_options)}}
+    ds = None
+    if is_dataset(out) and not overwrite:
+        ds = open_dataset(out, "a")
+        sim = ds.attrs.get("simulation")
+        same = (sim == params and np.allclose(ds.views.angles_deg, vs.angles_deg)
+                and np.allclose(ds.lights.angles_deg, ls.angles_deg))
+        if not same:
+            ds.close()
+            raise DatasetError(out, "an empty folder or an unfinished simulation with the same parameters "
+                               "(use overwrite=True / --overwrite to replace it)",
+                               f"a dataset made with {sim}")
+    if ds is None:
+        ds = create_dataset(out, vs, ls, mat.size, mat.size, dtype=dtype, material=mat.preset,
+                            attrs={"simulation": params, "description": mat.description,
+                                   "sample_width": 1.0, "height_units": "sample widths"},
+                            provenance=provenance_step("simulate", params), overwrite=overwrite)
+    try:
+        if not ds.has_derived("ground_truth"):
+            ds.save_derived("ground_truth", ground_truth(mat),
+                            attrs={"preset": mat.preset, "seed": mat.seed, "size": mat.size,
+                                   "units": {"height": "sample widths", "tangent_deg": "degrees"},
+                                   "translucent": mat.translucent, "description": mat.description,
+                                   "brdf": "Lambertian + anisotropic GGX (height-correlated Smith); "
+                                           "see btfstudio.core.materials.brdf"},
+                            provenance=provenance_step("simulate.ground_truth", params), ground_truth=True)
+        mask = ds.written
+        total = mask.size
+        done = int(mask.sum())
+        view_opts = {k: render_options[k] for k in ("masking", "step_px") if k in render_options}
+        shade_opts = dict(shadows=render_options.get("shadows", True),
+                          subsurface=render_options.get("subsurface"),
+                          interreflection=render_options.get("interreflection"),
+                          step_px=render_options.get("step_px", 0.5),
+                          shadow_softness_px=render_options.get("shadow_softness_px", 0.35))
+        if progress is not None:
+            progress.update(done, total, f"{mat.preset}: {done}/{total} images")
+        for v in range(len(vs)):
+            if mask[v].all():
+                continue
+            vc = prepare_view(mat, vs.theta_deg[v], vs.phi_deg[v], **view_opts)
+            for l in range(len(ls)):
+                if mask[v, l]:
+                    continue
+                img = _shade_view(mat, vc, ls.theta_deg[l], ls.phi_deg[l], **shade_opts)
+                ds.write_image(v, l, img)
+                done += 1
+                if progress is not None:
+                    progress.update(done, total, f"{mat.preset}: view {v + 1}/{len(vs)}")
+    finally:
+        ds.close()
+    return open_dataset(out, "r")
+
+
+#: (θv, φv, θl, φl) pairs of the contact sheets: head-on, oblique, grazing light, grazing view
+DEFAULT_SHEET_PAIRS = ((0, 0, 0, 0), (0, 0, 45, 135), (0, 0, 75, 0), (45, 270, 45, 90),
+                       (60, 0, 30, 180), (75, 90, 60, 270), (60, 180, 60, 0), (75, 0, 75, 180))
+
+
+def contact_sheet(material: Material, pairs=DEFAULT_SHEET_PAIRS, *, columns: int = 4, gap: int = 2,
+                  exposure: float = 1.0, labels: bool = True, **render_options) -> np.ndarray:
+    """A grid of rendered (view, light) pairs as uint8 sRGB (H, W, 3).
+
+    Parameters
+    ----------
+    pairs : sequence of (θv, φv, θl, φl) in degrees.
+    columns : tiles per row; gap : pixels between tiles.
+    exposure : linear scale before the sRGB encoding.
+    labels : print "v θ/φ  l θ/φ" on each tile (OpenCV Hershey font).
+    """
+    from ..colour import to_srgb8
+    H, W = material.shape
+    rows = int(np.ceil(len(pairs) / columns))
+    sheet = np.full((rows * H + (rows + 1) * gap, columns * W + (columns + 1) * gap, 3), 24, np.uint8)
+    for k, (tv, pv, tl, pl) in enumerate(pairs):
+        img = prepare_and_render(material, tl, pl, tv, pv, **render_options)
+        tile = to_srgb8(img, exposure)
+        if labels and W >= 96:
+            import cv2
+            txt = f"v{tv:g}/{pv:g} l{tl:g}/{pl:g}"
+            scale = W / 400.0
+            cv2.putText(tile, txt, (3, H - 4), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
+            cv2.putText(tile, txt, (3, H - 4), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA)
+        r, c = divmod(k, columns)
+        y0, x0 = gap + r * (H + gap), gap + c * (W + gap)
+        sheet[y0:y0 + H, x0:x0 + W] = tile
+    return sheet
+
+
+def prepare_and_render(material, theta_l, phi_l, theta_v, phi_v, **opts):
+    from .render import render_image
+    return render_image(material, theta_l, phi_l, theta_v, phi_v, **opts)
