@@ -127,7 +127,25 @@ def test_float16_storage(tmp_path):
     ds.close()
     ds = store.open_dataset(tmp_path / "h.btfd")
     np.testing.assert_allclose(ds.read_image(1, 2), 0.3, rtol=1e-3)
-    assert os.path.getsize(tmp_path / "h.btfd" / "images.raw") == 15 * 15 * 4 * 4 * 3 * 2
+    # 4x4 images are padded to one 16x16 tile per image
+    assert os.path.getsize(tmp_path / "h.btfd" / "images.raw") == ds.file_bytes == 15 * 15 * 16 * 16 * 3 * 2
+
+
+@pytest.mark.parametrize("h,w,tile", [(20, 37, 16), (33, 16, 8), (5, 7, 1)])
+def test_tiled_layout_any_size(tmp_path, h, w, tile, rng):
+    views, lights = g.sampling("rings:0/1,40/3"), g.sampling("rings:0/1,50/4")
+    ds = store.create_dataset(tmp_path / "t.btfd", views, lights, h, w, tile=tile)
+    imgs = rng.random((4, 5, h, w, 3)).astype(np.float32)
+    for v in range(4):
+        for l in range(5):
+            ds.write_image(v, l, imgs[v, l])
+    ds.close()
+    ds = store.open_dataset(tmp_path / "t.btfd")
+    np.testing.assert_array_equal(ds.read_image(2, 3), imgs[2, 3])
+    np.testing.assert_array_equal(ds.read_reflectance_field(1), imgs[1])
+    for y, x in ((0, 0), (h - 1, w - 1), (h // 2, w // 3)):
+        np.testing.assert_array_equal(ds.read_abrdf(y, x), imgs[:, :, y, x])
+    np.testing.assert_array_equal(ds.read_window(1, h, 2, w, views=[3], lights=[0, 4]), imgs[[3]][:, [0, 4], 1:, 2:])
 
 
 def test_killed_writer_keeps_flushed_images(tmp_path):

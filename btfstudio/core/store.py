@@ -4,24 +4,30 @@ Layout of a dataset folder (``*.btfd`` by convention)::
 
     btf.json          metadata: format version, size, dtype, colour space, units, material,
                       view and light directions (degrees), attributes, provenance (a list of steps)
-    images.raw        the rectified images, [view, light, H, W, 3], little-endian float32 (or float16),
-                      C order, preallocated (sparse) at creation
+    images.raw        the rectified images, little-endian float32 (or float16), preallocated (sparse) at
+                      creation, tiled: [view, tile_row, tile_col, light, T, T, 3] with T = 16 by default
+                      (images are padded to a multiple of T; the padding is never returned)
     written.npy       bool [view, light]: which images hold data (rewritten atomically)
     derived/NAME/NNN/ derived products (range maps, segmentations, models, ground truth): one folder
                       per version holding meta.json (attributes, provenance) and one .npy per array
 
-Why not Zarr
-------------
+Chunking, and why not Zarr
+--------------------------
 The three reads that matter are one image, one reflectance field (all lights of a view) and one
-ABRDF (all images at one pixel). With the images stored in [view, light, y, x, c] order, an image
-and a reflectance field are *one contiguous read* each, and an ABRDF is V·L reads of 12 bytes
-(one page each through a memory map advised for random access, unmapped after the read): every access is a direct offset computation with no
-decompression. A chunked Zarr array must pick one chunk shape: whole-image chunks make an ABRDF
-read decode the entire dataset, and small tiles make an image read touch many files and writes
-read-modify-write chunks shared by many images (we measured and documented the trade in
-``btfstudio bench store``). Writing one image is a single ``pwrite`` into its slot, so datasets
-are written by streaming with constant memory. Compression is left to derived models, which is
-where BTF Studio's compression lives; float16 storage halves the size when wanted.
+ABRDF (all images at one pixel). Within a view the file holds T×T tiles, and for each tile all lights
+side by side. So
+
+* a reflectance field is **one contiguous read** of the view's block (then a transpose in memory);
+* an ABRDF is **one contiguous read per view** (the tile holding the pixel, all lights: L·T²·12 bytes);
+* an image is one read per tile ((H/T)·(W/T) reads of T²·12 bytes);
+* writing an image is one ``pwrite`` per tile, so datasets are written by streaming with constant memory.
+
+There is no decompression and no memory map, so resident memory does not grow with the dataset.
+A Zarr array needs one chunk shape for all three reads: whole-image chunks make an ABRDF read decode
+the whole dataset, and view × tile chunks make every streamed image write read-modify-write a chunk
+shared by all lights. ``btfstudio bench store`` measures both Zarr chunkings against this layout.
+Compression is left to the models, which is where BTF Studio compresses; float16 storage halves the
+size when wanted.
 
 Crash safety
 ------------
@@ -180,11 +186,36 @@ class BTFDataset:
 
     @property
     def image_bytes(self) -> int:
+        """Bytes of one image as returned (unpadded)."""
         return self.height * self.width * 3 * self._dtype.itemsize
 
     @property
+    def tile(self) -> int:
+        return int(self.meta.get("tile", 16))
+
+    @property
+    def _tiles(self) -> tuple[int, int]:
+        t = self.tile
+        return (-(-self.height // t), -(-self.width // t))
+
+    @property
+    def _tile_bytes(self) -> int:
+        return self.tile * self.tile * 3 * self._dtype.itemsize
+
+    @property
+    def _view_bytes(self) -> int:
+        ty, tx = self._tiles
+        return ty * tx * self.n_lights * self._tile_bytes
+
+    @property
     def nbytes(self) -> int:
+        """Bytes of all images as returned (unpadded)."""
         return int(np.prod(self.shape)) * self._dtype.itemsize
+
+    @property
+    def file_bytes(self) -> int:
+        """Size of the (padded, tiled) image file."""
+        return self.n_views * self._view_bytes
 
     def disk_bytes(self) -> int:
         """Bytes actually allocated on disk (the image file is sparse until written)."""
@@ -210,17 +241,28 @@ class BTFDataset:
     def _image_file(self) -> Path:
         return self.path / "images.raw"
 
-    def _offset(self, v: int, l: int) -> int:
-        return (v * self.n_lights + l) * self.image_bytes
+    def _tile_offset(self, v: int, ty: int, tx: int, l: int) -> int:
+        ntx = self._tiles[1]
+        return v * self._view_bytes + ((ty * ntx + tx) * self.n_lights + l) * self._tile_bytes
+
+    def _to_tiles(self, img: np.ndarray) -> np.ndarray:
+        """(H, W, 3) -> (nty, ntx, T, T, 3), zero padded."""
+        t = self.tile
+        nty, ntx = self._tiles
+        pad = np.zeros((nty * t, ntx * t, 3), self._dtype)
+        pad[: self.height, : self.width] = img
+        return pad.reshape(nty, t, ntx, t, 3).transpose(0, 2, 1, 3, 4)
+
+    def _from_tiles(self, tiles: np.ndarray) -> np.ndarray:
+        """(nty, ntx, T, T, 3) -> (H, W, 3)."""
+        nty, ntx, t = tiles.shape[0], tiles.shape[1], tiles.shape[2]
+        return tiles.transpose(0, 2, 1, 3, 4).reshape(nty * t, ntx * t, 3)[: self.height, : self.width]
 
     def _check_index(self, v, l=None):
         if not 0 <= v < self.n_views:
             raise DatasetError(self.path, f"a view index in [0, {self.n_views})", f"{v}")
         if l is not None and not 0 <= l < self.n_lights:
             raise DatasetError(self.path, f"a light index in [0, {self.n_lights})", f"{l}")
-
-    def _memmap(self):
-        return np.memmap(self._image_file(), dtype=self._dtype, mode="r", shape=self.shape)
 
     # ----------------------------------------------------------------- writing
     def write_image(self, view: int, light: int, image) -> None:
@@ -234,13 +276,18 @@ class BTFDataset:
                                f"shape {img.shape}")
         if not np.all(np.isfinite(img)):
             raise DatasetError(self.path, "finite radiance values", "NaN or inf in the image")
-        data = np.ascontiguousarray(img, dtype=self._dtype).tobytes()
+        tiles = np.ascontiguousarray(self._to_tiles(img.astype(self._dtype)))
+        nty, ntx = self._tiles
         with self._lock:
             if self._fd is None:
                 self._fd = os.open(self._image_file(), os.O_RDWR)
-            n = os.pwrite(self._fd, data, self._offset(view, light))
-            if n != len(data):
-                raise DatasetError(self._image_file(), f"{len(data)} bytes written", f"{n} (disk full?)")
+            for ty in range(nty):
+                for tx in range(ntx):
+                    data = tiles[ty, tx].tobytes()
+                    n = os.pwrite(self._fd, data, self._tile_offset(view, ty, tx, light))
+                    if n != len(data):
+                        raise DatasetError(self._image_file(), f"{len(data)} bytes written",
+                                           f"{n} (disk full?)")
             self._mask[view, light] = True
             self._dirty = True
             if time.monotonic() - self._last_flush > self.flush_interval:
@@ -291,18 +338,31 @@ class BTFDataset:
         if not self._mask[view, light]:
             self._require(False, f"image [view {view}, light {light}]", allow_missing)
             return np.full((self.height, self.width, 3), np.nan, np.float32)
+        nty, ntx = self._tiles
+        tb = self._tile_bytes
+        buf = bytearray(nty * ntx * tb)
         with open(self._image_file(), "rb") as fh:
-            buf = os.pread(fh.fileno(), self.image_bytes, self._offset(view, light))
-        return np.frombuffer(buf, self._dtype).reshape(self.height, self.width, 3).astype(np.float32)
+            fd = fh.fileno()
+            k = 0
+            for ty in range(nty):
+                for tx in range(ntx):
+                    buf[k:k + tb] = os.pread(fd, tb, self._tile_offset(view, ty, tx, light))
+                    k += tb
+        t = self.tile
+        tiles = np.frombuffer(buf, self._dtype).reshape(nty, ntx, t, t, 3)
+        return self._from_tiles(tiles).astype(np.float32)
 
     def read_reflectance_field(self, view: int, *, allow_missing: bool = False) -> np.ndarray:
         """All lights of one view, float32 (L, H, W, 3): one contiguous read."""
         self._check_index(view)
         self._require(self._mask[view], f"all lights of view {view}", allow_missing)
-        n = self.image_bytes * self.n_lights
         with open(self._image_file(), "rb") as fh:
-            buf = os.pread(fh.fileno(), n, self._offset(view, 0))
-        rf = np.frombuffer(buf, self._dtype).reshape(self.n_lights, self.height, self.width, 3).astype(np.float32)
+            buf = os.pread(fh.fileno(), self._view_bytes, view * self._view_bytes)
+        nty, ntx = self._tiles
+        t = self.tile
+        blk = np.frombuffer(buf, self._dtype).reshape(nty, ntx, self.n_lights, t, t, 3)
+        rf = blk.transpose(2, 0, 3, 1, 4, 5).reshape(self.n_lights, nty * t, ntx * t, 3)
+        rf = rf[:, : self.height, : self.width].astype(np.float32)
         if not self._mask[view].all():
             rf[~self._mask[view]] = np.nan
         return rf
@@ -312,24 +372,16 @@ class BTFDataset:
         if not (0 <= y < self.height and 0 <= x < self.width):
             raise DatasetError(self.path, f"a pixel inside {self.height}x{self.width}", f"({y}, {x})")
         self._require(self._mask, "every image", allow_missing)
-        # a private read-only map, advised MADV_RANDOM so only the page holding the pixel is faulted in
-        # for each image (no read-ahead), then unmapped: resident memory stays at V*L pages at most,
-        # independent of the image size, and is released on return.
-        import mmap as _mmap
-        px = 3 * self._dtype.itemsize
-        within = (y * self.width + x) * px
+        t = self.tile
+        ty, tx = divmod(y, t)[0], divmod(x, t)[0]
+        iy, ix = y - ty * t, x - tx * t
+        L = self.n_lights
+        a = np.empty((self.n_views, L, 3), np.float32)
         with open(self._image_file(), "rb") as fh:
-            mm = _mmap.mmap(fh.fileno(), 0, access=_mmap.ACCESS_READ)
-        try:
-            if hasattr(mm, "madvise"):
-                mm.madvise(_mmap.MADV_RANDOM)
-            flat = np.frombuffer(mm, dtype=np.uint8)
-            idx = (np.arange(self.n_views * self.n_lights, dtype=np.int64) * self.image_bytes + within)
-            raw = flat[idx[:, None] + np.arange(px)]
-            a = raw.view(self._dtype).reshape(self.n_views, self.n_lights, 3).astype(np.float32)
-            del flat, raw
-        finally:
-            mm.close()
+            fd = fh.fileno()
+            for v in range(self.n_views):  # one contiguous read per view: this tile, all lights
+                buf = os.pread(fd, L * self._tile_bytes, self._tile_offset(v, ty, tx, 0))
+                a[v] = np.frombuffer(buf, self._dtype).reshape(L, t, t, 3)[:, iy, ix, :]
         if not self._mask.all():
             a[~self._mask] = np.nan
         return a
@@ -340,13 +392,10 @@ class BTFDataset:
         views = np.arange(self.n_views) if views is None else np.atleast_1d(views)
         lights = np.arange(self.n_lights) if lights is None else np.atleast_1d(lights)
         self._require(self._mask[np.ix_(views, lights)], "the images of the window", allow_missing)
-        mm = self._memmap()
-        try:
-            out = np.empty((len(views), len(lights), y1 - y0, x1 - x0, 3), np.float32)
-            for a, v in enumerate(views):
-                out[a] = mm[v, lights, y0:y1, x0:x1, :]
-        finally:
-            del mm
+        out = np.empty((len(views), len(lights), y1 - y0, x1 - x0, 3), np.float32)
+        for a, v in enumerate(views):
+            rf = self.read_reflectance_field(int(v), allow_missing=True)
+            out[a] = rf[lights, y0:y1, x0:x1]
         return out
 
     def iter_images(self):
@@ -427,7 +476,8 @@ class BTFDataset:
 def create_dataset(path, views, lights, height: int, width: int, *, dtype: str = "float32",
                    material: str = "", colour_space: str = "linear-rgb",
                    units: str = "relative radiance", attrs: dict | None = None,
-                   provenance: list | dict | None = None, overwrite: bool = False) -> BTFDataset:
+                   provenance: list | dict | None = None, overwrite: bool = False,
+                   tile: int = 16) -> BTFDataset:
     """Create an empty dataset folder and open it for writing.
 
     ``views`` and ``lights`` are :class:`Sampling` objects or (N, 2) arrays of (θ, φ) in degrees.
@@ -450,17 +500,20 @@ def create_dataset(path, views, lights, height: int, width: int, *, dtype: str =
         provenance = [provenance]
     meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "id": os.urandom(8).hex(),
             "created": now_iso(), "material": material, "height": int(height), "width": int(width),
-            "channels": 3, "dtype": dtype, "byte_order": "little", "layout": "view,light,y,x,c",
+            "channels": 3, "dtype": dtype, "byte_order": "little",
+            "layout": "view,tile_row,tile_col,light,y,x,c", "tile": int(tile),
             "colour_space": colour_space, "units": units,
             "view_sampling": vs.name, "light_sampling": ls.name,
             "views": vs.angles_deg.tolist(), "lights": ls.angles_deg.tolist(),
             "attrs": attrs or {}, "provenance": provenance or []}
-    nbytes = len(vs) * len(ls) * height * width * 3 * _DTYPES[dtype].itemsize
+    if tile < 1:
+        raise DatasetError(path, "a tile size ≥ 1", str(tile))
+    ds = BTFDataset(path, meta, "w")
     with open(path / "images.raw", "wb") as fh:
-        fh.truncate(nbytes)
+        fh.truncate(ds.file_bytes)
     atomic.write_npy(path / "written.npy", np.zeros((len(vs), len(ls)), bool))
     atomic.write_json(path / "btf.json", meta)
-    return BTFDataset(path, meta, "w")
+    return ds
 
 
 def open_dataset(path, mode: str = "r") -> BTFDataset:
@@ -483,8 +536,8 @@ def open_dataset(path, mode: str = "r") -> BTFDataset:
             raise DatasetError(f, f"metadata key {key!r}", "it missing")
     ds = BTFDataset(path, meta, mode)
     raw = path / "images.raw"
-    if not raw.exists() or raw.stat().st_size != ds.nbytes:
-        raise DatasetError(raw, f"an image file of {ds.nbytes} bytes",
+    if not raw.exists() or raw.stat().st_size != ds.file_bytes:
+        raise DatasetError(raw, f"an image file of {ds.file_bytes} bytes",
                            f"{raw.stat().st_size} bytes" if raw.exists() else "no file")
     if ds._mask.shape != (ds.n_views, ds.n_lights):
         raise DatasetError(path / "written.npy", f"a mask of shape {(ds.n_views, ds.n_lights)}",
