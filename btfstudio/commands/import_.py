@@ -1,0 +1,45 @@
+"""``btfstudio import {utia,ubo2003,ubo2014} SRC --out DATASET``: bring a measured BTF into a dataset."""
+from __future__ import annotations
+
+
+def register(sub):
+    from ..cli import add_json_flag
+    p = sub.add_parser("import", help="import a UTIA folder, UBO2003 zip or UBO2014 .btf file into a dataset",
+                       description="Import a BTF in an exchange format into a new BTF Studio dataset, one image at "
+                                   "a time. The dataset is built in a temporary folder and renamed at the end: a "
+                                   "failed or interrupted import leaves nothing behind.")
+    p.add_argument("format", choices=("utia", "ubo2003", "ubo2014"), help="source format")
+    p.add_argument("src", help="UTIA folder, UBO2003 .zip or UBO2014 .btf")
+    p.add_argument("--out", required=True, help="dataset folder to create")
+    p.add_argument("--size", help="bring images to N or HxW pixels (default: keep the source size)")
+    p.add_argument("--resize", choices=("area", "crop"), default="area",
+                   help="how --size is reached: area resampling (default) or the centre window")
+    p.add_argument("--dtype", choices=("float32", "float16"), default="float32", help="storage precision")
+    p.add_argument("--material", help="material name (default: the source's name)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset once the new one is done")
+    g = p.add_argument_group("UBO2014 options")
+    g.add_argument("--quality", type=float, default=1.0,
+                   help="fraction of the stored components to use (1 = all; lower is faster and coarser)")
+    g.add_argument("--keep-cosine", action="store_true",
+                   help="do not divide by cos θ_light when the file says it was multiplied in")
+    g.add_argument("--apply-rgb-scale", action="store_true", help="multiply by the header's RGB scale factor")
+    g.add_argument("--light-batch", type=int, default=16, help="lights reconstructed per matrix product")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_json_flag(p)
+    p.set_defaults(func=run)
+
+
+def run(args):
+    from ..core.formats import import_dataset
+    from ..core.jobs import terminal_progress
+    kw = {"size": args.size, "resize": args.resize, "dtype": args.dtype, "material": args.material,
+          "overwrite": args.overwrite,
+          "progress": terminal_progress(f"import {args.format}", quiet=args.quiet or args.json)}
+    if args.format == "ubo2014":
+        kw.update(quality=args.quality, remove_cosine=not args.keep_cosine, apply_rgb_scale=args.apply_rgb_scale,
+                  light_batch=args.light_batch)
+    res = import_dataset(args.format, args.src, args.out, **kw)
+    if not args.json:
+        print(f"imported {res['views']} views x {res['lights']} lights of {res['height']}x{res['width']} "
+              f"into {res['dataset']}")
+    return res
