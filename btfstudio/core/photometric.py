@@ -37,6 +37,7 @@ import numpy as np
 
 from .errors import InputError, NumericalWarning
 from .geometry import Sampling, sph_to_vec_deg
+from .jobs import report
 
 __all__ = ["PSResult", "light_vectors", "check_lights", "photometric_stereo", "angular_error_deg",
            "render_lambertian"]
@@ -171,113 +172,27 @@ def _albedo(L, Yc, W, n):
     return num / np.maximum(den, 1e-12)[:, None]
 
 
+def _masked_median(a, m):
+    """Row-wise median of ``a`` over the True entries of ``m`` (0 for empty rows); faster than nanmedian."""
+    srt = np.sort(np.where(m, a, np.inf), axis=1)
+    k = m.sum(axis=1)
+    lo = np.clip((k - 1) // 2, 0, a.shape[1] - 1)
+    hi = np.clip(k // 2, 0, a.shape[1] - 1)
+    rows = np.arange(a.shape[0])
+    med = 0.5 * (srt[rows, lo] + srt[rows, hi])
+    return np.where(k > 0, med, 0.0)
+
+
 def _tukey(u):
     w = (1.0 - u ** 2) ** 2
     return np.where(np.abs(u) < 1.0, w, 0.0)
 
 
-# --------------------------------------------------------------------------- main entry
-
-def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_channel: bool = False,
-                       saturation="auto", black_level: float = 1e-6, shadow_fraction: float = 0.05,
-                       trim_high: float = 0.1, iterations: int = 6, tukey_c: float = 4.685,
-                       noise_floor: float = 0.01, min_inliers: int = 4, min_nz: float = 1e-2,
-                       min_variation: float = 1e-3, cond_warn: float = 4.0, grazing_deg: float = 75.0,
-                       source: str = "images") -> PSResult:
-    """Normals and albedo per pixel from ``N ≥ 3`` images of one view under known lights.
-
-    Parameters
-    ----------
-    images : array (N, H, W, C) or (N, H, W)
-        Linear radiance images, one per light. NaN readings (missing images) are not used.
-    lights : Sampling, array (N, 2) of (θ, φ) in degrees, or (N, 3) unit vectors
-        The light directions in the sample frame.
-    robust : bool, default False
-        Reject shadowed and specular readings per pixel (see the module docstring).
-    mask : bool array (H, W), optional
-        Pixels to solve; the others get the +z normal, zero albedo and ``valid = False``.
-    per_channel : bool, default False
-        Also fit one normal per colour channel (``PSResult.normals_channel``).
-    saturation : float, None or "auto", default "auto"
-        Readings at or above this value (in any channel) are clipped and not used. "auto" takes the
-        images' maximum when at least 1% of the readings sit exactly on it (a clipped sensor);
-        None disables the test.
-    black_level : float, default 1e-6
-        A pixel whose brightest usable grey reading is at or below this is black: normal +z, albedo 0.
-    shadow_fraction : float, default 0.05
-        Robust start: readings darker than this fraction of the pixel's brightest are shadowed.
-    trim_high : float, default 0.1
-        Robust start: the brightest fraction of a pixel's readings left out of the first fit.
-    iterations : int, default 6
-        Robust reweighting passes (speed vs accuracy).
-    tukey_c : float, default 4.685
-        Tukey biweight cut-off, in robust standard deviations.
-    noise_floor : float, default 0.01
-        Lower bound of the robust residual scale, relative to the pixel's albedo (keeps noiseless
-        data from rejecting everything).
-    min_inliers : int, default 4
-        A robust fit keeps at least this many readings (at least 3).
-    min_nz : float, default 1e-2
-        Normals are clamped to ``n_z ≥ min_nz`` (a height field faces the viewer).
-    min_variation : float, default 1e-3
-        A pixel whose readings vary by less than this fraction of their maximum has no shading
-        information (constant or fully saturated images): flagged invalid with a warning when such
-        pixels are more than 1% of the image or have fewer than 3 unsaturated readings (isolated ones
-        are consistent with a normal along the light set's axis and are kept).
-    cond_warn, grazing_deg : float
-        See :func:`check_lights`.
-    source : str
-        Named in messages.
-
-    Returns
-    -------
-    PSResult
-    """
-    L = light_vectors(lights)
-    imgs = np.asarray(images, dtype=np.float32)
-    if imgs.ndim == 3:
-        imgs = imgs[..., None]
-    if imgs.ndim != 4:
-        raise InputError(source, "images of shape (N, H, W, C) or (N, H, W)", f"shape {np.shape(images)}")
-    N, H, W, C = imgs.shape
-    if N != L.shape[0]:
-        raise InputError(source, f"one image per light ({L.shape[0]} lights)", f"{N} images")
-    caught: list[str] = []
-
-    def warn(msg):
-        caught.append(msg)
-        warnings.warn(f"{source}: {msg}", NumericalWarning, stacklevel=3)
-
-    with warnings.catch_warnings(record=True) as wl:
-        warnings.simplefilter("always", NumericalWarning)
-        info = check_lights(L, source=f"{source}: light set", cond_warn=cond_warn, grazing_deg=grazing_deg)
-    for w_ in wl:
-        caught.append(str(w_.message))
-        warnings.warn(w_.message, NumericalWarning, stacklevel=2)
-
-    sel = np.ones((H, W), bool) if mask is None else np.asarray(mask, bool)
-    if sel.shape != (H, W):
-        raise InputError(f"{source}: mask", f"a boolean array of shape {(H, W)}", f"shape {sel.shape}")
-    pix = np.flatnonzero(sel.reshape(-1))
-    Yc = np.moveaxis(imgs.reshape(N, H * W, C)[:, pix, :], 0, 1).astype(np.float64)   # (P, N, C)
-    finite = np.isfinite(Yc).all(axis=2)
-    Yc = np.where(np.isfinite(Yc), Yc, 0.0)
-
-    sat_level = None
-    if saturation == "auto":
-        top = float(np.max(Yc)) if Yc.size else 0.0
-        frac_top = float(np.mean(Yc == top)) if top > 0 else 0.0
-        if 1e-2 <= frac_top < 0.99:                       # not when the images are constant
-            sat_level = top
-    elif saturation is not None:
-        sat_level = float(saturation)
-    usable = finite.copy()
-    if sat_level is not None:
-        sat = (Yc >= sat_level).any(axis=2) & finite
-        if sat.any():
-            usable &= ~sat
-            warn(f"{int(sat.sum())} saturated reading(s) (≥ {sat_level:.4g}) in "
-                 f"{int(sat.any(axis=1).sum())} pixel(s) left out")
+def _solve_block(Yc, finite, usable, L, *, robust, per_channel, black_level, shadow_fraction, trim_high,
+                 iterations, tukey_c, noise_floor, min_inliers, min_nz, min_variation):
+    """Photometric stereo for a block of pixels: Yc (P, N, C) readings, finite/usable (P, N) masks."""
+    N = L.shape[0]
+    Yc = Yc.astype(np.float64)
     Y = Yc.mean(axis=2)                                                    # grey, (P, N)
     neg = usable & (Y < 0)
     if neg.any():
@@ -293,11 +208,7 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
     n_use = usable.sum(axis=1)
     black = fmax <= black_level
     flat = ~black & ((fmax - fmin) <= min_variation * fmax)
-    # isolated pixels whose readings coincide are consistent with a normal along the light set's axis;
-    # many of them mean constant (or fully saturated) images without shading information
-    if flat.mean() <= 0.01 and not (n_use[flat] < 3).any():
-        flat = np.zeros_like(flat)
-    few = (n_use < 3) & ~black & ~flat
+    few = (n_use < 3) & ~black
 
     # ---- plain least squares on all usable readings
     Wls = usable.astype(np.float64)
@@ -324,11 +235,7 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
             pred = np.maximum(gr @ L.T, 0.0)
             r = Y - pred
             inl = Wr > 0
-            absr = np.where(inl, np.abs(r), np.nan)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                mad = np.nanmedian(absr, axis=1)
-            mad = np.where(np.isfinite(mad), mad, 0.0)
+            mad = _masked_median(np.abs(r), inl)
             scale = np.maximum(1.4826 * mad, noise_floor * np.maximum(rho, black_level))
             Wn = _tukey(r / (tukey_c * scale[:, None])) * usable * (shade > 1e-3)
             keep = (Wn > 0).sum(axis=1) >= mi
@@ -373,10 +280,158 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
     res = res / np.maximum(alb.mean(axis=1), 1e-12)
     res[black] = 0.0
 
+    nch = None
+    if per_channel:
+        nch = np.zeros((P, Yc.shape[2], 3))
+        for c in range(Yc.shape[2]):
+            gc, okc = _weighted_solve(L, Yc[:, :, c], Wfinal)
+            nc = gc / np.maximum(np.linalg.norm(gc, axis=1), 1e-300)[:, None]
+            nc[~(okc & np.isfinite(nc).all(axis=1))] = (0.0, 0.0, 1.0)
+            nch[:, c] = nc
+    return {"nrm": nrm, "alb": alb, "valid": None, "inl": wb.sum(axis=1), "res": res, "black": black,
+            "few": few, "flat": flat, "bad": bad, "low": low, "nch": nch}
+
+
+# --------------------------------------------------------------------------- main entry
+
+def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_channel: bool = False,
+                       saturation="auto", black_level: float = 1e-6, shadow_fraction: float = 0.05,
+                       trim_high: float = 0.1, iterations: int = 6, tukey_c: float = 4.685,
+                       noise_floor: float = 0.01, min_inliers: int = 4, min_nz: float = 1e-2,
+                       min_variation: float = 1e-3, cond_warn: float = 4.0, grazing_deg: float = 75.0,
+                       chunk_pixels: int = 65536, progress=None, source: str = "images") -> PSResult:
+    """Normals and albedo per pixel from ``N ≥ 3`` images of one view under known lights.
+
+    Parameters
+    ----------
+    images : array (N, H, W, C) or (N, H, W)
+        Linear radiance images, one per light. NaN readings (missing images) are not used.
+    lights : Sampling, array (N, 2) of (θ, φ) in degrees, or (N, 3) unit vectors
+        The light directions in the sample frame.
+    robust : bool, default False
+        Reject shadowed and specular readings per pixel (see the module docstring).
+    mask : bool array (H, W), optional
+        Pixels to solve; the others get the +z normal, zero albedo and ``valid = False``.
+    per_channel : bool, default False
+        Also fit one normal per colour channel (``PSResult.normals_channel``).
+    saturation : float, None or "auto", default "auto"
+        Readings at or above this value (in any channel) are clipped and not used. "auto" takes the
+        images' maximum when at least 1% of the readings sit exactly on it (a clipped sensor);
+        None disables the test.
+    black_level : float, default 1e-6
+        A pixel whose brightest usable grey reading is at or below this is black: normal +z, albedo 0.
+    shadow_fraction : float, default 0.05
+        Robust start: readings darker than this fraction of the pixel's brightest are shadowed.
+    trim_high : float, default 0.1
+        Robust start: the brightest fraction of a pixel's readings left out of the first fit.
+    iterations : int, default 6
+        Robust reweighting passes (speed vs accuracy).
+    tukey_c : float, default 4.685
+        Tukey biweight cut-off, in robust standard deviations.
+    noise_floor : float, default 0.01
+        Lower bound of the robust residual scale, relative to the pixel's albedo (keeps noiseless
+        data from rejecting everything).
+    min_inliers : int, default 4
+        A robust fit keeps at least this many readings (at least 3).
+    min_nz : float, default 1e-2
+        Normals are clamped to ``n_z ≥ min_nz`` (a height field faces the viewer).
+    min_variation : float, default 1e-3
+        A pixel whose readings vary by less than this fraction of their maximum has no shading
+        information (constant or fully saturated images): flagged invalid with a warning when such
+        pixels are more than 1% of the image or have fewer than 3 unsaturated readings (isolated ones
+        are consistent with a normal along the light set's axis and are kept).
+    cond_warn, grazing_deg : float
+        See :func:`check_lights`.
+    chunk_pixels : int, default 65536
+        Pixels solved at a time (memory vs overhead).
+    progress : Progress, optional
+        Updated per chunk; may cancel.
+    source : str
+        Named in messages.
+
+    Returns
+    -------
+    PSResult
+    """
+    L = light_vectors(lights)
+    imgs = np.asarray(images, dtype=np.float32)
+    if imgs.ndim == 3:
+        imgs = imgs[..., None]
+    if imgs.ndim != 4:
+        raise InputError(source, "images of shape (N, H, W, C) or (N, H, W)", f"shape {np.shape(images)}")
+    N, H, W, C = imgs.shape
+    if N != L.shape[0]:
+        raise InputError(source, f"one image per light ({L.shape[0]} lights)", f"{N} images")
+    caught: list[str] = []
+
+    def warn(msg):
+        caught.append(msg)
+        warnings.warn(f"{source}: {msg}", NumericalWarning, stacklevel=3)
+
+    with warnings.catch_warnings(record=True) as wl:
+        warnings.simplefilter("always", NumericalWarning)
+        info = check_lights(L, source=f"{source}: light set", cond_warn=cond_warn, grazing_deg=grazing_deg)
+    for w_ in wl:
+        caught.append(str(w_.message))
+        warnings.warn(w_.message, NumericalWarning, stacklevel=2)
+
+    sel = np.ones((H, W), bool) if mask is None else np.asarray(mask, bool)
+    if sel.shape != (H, W):
+        raise InputError(f"{source}: mask", f"a boolean array of shape {(H, W)}", f"shape {sel.shape}")
+    pix = np.flatnonzero(sel.reshape(-1))
+    Yc = np.moveaxis(imgs.reshape(N, H * W, C)[:, pix, :], 0, 1)                      # (P, N, C) float32
+    finite = np.isfinite(Yc).all(axis=2)
+    Yc = np.where(np.isfinite(Yc), Yc, 0.0)
+
+    sat_level = None
+    if saturation == "auto":
+        top = float(np.max(Yc)) if Yc.size else 0.0
+        frac_top = float(np.mean(Yc == top)) if top > 0 else 0.0
+        if 1e-2 <= frac_top < 0.99:                       # not when the images are constant
+            sat_level = top
+    elif saturation is not None:
+        sat_level = float(saturation)
+    usable = finite.copy()
+    if sat_level is not None:
+        sat = (Yc >= sat_level).any(axis=2) & finite
+        if sat.any():
+            usable &= ~sat
+            warn(f"{int(sat.sum())} saturated reading(s) (≥ {sat_level:.4g}) in "
+                 f"{int(sat.any(axis=1).sum())} pixel(s) left out")
+    P = pix.size
+    chunk = max(1, int(chunk_pixels))
+    out = {k: [] for k in ("nrm", "alb", "valid", "inl", "res", "black", "few", "flat", "bad", "low", "nch")}
+    for c0 in range(0, max(P, 1), chunk):
+        if P == 0:
+            break
+        report(progress, c0, P, "photometric stereo")
+        blk = _solve_block(Yc[c0:c0 + chunk], finite[c0:c0 + chunk], usable[c0:c0 + chunk], L, robust=robust,
+                           per_channel=per_channel, black_level=black_level, shadow_fraction=shadow_fraction,
+                           trim_high=trim_high, iterations=iterations, tukey_c=tukey_c,
+                           noise_floor=noise_floor, min_inliers=min_inliers, min_nz=min_nz,
+                           min_variation=min_variation)
+        for k in out:
+            out[k].append(blk[k])
+    report(progress, P, P, "photometric stereo")
+    cat = {k: (np.concatenate(v) if v and v[0] is not None else None) for k, v in out.items()}
+    if P == 0:
+        cat = {"nrm": np.zeros((0, 3)), "alb": np.zeros((0, C)), "valid": np.zeros(0, bool),
+               "inl": np.zeros(0, int), "res": np.zeros(0), "black": np.zeros(0, bool),
+               "few": np.zeros(0, bool), "flat": np.zeros(0, bool), "bad": np.zeros(0, bool),
+               "low": np.zeros(0, bool), "nch": None}
+    black, few, flat, bad, low = (cat[k] for k in ("black", "few", "flat", "bad", "low"))
+    # isolated pixels whose readings coincide are consistent with a normal along the light set's axis;
+    # many of them mean constant (or fully saturated) images without shading information
+    n_use = usable.sum(axis=1)
+    if flat.size and flat.mean() <= 0.01 and not (n_use[flat] < 3).any():
+        flat = np.zeros_like(flat)
+    few = few & ~flat
+
     if black.any():
         warn(f"{int(black.sum())} black pixel(s) (no reading above {black_level:g}): normal set to +z, albedo 0")
     if few.any():
-        warn(f"{int(few.sum())} pixel(s) with fewer than 3 usable readings: least squares on all readings, flagged invalid")
+        warn(f"{int(few.sum())} pixel(s) with fewer than 3 usable readings: least squares on all readings, "
+             f"flagged invalid")
     if flat.any():
         warn(f"{int(flat.sum())} pixel(s) without shading variation (constant or saturated images): "
              f"normals undetermined, flagged invalid")
@@ -388,20 +443,16 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
 
     valid_p = ~(black | few | flat | bad)
     normals = np.zeros((H * W, 3), np.float32); normals[:, 2] = 1.0
-    normals[pix] = nrm
-    albedo = np.zeros((H * W, C), np.float32); albedo[pix] = alb
+    normals[pix] = cat["nrm"]
+    albedo = np.zeros((H * W, C), np.float32); albedo[pix] = cat["alb"]
     valid = np.zeros(H * W, bool); valid[pix] = valid_p
-    inliers = np.zeros(H * W, np.int16); inliers[pix] = wb.sum(axis=1)
-    residual = np.zeros(H * W, np.float32); residual[pix] = res
+    inliers = np.zeros(H * W, np.int16); inliers[pix] = cat["inl"]
+    residual = np.zeros(H * W, np.float32); residual[pix] = cat["res"]
 
     nch = None
     if per_channel:
         nch = np.zeros((H * W, C, 3), np.float32); nch[..., 2] = 1.0
-        for c in range(C):
-            gc, okc = _weighted_solve(L, Yc[:, :, c], Wfinal)
-            nc = gc / np.maximum(np.linalg.norm(gc, axis=1), 1e-300)[:, None]
-            nc[~(okc & np.isfinite(nc).all(axis=1))] = (0.0, 0.0, 1.0)
-            nch[pix, c] = nc
+        nch[pix] = cat["nch"]
         nch = nch.reshape(H, W, C, 3)
 
     params = {"robust": bool(robust), "n_lights": int(N), "saturation": sat_level, "black_level": black_level,
