@@ -256,3 +256,26 @@ def test_review_save_keeps_history(ds4):
     assert [h["reviewer"] for h in hist] == ["Ada", "Grace"] and hist[0]["edits"][0]["op"] == "merge"
     assert ds4.derived_versions("segmentation") == [1, 2, 3]
     assert S.load_segmentation(ds4, 1)[0].n_clusters == 4
+
+
+# ------------------------------------------------------------------ demo stage and pictures
+def test_index_image_and_demo_stage(tmp_path, groups4):
+    from btfstudio.core.report import Report
+    from btfstudio.demo import DemoContext
+    from btfstudio.demo import stage_40_segment as stage
+    idx = np.array([[0, 1], [2, 0], [1, 1]])
+    img = S.index_image(idx, 3)
+    assert img.shape == (6, 9, 3) and img.dtype == np.uint8
+    cols = S.cluster_colours(25)
+    assert len({tuple(c) for c in cols}) == 25
+    assert np.array_equal(img[0, 3], cols[2]) and np.array_equal(S.index_image(idx, 1, lights_down=False)[1, 0], cols[2])
+    ds = groups4.write(tmp_path / "d.btfd")
+    ds.close()
+    ctx = DemoContext(out=tmp_path, work=tmp_path, quick=True)
+    ctx.state["dataset"] = str(tmp_path / "d.btfd")
+    rep = Report(tmp_path / "rep")
+    sec = rep.section(stage.TITLE)
+    stage.run(ctx, sec)
+    assert ctx.state["segmentation"]["version"] == 1
+    assert sec.figures["clusters"] == 4 and sec.figures["ari_vs_truth"] >= 0.95
+    assert len(list((tmp_path / "rep" / "img").glob("*.png"))) == 2
