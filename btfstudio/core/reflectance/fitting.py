@@ -1,0 +1,187 @@
+"""Fitting LM, PLM and PLM-C to a whole dataset, view by view, resumable.
+
+:func:`fit_model` reads one reflectance field at a time (constant memory), fits it, evaluates the
+MAE of every image (eq. 8.14) and keeps the per-view result in a checkpoint folder
+``derived/.partial-model-<kind>/`` (one ``view_NNN.npz`` per finished view, written atomically,
+plus the settings). An interrupted run started again with the same settings resumes after the
+last finished view; when all views are done the model is saved as a new version of the derived
+product ``model-<kind>`` and the checkpoint is removed.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import time
+
+import numpy as np
+
+from .. import atomic
+from ..errors import InputError
+from ..jobs import report
+from ..store import provenance_step
+from .evaluate import compression_ratio, disk_bytes, mae_images, raw_bytes
+from .lafortune import fit_reflectance_field, lafortune_eval
+from .plm import apply_mappings_field, fit_mappings_field
+from .plmc import fit_plmc_field
+
+__all__ = ["KINDS", "DEFAULTS", "fit_view", "fit_model"]
+
+KINDS = ("lm", "plm", "plmc")
+
+DEFAULTS = {
+    "lm": dict(start_mode="peak+median", init_sample=4096, max_iter=40, tol=1e-6, saturation=None,
+               n_max=1e4, retry_rel=0.05),
+    "plm": dict(degree=5),
+    "plmc": dict(clusters=256, n_subset=10, index_mode="rgb", table_dtype="float16", kmeans_sample=20000,
+                 degree=5),
+}
+
+
+def _lm_options(opts):
+    keys = ("start_mode", "init_sample", "max_iter", "tol", "saturation", "n_max", "n_min", "retry_rel", "n_peak")
+    return {k: opts[k] for k in keys if k in opts}
+
+
+def settings_for(kind: str, **overrides) -> dict:
+    """The complete settings of a fit of ``kind`` (defaults updated by ``overrides``)."""
+    if kind not in KINDS:
+        raise InputError("model kind", f"one of {KINDS}", repr(kind))
+    s = dict(DEFAULTS["lm"])
+    if kind in ("plm", "plmc"):
+        s.update(DEFAULTS["plm"])
+    if kind == "plmc":
+        s.update(DEFAULTS["plmc"])
+    s.update({"white": 1.0, "seed": 0})
+    for k, v in overrides.items():
+        if v is not None or k == "saturation":
+            if k not in s:
+                raise InputError("fit option", f"one of {sorted(s)}", repr(k))
+            s[k] = v
+    return s
+
+
+def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dict:
+    """Fit one reflectance field (L, H, W, 3); returns the arrays of that view and its MAE curves."""
+    lights_deg = np.asarray(lights_deg, float)
+    white = float(settings.get("white", 1.0))
+    F = np.asarray(field, np.float32)
+    out = {}
+    lmo = _lm_options(settings)
+    if kind in ("lm", "plm"):
+        params, cost, iters = fit_reflectance_field(F, lights_deg, seed=seed, **lmo)
+        lm = lafortune_eval(params, lights_deg)
+        out["params"] = params
+        out["mae_lm"] = mae_images(F, lm, white)
+        out["iterations"] = float(iters.mean())
+        if kind == "plm":
+            coef = fit_mappings_field(lm, F, degree=int(settings["degree"]), white=white)
+            out["coef"] = coef
+            out["mae"] = mae_images(F, apply_mappings_field(lm, coef, white=white), white)
+        else:
+            out["mae"] = out["mae_lm"]
+    else:
+        idx, table, coef, sub = fit_plmc_field(
+            F, lights_deg, clusters=int(settings["clusters"]), n_subset=int(settings["n_subset"]),
+            index_mode=settings["index_mode"], degree=int(settings["degree"]), seed=seed, white=white,
+            table_dtype=settings["table_dtype"], kmeans_sample=settings["kmeans_sample"], **lmo)
+        out.update(index=idx, table=table, coef=coef, subset=sub)
+        t32 = table.astype(np.float32)
+        params = t32[idx.astype(np.int64)] if idx.ndim == 2 else \
+            np.stack([t32[idx[..., c].astype(np.int64), c] for c in range(t32.shape[1])], axis=2)
+        lm = lafortune_eval(params, lights_deg)
+        out["mae_lm"] = mae_images(F, lm, white)
+        out["mae"] = mae_images(F, apply_mappings_field(lm, coef.astype(np.float32), white=white), white)
+    return out
+
+
+def _settings_key(kind, settings, views, ds) -> str:
+    blob = json.dumps({"kind": kind, "settings": settings, "views": list(map(int, views)),
+                       "dataset": ds.meta.get("id")}, sort_keys=True, default=str)
+    return hashlib.sha1(blob.encode()).hexdigest()[:16]
+
+
+def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = True, resume: bool = True,
+              **options):
+    """Fit a reflectance model of ``kind`` ('lm', 'plm', 'plmc') to dataset ``ds``.
+
+    Parameters
+    ----------
+    ds : BTFDataset opened with mode 'a' (for the checkpoint and the saved model).
+    kind : model kind.
+    views : indices of the reflectance fields to model (default all). The model then holds those views.
+    progress : optional Progress (cancellable; a cancelled run resumes from its checkpoint).
+    save : store the model as derived product ``model-<kind>`` (else only return it).
+    resume : reuse a matching checkpoint.
+    **options : fit settings (see :data:`DEFAULTS`; also ``white`` and ``seed``).
+
+    Returns
+    -------
+    dict with ``model`` (a :class:`~.model.ReflectanceModel`), ``mae`` (dataset MAE, eq. 8.15
+    averaged over views), ``mae_curve`` (per view), ``mae_lm`` / ``mae_lm_curve``, ``fits``, ``seconds``,
+    and when saved ``path``, ``bytes``, ``raw_bytes``, ``compression``.
+    """
+    from .model import ReflectanceModel
+    settings = settings_for(kind, **options)
+    seed = int(settings["seed"])
+    V = ds.n_views
+    views = list(range(V)) if views is None else [int(v) for v in np.atleast_1d(views)]
+    for v in views:
+        if not 0 <= v < V:
+            raise InputError(ds.path, f"view indices in [0, {V})", str(v))
+    lights_deg = ds.lights.angles_deg
+    key = _settings_key(kind, settings, views, ds)
+    work = ds.path / "derived" / f".partial-model-{kind}"
+    if work.exists():
+        try:
+            old = json.loads((work / "settings.json").read_text()).get("key")
+        except (OSError, ValueError):
+            old = None
+        if old != key or not resume:
+            shutil.rmtree(work, ignore_errors=True)
+    work.mkdir(parents=True, exist_ok=True)
+    atomic.write_json(work / "settings.json", {"key": key, "kind": kind, "settings": settings, "views": views})
+    t0 = time.perf_counter()
+    per_view = {}
+    for n, v in enumerate(views):
+        f = work / f"view_{v:03d}.npz"
+        if f.exists():
+            with np.load(f, allow_pickle=False) as z:
+                per_view[v] = {k: z[k] for k in z.files}
+            continue
+        report(progress, n, len(views), f"{kind}: view {n + 1}/{len(views)}")
+        field = ds.read_reflectance_field(v, allow_missing=True)
+        res = fit_view(field, lights_deg, kind, settings, seed=seed + v)
+        with atomic.atomic_path(f) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **{k: np.asarray(a) for k, a in res.items()})
+        per_view[v] = res
+    report(progress, len(views), len(views), f"{kind}: saving")
+    arrays = {}
+    names = {"lm": ("params",), "plm": ("params", "coef"), "plmc": ("index", "table", "coef")}[kind]
+    for name in names:
+        arrays[name] = np.stack([np.asarray(per_view[v][name]) for v in views])
+    mae_curve = [float(np.mean(per_view[v]["mae"])) for v in views]
+    mae_lm_curve = [float(np.mean(per_view[v]["mae_lm"])) for v in views]
+    H, W = ds.height, ds.width
+    fits = len(views) * H * W * 3 if kind != "plmc" else 0
+    attrs = {"kind": kind, "views": ds.views.angles_deg[views].tolist(), "lights": lights_deg.tolist(),
+             "view_indices": views, "white": settings["white"], "degree": settings.get("degree"),
+             "settings": settings, "mae": float(np.mean(mae_curve)), "mae_curve": mae_curve,
+             "mae_lm": float(np.mean(mae_lm_curve)), "mae_lm_curve": mae_lm_curve,
+             "raw_bytes": raw_bytes(len(views), ds.n_lights, H, W)}
+    seconds = time.perf_counter() - t0
+    result = {"kind": kind, "mae": attrs["mae"], "mae_curve": mae_curve, "mae_lm": attrs["mae_lm"],
+              "mae_lm_curve": mae_lm_curve, "fits": fits,
+              "mae_images": np.stack([np.asarray(per_view[v]["mae"]) for v in views]), "seconds": seconds, "raw_bytes": attrs["raw_bytes"]}
+    model = ReflectanceModel(kind, np.asarray(attrs["views"]), lights_deg.copy(), arrays, attrs)
+    if save:
+        prov = provenance_step(f"fit {kind}", settings, inputs=[str(ds.path)])
+        d = ds.save_derived(f"model-{kind}", arrays, attrs, prov)
+        nbytes = disk_bytes(d.path)
+        result.update(path=str(d.path), bytes=nbytes,
+                      compression=compression_ratio(nbytes, len(views), ds.n_lights, H, W))
+        model.path = d.path
+        shutil.rmtree(work, ignore_errors=True)
+    result["model"] = model
+    return result

@@ -1,0 +1,125 @@
+"""Polynomial extension of the one-lobe Lafortune model (PLM, thesis 8.2.2, eqs 8.12–8.13, Alg. 4).
+
+For every image (view v, light i) and colour channel, the grey levels of the LM estimate are mapped
+onto those of the original by cumulative-histogram matching (Alg. 4), and the mapping is fitted by a
+polynomial of degree ``degree`` (the thesis's n_p, default 5: coefficients a_0..a_5 of eq. 8.12).
+
+Domain. The thesis works on 8-bit images; so do we: values are encoded as sRGB of
+``value / white`` in [0, 1] (``white`` = 1 for reflectance-factor data), the histograms have
+``levels`` bins (256), and the polynomial maps encoded LM levels to encoded original levels. The
+polynomial is expressed in the Chebyshev basis on x = 2·s − 1 (well conditioned, unlike monomials
+of degree 5 on [0, 1]); the stored coefficients are Chebyshev coefficients. The mapped value is
+clipped to [0, 1] and decoded back to linear radiance (× white).
+
+The least-squares fit is weighted by the LM histogram (levels that occur in the image matter, in
+proportion to their pixel count) plus a small floor over all levels (where Alg. 4's mapping is
+still defined, flat across empty levels), so the polynomial stays bounded and sensible between
+and beyond the occupied levels, also when the LM image has only a few distinct levels (PLM-C).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numpy.polynomial import chebyshev as C
+
+from ..colour import linear_to_srgb, srgb_to_linear
+
+__all__ = ["encode", "decode", "match_mapping", "fit_mapping", "apply_mapping", "fit_mappings_field",
+           "apply_mappings_field"]
+
+
+def encode(v, white: float = 1.0) -> np.ndarray:
+    """Linear values to encoded [0, 1] (sRGB of v / white, clipped)."""
+    return linear_to_srgb(np.asarray(v, np.float32) / np.float32(white))
+
+
+def decode(s, white: float = 1.0) -> np.ndarray:
+    """Encoded [0, 1] values back to linear (× white)."""
+    return srgb_to_linear(np.clip(s, 0.0, 1.0)) * np.float32(white)
+
+
+def match_mapping(lm_codes, orig_codes, levels: int = 256):
+    """Alg. 4: mapping M[i] of LM grey levels to original grey levels by cumulative-histogram matching.
+
+    Parameters
+    ----------
+    lm_codes, orig_codes : int arrays (any shape) of grey levels in [0, levels).
+
+    Returns
+    -------
+    mapping : float64 (levels,) original level for each LM level; hist_lm : float64 (levels,) pixel counts.
+    """
+    h_lm = np.bincount(np.ravel(lm_codes), minlength=levels)[:levels].astype(np.float64)
+    h_or = np.bincount(np.ravel(orig_codes), minlength=levels)[:levels].astype(np.float64)
+    c_lm = np.cumsum(h_lm) / max(h_lm.sum(), 1.0)
+    c_or = np.cumsum(h_or) / max(h_or.sum(), 1.0)
+    # Alg. 4: M[i] = the first j with histCumLM[i] <= histCumOrig[j]; use the mid-rank of level i's
+    # pixels so that a level holding many pixels maps to the centre of its matched range.
+    mid = c_lm - 0.5 * h_lm / max(h_lm.sum(), 1.0)
+    j = np.searchsorted(c_or, mid - 1e-12, side="left")
+    mapping = np.clip(j, 0, levels - 1).astype(np.float64)
+    return mapping, h_lm
+
+
+def fit_mapping(lm_codes, orig_codes, *, degree: int = 5, levels: int = 256, floor: float = 1e-3) -> np.ndarray:
+    """Chebyshev coefficients (degree + 1,) of the polynomial mapping encoded LM → encoded original."""
+    mapping, h = match_mapping(lm_codes, orig_codes, levels)
+    x = np.arange(levels) / (levels - 1.0)
+    t = mapping / (levels - 1.0)
+    occ = np.flatnonzero(h > 0)
+    if occ.size == 0:
+        return np.zeros(degree + 1)
+    w = h / h.sum() + floor / levels
+    sel = w > 0
+    if occ.size <= degree:  # too few distinct levels: a low-degree fit
+        deg = max(0, occ.size - 1)
+    else:
+        deg = degree
+    coef = C.chebfit(2 * x[sel] - 1, t[sel], deg, w=np.sqrt(w[sel]))
+    out = np.zeros(degree + 1)
+    out[:deg + 1] = coef
+    return out
+
+
+def apply_mapping(coef, s) -> np.ndarray:
+    """Evaluate Chebyshev mapping coefficients (..., degree+1) on encoded values s (broadcast), clipped."""
+    coef = np.asarray(coef, np.float64)
+    s = np.asarray(s, np.float64)
+    x = 2 * s - 1
+    # Clenshaw recurrence vectorised over a leading coefficient axis layout (..., K)
+    K = coef.shape[-1]
+    b1 = np.zeros(np.broadcast_shapes(coef.shape[:-1], x.shape))
+    b2 = np.zeros_like(b1)
+    for k in range(K - 1, 0, -1):
+        b1, b2 = 2 * x * b1 - b2 + coef[..., k], b1
+    y = x * b1 - b2 + coef[..., 0]
+    return np.clip(y, 0.0, 1.0).astype(np.float32)
+
+
+def fit_mappings_field(lm_images, orig_images, *, degree: int = 5, levels: int = 256, white: float = 1.0):
+    """Mapping coefficients for every image and channel of a reflectance field.
+
+    Parameters
+    ----------
+    lm_images, orig_images : (L, H, W, C) linear LM estimate and original.
+
+    Returns
+    -------
+    coef : float32 (L, C, degree + 1)
+    """
+    L, H, W, Cn = np.shape(lm_images)
+    q = levels - 1
+    a = np.round(encode(lm_images, white) * q).astype(np.int64)
+    b = np.nan_to_num(orig_images, nan=0.0)
+    b = np.round(encode(b, white) * q).astype(np.int64)
+    coef = np.zeros((L, Cn, degree + 1), np.float32)
+    for i in range(L):
+        for c in range(Cn):
+            coef[i, c] = fit_mapping(a[i, ..., c], b[i, ..., c], degree=degree, levels=levels)
+    return coef
+
+
+def apply_mappings_field(lm_images, coef, *, white: float = 1.0) -> np.ndarray:
+    """PLM images (L, H, W, C) linear from LM images (L, H, W, C) and coefficients (L, C, K)."""
+    s = encode(lm_images, white)
+    out = apply_mapping(np.asarray(coef)[:, None, None, :, :], s)
+    return decode(out, white)
