@@ -434,3 +434,14 @@ def test_export_refuses_non_integral_angles(tmp_path):
     with pytest.raises(InputError):
         export_dataset(tmp_path / "o.btfd", "utia", tmp_path / "o")
     assert not (tmp_path / "o").exists()
+
+
+def test_demo_stage_formats(tmp_path):
+    from btfstudio.demo import run_demo
+    res = run_demo(tmp_path / "demo", quick=True, only=["formats"])
+    assert res["failed"] == []
+    fig = res["summary"]["sections"][0]["figures"]
+    assert fig["utia_png_max_err_8bit"] == 0 and fig["utia_reexport_byte_identical"] is True
+    assert all(v for k, v in fig.items() if k.endswith("_directions_match"))
+    assert fig["ubo2014_bdi_max_abs_err"] < 2e-3 and fig["ubo2014_dfmf_max_abs_err"] < 5e-3
+    assert fig["abrdf_shape"][0] > 0
