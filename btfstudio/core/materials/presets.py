@@ -160,7 +160,7 @@ def _wool(N, seed):
     t2s = box_down(np.sin(np.radians(2 * tdeg)), s)
     return dict(height=box_down(h, s), albedo=box_down(albedo, s), specular=0.035, roughness=0.35,
                 roughness_y=0.75, tangent_deg=np.degrees(0.5 * np.arctan2(t2s, t2c)),
-                translucent=True, subsurface_radius=(0.006, 0.0035, 0.0028), translucency=0.55,
+                translucent=True, subsurface_radius=(0.012, 0.007, 0.005), translucency=0.55,
                 description="hand-knitted wool, stockinette stitch: V-shaped loops of fuzzy, translucent yarn")
 
 
