@@ -205,7 +205,7 @@ def test_ubo2003_import_matches_source_and_roundtrip_within_jpeg_tolerance(tmp_p
 
 
 @pytest.mark.parametrize("damage", ["dotdot", "absolute", "backslash", "size", "missing", "not_zip", "truncated",
-                                    "corrupt_jpeg", "bad_name", "duplicate"])
+                                    "corrupt_jpeg", "bad_name", "duplicate", "corrupt_deflate"])
 def test_ubo2003_hostile(tmp_path, damage):
     z = tmp_path / "h.zip"
     if damage == "dotdot":
@@ -238,6 +238,18 @@ def test_ubo2003_hostile(tmp_path, damage):
         _write_ubo2003(z, extra=[("MAT/tl0 pl0.jpg", b"x")])
     elif damage == "duplicate":
         _write_ubo2003(z, extra=[("OTHER/tl000 pl000 tv000 pv000.jpg", b"x")])
+    elif damage == "corrupt_deflate":                     # intact directory, damaged compressed data
+        _write_ubo2003(z)
+        with zipfile.ZipFile(z) as zf:
+            data = {n: zf.read(n) for n in zf.namelist()}
+        with zipfile.ZipFile(z, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for n, d in data.items():
+                zf.writestr(n, d)
+        b = bytearray(z.read_bytes())
+        i = b.index(b".jpg") + 4
+        for k in range(i + 5, i + 60):
+            b[k] ^= 0x5A
+        z.write_bytes(bytes(b))
     with pytest.raises(FormatError) as ei:
         import_dataset("ubo2003", z, tmp_path / "out.btfd")
     assert str(z) in str(ei.value)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import re
 import zipfile
+import zlib
 from pathlib import Path, PurePosixPath
 
 import cv2
@@ -109,7 +110,7 @@ def _read_entry(zf: zipfile.ZipFile, info: zipfile.ZipInfo, src, max_entry_bytes
     try:
         with zf.open(info) as fh:
             data = fh.read(max_entry_bytes + 1)
-    except (zipfile.BadZipFile, OSError, RuntimeError, ValueError, EOFError) as exc:
+    except (zipfile.BadZipFile, zlib.error, OSError, RuntimeError, ValueError, EOFError) as exc:
         raise FormatError(src, f"a readable entry {info.filename!r}", f"{type(exc).__name__}: {exc}") from exc
     if len(data) > max_entry_bytes:
         raise FormatError(src, f"entries of at most {max_entry_bytes} bytes", f"more in {info.filename!r}")
