@@ -42,7 +42,7 @@ from numba import njit
 from .errors import InputError, NumericalWarning
 
 __all__ = ["normals_to_gradients", "gradients_to_normals", "heights_to_gradients", "frankot_chellappa",
-           "fc_project", "dct_poisson", "poisson_masked", "local_integration", "integrate", "height_rmse",
+           "fc_project", "FC_KERNELS", "dct_poisson", "poisson_masked", "local_integration", "integrate", "height_rmse",
            "METHODS"]
 
 METHODS = ("dct", "fc", "local")
@@ -126,36 +126,48 @@ def _finish(z, m):
 
 # --------------------------------------------------------------------------- Frankot-Chellappa
 
+FC_KERNELS = ("spectral", "central")
+
+
 @functools.lru_cache(maxsize=16)
-def _fc_freqs(h: int, w: int):
+def _fc_freqs(h: int, w: int, kernel: str = "spectral"):
     wx = 2.0 * np.pi * sfft.fftfreq(w)[None, :]         # radians per pixel, along columns (x)
     wr = 2.0 * np.pi * sfft.fftfreq(h)[:, None]         # along rows (downwards)
+    if kernel == "central":                              # the transfer function of central differences
+        wx, wr = np.sin(wx), np.sin(wr)
     den = wx ** 2 + wr ** 2
-    den[0, 0] = 1.0
+    den[den < 1e-12] = np.inf                            # DC (and, for central, the Nyquist lines)
     return wx, wr, den
 
 
-def fc_project(p, q, *, spacing: float = 1.0):
+def fc_project(p, q, *, spacing: float = 1.0, kernel: str = "spectral"):
     """Frankot-Chellappa projection of a gradient field on the integrable subspace.
 
     Returns the height ``z`` (zero mean, periodic) and its integrable slopes ``(p̃, q̃)``
     (thesis eqs 5.7-5.10, with the correct ``2π`` frequency scaling).
+
+    ``kernel`` is the derivative the slopes are assumed to be: ``"spectral"`` (the true derivative,
+    ``iω`` with ``ω = 2πk/N``; Frankot and Chellappa's choice) or ``"central"`` (central differences,
+    ``i sin ω``: exact for normal maps computed from a sampled height field by central differences,
+    such as the virtual materials' ground truth; the Nyquist frequencies, which central differences
+    cannot see, are set to zero).
     """
+    if kernel not in FC_KERNELS:
+        raise InputError("Frankot-Chellappa kernel", f"one of {FC_KERNELS}", repr(kernel))
     p = np.asarray(p, dtype=np.float64) * spacing
     q = np.asarray(q, dtype=np.float64) * spacing
     h, w = p.shape
-    wx, wr, den = _fc_freqs(h, w)
+    wx, wr, den = _fc_freqs(h, w, kernel)
     P = sfft.fft2(p)
     G = sfft.fft2(-q)                                     # ∂z/∂row = -∂z/∂y
     Z = (-1j * wx * P - 1j * wr * G) / den
-    Z[0, 0] = 0.0
     z = sfft.ifft2(Z).real
     pt = sfft.ifft2(1j * wx * Z).real / spacing
     qt = -sfft.ifft2(1j * wr * Z).real / spacing
     return z, pt, qt
 
 
-def frankot_chellappa(p, q, *, mask=None, spacing: float = 1.0) -> np.ndarray:
+def frankot_chellappa(p, q, *, mask=None, spacing: float = 1.0, kernel: str = "spectral") -> np.ndarray:
     """Frankot-Chellappa integration (periodic surfaces).
 
     Parameters
@@ -166,6 +178,8 @@ def frankot_chellappa(p, q, *, mask=None, spacing: float = 1.0) -> np.ndarray:
         The domain; slopes outside it are set to zero (a flat continuation) before the projection.
     spacing : float, default 1.0
         Pixel pitch in height units.
+    kernel : {"spectral", "central"}, default "spectral"
+        The derivative model (see :func:`fc_project`).
 
     Returns
     -------
@@ -174,7 +188,7 @@ def frankot_chellappa(p, q, *, mask=None, spacing: float = 1.0) -> np.ndarray:
     p, q, m = _check_pq(p, q, mask)
     p = np.where(m, p, 0.0)
     q = np.where(m, q, 0.0)
-    z, _, _ = fc_project(p, q, spacing=spacing)
+    z, _, _ = fc_project(p, q, spacing=spacing, kernel=kernel)
     return _finish(z, m)
 
 
@@ -379,10 +393,11 @@ def local_integration(normals, *, mask=None, spacing: float = 1.0) -> np.ndarray
 # --------------------------------------------------------------------------- front door
 
 def integrate(normals=None, *, p=None, q=None, method: str = "dct", mask=None, spacing: float = 1.0,
-              min_nz: float = 1e-3) -> np.ndarray:
+              min_nz: float = 1e-3, fc_kernel: str = "spectral") -> np.ndarray:
     """Range map from a normal map (or from slopes ``p``, ``q``) by ``method`` in :data:`METHODS`.
 
     See the module docstring for the methods; all return zero-mean heights (NaN outside ``mask``).
+    ``fc_kernel`` is the derivative model of ``fc`` (see :func:`fc_project`).
     """
     if method not in METHODS:
         raise InputError("integration method", f"one of {METHODS}", repr(method))
@@ -395,7 +410,7 @@ def integrate(normals=None, *, p=None, q=None, method: str = "dct", mask=None, s
     if normals is not None:
         p, q = normals_to_gradients(normals, min_nz=min_nz)
     if method == "fc":
-        return frankot_chellappa(p, q, mask=mask, spacing=spacing)
+        return frankot_chellappa(p, q, mask=mask, spacing=spacing, kernel=fc_kernel)
     return dct_poisson(p, q, mask=mask, spacing=spacing)
 
 
