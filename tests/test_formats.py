@@ -457,3 +457,41 @@ def test_demo_stage_formats(tmp_path):
     assert all(v for k, v in fig.items() if k.endswith("_directions_match"))
     assert fig["ubo2014_bdi_max_abs_err"] < 2e-3 and fig["ubo2014_dfmf_max_abs_err"] < 5e-3
     assert fig["abrdf_shape"][0] > 0
+
+
+@pytest.mark.parametrize("kind", ["utia", "ubo2014"])
+def test_cancelled_import_resumes(tmp_path, rng, kind):
+    from btfstudio.core.errors import Cancelled
+    from btfstudio.core.jobs import Progress
+    if kind == "utia":
+        _write_utia_png(tmp_path / "src", rng)
+        src = tmp_path / "src"
+    else:
+        export_dataset(_dataset(tmp_path, rng), "ubo2014", tmp_path / "s.btf", scalar_size=4)
+        src = tmp_path / "s.btf"
+    calls = []
+
+    def stop_after_some(frac, msg, eta):
+        calls.append(frac)
+        if len(calls) == 3:
+            prog.cancel.cancel()
+
+    prog = Progress(stop_after_some)
+    kw = {"light_batch": 2} if kind == "ubo2014" else {}
+    with pytest.raises(Cancelled):
+        import_dataset(kind, src, tmp_path / "r.btfd", progress=prog, **kw)
+    assert not (tmp_path / "r.btfd").exists()
+    stage = tmp_path / ".r.btfd.importing"
+    with open_dataset(stage / "dataset") as part:
+        n_done = int(part.written.sum())
+    assert 0 < n_done < 25
+    seen = []
+    import_dataset(kind, src, tmp_path / "r.btfd", progress=Progress(lambda f, m, e: seen.append(m)), **kw)
+    assert not stage.exists()
+    import_dataset(kind, src, tmp_path / "fresh.btfd", **kw)
+    with open_dataset(tmp_path / "r.btfd") as a, open_dataset(tmp_path / "fresh.btfd") as b:
+        assert a.complete
+        for v in range(5):
+            np.testing.assert_array_equal(a.read_reflectance_field(v), b.read_reflectance_field(v))
+    # the images already written were skipped, not redone
+    assert len(seen) == 25 - n_done if kind == "utia" else len(seen) < 15

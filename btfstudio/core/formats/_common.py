@@ -10,17 +10,17 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import re
 import shutil
-import tempfile
 from pathlib import Path
 from typing import Iterator
 
 import cv2
 import numpy as np
 
-from ..errors import DatasetError, FormatError, InputError
+from ..errors import Cancelled, DatasetError, FormatError, InputError
 from ..geometry import SAMPLINGS, Sampling
 
 #: largest image side an importer accepts (guards against hostile headers asking for huge buffers)
@@ -83,31 +83,80 @@ def sort_directions(angles) -> list[tuple[float, float]]:
     return sorted({(float(t), float(p) % 360.0) for t, p in angles})
 
 
-@contextlib.contextmanager
-def staged_dataset(out, *, overwrite: bool = False) -> Iterator[Path]:
-    """Yield a fresh temporary folder beside ``out`` to build a dataset in; rename it to ``out`` on success.
+class Stage:
+    """Where an import builds its dataset: ``path`` (the dataset folder to create or reopen) and
+    ``resumed`` (True when an interrupted import of the same source and parameters is continued)."""
 
-    On an exception the temporary folder is deleted and ``out`` is untouched. With ``overwrite`` an
-    existing dataset at ``out`` is replaced only after the new one is complete.
+    def __init__(self, path: Path, resumed: bool):
+        self.path = path
+        self.resumed = resumed
+
+    def open(self, create):
+        """Reopen the partial dataset when resuming (checking it is the one ``create`` would make),
+        else call ``create(path)``; returns the dataset open for writing."""
+        from ..store import open_dataset
+        if self.resumed:
+            return open_dataset(self.path, "a")
+        return create(self.path)
+
+
+def source_key(src, fmt: str, params: dict) -> dict:
+    """What identifies an import for resuming: format, resolved source, its size and mtime, parameters."""
+    src = Path(src)
+    st = src.stat()
+    n = sum(1 for _ in src.rglob("*")) if src.is_dir() else st.st_size
+    return {"format": fmt, "src": str(src.resolve()), "size_or_entries": n, "mtime_ns": st.st_mtime_ns,
+            "params": {k: (list(v) if isinstance(v, tuple) else v) for k, v in params.items()}}
+
+
+@contextlib.contextmanager
+def staged_dataset(out, *, overwrite: bool = False, resume_key: dict | None = None) -> Iterator[Stage]:
+    """Build a dataset in the hidden folder ``.{out}.importing`` beside ``out``; rename it to ``out`` on success.
+
+    * On a :class:`FormatError` (or any other error) the stage is deleted: a failed import writes nothing,
+      and ``out`` is untouched.
+    * On cancellation (:class:`~btfstudio.core.errors.Cancelled`, Ctrl-C) the stage is kept, and the next
+      import of the same source with the same parameters (``resume_key``) resumes it, skipping the images
+      already written (the dataset's write mask). A stage with another key is discarded.
+    * With ``overwrite`` an existing dataset at ``out`` is replaced only after the new one is complete.
     """
     out = Path(out)
     if out.exists() and not overwrite and (not out.is_dir() or any(out.iterdir())):
         raise DatasetError(out, "a new dataset path (or overwrite=True)", "an existing file or non-empty folder")
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".importing", dir=out.parent))
+    stage = out.parent / f".{out.name}.importing"
+    key_file = stage / "resume.json"
+    resumed = False
+    if stage.exists():
+        try:
+            same = resume_key is not None and json.loads(key_file.read_text()) == json.loads(json.dumps(resume_key))
+        except (OSError, ValueError):
+            same = False
+        if same and (stage / "dataset" / "btf.json").exists():
+            resumed = True
+        else:
+            shutil.rmtree(stage, ignore_errors=True)
+    if not resumed:
+        stage.mkdir()
+        if resume_key is not None:
+            key_file.write_text(json.dumps(resume_key))
+    ds_dir = stage / "dataset"
     try:
-        ds_dir = tmp / "dataset"
-        yield ds_dir
-        old = None
+        yield Stage(ds_dir, resumed)
+    except (Cancelled, KeyboardInterrupt):
+        raise                                   # keep the stage: the same command resumes it
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    try:
         if out.exists():
             if out.is_dir() and not any(out.iterdir()):
                 out.rmdir()
             else:
-                old = tmp / "previous"
-                os.rename(out, old)
+                os.rename(out, stage / "previous")
         os.rename(ds_dir, out)
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(stage, ignore_errors=True)
 
 
 def check_image_shape(img: np.ndarray, expected: tuple[int, int] | None, source, what: str) -> tuple[int, int]:

@@ -33,7 +33,7 @@ from ..imageio import decode_image_linear
 from ..jobs import report
 from ..store import create_dataset, open_dataset, provenance_step
 from ._common import (angle_tag, check_finite, check_image_shape, make_sampling, parse_size, resize_image,
-                      public_mode, select, sort_directions, staged_dataset)
+                      public_mode, select, sort_directions, source_key, staged_dataset)
 
 ENTRY_RE = re.compile(r"^tl(\d{3}) pl(\d{3}) tv(\d{3}) pv(\d{3})\.jpe?g$", re.IGNORECASE)
 MAX_ENTRY_BYTES = 256 << 20
@@ -142,21 +142,25 @@ def import_ubo2003(src, out, *, size=None, resize: str = "area", dtype: str = "f
         prov = provenance_step("import", {"format": "ubo2003", "size": list(target) if target else None,
                                           "resize": resize, "dtype": dtype}, [str(src.resolve())])
         name = material or re.sub(r"\.zip$", "", src.name, flags=re.IGNORECASE)
-        with staged_dataset(out, overwrite=overwrite) as tmp:
-            ds = create_dataset(tmp, make_sampling("ubo2003-views", idx["views"]),
-                                make_sampling("ubo2003-lights", idx["lights"]), H, W, dtype=dtype, material=name,
-                                provenance=prov, attrs={"source_format": "ubo2003", "source_encoding": "jpeg-srgb8",
-                                                        "source_size": [H0, W0]})
+        key = source_key(src, "ubo2003", {"size": target, "resize": resize, "dtype": dtype, "material": material})
+        with staged_dataset(out, overwrite=overwrite, resume_key=key) as stage:
+            ds = stage.open(lambda p: create_dataset(
+                p, make_sampling("ubo2003-views", idx["views"]), make_sampling("ubo2003-lights", idx["lights"]),
+                H, W, dtype=dtype, material=name, provenance=prov,
+                attrs={"source_format": "ubo2003", "source_encoding": "jpeg-srgb8", "source_size": [H0, W0]}))
             with ds:
                 done = 0
+                written = ds.written
                 for v in range(nv):
                     for l in range(nl):
+                        done += 1
+                        if written[v, l]:
+                            continue
                         info = idx["entries"][(v, l)]
                         img = img0 if (v, l) == (0, 0) else _read_entry(zf, info, src, max_entry_bytes)
                         check_image_shape(img, (H0, W0), f"{src}:{info.filename}", "this view and light")
                         check_finite(img, src, info.filename)
                         ds.write_image(v, l, resize_image(img, target, resize))
-                        done += 1
                         report(progress, done, nv * nl, info.filename)
     return {"dataset": str(out), "format": "ubo2003", "views": nv, "lights": nl, "height": H, "width": W,
             "images": nv * nl, "source_size": [H0, W0], "ignored": len(idx["ignored"])}

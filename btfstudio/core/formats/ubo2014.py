@@ -78,7 +78,7 @@ from ..errors import FormatError, InputError
 from ..jobs import report
 from ..store import create_dataset, open_dataset, provenance_step
 from ._common import (MAX_SIDE, check_finite, make_sampling, parse_size, public_mode, resize_image, select,
-                      staged_dataset)
+                      source_key, staged_dataset)
 
 SIGNATURES = {
     # signature: (layout, rotations block, extension flag)
@@ -657,13 +657,16 @@ def import_ubo2014(src, out, *, size=None, resize: str = "area", dtype: str = "f
                                       "remove_cosine": remove_cosine, "min_cos": min_cos,
                                       "apply_rgb_scale": apply_rgb_scale}, [str(src.resolve())])
     name = material or src.stem
-    with staged_dataset(out, overwrite=overwrite) as tmp:
-        ds = create_dataset(tmp, make_sampling("ubo2014-views", f.views_deg), make_sampling("ubo2014-lights", f.lights_deg),
-                            H, W, dtype=dtype, material=name, provenance=prov, attrs=attrs)
+    key = source_key(src, "ubo2014", {**prov["params"], "material": material, "light_batch": int(light_batch)})
+    with staged_dataset(out, overwrite=overwrite, resume_key=key) as stage:
+        ds = stage.open(lambda p: create_dataset(
+            p, make_sampling("ubo2014-views", f.views_deg), make_sampling("ubo2014-lights", f.lights_deg), H, W,
+            dtype=dtype, material=name, provenance=prov, attrs=attrs))
         with ds:
+            written = ds.written
             if f.layout == "BDI":
                 sub = progress.sub(0.0, 0.5) if progress is not None else None
-                cube = _bdi_to_cube(f, tmp.parent / "bdi-cube.npy", sub)
+                cube = _bdi_to_cube(f, stage.path.parent / "bdi-cube.npy", sub)
                 get = lambda v, ls: np.asarray(cube[v, ls]).reshape(len(ls), H0, W0, f.channels)  # noqa: E731
                 base = 0.5
             else:
@@ -675,16 +678,19 @@ def import_ubo2014(src, out, *, size=None, resize: str = "area", dtype: str = "f
             for v in range(nv):
                 for l0 in range(0, nl, batch):
                     ls = list(range(l0, min(nl, l0 + batch)))
+                    done += len(ls)
+                    if written[v, ls].all():
+                        continue
                     rgb = _to_rgb(get(v, ls), f, ls, remove_cosine=remove_cosine, min_cos=min_cos,
                                   apply_rgb_scale=apply_rgb_scale)
                     check_finite(rgb, src, f"the reconstructed images of view {v}")
                     for i, l in enumerate(ls):
                         ds.write_image(v, l, resize_image(rgb[i], target, resize))
-                    done += len(ls)
                     if progress is not None:
                         progress.update(base + (1 - base) * done / (nv * nl), 1.0, f"view {v + 1}/{nv}")
             if f.layout == "BDI":
                 del cube
+                (stage.path.parent / "bdi-cube.npy").unlink(missing_ok=True)
     return {"dataset": str(out), "format": "ubo2014", "layout": f.layout, "signature": f.signature,
             "views": nv, "lights": nl, "height": H, "width": W, "images": nv * nl, "source_size": [H0, W0],
             "components": f.components if f.layout != "PVF" else [min(f.components), max(f.components)],

@@ -31,7 +31,7 @@ from ..imageio import decode_image_linear
 from ..jobs import report
 from ..store import create_dataset, open_dataset, provenance_step
 from ._common import (angle_tag, check_finite, check_image_shape, make_sampling, parse_size, resize_image,
-                      public_mode as _public_mode, select, sort_directions, staged_dataset)
+                      public_mode as _public_mode, select, sort_directions, source_key, staged_dataset)
 from .exr import read_exr, write_exr
 
 VIEW_RE = re.compile(r"^tv(\d{3})_pv(\d{3})$")
@@ -166,22 +166,26 @@ def import_utia(src, out, *, size=None, resize: str = "area", dtype: str = "floa
     encoding = "png-srgb8" if idx["ext"] == "png" else "exr-half"
     prov = provenance_step("import", {"format": "utia", "size": list(target) if target else None, "resize": resize,
                                       "dtype": dtype}, [str(src.resolve())])
-    with staged_dataset(out, overwrite=overwrite) as tmp:
-        ds = create_dataset(tmp, make_sampling("utia-views", idx["views"]), make_sampling("utia-lights", idx["lights"]),
-                            H, W, dtype=dtype, material=material or src.name, provenance=prov,
-                            attrs={"source_format": "utia", "source_encoding": encoding,
-                                   "source_size": [H0, W0]})
+    key = source_key(src, "utia", {"size": target, "resize": resize, "dtype": dtype, "material": material})
+    with staged_dataset(out, overwrite=overwrite, resume_key=key) as stage:
+        ds = stage.open(lambda p: create_dataset(
+            p, make_sampling("utia-views", idx["views"]), make_sampling("utia-lights", idx["lights"]), H, W,
+            dtype=dtype, material=material or src.name, provenance=prov,
+            attrs={"source_format": "utia", "source_encoding": encoding, "source_size": [H0, W0]}))
         with ds:
             total = nv * nl
             done = 0
+            written = ds.written
             for v in range(nv):
                 for l in range(nl):
+                    done += 1
+                    if written[v, l]:
+                        continue
                     f = idx["files"][(v, l)]
                     img = img0 if (v, l) == (0, 0) else _read(f, idx["ext"])
                     check_image_shape(img, (H0, W0), f, "this view and light")
                     check_finite(img, f, "the image")
                     ds.write_image(v, l, resize_image(img, target, resize))
-                    done += 1
                     report(progress, done, total, f"{f.parent.name}/{f.name}")
     return {"dataset": str(out), "format": "utia", "views": nv, "lights": nl, "height": H, "width": W,
             "images": nv * nl, "source_encoding": encoding, "source_size": [H0, W0], "ignored": len(idx["ignored"])}
