@@ -6,8 +6,9 @@ def register(sub):
     from ..cli import add_json_flag
     p = sub.add_parser("import", help="import a UTIA folder, UBO2003 zip or UBO2014 .btf file into a dataset",
                        description="Import a BTF in an exchange format into a new BTF Studio dataset, one image at "
-                                   "a time. The dataset is built in a temporary folder and renamed at the end: a "
-                                   "failed or interrupted import leaves nothing behind.")
+                                   "a time. The dataset is built in a hidden folder beside --out and renamed at the "
+                                   "end: a failed import (bad input) leaves nothing behind; an interrupted one "
+                                   "(Ctrl-C) is resumed by running the same command again.")
     p.add_argument("format", choices=("utia", "ubo2003", "ubo2014"), help="source format")
     p.add_argument("src", help="UTIA folder, UBO2003 .zip or UBO2014 .btf")
     p.add_argument("--out", required=True, help="dataset folder to create")

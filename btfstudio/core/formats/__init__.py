@@ -1,7 +1,8 @@
 """Exchange formats: UTIA folders, UBO2003 zips, UBO2014 ``.btf`` files.
 
-Every importer streams one image at a time into a new dataset built in a temporary folder that is
-renamed at the end (a failed import leaves nothing behind); corrupt or hostile input raises
+Every importer streams one image at a time into a new dataset built in a hidden folder that is
+renamed at the end (a failed import leaves nothing behind; a cancelled one is resumed by the same
+call, skipping the images already written); corrupt or hostile input raises
 :class:`~btfstudio.core.errors.FormatError` naming the file, what was expected and what was found.
 
 >>> from btfstudio.core import formats

@@ -135,8 +135,8 @@ def import_utia(src, out, *, size=None, resize: str = "area", dtype: str = "floa
     src : path
         The UTIA folder.
     out : path
-        The dataset folder to create (written to a temporary folder and renamed at the end; nothing
-        is left behind on error).
+        The dataset folder to create (built in ``.OUT.importing`` beside it and renamed at the end;
+        nothing is left behind on error; a cancelled import is resumed by the same call).
     size : int, (H, W), 'N' or 'HxW', optional
         Bring every image to this size (default: keep the source size).
     resize : {'area', 'crop'}
