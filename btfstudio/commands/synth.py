@@ -1,0 +1,73 @@
+"""``btfstudio synth MODEL --view θ,φ --light θ,φ --size N --out PNG``: an image from a fitted model.
+
+MODEL is a model folder (``DATASET/derived/model-KIND/NNN``), a product folder (latest version) or
+a dataset folder (its latest model; ``--kind`` picks one). The kind is read from the model's
+``meta.json`` and dispatched through :mod:`btfstudio.core.models_registry`.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..core.errors import InputError
+
+
+def _pair(text, what):
+    try:
+        a, b = (float(x) for x in str(text).split(","))
+    except ValueError:
+        raise InputError(what, "two comma-separated angles θ,φ in degrees", repr(text)) from None
+    return a, b
+
+
+def register(sub):
+    from ..cli import add_json_flag
+    p = sub.add_parser("synth", help="synthesise an image from a fitted model for any direction and size")
+    p.add_argument("model", help="model folder, model product folder or dataset folder")
+    p.add_argument("--kind", default=None, help="model kind to use when MODEL is a dataset")
+    p.add_argument("--view", required=True, help="view direction θ,φ in degrees")
+    p.add_argument("--light", required=True, help="light direction θ,φ in degrees")
+    p.add_argument("--size", type=int, default=None, help="output size N (N×N; default: the model's size)")
+    p.add_argument("--tiles", type=int, default=4, help="tiles for enlargement (1-10)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the tile arrangement")
+    p.add_argument("--exposure", type=float, default=1.0, help="exposure of the 8-bit sRGB PNG")
+    p.add_argument("--out", required=True, help="output PNG (8-bit sRGB) or .exr/.npy (linear)")
+    add_json_flag(p)
+    p.set_defaults(func=run)
+
+
+def model_dir_and_kind(path, kind=None):
+    from ..core.models_registry import kind_of_meta
+    from ..core.reflectance.model import find_model_dir
+    d = find_model_dir(path, kind)
+    try:
+        meta = json.loads((Path(d) / "meta.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(Path(d) / "meta.json", "a model metadata file", f"unreadable ({exc})") from exc
+    k = kind_of_meta(meta)
+    if k is None:
+        raise InputError(d, "a model of a registered kind", f"kind {meta.get('attrs', {}).get('kind')!r}")
+    return d, k
+
+
+def run(args):
+    import numpy as np
+    from ..core import atomic, imageio
+    tv, pv = _pair(args.view, "--view")
+    tl, pl = _pair(args.light, "--light")
+    d, k = model_dir_and_kind(args.model, args.kind)
+    model = k.load(d)
+    img = model.render(tl, pl, tv, pv, size=args.size, tiles=args.tiles, seed=args.seed)
+    out = Path(args.out)
+    if out.suffix.lower() == ".npy":
+        atomic.write_npy(out, np.asarray(img, np.float32))
+    elif out.suffix.lower() == ".exr":
+        imageio.write_exr(out, img) if hasattr(imageio, "write_exr") else atomic.write_npy(out, img)
+    else:
+        imageio.write_png_srgb(out, img, exposure=args.exposure)
+    res = {"out": str(out), "model": str(d), "kind": k.name, "height": int(img.shape[0]),
+           "width": int(img.shape[1]), "view": [tv, pv], "light": [tl, pl],
+           "mean": float(np.mean(img))}
+    if not args.json:
+        print(f"wrote {out} ({img.shape[1]}x{img.shape[0]}) from {k.name} model {d}")
+    return res
