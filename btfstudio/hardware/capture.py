@@ -1,0 +1,637 @@
+"""The capture engine and the capture session folder.
+
+Session folder layout (stable: the rectification stage reads it)
+---------------------------------------------------------------
+::
+
+    SESSION/
+      session.json     what was planned: format/version, the plan (samplings, pairs in capture order, their
+                       angles and device positions), the rig (name + TOML text), material, camera settings
+                       (exposure, frame size), simulator settings when simulated, creation time
+      rig.toml         the rig file used
+      journal.jsonl    append-only, one JSON record per line, each flushed and fsynced before the engine
+                       goes on; every record has "event" and "time" (unix seconds)
+      frames/NNNNN.dng one raw frame per plan position NNNNN (capture order), written to a temporary name,
+                       fsynced and renamed, *then* journalled
+      .lock            held (flock) while an engine runs on the session
+
+Journal events: ``start`` (a run begins: resumed, planned, already captured), ``frame`` (below),
+``fault`` (a device error and the recovery attempt), ``pause`` (with ``reason``), ``abort``, ``done``.
+A ``frame`` record holds: ``index`` (plan position), ``view``, ``light`` (indices into the plan's view and
+light samplings, -1 for custom lists), planned ``theta_l, phi_l, theta_v, phi_v`` (degrees), ``file``
+(relative path), ``sha256``, ``bytes``, ``exposure_s``, ``commanded`` and ``reported`` device positions
+({device: {axis: degrees}}), ``reported_angles`` (forward kinematics of the reported positions), ``t_start``,
+``t_trigger``, ``t_done`` (unix seconds), ``attempts``, ``frame_id`` (camera trigger id) and ``truth``: the
+simulator's ground truth (``homography_mm_to_px`` 3x3 holder mm -> raw px, ``pose``, true angles, ``K``,
+lamp level ...) or None for a real camera.
+
+Crash safety: a frame counts as captured when its journal record exists *and* its file has that checksum.
+A kill at any moment leaves either no file, a temporary file (ignored and removed), a renamed file without a
+record (taken again, overwriting it), or a file and its record; a partial last journal line is cut off on
+the next open. So ``btfstudio capture --resume SESSION`` loses no frame and takes none twice.
+
+Faults: a :class:`~btfstudio.core.errors.DeviceError` (after the drivers' own retries) suspends the frame;
+the engine journals it, recovers (reconnect, clear a stall and re-home, re-light the lamp) and retries up to
+``max_retries`` times with a growing wait, then pauses with the reason. Pause, resume (run again) and abort
+are also operator requests (:meth:`CaptureEngine.request_pause`, :meth:`CaptureEngine.request_abort`).
+"""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..core.atomic import write_bytes, write_json
+from ..core.errors import Cancelled, DeviceError, InputError
+from .drivers import Camera, DeviceRefused, Lamp, MotionController
+from .kinematics import Rig, load_rig
+from .plans import Plan, make_plan
+
+__all__ = ["Session", "Journal", "create_session", "open_session", "is_session", "RigConnection",
+           "CaptureEngine", "describe_session", "run_capture", "FORMAT"]
+
+FORMAT = "btfstudio-capture"
+VERSION = 1
+
+
+# ---------------------------------------------------------------------- journal
+
+class Journal:
+    """Append-only JSON-lines file; every append is flushed and fsynced."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+
+    def repair(self) -> int:
+        """Cut a partial last line (a record cut short by a crash); returns the bytes removed."""
+        if not self.path.exists():
+            return 0
+        size = self.path.stat().st_size
+        if size == 0:
+            return 0
+        with open(self.path, "rb+") as fh:
+            fh.seek(max(0, size - 1))
+            if fh.read(1) == b"\n":
+                return 0
+            fh.seek(0)
+            data = fh.read()
+            keep = data.rfind(b"\n") + 1
+            fh.truncate(keep)
+            fh.flush()
+            os.fsync(fh.fileno())
+            return size - keep
+
+    def append(self, record: dict) -> None:
+        record = {"time": time.time(), **record}
+        line = (json.dumps(record, separators=(",", ":"), default=_json_default) + "\n").encode()
+        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        try:
+            os.write(fd, line)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+    def records(self):
+        if not self.path.exists():
+            return
+        with open(self.path, "rb") as fh:
+            for raw in fh:
+                if not raw.endswith(b"\n"):
+                    break          # a partial last line is not a record
+                try:
+                    yield json.loads(raw)
+                except ValueError:
+                    continue
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    return str(o)
+
+
+# ---------------------------------------------------------------------- session
+
+def is_session(path) -> bool:
+    p = Path(path) / "session.json"
+    if not p.is_file():
+        return False
+    try:
+        return json.loads(p.read_text()).get("format") == FORMAT
+    except (OSError, ValueError):
+        return False
+
+
+class Session:
+    """A capture session folder (see the module docstring)."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        if not is_session(self.path):
+            raise InputError(self.path, "a capture session folder (session.json with format "
+                             f"{FORMAT!r})", "no such session" if not self.path.exists() else "something else")
+        self.meta = json.loads((self.path / "session.json").read_text())
+        self.plan = Plan.from_dict(self.meta["plan"])
+        self.journal = Journal(self.path / "journal.jsonl")
+
+    @property
+    def rig(self) -> Rig:
+        return load_rig(self.meta["rig"]["config"])
+
+    @property
+    def frames_dir(self) -> Path:
+        return self.path / "frames"
+
+    def frame_file(self, index: int) -> str:
+        return f"frames/{int(index):05d}.dng"
+
+    def records(self) -> list[dict]:
+        return list(self.journal.records())
+
+    def frame_records(self) -> list[dict]:
+        return [r for r in self.journal.records() if r.get("event") == "frame"]
+
+    def frames(self):
+        """Yield the frame records (dicts with 'index', 'theta_l', 'phi_l', 'theta_v', 'phi_v', 'file',
+        'sha256', 'truth', ...) in capture order, one per captured plan position."""
+        seen = set()
+        for r in self.frame_records():
+            if r["index"] in seen:
+                continue
+            seen.add(r["index"])
+            yield r
+
+    def captured(self, verify: bool = True) -> dict[int, dict]:
+        """{index: record} of frames whose file exists with the journalled size (and checksum)."""
+        out = {}
+        for r in self.frame_records():
+            f = self.path / r["file"]
+            try:
+                if f.stat().st_size != r["bytes"]:
+                    continue
+            except OSError:
+                continue
+            if verify and _sha256(f) != r["sha256"]:
+                continue
+            out[int(r["index"])] = r
+        return out
+
+    def describe(self, verify: bool = True) -> dict:
+        return describe_session(self, verify=verify)
+
+
+def _sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def open_session(path) -> Session:
+    """Open an existing capture session folder."""
+    return Session(path)
+
+
+def create_session(path, plan: Plan, rig: Rig, *, material: str | None = None, exposure_s: float | None = None,
+                   camera: dict | None = None, sim: dict | None = None, notes: str = "") -> Session:
+    """Create a new session folder for ``plan`` on ``rig`` (the folder must not hold a session yet)."""
+    path = Path(path)
+    if is_session(path):
+        raise InputError(path, "a new session folder (use --resume to continue this one)", "an existing session")
+    if path.exists() and any(path.iterdir()):
+        raise InputError(path, "an empty or new folder for the session", "a folder with other files")
+    path.mkdir(parents=True, exist_ok=True)
+    (path / "frames").mkdir(exist_ok=True)
+    toml_text = rig.to_toml_text()
+    meta = {"format": FORMAT, "version": VERSION, "created": time.time(),
+            "plan": plan.to_dict(), "planned_duration": plan.duration(rig),
+            "rig": {"name": rig.name, "source": rig.source, "config": rig.config, "toml": toml_text},
+            "material": material, "exposure_s": float(exposure_s if exposure_s is not None
+                                                      else rig.timing["exposure_s"]),
+            "camera": camera or {}, "sim": sim, "notes": notes}
+    write_bytes(path / "rig.toml", toml_text.encode())
+    write_json(path / "session.json", meta)
+    return Session(path)
+
+
+def describe_session(session, verify: bool = True) -> dict:
+    """``{"planned", "captured", "missing", "duplicates", ...}`` of a session."""
+    s = session if isinstance(session, Session) else Session(session)
+    recs = s.frame_records()
+    counts: dict[int, int] = {}
+    for r in recs:
+        counts[int(r["index"])] = counts.get(int(r["index"]), 0) + 1
+    good = s.captured(verify=verify)
+    planned = len(s.plan)
+    state = "new"
+    for r in s.records():
+        if r.get("event") in ("start", "pause", "abort", "done"):
+            state = {"start": "interrupted", "pause": "paused", "abort": "aborted", "done": "done"}[r["event"]]
+    if state == "interrupted" and len(good) == planned:
+        state = "done"
+    return {"kind": "capture session", "path": str(s.path), "plan": s.plan.name, "rig": s.meta["rig"]["name"],
+            "material": s.meta.get("material"), "planned": planned, "captured": len(good),
+            "missing": planned - len(good), "duplicates": int(sum(c - 1 for c in counts.values() if c > 1)),
+            "state": state, "planned_duration_h": s.meta.get("planned_duration", {}).get("total_h")}
+
+
+# register with `btfstudio info`
+try:
+    from ..commands import info as _info
+    if not any(getattr(fn, "__name__", "") == "describe_session" for _, fn in _info.DESCRIBERS):
+        _info.DESCRIBERS.append((is_session, describe_session))
+except ImportError:  # pragma: no cover
+    pass
+
+
+# ---------------------------------------------------------------------- devices
+
+class RigConnection:
+    """Drivers for every device of a rig, from {device: url}.
+
+    Parameters
+    ----------
+    rig : Rig
+    urls : dict
+        device -> pyserial URL (motion devices named as in the rig, plus ``lamp`` and ``camera``).
+    timeout, retries, reconnect_s : driver settings (see :class:`~btfstudio.hardware.drivers.Instrument`).
+    """
+
+    def __init__(self, rig: Rig, urls: dict, *, timeout: float = 1.0, retries: int = 4, reconnect_s: float = 5.0):
+        self.rig = rig
+        missing = [d for d in [*rig.devices, "lamp", "camera"] if d not in urls]
+        if missing:
+            raise InputError(f"rig {rig.name} devices", f"URLs for {[*rig.devices, 'lamp', 'camera']}",
+                             f"none for {missing}")
+        kw = dict(timeout=timeout, retries=retries, reconnect_s=reconnect_s)
+        self.urls = dict(urls)
+        self.motion = {}
+        try:
+            for d in rig.devices:
+                self.motion[d] = MotionController(urls[d], name=d, **kw)
+            self.lamp = Lamp(urls["lamp"], name="lamp", **kw)
+            self.camera = Camera(urls["camera"], name="camera", **kw)
+        except Exception as exc:
+            self.close()
+            import serial
+            if isinstance(exc, (serial.SerialException, OSError)):
+                raise DeviceError(f"rig {rig.name}", "devices answering at the configured URLs", str(exc)) from None
+            raise
+
+    def close(self) -> None:
+        for d in list(self.motion.values()) + [getattr(self, "lamp", None), getattr(self, "camera", None)]:
+            if d is not None:
+                d.close()
+
+    def status(self) -> dict:
+        """Status of every device ({name: dict}, or {'error': ...})."""
+        out = {}
+        for name, drv in [*self.motion.items(), ("lamp", self.lamp), ("camera", self.camera)]:
+            try:
+                st = drv.status()
+                if name in self.motion:
+                    st["position"] = drv.position()
+                out[name] = st
+            except DeviceError as exc:
+                out[name] = {"error": str(exc)}
+        return out
+
+    def stats(self) -> dict:
+        return {name: dict(drv.stats) for name, drv in [*self.motion.items(), ("lamp", self.lamp),
+                                                          ("camera", self.camera)]}
+
+    def home(self, timeout_scale: float = 1.0, poll: float = 0.02) -> None:
+        ts = [ctrl.home() for ctrl in self.motion.values()]
+        for ctrl, t in zip(self.motion.values(), ts):
+            ctrl.wait_idle(timeout=3 * t + 5.0 * timeout_scale + 1.0, poll=poll)
+
+
+# ---------------------------------------------------------------------- engine
+
+class CaptureEngine:
+    """Runs a session's plan on a connected rig, frame by frame, with a checkpoint per frame.
+
+    Parameters
+    ----------
+    session : Session
+    rig : RigConnection
+    progress : Progress, optional
+        Receives (done, total, message); its cancellation pauses the run.
+    max_retries : int
+        Recovery attempts per frame before pausing.
+    retry_wait_s : float
+        First wait before a retry (doubles each time; wall-clock seconds).
+    time_scale : float
+        The simulator's time scale, applied to the engine's own settle wait (1 for a real rig).
+    poll_s : float
+        Status polling interval.
+    position_tolerance_deg : float
+        Largest accepted difference between commanded and reported positions.
+    verify : bool
+        Check the SHA-256 of frames already on disk when resuming.
+    on_event : callable(dict), optional
+        Called with every journal record (and ``{"event": "preview", ...}`` after each frame).
+    """
+
+    def __init__(self, session: Session, rig: RigConnection, *, progress=None, max_retries: int = 3,
+                 retry_wait_s: float = 0.2, time_scale: float = 1.0, poll_s: float = 0.02,
+                 position_tolerance_deg: float = 1e-3, verify: bool = True, on_event=None):
+        self.session = session
+        self.rig = rig
+        self.kin = session.rig
+        self.progress = progress
+        self.max_retries = int(max_retries)
+        self.retry_wait_s = float(retry_wait_s)
+        self.time_scale = float(time_scale)
+        self.poll_s = float(poll_s)
+        self.tol = float(position_tolerance_deg)
+        self.verify = verify
+        self.on_event = on_event
+        self._pause = False
+        self._abort = False
+        self.state = "idle"
+        self.reason = ""
+        self.exposure_s = float(session.meta.get("exposure_s", self.kin.timing["exposure_s"]))
+        self._ready = False
+
+    # ---------------------------------------------------------------- operator requests
+    def request_pause(self) -> None:
+        """Pause after the current frame (run() returns with state 'paused'; run again to resume)."""
+        self._pause = True
+
+    def request_abort(self) -> None:
+        """Stop after the current frame and journal an abort."""
+        self._abort = True
+
+    # ---------------------------------------------------------------- helpers
+    def _log(self, record: dict) -> None:
+        self.session.journal.append(record)
+        if self.on_event is not None:
+            try:
+                self.on_event(record)
+            except Exception:
+                pass
+
+    def _sleep(self, physical_s: float) -> None:
+        if physical_s > 0:
+            time.sleep(physical_s * self.time_scale)
+
+    def _prepare(self) -> None:
+        """Home the motion devices, switch the lamp on and wait for it, set the exposure."""
+        self.rig.home(timeout_scale=self.time_scale, poll=self.poll_s)
+        t = self.rig.lamp.on()
+        self.rig.lamp.wait_ready(timeout=3 * t + 2.0, poll=self.poll_s)
+        self.rig.camera.set_exposure(self.exposure_s)
+        self._ready = True
+
+    def _recover(self, exc: Exception) -> None:
+        """Bring the rig back to a usable state after a fault (raises DeviceError when it cannot)."""
+        for name, ctrl in self.rig.motion.items():
+            st = ctrl.status()
+            if st.get("state") == "STALLED" or st.get("homed") in ("0", 0):
+                ctrl.clear()
+                t = ctrl.home()
+                ctrl.wait_idle(timeout=3 * t + 2.0, poll=self.poll_s)
+            elif st.get("state") != "IDLE":
+                ctrl.stop()
+        st = self.rig.lamp.status()
+        if st.get("state") != "READY":
+            t = self.rig.lamp.on()
+            self.rig.lamp.wait_ready(timeout=3 * t + 2.0, poll=self.poll_s)
+        self.rig.camera.set_exposure(self.exposure_s)
+
+    def _take(self, k: int, attempt: int) -> dict:
+        plan = self.session.plan
+        t_start = time.time()
+        cmd = plan.position_dict(k)
+        ts = {d: self.rig.motion[d].move(**axes) for d, axes in cmd.items()}
+        for d, t in ts.items():
+            self.rig.motion[d].wait_idle(timeout=3 * t + 2.0, poll=self.poll_s)
+        reported = {d: self.rig.motion[d].position() for d in cmd}
+        for d, axes in cmd.items():
+            for a, v in axes.items():
+                if abs(reported[d].get(a, np.inf) - v) > self.tol:
+                    raise DeviceError(d, f"axis {a} at {v:.6g}° (within {self.tol:g}°)",
+                                      f"{reported[d].get(a)}° after the move")
+        self._sleep(self.kin.timing["settle_s"])
+        lamp = self.rig.lamp.status()
+        if lamp.get("state") != "READY":
+            raise DeviceError("lamp", "state READY before the exposure", f"{lamp}")
+        cam = self.rig.camera
+        fid = k * 16 + (attempt % 16) + 1
+        t_trig = time.time()
+        t = cam.trigger(fid)
+        cam.wait_idle(timeout=3 * t + 2.0, poll=self.poll_s)
+        data = None
+        t_end = time.monotonic() + 2.0 + 3 * t
+        while True:
+            try:
+                data = cam.data(fid)
+                break
+            except DeviceRefused as exc:
+                if exc.code != "NOTREADY" or time.monotonic() > t_end:
+                    raise
+                time.sleep(self.poll_s)
+        truth = cam.meta(fid)
+        rel = self.session.frame_file(k)
+        write_bytes(self.session.path / rel, data)
+        try:
+            ang = self.kin.angles(reported)
+        except InputError:
+            ang = None
+        rec = {"event": "frame", "index": int(k), "view": int(plan.view_index[k]), "light": int(plan.light_index[k]),
+               "theta_l": float(plan.angles[k, 0]), "phi_l": float(plan.angles[k, 1]),
+               "theta_v": float(plan.angles[k, 2]), "phi_v": float(plan.angles[k, 3]),
+               "file": rel, "sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data),
+               "exposure_s": self.exposure_s, "commanded": cmd, "reported": reported,
+               "reported_angles": ang, "t_start": t_start, "t_trigger": t_trig, "t_done": time.time(),
+               "attempts": attempt + 1, "frame_id": fid, "truth": truth}
+        with contextlib.suppress(DeviceError):
+            cam.delete(fid)
+        return rec
+
+    # ---------------------------------------------------------------- run
+    def run(self) -> dict:
+        """Capture every frame not captured yet. Returns a summary with ``state`` 'done', 'paused' or
+        'aborted' (and ``reason``)."""
+        s = self.session
+        s.journal.repair()
+        for tmp in s.frames_dir.glob(".*.tmp"):
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+        lock = _SessionLock(s.path / ".lock")
+        with lock:
+            return self._run()
+
+    def _run(self) -> dict:
+        s = self.session
+        plan = s.plan
+        done = s.captured(verify=self.verify)
+        todo = [k for k in range(len(plan)) if k not in done]
+        self._pause = self._abort = False
+        self._log({"event": "start", "planned": len(plan), "captured": len(done), "remaining": len(todo),
+                   "resumed": bool(done) or any(r.get("event") == "start" for r in s.records())})
+        self.state = "running"
+        n_done = len(done)
+        t0 = time.monotonic()
+        self._report(n_done, len(plan), "preparing the rig")
+        for k in todo:
+            if self._abort:
+                return self._finish("aborted", "aborted by the operator", n_done)
+            if self._pause:
+                return self._finish("paused", "paused by the operator", n_done)
+            attempt = 0
+            while True:
+                try:
+                    if not self._ready:
+                        self._prepare()
+                    rec = self._take(k, attempt)
+                    break
+                except Cancelled:
+                    return self._finish("paused", "paused by the operator", n_done)
+                except DeviceError as exc:
+                    attempt += 1
+                    self._log({"event": "fault", "index": int(k), "attempt": attempt, "error": str(exc),
+                               "type": type(exc).__name__})
+                    if attempt > self.max_retries:
+                        return self._finish("paused", f"device fault at frame {k} after {attempt} tries: {exc}",
+                                            n_done)
+                    time.sleep(self.retry_wait_s * 2 ** (attempt - 1))
+                    try:
+                        self._recover(exc)
+                    except DeviceError as exc2:
+                        self._log({"event": "fault", "index": int(k), "attempt": attempt,
+                                   "error": f"recovery failed: {exc2}", "type": type(exc2).__name__})
+                        self._ready = False
+            self._log(rec)
+            n_done += 1
+            if self.on_event is not None:
+                with contextlib.suppress(Exception):
+                    self.on_event({"event": "preview", "index": k, "path": str(s.path / rec["file"])})
+            rate = (time.monotonic() - t0) / max(1, n_done - len(done))
+            self._report(n_done, len(plan), f"frame {k} θl={rec['theta_l']:g} φl={rec['phi_l']:g} "
+                         f"θv={rec['theta_v']:g} φv={rec['phi_v']:g}", eta=rate * (len(plan) - n_done))
+        return self._finish("done", "", n_done)
+
+    def _report(self, done, total, msg, eta=None) -> None:
+        if self.progress is not None:
+            try:
+                self.progress.update(done, total, msg)
+            except Cancelled:
+                self._pause = True
+
+    def _finish(self, state: str, reason: str, n_done: int) -> dict:
+        self.state, self.reason = state, reason
+        ev = {"done": "done", "paused": "pause", "aborted": "abort"}[state]
+        rec = {"event": ev, "captured": n_done, "planned": len(self.session.plan)}
+        if reason:
+            rec["reason"] = reason
+        self._log(rec)
+        return {"state": state, "reason": reason, "captured": n_done, "planned": len(self.session.plan),
+                "session": str(self.session.path)}
+
+
+class _SessionLock:
+    def __init__(self, path):
+        self.path = Path(path)
+        self.fd = None
+
+    def __enter__(self):
+        import fcntl
+        self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(self.fd)
+            self.fd = None
+            raise InputError(self.path.parent, "a session no other capture is running on", "it is locked") from None
+        return self
+
+    def __exit__(self, *exc):
+        import fcntl
+        if self.fd is not None:
+            fcntl.flock(self.fd, fcntl.LOCK_UN)
+            os.close(self.fd)
+
+
+# ---------------------------------------------------------------------- one call
+
+def run_capture(out, *, plan="sparse", rig="bonn", sim: bool = True, resume: bool = False, urls: dict | None = None,
+                material: str = "leather", size: int = 64, seed: int = 0, frame=(480, 360), time_scale: float = 0.01,
+                faults: str | None = None, renderer: str | None = None, exposure_s: float | None = None,
+                order: str = "optimize", order_time_s: float = 3.0, subset: int | None = None,
+                max_retries: int = 3, retry_wait_s: float = 0.2, timeout: float | None = None,
+                progress=None, on_event=None, engine_hook=None) -> dict:
+    """Create (or resume) a session and capture it, on the simulated rig or on devices at ``urls``.
+
+    When resuming, the plan, rig and simulator settings come from the session (``faults`` may be
+    changed). ``engine_hook(engine)`` is called once the engine exists (the GUI keeps it to pause/abort).
+    Returns the engine summary plus ``describe_session`` figures and driver statistics.
+    """
+    from .sim.camera import SensorSpec
+    from .sim.server import RigSimulator
+    out = Path(out)
+    if resume:
+        session = open_session(out)
+        simcfg = session.meta.get("sim")
+        if sim and simcfg is None and urls is None:
+            raise InputError(out, "a simulated session to resume with --sim", "a session of real devices "
+                             "(pass --rig RIG.toml with its [devices])")
+        kin = session.rig
+    else:
+        kin = load_rig(rig)
+        p = make_plan(kin, plan, order=order, time_limit_s=order_time_s, subset=subset, seed=seed,
+                      skip_unreachable=True)
+        simcfg = {"material": material, "size": int(size), "seed": int(seed), "frame": [int(frame[0]), int(frame[1])],
+                  "time_scale": float(time_scale), "faults": faults, "renderer": renderer} if sim else None
+        session = create_session(out, p, kin, material=material if sim else None, exposure_s=exposure_s,
+                                 camera={"frame": list(frame)} if sim else {}, sim=simcfg)
+    simulator = None
+    try:
+        if sim and urls is None:
+            cfg = dict(simcfg)
+            if faults is not None:
+                cfg["faults"] = faults
+            simulator = RigSimulator(kin, material=cfg["material"], size=cfg["size"], seed=cfg["seed"],
+                                     sensor=SensorSpec(width=cfg["frame"][0], height=cfg["frame"][1]),
+                                     time_scale=cfg["time_scale"], faults=cfg.get("faults"),
+                                     renderer=cfg.get("renderer"))
+            urls = simulator.start()
+            ts = cfg["time_scale"]
+        else:
+            urls = urls or kin.device_urls
+            ts = 1.0 if simcfg is None else float(simcfg.get("time_scale", 1.0))
+        t_out = timeout if timeout is not None else max(0.2, min(1.0, 20 * ts + 0.1))
+        conn = RigConnection(kin, urls, timeout=t_out, reconnect_s=max(1.0, 3 * t_out))
+        try:
+            eng = CaptureEngine(session, conn, progress=progress, max_retries=max_retries, retry_wait_s=retry_wait_s,
+                                time_scale=ts, on_event=on_event)
+            if engine_hook is not None:
+                engine_hook(eng)
+            t0 = time.monotonic()
+            res = eng.run()
+            res["seconds"] = time.monotonic() - t0
+            res["driver_stats"] = conn.stats()
+        finally:
+            conn.close()
+    finally:
+        if simulator is not None:
+            res_faults = list(simulator.faults.log)
+            simulator.stop()
+        else:
+            res_faults = []
+    res.update({k: v for k, v in describe_session(session).items() if k in ("planned", "captured", "missing",
+                                                                          "duplicates")})
+    res["faults_injected"] = len(res_faults)
+    res["planned_duration_h"] = session.meta.get("planned_duration", {}).get("total_h")
+    return res
