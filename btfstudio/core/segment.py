@@ -40,6 +40,7 @@ __all__ = [
     "dataset_features", "pca_dimensionality", "inner_variance", "kmeans", "split_clustering",
     "cluster_means", "choose_representatives", "segment", "segment_dataset", "save_segmentation",
     "load_segmentation", "PRODUCT", "PALETTE", "cluster_colours", "index_image", "representative_montage",
+    "segment_path", "save_review", "version_label",
 ]
 
 #: Name of the derived product.
@@ -1160,3 +1161,33 @@ def representative_montage(ds, seg: Segmentation, *, columns: int = 8, border: i
         tile[:] = colours[c]
         tile[border:border + H, border:border + W] = to_srgb8(ds.read_image(int(v), int(l)), scale)
     return out
+
+
+def segment_path(path, n_clusters="auto", *, progress: Progress | None = None, **kw) -> int:
+    """Open the dataset folder ``path`` for appending, segment it, store the result; returns the version.
+
+    A background-job entry point (the GUI's dataset is open read-only); ``**kw`` go to
+    :func:`segment_dataset`.
+    """
+    from .store import open_dataset
+    with open_dataset(path, "a") as ds:
+        _, d = segment_dataset(ds, n_clusters, progress=progress, **kw)
+    return int(d.version)
+
+
+def save_review(path, review: SegmentationReview, reviewer: str, note: str | None = None) -> int:
+    """Save ``review`` into the dataset folder ``path`` (opened for appending); returns the new version."""
+    from .store import open_dataset
+    with open_dataset(path, "a") as ds:
+        return int(review.save(ds, reviewer, note).version)
+
+
+def version_label(derived) -> str:
+    """One line describing a stored segmentation version (for lists)."""
+    a = derived.attrs
+    s = f"v{derived.version}: {a.get('clusters', '?')} clusters"
+    if a.get("reviewed"):
+        s += f", reviewed by {a.get('reviewer', '?')} {str(a.get('review_time', ''))[:16].replace('T', ' ')}"
+    else:
+        s += f", computed {str(derived.meta.get('created', ''))[:16].replace('T', ' ')}"
+    return s

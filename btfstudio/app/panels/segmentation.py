@@ -1,0 +1,557 @@
+"""The Segmentation panel: cluster the BTF into subspaces and review the result (thesis ch. 6, 7.1).
+
+* **Run** segments the current dataset in a background job (:func:`btfstudio.core.segment.segment_path`)
+  with the chosen number of clusters (0 = auto), bins and seed; every stored version is listed and
+  can be loaded.
+* The **cluster index** is drawn as thesis fig. 6.2: lights down, views across, one distinct colour
+  per cluster. Hovering shows the image's angles and cluster; a click selects a cell (Ctrl+click adds
+  or removes cells, Shift+click selects the cell's whole cluster) and shows its image.
+* The **representatives** are a gallery of thumbnails framed in their cluster colour; a click makes
+  that cluster current.
+* Editing (all undoable, Ctrl+Z / Ctrl+Shift+Z): move the selected cells to another (or a new)
+  cluster, merge another cluster into the current one, split the current cluster by K-means, make the
+  clicked image the representative of its cluster.
+* **Save reviewed version** stores a new version with the reviewer's name, the time, the note and the
+  list of edits; earlier versions stay.
+
+All computation is in :mod:`btfstudio.core.segment` (the review model is
+:class:`~btfstudio.core.segment.SegmentationReview`).
+"""
+from __future__ import annotations
+
+import numpy as np
+from PySide6.QtCore import QSize, Qt
+from PySide6.QtGui import QColor, QIcon, QKeySequence, QPixmap, QShortcut
+from PySide6.QtWidgets import (QComboBox, QFormLayout, QGridLayout, QGroupBox, QHBoxLayout, QLabel,
+                               QLineEdit, QListView, QListWidget, QListWidgetItem, QMessageBox,
+                               QPlainTextEdit, QPushButton, QSpinBox, QSplitter, QVBoxLayout, QWidget)
+
+from ...core import display
+from ...core import segment as S
+from ...core.errors import BTFStudioError, Cancelled
+from ..widgets import ImageCanvas, qimage_from_rgb8
+from .base import Panel
+
+NEW_CLUSTER = -1
+
+
+class SegmentationPanel(Panel):
+    """Segment a dataset into subspaces and review the cluster index."""
+
+    TITLE = "Segmentation"
+    ORDER = 40
+    DESCRIPTION = "Cluster the images into subspaces (Lab histograms, K-means) and review the cluster index"
+
+    def __init__(self, ctx, parent=None):
+        super().__init__(ctx, parent)
+        self.ds = None
+        self.review: S.SegmentationReview | None = None
+        self.version: int | None = None
+        self.selection: set[tuple[int, int]] = set()
+        self.current: tuple[int, int] | None = None
+        self.hovered: tuple[int, int] | None = None
+        self.cell = 4
+        self.stops = 0.0
+        self.job = None
+        self._thumbs: dict = {}
+        self._build()
+        ctx.dataset_changed.connect(self.on_dataset)
+        if ctx.dataset is not None:
+            self.on_dataset(ctx.dataset)
+
+    # ------------------------------------------------------------------ layout
+    def _build(self) -> None:
+        top = QHBoxLayout()
+        top.addWidget(QLabel("Clusters (0 = auto)"))
+        self.clusters_spin = QSpinBox()
+        self.clusters_spin.setRange(0, 64)
+        self.clusters_spin.setToolTip("0: D from splitting the cluster of largest inner variance (6.2)")
+        top.addWidget(self.clusters_spin)
+        top.addWidget(QLabel("Bins"))
+        self.bins_spin = QSpinBox()
+        self.bins_spin.setRange(8, 1024)
+        self.bins_spin.setValue(256)
+        top.addWidget(self.bins_spin)
+        top.addWidget(QLabel("Seed"))
+        self.seed_spin = QSpinBox()
+        self.seed_spin.setRange(0, 2 ** 31 - 1)
+        top.addWidget(self.seed_spin)
+        self.run_button = QPushButton("Run segmentation")
+        self.run_button.clicked.connect(lambda: self.run_segmentation())
+        top.addWidget(self.run_button)
+        top.addSpacing(16)
+        top.addWidget(QLabel("Version"))
+        self.version_combo = QComboBox()
+        self.version_combo.setMinimumWidth(300)
+        self.version_combo.activated.connect(self._on_version_chosen)
+        top.addWidget(self.version_combo, 1)
+
+        # centre: index picture + info
+        centre = QWidget()
+        cl = QVBoxLayout(centre)
+        cl.setContentsMargins(0, 0, 0, 0)
+        self.summary_label = QLabel("No segmentation")
+        cl.addWidget(self.summary_label)
+        self.index_canvas = ImageCanvas(x_label="view →", y_label="light →", min_size=240)
+        self.index_canvas.setObjectName("index_canvas")
+        self.index_canvas.placeholder = "no segmentation: run one"
+        self.index_canvas.setFocusPolicy(Qt.StrongFocus)  # so Ctrl+Z reaches the panel after a click
+        self.index_canvas.pixel_hovered.connect(self._on_hover)
+        self.index_canvas.pixel_clicked.connect(self._on_click)
+        cl.addWidget(self.index_canvas, 1)
+        self.hover_label = QLabel(" ")
+        self.hover_label.setTextInteractionFlags(Qt.TextSelectableByMouse)
+        cl.addWidget(self.hover_label)
+
+        # right: image preview, clusters, edits, save
+        right = QWidget()
+        rl = QVBoxLayout(right)
+        rl.setContentsMargins(0, 0, 0, 0)
+        self.preview_label = QLabel("image")
+        rl.addWidget(self.preview_label)
+        self.preview = ImageCanvas(min_size=160)
+        self.preview.placeholder = "hover or click a cell"
+        rl.addWidget(self.preview, 1)
+        rl.addWidget(QLabel("Clusters"))
+        self.cluster_list = QListWidget()
+        self.cluster_list.setObjectName("cluster_list")
+        self.cluster_list.currentRowChanged.connect(lambda _r: self._update_buttons())
+        rl.addWidget(self.cluster_list, 1)
+
+        edit = QGroupBox("Edit")
+        g = QGridLayout(edit)
+        self.selection_label = QLabel("no cells selected")
+        g.addWidget(self.selection_label, 0, 0, 1, 3)
+        g.addWidget(QLabel("other cluster"), 1, 0)
+        self.other_combo = QComboBox()
+        self.other_combo.setObjectName("other_combo")
+        g.addWidget(self.other_combo, 1, 1, 1, 2)
+        self.reassign_button = QPushButton("Move selection → other")
+        self.reassign_button.clicked.connect(lambda: self.reassign_selection())
+        g.addWidget(self.reassign_button, 2, 0, 1, 2)
+        self.select_cluster_button = QPushButton("Select current")
+        self.select_cluster_button.setToolTip("select every cell of the current cluster")
+        self.select_cluster_button.clicked.connect(self._select_current_cluster)
+        g.addWidget(self.select_cluster_button, 2, 2)
+        self.merge_button = QPushButton("Merge other into current")
+        self.merge_button.clicked.connect(lambda: self.merge_clusters())
+        g.addWidget(self.merge_button, 3, 0, 1, 3)
+        self.split_button = QPushButton("Split current into")
+        self.split_button.clicked.connect(lambda: self.split_cluster())
+        g.addWidget(self.split_button, 4, 0)
+        self.split_spin = QSpinBox()
+        self.split_spin.setRange(2, 16)
+        self.split_spin.setSuffix(" parts")
+        g.addWidget(self.split_spin, 4, 1)
+        self.split_seed = QSpinBox()
+        self.split_seed.setRange(0, 2 ** 31 - 1)
+        self.split_seed.setPrefix("seed ")
+        g.addWidget(self.split_seed, 4, 2)
+        self.rep_button = QPushButton("Make clicked image the representative")
+        self.rep_button.clicked.connect(lambda: self.set_representative())
+        g.addWidget(self.rep_button, 5, 0, 1, 3)
+        self.undo_button = QPushButton("Undo")
+        self.undo_button.clicked.connect(self.undo)
+        self.redo_button = QPushButton("Redo")
+        self.redo_button.clicked.connect(self.redo)
+        g.addWidget(self.undo_button, 6, 0)
+        g.addWidget(self.redo_button, 6, 1)
+        rl.addWidget(edit)
+
+        save = QGroupBox("Review")
+        f = QFormLayout(save)
+        self.reviewer_edit = QLineEdit(str(self.ctx.settings.value("segmentation/reviewer", "") or ""))
+        self.reviewer_edit.setPlaceholderText("your name")
+        f.addRow("Reviewer", self.reviewer_edit)
+        self.note_edit = QPlainTextEdit()
+        self.note_edit.setPlaceholderText("note on this review")
+        self.note_edit.setMaximumHeight(60)
+        self.note_edit.textChanged.connect(self._on_note)
+        f.addRow("Note", self.note_edit)
+        self.save_button = QPushButton("Save reviewed version")
+        self.save_button.clicked.connect(lambda: self.save_review())
+        f.addRow(self.save_button)
+        rl.addWidget(save)
+        right.setMinimumWidth(330)
+
+        # bottom: representatives gallery
+        self.gallery = QListWidget()
+        self.gallery.setObjectName("gallery")
+        self.gallery.setViewMode(QListView.IconMode)
+        self.gallery.setIconSize(QSize(72, 72))
+        self.gallery.setFlow(QListView.LeftToRight)
+        self.gallery.setWrapping(False)
+        self.gallery.setMovement(QListView.Static)
+        self.gallery.setFixedHeight(118)
+        self.gallery.currentRowChanged.connect(self._on_gallery)
+
+        split = QSplitter(Qt.Horizontal)
+        split.addWidget(centre)
+        split.addWidget(right)
+        split.setStretchFactor(0, 3)
+        split.setStretchFactor(1, 2)
+        lay = QVBoxLayout(self)
+        lay.addLayout(top)
+        lay.addWidget(split, 1)
+        lay.addWidget(QLabel("Representatives (image nearest each cluster centre)"))
+        lay.addWidget(self.gallery)
+
+        for seq, fn in ((QKeySequence.Undo, self.undo), (QKeySequence.Redo, self.redo),
+                        (QKeySequence("Ctrl+Shift+Z"), self.redo)):
+            sc = QShortcut(seq, self)
+            sc.setContext(Qt.WidgetWithChildrenShortcut)
+            sc.activated.connect(fn)
+        self._update_buttons()
+
+    # ------------------------------------------------------------------ dataset and versions
+    def on_dataset(self, ds) -> None:
+        self.ds = ds
+        self.review = None
+        self.version = None
+        self.selection.clear()
+        self.current = self.hovered = None
+        self._thumbs.clear()
+        self.stops = 0.0
+        self._refresh_versions()
+        if ds is not None and ds.has_derived(S.PRODUCT):
+            self.load_version(None)
+        else:
+            self._refresh()
+
+    def _refresh_versions(self) -> None:
+        self.version_combo.clear()
+        if self.ds is None:
+            return
+        for v in reversed(self.ds.derived_versions(S.PRODUCT)):
+            d = self.ds.load_derived(S.PRODUCT, v)
+            self.version_combo.addItem(S.version_label(d), v)
+        if self.version is not None:
+            i = self.version_combo.findData(self.version)
+            if i >= 0:
+                self.version_combo.setCurrentIndex(i)
+
+    def _on_version_chosen(self, i: int) -> None:
+        v = self.version_combo.itemData(i)
+        if v is not None and v != self.version:
+            if self.review is not None and self.review.modified and not self._confirm_discard():
+                self._refresh_versions()
+                return
+            self.load_version(int(v))
+
+    def _confirm_discard(self) -> bool:
+        if not self.isVisible():
+            return True
+        r = QMessageBox.question(self, "Segmentation", "Discard the unsaved edits of this review?")
+        return r == QMessageBox.Yes
+
+    def load_version(self, version: int | None) -> None:
+        """Load a stored segmentation version (None = latest) for review."""
+        seg, d = S.load_segmentation(self.ds, version)
+        self.version = d.version
+        self.review = S.SegmentationReview(seg, base_version=d.version)
+        self.review.listeners.append(lambda _r: self._refresh())
+        self.note_edit.blockSignals(True)
+        self.note_edit.setPlainText("")
+        self.note_edit.blockSignals(False)
+        self.selection.clear()
+        self.current = None
+        V, L = seg.shape
+        self.cell = max(1, min(8, 480 // max(V, L)))
+        self._auto_stops(seg)
+        self._refresh_versions()
+        self._refresh()
+        self.ctx.log(f"segmentation v{d.version} loaded: {seg.n_clusters} clusters "
+                     f"(PCA estimate {seg.clusters_pca}, splitting estimate {seg.clusters_split})")
+
+    def _auto_stops(self, seg) -> None:
+        imgs = [self.ds.read_image(int(v), int(l), allow_missing=True) for v, l in seg.representatives[:8]]
+        self.stops = display.auto_exposure(np.stack(imgs)) if imgs else 0.0
+
+    # ------------------------------------------------------------------ running
+    def run_segmentation(self, clusters: int | None = None):
+        """Segment the current dataset in a job; returns the Job (None without a dataset)."""
+        if self.ds is None:
+            return None
+        k = self.clusters_spin.value() if clusters is None else int(clusters)
+        self.run_button.setEnabled(False)
+        self.job = self.submit(S.segment_path, str(self.ds.path), "auto" if k == 0 else k,
+                               bins=self.bins_spin.value(), seed=self.seed_spin.value(),
+                               title="Segmentation", on_done=self._on_segmented, on_error=self._on_failed)
+        return self.job
+
+    def _on_segmented(self, version: int) -> None:
+        self.run_button.setEnabled(True)
+        self.load_version(version)
+
+    def _on_failed(self, exc) -> None:
+        self.run_button.setEnabled(True)
+        if not isinstance(exc, Cancelled):
+            self.ctx.log(f"segmentation failed: {exc}", "error")
+
+    # ------------------------------------------------------------------ picture and lists
+    def cell_position(self, view: int, light: int):
+        """Widget position of the centre of cell (view, light) in the index picture (for tests)."""
+        c = self.cell
+        return self.index_canvas.pixel_to_widget(light * c + c // 2, view * c + c // 2).toPoint()
+
+    def _cell_at(self, row: int, col: int):
+        if self.review is None or row < 0:
+            return None
+        V, L = self.review.shape
+        v, l = col // self.cell, row // self.cell
+        return (v, l) if 0 <= v < V and 0 <= l < L else None
+
+    def _picture(self) -> np.ndarray:
+        r = self.review
+        c = self.cell
+        img = S.index_image(r.index, c, grid=c >= 5)
+        for v, l in self.selection:
+            blk = img[l * c:(l + 1) * c, v * c:(v + 1) * c]
+            if c >= 3:
+                blk[0, :] = blk[-1, :] = blk[:, 0] = blk[:, -1] = (0, 0, 0)
+                blk[1:-1, 1:-1] = 255 - (255 - blk[1:-1, 1:-1]) // 3
+            else:
+                blk[:] = 255 - blk
+        for v, l in r.representatives:
+            if c >= 5:
+                blk = img[l * c:(l + 1) * c, v * c:(v + 1) * c]
+                m = c // 2
+                blk[m - 1:m + 1, m - 1:m + 1] = (255, 255, 255)
+        return img
+
+    def _refresh(self) -> None:
+        r = self.review
+        if r is None:
+            self.index_canvas.set_image(None)
+            self.summary_label.setText("No segmentation" if self.ds is not None else "No dataset open")
+            self.cluster_list.clear()
+            self.other_combo.clear()
+            self.gallery.clear()
+            self.preview.set_image(None)
+            self._update_buttons()
+            return
+        b = r.base
+        self.summary_label.setText(
+            f"v{self.version}: {r.n_clusters} clusters · PCA estimate (F = {b.params.get('energy', 0.9)}) "
+            f"{b.clusters_pca} · splitting estimate {b.clusters_split}"
+            + (f" · {len(r.edits)} unsaved edit(s)" if r.modified else ""))
+        self.index_canvas.set_image(self._picture())
+        colours = S.cluster_colours(r.n_clusters)
+        sizes = r.sizes()
+        cur = self.cluster_list.currentRow()
+        other = self.other_combo.currentData()
+        self.cluster_list.blockSignals(True)
+        self.cluster_list.clear()
+        self.other_combo.clear()
+        for c in range(r.n_clusters):
+            icon = self._swatch(colours[c])
+            v, l = r.representatives[c]
+            self.cluster_list.addItem(QListWidgetItem(icon, f"{c}: {sizes[c]} images · representative "
+                                                            f"v{v} l{l}"))
+            self.other_combo.addItem(icon, f"cluster {c}", c)
+        self.other_combo.addItem("new cluster", NEW_CLUSTER)
+        self.cluster_list.setCurrentRow(min(max(cur, 0), r.n_clusters - 1))
+        self.cluster_list.blockSignals(False)
+        if other is not None:
+            i = self.other_combo.findData(other)
+            self.other_combo.setCurrentIndex(i if i >= 0 else 0)
+        self._refresh_gallery(colours)
+        self._show_cell(self.current)
+        self._update_buttons()
+
+    @staticmethod
+    def _swatch(rgb) -> QIcon:
+        pm = QPixmap(14, 14)
+        pm.fill(QColor(int(rgb[0]), int(rgb[1]), int(rgb[2])))
+        return QIcon(pm)
+
+    def _thumb(self, v: int, l: int, rgb) -> QIcon:
+        key = (int(v), int(l), tuple(int(x) for x in rgb))
+        if key not in self._thumbs:
+            img = self.ds.read_image(int(v), int(l), allow_missing=True)
+            step = max(1, max(img.shape[:2]) // 64)
+            pic = display.to_display(img[::step, ::step], self.stops)
+            up = max(1, 64 // max(pic.shape[:2]))
+            if up > 1:  # small images: enlarge, nearest neighbour
+                pic = np.repeat(np.repeat(pic, up, axis=0), up, axis=1)
+            framed = np.empty((pic.shape[0] + 6, pic.shape[1] + 6, 3), np.uint8)
+            framed[:] = np.asarray(rgb, np.uint8)
+            framed[3:-3, 3:-3] = pic
+            self._thumbs[key] = QIcon(QPixmap.fromImage(qimage_from_rgb8(framed)))
+        return self._thumbs[key]
+
+    def _refresh_gallery(self, colours) -> None:
+        r = self.review
+        self.gallery.blockSignals(True)
+        self.gallery.clear()
+        for c, (v, l) in enumerate(r.representatives):
+            it = QListWidgetItem(self._thumb(v, l, colours[c]), f"{c}")
+            it.setToolTip(self._describe(int(v), int(l)))
+            self.gallery.addItem(it)
+        self.gallery.blockSignals(False)
+
+    def _describe(self, v: int, l: int) -> str:
+        tv, pv = self.ds.views.angles_deg[v]
+        tl, pl = self.ds.lights.angles_deg[l]
+        c = self.review.cluster_of(v, l)
+        rep = tuple(self.review.representatives[c]) == (v, l)
+        return (f"view {v} (θ {tv:.0f}°, φ {pv:.0f}°) · light {l} (θ {tl:.0f}°, φ {pl:.0f}°) · cluster {c}"
+                + (" · representative" if rep else ""))
+
+    def _show_cell(self, cell) -> None:
+        if cell is None or self.review is None:
+            return
+        v, l = cell
+        self.preview.set_image(display.to_display(self.ds.read_image(v, l, allow_missing=True), self.stops))
+        self.preview_label.setText(self._describe(v, l))
+
+    def _update_buttons(self) -> None:
+        r = self.review
+        have = r is not None
+        self.run_button.setEnabled(self.ds is not None and (self.job is None or self.job.is_finished))
+        self.reassign_button.setEnabled(have and bool(self.selection))
+        self.select_cluster_button.setEnabled(have)
+        self.merge_button.setEnabled(have and r.n_clusters > 1)
+        self.split_button.setEnabled(have and r.base.features is not None)
+        self.rep_button.setEnabled(have and self.current is not None)
+        self.undo_button.setEnabled(have and r.can_undo)
+        self.redo_button.setEnabled(have and r.can_redo)
+        self.save_button.setEnabled(have)
+        n = len(self.selection)
+        self.selection_label.setText(f"{n} cell(s) selected" if n else "no cells selected (click the index)")
+
+    # ------------------------------------------------------------------ interaction
+    def _on_hover(self, row: int, col: int) -> None:
+        cell = self._cell_at(row, col)
+        if cell is None:
+            return
+        self.hovered = cell
+        self.hover_label.setText(self._describe(*cell))
+
+    def _on_click(self, row: int, col: int) -> None:
+        from PySide6.QtWidgets import QApplication
+        cell = self._cell_at(row, col)
+        if cell is None:
+            return
+        mods = QApplication.keyboardModifiers()
+        if mods & Qt.ShiftModifier:
+            c = self.review.cluster_of(*cell)
+            self.selection = {tuple(map(int, x)) for x in np.argwhere(self.review.index == c)}
+        elif mods & Qt.ControlModifier:
+            self.selection ^= {cell}
+        else:
+            self.selection = {cell}
+        self.select_cell(*cell, keep_selection=True)
+
+    def select_cell(self, view: int, light: int, *, keep_selection: bool = False) -> None:
+        """Make (view, light) the clicked cell: show its image, make its cluster current."""
+        cell = (int(view), int(light))
+        if not keep_selection:
+            self.selection = {cell}
+        self.current = cell
+        self.cluster_list.setCurrentRow(self.review.cluster_of(*cell))
+        self.index_canvas.set_image(self._picture())
+        self._show_cell(cell)
+        self._update_buttons()
+
+    def _select_current_cluster(self) -> None:
+        c = self.cluster_list.currentRow()
+        if self.review is None or c < 0:
+            return
+        self.selection = {tuple(map(int, x)) for x in np.argwhere(self.review.index == c)}
+        self.index_canvas.set_image(self._picture())
+        self._update_buttons()
+
+    def _on_gallery(self, row: int) -> None:
+        if self.review is None or row < 0:
+            return
+        self.cluster_list.setCurrentRow(row)
+        v, l = self.review.representatives[row]
+        self.current = (int(v), int(l))
+        self._show_cell(self.current)
+        self._update_buttons()
+
+    def _on_note(self) -> None:
+        if self.review is not None:
+            self.review.note = self.note_edit.toPlainText()
+
+    def _guard(self, fn, *args):
+        try:
+            return fn(*args)
+        except BTFStudioError as exc:
+            self.ctx.log(f"segmentation review: {exc}", "warning")
+            if self.isVisible():
+                QMessageBox.warning(self, "Segmentation", str(exc))
+            return None
+
+    def reassign_selection(self, cluster: int | None = None):
+        """Move the selected cells to ``cluster`` (default: the 'other cluster' choice; -1 = new)."""
+        if self.review is None or not self.selection:
+            return None
+        target = self.other_combo.currentData() if cluster is None else int(cluster)
+        if target == NEW_CLUSTER:
+            target = self.review.n_clusters
+        cells = sorted(self.selection)
+        res = self._guard(self.review.reassign, cells, target)
+        if res is not None:
+            self.ctx.log(f"moved {len(cells)} cell(s) to cluster {res}")
+        return res
+
+    def merge_clusters(self, current: int | None = None, other: int | None = None):
+        """Merge ``other`` (default: the 'other cluster' choice) into ``current`` (default: the list's)."""
+        if self.review is None:
+            return None
+        a = self.cluster_list.currentRow() if current is None else int(current)
+        b = self.other_combo.currentData() if other is None else int(other)
+        if b == NEW_CLUSTER:
+            return None
+        res = self._guard(self.review.merge, a, b)
+        if res is not None:
+            self.cluster_list.setCurrentRow(res)
+        return res
+
+    def split_cluster(self, cluster: int | None = None, k: int | None = None, seed: int | None = None):
+        """Split ``cluster`` (default: the current one) into ``k`` parts by K-means."""
+        if self.review is None:
+            return None
+        c = self.cluster_list.currentRow() if cluster is None else int(cluster)
+        k = self.split_spin.value() if k is None else int(k)
+        seed = self.split_seed.value() if seed is None else int(seed)
+        return self._guard(self.review.split, c, k, seed)
+
+    def set_representative(self, cell=None):
+        """Make ``cell`` (default: the clicked one) the representative of its cluster."""
+        if self.review is None:
+            return None
+        cell = self.current if cell is None else tuple(int(x) for x in cell)
+        if cell is None:
+            return None
+        c = self.review.cluster_of(*cell)
+        self._guard(self.review.set_representative, c, cell)
+        return c
+
+    def undo(self) -> None:
+        if self.review is not None:
+            self.review.undo()
+
+    def redo(self) -> None:
+        if self.review is not None:
+            self.review.redo()
+
+    def save_review(self, reviewer: str | None = None, note: str | None = None):
+        """Store the review as a new version; returns the version number (None when refused)."""
+        if self.review is None:
+            return None
+        reviewer = self.reviewer_edit.text() if reviewer is None else reviewer
+        if note is not None:
+            self.note_edit.setPlainText(note)
+        v = self._guard(S.save_review, str(self.ds.path), self.review, reviewer, self.note_edit.toPlainText())
+        if v is None:
+            return None
+        self.ctx.settings.setValue("segmentation/reviewer", reviewer.strip())
+        self.ctx.log(f"segmentation review saved as v{v} by {reviewer.strip()}")
+        self.load_version(v)
+        return v
+
+
+PANEL = SegmentationPanel
