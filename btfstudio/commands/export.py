@@ -39,7 +39,7 @@ def register(sub):
     p.add_argument("--jpeg-quality", type=int, default=95, help="ubo2003: JPEG quality 1..100")
     p.add_argument("--folder", default="", help="ubo2003: folder inside the zip for the entries")
     p.add_argument("--layout", choices=("dfmf", "bdi"), default="dfmf", help="ubo2014: factorised or raw ABRDFs")
-    p.add_argument("--components", type=int, help="ubo2014 dfmf: components per channel (default: full rank)")
+    p.add_argument("--components", type=int, help="ubo2014 dfmf: components per channel (default: full rank, at most 128)")
     p.add_argument("--colour-model", type=int, choices=(0, 1), default=0, help="ubo2014 dfmf: 0 RGB, 1 YUV")
     p.add_argument("--scalar-bytes", type=int, choices=(2, 4), default=2, help="ubo2014 dfmf: half or float32")
     p.add_argument("--seed", type=int, default=0, help="ubo2014 dfmf: seed of the randomised SVD")

@@ -872,7 +872,7 @@ def _streamed_svd(ds, vs, ls, channel_fn, k: int, n_iter: int, seed: int, progre
 
 def export_ubo2014(dataset, dst, *, layout: str = "dfmf", components: int | None = None, colour_model: int = 0,
                    scalar_size: int = 2, n_iter: int = 2, seed: int = 0, views=None, lights=None,
-                   progress=None) -> dict:
+                   max_default_components: int = 128, progress=None) -> dict:
     """Export a dataset as a UBO2014 file.
 
     Parameters
@@ -880,8 +880,9 @@ def export_ubo2014(dataset, dst, *, layout: str = "dfmf", components: int | None
     layout : {'dfmf', 'bdi'}
         ``dfmf``: per-channel truncated SVD (``!DFMF08FCR``); ``bdi``: raw half-float ABRDFs.
     components : int, optional
-        Components per channel (default: full rank, min(directions, pixels) - exact up to the scalar
-        precision).
+        Components per channel (default: the full rank min(directions, pixels), exact up to the scalar
+        precision, capped at ``max_default_components``). Memory ≈ (directions + pixels)·(K + 10)·8
+        bytes per channel.
     colour_model : {0, 1}
         0 = RGB channels, 1 = YUV decorrelation (Bonn's choice: more components for Y).
     scalar_size : {2, 4}
@@ -902,7 +903,7 @@ def export_ubo2014(dataset, dst, *, layout: str = "dfmf", components: int | None
         if colour_model not in (0, 1):
             raise InputError("colour_model", "0 (RGB) or 1 (YUV) for export", str(colour_model))
         fwd = np.eye(3) if colour_model == 0 else np.linalg.inv(YUV2RGB)
-        k = components or min(len(vs) * len(ls), ds.height * ds.width)
+        k = components or min(len(vs) * len(ls), ds.height * ds.width, int(max_default_components))
         Us, Ss, SVs = [], [], []
         for c in range(3):
             fn = (lambda rf, c=c: rf @ fwd[c])
