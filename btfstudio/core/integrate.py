@@ -119,6 +119,9 @@ def _check_pq(p, q, mask):
 
 
 def _finish(z, m):
+    if m.all():
+        z -= z.mean()
+        return z
     z = z - z[m].mean()
     z[~m] = np.nan
     return z
@@ -195,27 +198,47 @@ def frankot_chellappa(p, q, *, mask=None, spacing: float = 1.0, kernel: str = "s
 # --------------------------------------------------------------------------- DCT Poisson (Neumann)
 
 @functools.lru_cache(maxsize=16)
-def _dct_den(h: int, w: int):
-    kx = 2.0 * np.cos(np.pi * np.arange(w) / w) - 2.0
-    kr = 2.0 * np.cos(np.pi * np.arange(h) / h) - 2.0
+def _dct_den(h: int, w: int, dtype: str = "float64"):
+    """Minus the eigenvalues of the Neumann graph Laplacian (1 at DC, which is zeroed anyway)."""
+    kx = 2.0 - 2.0 * np.cos(np.pi * np.arange(w) / w)
+    kr = 2.0 - 2.0 * np.cos(np.pi * np.arange(h) / h)
     den = kr[:, None] + kx[None, :]
     den[0, 0] = 1.0
-    return den
+    return den.astype(dtype)
+
+
+PRECISIONS = ("float32", "float64")
+
+
+@njit(cache=True)
+def _divergence_kernel(p, q, spacing):
+    h, w = p.shape
+    f = np.zeros((h, w))
+    for i in range(h):
+        for j in range(w - 1):
+            g = 0.5 * (p[i, j] + p[i, j + 1]) * spacing        # z[i, j+1] - z[i, j]
+            f[i, j] -= g
+            f[i, j + 1] += g
+    for i in range(h - 1):
+        for j in range(w):
+            g = -0.5 * (q[i, j] + q[i + 1, j]) * spacing       # z[i+1, j] - z[i, j] (rows go down)
+            f[i, j] -= g
+            f[i + 1, j] += g
+    return f
 
 
 def _divergence(p, q, spacing):
-    """Divergence of the edge slopes (averages of the two pixel slopes), Neumann at the borders."""
-    gx = 0.5 * (p[:, 1:] + p[:, :-1]) * spacing         # z[:, j+1] - z[:, j]
-    gr = -0.5 * (q[1:, :] + q[:-1, :]) * spacing        # z[i+1, :] - z[i, :] (rows go down)
-    f = np.zeros_like(p)
-    f[:, :-1] += gx
-    f[:, 1:] -= gx
-    f[:-1, :] += gr
-    f[1:, :] -= gr
-    return -f                                            # = (graph Laplacian) applied to z, sign: L z = -f
+    """Right-hand side ``Dᵀg`` of the least-squares normal equations ``DᵀD z = Dᵀg``.
+
+    ``g`` are the edge slopes (means of the two pixel slopes) and ``D`` the forward differences of the
+    grid graph; ``DᵀD`` is the graph Laplacian with natural (Neumann) boundaries.
+    """
+    return _divergence_kernel(np.ascontiguousarray(p, dtype=np.float64),
+                              np.ascontiguousarray(q, dtype=np.float64), float(spacing))
 
 
-def dct_poisson(p, q, *, mask=None, spacing: float = 1.0, workers: int | None = None) -> np.ndarray:
+def dct_poisson(p, q, *, mask=None, spacing: float = 1.0, precision: str = "float32",
+                workers: int | None = None) -> np.ndarray:
     """Least-squares integration by a Poisson solver with Neumann boundary conditions (DCT-II).
 
     Parameters
@@ -227,6 +250,10 @@ def dct_poisson(p, q, *, mask=None, spacing: float = 1.0, workers: int | None = 
         :func:`poisson_masked` (sparse direct solver), still least squares with natural boundaries.
     spacing : float, default 1.0
         Pixel pitch in height units.
+    precision : {"float32", "float64"}, default "float32"
+        Precision of the transforms. float32 is about twice as fast (memory bound) and its relative
+        error, about 1e-6 of the height range, is far below any photometric error (range maps are
+        stored as float32); float64 for reference work.
     workers : int, optional
         Threads for :func:`scipy.fft.dctn`.
 
@@ -237,10 +264,12 @@ def dct_poisson(p, q, *, mask=None, spacing: float = 1.0, workers: int | None = 
     p, q, m = _check_pq(p, q, mask)
     if not m.all():
         return poisson_masked(p, q, m, spacing=spacing)
-    f = _divergence(p, q, spacing)
+    if precision not in PRECISIONS:
+        raise InputError("DCT precision", f"one of {PRECISIONS}", repr(precision))
+    f = _divergence(p, q, spacing).astype(precision, copy=False)
     # The graph Laplacian of the path graph is diagonalised by DCT-II: eigenvalues 2cos(πk/N) - 2.
     F = sfft.dctn(f, type=2, norm="ortho", workers=workers)
-    F /= -_dct_den(*p.shape)
+    F /= _dct_den(p.shape[0], p.shape[1], precision)
     F[0, 0] = 0.0
     z = sfft.idctn(F, type=2, norm="ortho", workers=workers)
     return _finish(z, m)
@@ -393,11 +422,12 @@ def local_integration(normals, *, mask=None, spacing: float = 1.0) -> np.ndarray
 # --------------------------------------------------------------------------- front door
 
 def integrate(normals=None, *, p=None, q=None, method: str = "dct", mask=None, spacing: float = 1.0,
-              min_nz: float = 1e-3, fc_kernel: str = "spectral") -> np.ndarray:
+              min_nz: float = 1e-3, fc_kernel: str = "spectral", precision: str = "float32") -> np.ndarray:
     """Range map from a normal map (or from slopes ``p``, ``q``) by ``method`` in :data:`METHODS`.
 
     See the module docstring for the methods; all return zero-mean heights (NaN outside ``mask``).
-    ``fc_kernel`` is the derivative model of ``fc`` (see :func:`fc_project`).
+    ``fc_kernel`` is the derivative model of ``fc`` (see :func:`fc_project`), ``precision`` that of
+    ``dct`` (see :func:`dct_poisson`).
     """
     if method not in METHODS:
         raise InputError("integration method", f"one of {METHODS}", repr(method))
@@ -411,7 +441,7 @@ def integrate(normals=None, *, p=None, q=None, method: str = "dct", mask=None, s
         p, q = normals_to_gradients(normals, min_nz=min_nz)
     if method == "fc":
         return frankot_chellappa(p, q, mask=mask, spacing=spacing, kernel=fc_kernel)
-    return dct_poisson(p, q, mask=mask, spacing=spacing)
+    return dct_poisson(p, q, mask=mask, spacing=spacing, precision=precision)
 
 
 def height_rmse(z, z_true, mask=None) -> float:
