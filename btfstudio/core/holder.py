@@ -45,7 +45,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["HolderSpec", "render_holder", "holder_to_texture", "marker_bits"]
+__all__ = ["HolderSpec", "render_holder", "render_holder_layers", "holder_to_texture", "marker_bits"]
 
 
 @dataclass(frozen=True)
@@ -229,6 +229,75 @@ def holder_to_texture(spec: HolderSpec, px_per_mm: float) -> np.ndarray:
     return np.array([[s, 0.0, h * s - 0.5], [0.0, -s, h * s - 0.5], [0.0, 0.0, 1.0]])
 
 
+def _cov1d(lo_mm: float, hi_mm: float, n: int, px_per_mm: float, half: float, flip: bool) -> tuple[int, np.ndarray]:
+    """Fraction of each texture pixel (along one axis) covered by the interval [lo, hi] mm.
+
+    Returns (first index, coverage of the pixels from there on); pixel i spans
+    [i / ppm - half, (i + 1) / ppm - half] mm along x, or along -y when ``flip``.
+    """
+    if flip:
+        lo_mm, hi_mm = -hi_mm, -lo_mm
+    a = (lo_mm + half) * px_per_mm
+    b = (hi_mm + half) * px_per_mm
+    i0 = max(0, int(np.floor(a)))
+    i1 = min(n, int(np.ceil(b)))
+    if i1 <= i0:
+        return 0, np.zeros(0, np.float64)
+    idx = np.arange(i0, i1, dtype=np.float64)
+    cov = np.clip(np.minimum(idx + 1, b) - np.maximum(idx, a), 0, 1)
+    return i0, cov
+
+
+def render_holder_layers(spec: HolderSpec, px_per_mm: float = 8.0, markers: bool = True):
+    """The printed albedo, the sample coverage and ``T`` of a holder texture (exact pixel-area coverage).
+
+    Every printed edge is axis-aligned in the holder frame, so each pixel's value is the exact area
+    integral of the print over the pixel (no aliasing, no supersampling needed).
+
+    Returns
+    -------
+    albedo : float32 (N, N)
+        Printed albedo times the fraction of the pixel outside the sample.
+    frac : float32 (N, N)
+        Fraction of each pixel covered by the sample square.
+    T : (3, 3) holder mm -> texture px.
+    """
+    if not px_per_mm > 0:
+        raise InputError("render_holder px_per_mm", "a positive resolution", str(px_per_mm))
+    T = holder_to_texture(spec, px_per_mm)
+    n = int(round(2 * spec.half_mm * px_per_mm))
+    half = spec.half_mm
+    alb = np.zeros((n, n), np.float32)
+
+    def add_rect(x0, x1, y0, y1, value, target):
+        cx0, cx = _cov1d(x0, x1, n, px_per_mm, half, False)
+        cy0, cy = _cov1d(y0, y1, n, px_per_mm, half, True)
+        if cx.size and cy.size:
+            target[cy0:cy0 + cy.size, cx0:cx0 + cx.size] += value * np.outer(cy, cx)
+
+    h = spec.half_mm
+    add_rect(-h, h, -h, h, spec.white, alb)
+    f = spec.frame_outer_mm
+    add_rect(-f, f, -f, f, spec.black - spec.white, alb)
+    a = spec.sample_mm / 2
+    add_rect(-a, a, -a, a, -spec.black, alb)
+    frac = np.zeros((n, n), np.float32)
+    add_rect(-a, a, -a, a, 1.0, frac)
+    if markers:
+        hm = spec.marker_mm / 2
+        for i, c in spec.marker_centres_mm().items():
+            bits = marker_bits(spec.dictionary, i)
+            nmod = bits.shape[0]
+            mod = spec.marker_mm / nmod
+            for r in range(nmod):
+                for q in range(nmod):
+                    if not bits[r, q]:
+                        x0 = c[0] - hm + q * mod
+                        y1 = c[1] + hm - r * mod
+                        add_rect(x0, x0 + mod, y1 - mod, y1, spec.black - spec.white, alb)
+    return np.clip(alb, 0, None).astype(np.float32), np.clip(frac, 0, 1).astype(np.float32), T
+
+
 def render_holder(spec: HolderSpec, sample_image=None, px_per_mm: float = 8.0, markers: bool = True,
                   supersample: int = 4, chunk_rows: int = 256) -> tuple[np.ndarray, np.ndarray]:
     """Render the holder with the sample in it as a planar (head-on) texture.
@@ -244,28 +313,23 @@ def render_holder(spec: HolderSpec, sample_image=None, px_per_mm: float = 8.0, m
         Texture resolution.
     markers : bool
         Print the ArUco markers (False: a plain board with only the dark frame, for the Hough method).
-    supersample : int
-        Sub-samples per pixel side for the printed areas (area-correct anti-aliased edges).
-    chunk_rows : int
-        Rows rendered at a time (bounds memory).
+    supersample, chunk_rows : int
+        Accepted for compatibility; the print is rendered by exact pixel-area coverage
+        (:func:`render_holder_layers`), which is what infinite supersampling would give.
 
     Returns
     -------
     texture : float32 (N, N, 3) linear RGB, N = round(2 * half_mm * px_per_mm)
+        ``albedo + frac * sample``: printed albedo outside the sample, the sample image (bilinear from an
+        area-resized copy) inside, blended by exact coverage on the sample's border pixels.
     T : float64 (3, 3)
         Holder mm -> texture px (see the module docstring).
     """
-    if not px_per_mm > 0:
-        raise InputError("render_holder px_per_mm", "a positive resolution", str(px_per_mm))
-    s = max(1, int(supersample))
-    T = holder_to_texture(spec, px_per_mm)
-    n = int(round(2 * spec.half_mm * px_per_mm))
-    tex = np.zeros((n, n, 3), np.float32)
-
-    # sample colour at every texture pixel centre (linear interpolation of an area-resized image)
+    alb, frac, T = render_holder_layers(spec, px_per_mm, markers)
+    n = alb.shape[0]
     a = spec.sample_mm / 2
     if sample_image is None:
-        samp = None
+        samp = np.full((n, n, 3), 0.3, np.float32)
     else:
         img = np.asarray(sample_image, dtype=np.float32)
         if img.ndim == 2:
@@ -277,29 +341,11 @@ def render_holder(spec: HolderSpec, sample_image=None, px_per_mm: float = 8.0, m
         if img.shape[0] > side or img.shape[1] > side:
             img = cv2.resize(img, (min(side, img.shape[1]), min(side, img.shape[0])), interpolation=cv2.INTER_AREA)
         hs, ws = img.shape[:2]
-        # sample px (c, r), centres at integers, covering [-0.5, w-0.5] x [-0.5, h-0.5] <- texture px
-        # texture u -> x = (u + 0.5) / s - half; sample c = (x + a) * ws / (2a) - 0.5
+        # texture px -> holder mm -> sample px (pixel centres at integers on both sides)
         A = np.linalg.inv(T)
         S = np.array([[ws / (2 * a), 0, a * ws / (2 * a) - 0.5], [0, -hs / (2 * a), a * hs / (2 * a) - 0.5], [0, 0, 1]])
         M = (S @ A)[:2]
         samp = cv2.warpAffine(img, M, (n, n), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                               borderMode=cv2.BORDER_REPLICATE)
-
-    sub = (np.arange(s) + 0.5) / s - 0.5
-    for r0 in range(0, n, chunk_rows):
-        r1 = min(n, r0 + chunk_rows)
-        v = (np.arange(r0, r1)[:, None] + sub[None, :]).reshape(-1)
-        u = (np.arange(n)[:, None] + sub[None, :]).reshape(-1)
-        x = (u + 0.5) / px_per_mm - spec.half_mm
-        y = spec.half_mm - (v + 0.5) / px_per_mm
-        X, Y = np.meshgrid(x, y)
-        alb, ins = spec.albedo(X, Y, markers=markers)
-        hb = r1 - r0
-        alb = alb.reshape(hb, s, n, s).mean(axis=(1, 3)).astype(np.float32)
-        frac = ins.reshape(hb, s, n, s).mean(axis=(1, 3)).astype(np.float32)
-        if samp is None:
-            col = np.full((hb, n, 3), 0.3, np.float32)
-        else:
-            col = samp[r0:r1]
-        tex[r0:r1] = alb[..., None] + frac[..., None] * col
-    return tex, T
+    tex = alb[..., None] + frac[..., None] * samp
+    return tex.astype(np.float32), T
