@@ -495,3 +495,14 @@ def test_cancelled_import_resumes(tmp_path, rng, kind):
             np.testing.assert_array_equal(a.read_reflectance_field(v), b.read_reflectance_field(v))
     # the images already written were skipped, not redone
     assert len(seen) == 25 - n_done if kind == "utia" else len(seen) < 15
+
+
+@pytest.mark.parametrize("direct_bytes", [0, 1 << 30])
+def test_dfmf_svd_streamed_and_direct_are_exact_at_full_rank(tmp_path, rng, direct_bytes):
+    src = _dataset(tmp_path, rng)
+    with open_dataset(src) as ds:
+        A = np.vstack([ds.read_reflectance_field(v)[..., 1].reshape(5, H * W) for v in range(5)])
+        U, S, SV = u14._streamed_svd(ds, list(range(5)), list(range(5)), lambda rf: rf[..., 1], 25, 2, 0,
+                                     direct_bytes=direct_bytes)
+    np.testing.assert_allclose(U @ SV.T, A, atol=1e-10)
+    assert np.all(np.diff(S) <= 1e-12)                     # singular values in decreasing order

@@ -839,9 +839,13 @@ def write_bdi(path, dataset, *, scan_lines: int = 4, compression: int = 2, views
             ds.close()
 
 
-def _streamed_svd(ds, vs, ls, channel_fn, k: int, n_iter: int, seed: int, progress=None):
-    """Randomised truncated SVD of the (|ls|·|vs|) × (H·W) matrix of one channel, streamed one
-    reflectance field at a time (memory ≈ directions·k + k·pixels). Exact when k ≥ rank."""
+def _streamed_svd(ds, vs, ls, channel_fn, k: int, n_iter: int, seed: int, progress=None,
+                  direct_bytes: int = 256 << 20):
+    """Truncated SVD of the (|ls|·|vs|) × (H·W) matrix of one channel.
+
+    A matrix of at most ``direct_bytes`` (float64) is decomposed exactly in memory; a larger one by a
+    randomised SVD streamed one reflectance field at a time (memory ≈ (directions + pixels)·(k + 10)
+    floats), exact when k ≥ rank."""
     nl, npx = len(ls), ds.height * ds.width
     nlv = nl * len(vs)
     k = min(k, nlv, npx)
@@ -852,6 +856,10 @@ def _streamed_svd(ds, vs, ls, channel_fn, k: int, n_iter: int, seed: int, progre
         rf = ds.read_reflectance_field(v)[ls]                 # (L, H, W, 3)
         return channel_fn(rf).reshape(nl, npx).astype(np.float64)
 
+    if nlv * npx * 8 <= direct_bytes:                        # small enough: exact SVD of the whole matrix
+        A = np.vstack([rows(v) for v in vs])
+        Ua, s, Vt = np.linalg.svd(A, full_matrices=False)
+        return Ua[:, :k], s[:k], (s[:k, None] * Vt[:k]).T
     omega = rng.standard_normal((npx, p))
     Y = np.vstack([rows(v) @ omega for v in vs])             # A Ω
     for _ in range(n_iter):
