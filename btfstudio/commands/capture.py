@@ -31,8 +31,8 @@ def register(sub):
     p.add_argument("--size", type=int, default=64, help="texture size of the simulated material")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frame", default="480x360", help="simulated raw frame size WxH (even)")
-    p.add_argument("--time-scale", type=float, default=0.01,
-                   help="simulated durations x this factor (1 = real time; default 0.01)")
+    p.add_argument("--time-scale", type=float, default=None,
+                   help="simulated durations x this factor (default 0.01 with the simulator, 1 with devices)")
     p.add_argument("--faults", help="simulator fault spec, e.g. drop=0.05,garble=0.05,stall@robot=0.02")
     p.add_argument("--renderer", help=argparse_hidden(), default=None)
     p.add_argument("--exposure", type=float, help="exposure time in seconds (default: the rig's [timing])")
@@ -84,7 +84,8 @@ def run(args):
         if rec.get("event") in ("fault", "pause", "abort") and not args.json:
             print(f"\ncapture: {rec['event']}: {rec.get('error') or rec.get('reason', '')}", file=sys.stderr)
     res = run_capture(out, plan=args.plan, rig=args.rig, sim=sim, resume=resume, urls=urls, material=args.material,
-                      size=args.size, seed=args.seed, frame=(w, h), time_scale=args.time_scale, faults=args.faults,
+                      size=args.size, seed=args.seed, frame=(w, h),
+                      time_scale=args.time_scale if args.time_scale is not None else (0.01 if sim else 1.0), faults=args.faults,
                       renderer=args.renderer, exposure_s=args.exposure, order=args.order,
                       order_time_s=args.order_time, subset=args.subset, max_retries=args.max_retries,
                       timeout=args.timeout, progress=prog, on_event=on_event)

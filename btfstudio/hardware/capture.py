@@ -596,6 +596,8 @@ def run_capture(out, *, plan="sparse", rig="bonn", sim: bool = True, resume: boo
                   "time_scale": float(time_scale), "faults": faults, "renderer": renderer} if sim else None
         session = create_session(out, p, kin, material=material if sim else None, exposure_s=exposure_s,
                                  camera={"frame": list(frame)} if sim else {}, sim=simcfg)
+        session.meta["time_scale"] = float(time_scale)
+        write_json(session.path / "session.json", session.meta)
     simulator = None
     try:
         if sim and urls is None:
@@ -610,7 +612,10 @@ def run_capture(out, *, plan="sparse", rig="bonn", sim: bool = True, resume: boo
             ts = cfg["time_scale"]
         else:
             urls = urls or kin.device_urls
-            ts = 1.0 if simcfg is None else float(simcfg.get("time_scale", 1.0))
+            if resume:
+                ts = float(session.meta.get("time_scale") or (simcfg or {}).get("time_scale", 1.0))
+            else:
+                ts = float(time_scale)
         t_out = timeout if timeout is not None else max(0.2, min(1.0, 20 * ts + 0.1))
         conn = RigConnection(kin, urls, timeout=t_out, reconnect_s=max(1.0, 3 * t_out))
         try:

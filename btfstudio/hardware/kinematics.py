@@ -62,6 +62,26 @@ def _unit(v) -> np.ndarray:
     return v / n
 
 
+def _cross(a, b) -> np.ndarray:
+    """Cross product of two 3-vectors (np.cross is slow on single vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _rx(t):
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _ry(t):
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _rz(t):
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
 def _wrap180(a: float) -> float:
     return (a + 180.0) % 360.0 - 180.0
 
@@ -149,7 +169,7 @@ class Rig:
             ax = _unit(cam.get("rail_axis", [0, 0, 1]))
             z0 = np.asarray(cam.get("rail_zero", [1, 0, 0]), dtype=np.float64)
             z0 = _unit(z0 - ax * (z0 @ ax))
-            self.rail_axis, self.rail_zero, self.rail_y = ax, z0, np.cross(ax, z0)
+            self.rail_axis, self.rail_zero, self.rail_y = ax, z0, _cross(ax, z0)
             lo, hi = map(float, cam["limits"])
             self.devices[self.rail_device] = {self.rail_name: (lo, hi, float(cam["speed_deg_s"]),
                                                                float(cam.get("home_deg", 0.0)))}
@@ -199,7 +219,26 @@ class Rig:
         return np.cos(r) * self.rail_zero + np.sin(r) * self.rail_y
 
     def _euler(self, angles) -> np.ndarray:
+        if self.sequence == "ZYX":      # closed form of the common case (scipy is slow per call)
+            a, b, c = np.radians(angles)
+            return _rz(a) @ _ry(b) @ _rx(c)
+        if self.sequence == "ZY":
+            a, b = np.radians(angles)
+            return _rz(a) @ _ry(b)
         return Rotation.from_euler(self.sequence, angles, degrees=True).as_matrix()
+
+    def _as_euler(self, E) -> np.ndarray:
+        if self.sequence == "ZYX":      # E = Rz(a) Ry(b) Rx(c)
+            a = np.arctan2(E[1, 0], E[0, 0])
+            b = np.arctan2(-E[2, 0], np.hypot(E[0, 0], E[1, 0]))
+            c = np.arctan2(E[2, 1], E[2, 2])
+            if np.hypot(E[0, 0], E[1, 0]) < 1e-12:   # gimbal lock: put everything on the first axis
+                a, c = np.arctan2(-E[0, 1], E[1, 1]), 0.0
+            return np.degrees([a, b, c])
+        import warnings
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            return Rotation.from_matrix(E).as_euler(self.sequence, degrees=True)
 
     def pose(self, positions: dict) -> Pose:
         """World geometry of device ``positions`` ({device: {axis: degrees}})."""
@@ -254,7 +293,7 @@ class Rig:
 
     def _inverse_rail(self, l, v, req) -> dict:
         cg = float(np.clip(l @ v, -1.0, 1.0))
-        gamma = np.degrees(np.arctan2(np.linalg.norm(np.cross(l, v)), l @ v))
+        gamma = np.degrees(np.arctan2(np.linalg.norm(_cross(l, v)), l @ v))
         if gamma < self.min_sep - 1e-9:
             raise Unreachable(f"rig {self.name}", f"light and view at least {self.min_sep:g}° apart "
                               "(the camera would shadow the sample)", f"{gamma:.4g}° in {req}")
@@ -265,7 +304,7 @@ class Rig:
         r0 = np.degrees(np.arctan2(b, a))
         # d = arccos(cos γ / A), computed as atan2 of sine and cosine for accuracy near γ = 0:
         # A² = 1 - (L·axis)², so sin² d · A² = sin² γ - (L·axis)².
-        sg = np.linalg.norm(np.cross(l, v))
+        sg = np.linalg.norm(_cross(l, v))
         la = self.light_dir @ self.rail_axis
         d = np.degrees(np.arctan2(np.sqrt(max(0.0, sg * sg - la * la)), float(l @ v)))
         lo, hi, _, home = self.devices[self.rail_device][self.rail_name]
@@ -297,12 +336,7 @@ class Rig:
         raise errors[0]
 
     def _robot_angles(self, R, req) -> dict:
-        E = R @ self.mount.T
-        with np.errstate(all="ignore"):
-            import warnings
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)
-                e = Rotation.from_matrix(E).as_euler(self.sequence, degrees=True)
+        e = self._as_euler(R @ self.mount.T)
         branches = [e]
         if self.sequence[0] != self.sequence[2]:   # Tait-Bryan: (a, b, c) ~ (a+180, 180-b, c+180)
             branches.append(np.array([e[0] + 180.0, 180.0 - e[1], e[2] + 180.0]))
@@ -343,7 +377,7 @@ class Rig:
         errors = []
         sols = []
         for t in (-delta + acc, -delta - acc):
-            Ry = Rotation.from_euler("Y", t).as_matrix()
+            Ry = _ry(t)
             w = Ry @ u
             p = np.arctan2(C[1], C[0]) - np.arctan2(w[1], w[0])
             pan, tilt = _wrap180(np.degrees(p)), _wrap180(np.degrees(t))
@@ -398,12 +432,12 @@ def _pair_frame(a, b) -> np.ndarray:
         e2 = _perp(e1)
     e2 = e2 - e1 * (e1 @ e2)
     e2 /= np.linalg.norm(e2)
-    return np.stack([e1, e2, np.cross(e1, e2)], axis=1)
+    return np.stack([e1, e2, _cross(e1, e2)], axis=1)
 
 
 def _perp(a) -> np.ndarray:
     t = np.array([0.0, 0.0, 1.0]) if abs(a[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
-    p = np.cross(a, t)
+    p = _cross(a, t)
     return p / np.linalg.norm(p)
 
 
