@@ -1,0 +1,317 @@
+"""Causal auto-regressive (CAR) random fields: 2D (thesis 7.3.6) and 3D (7.3.5).
+
+Model: Y_r = Θ X_r + e_r, with X_r the stacked values at the causal contextual neighbourhood I_r^c
+(offsets before r in row-scan order) and e_r Gaussian white noise with covariance Σ (σ² in 2D).
+
+Estimation is the Bayesian one with a normal-Wishart (normal-gamma in 2D) prior (eqs 7.17–7.23,
+7.27–7.31):  Θ̂ᵀ = V_XX⁻¹ V_XY,  Σ̂ = λ/β,  λ = V_YY − V_XYᵀ V_XX⁻¹ V_XY,  V = Ṽ + V(0),
+β(r) = β(0) + r − 1, with the exponential forgetting factor ψ of eq. 7.11 (weights ψ^(n−k) in scan
+order; ψ = 1 gives the plain sums of eq. 7.10). The contextual neighbourhood and ψ are chosen among
+candidates by the posterior statistic D_j of eq. 7.16 (the maximum a-posteriori model; across different ψ
+per effective observation, since ψ changes the amount of history the statistic sees).
+
+Synthesis generates the field in scan order from the model equation (numba, ``nogil`` so several fields
+run on threads) driven by seeded ziggurat white noise, after a burn-in margin on the top, left and right
+so the crop does not show the zero start. A stability check synthesises a small probe field and watches its growth; a diverging model is
+regularised by shrinking Θ towards zero until the probe is stable, and this is reported in the
+returned :class:`CARModel` (``regularised``, ``shrink``) and by a :class:`NumericalWarning`.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+from scipy.special import gammaln
+
+from ..errors import InputError, NumericalWarning
+
+
+# --------------------------------------------------------------------------- neighbourhoods
+
+def causal_offsets(radius: int = 4) -> list[tuple[int, int]]:
+    """All causal offsets (dy, dx) with dy < 0, or dy == 0 and dx < 0, within ``radius``,
+    sorted by distance (then angle), i.e. the hierarchical causal neighbourhood order."""
+    offs = []
+    for dy in range(-radius, 1):
+        for dx in range(-radius, radius + 1):
+            if dy < 0 or (dy == 0 and dx < 0):
+                if dy * dy + dx * dx <= radius * radius:
+                    offs.append((dy, dx))
+    offs.sort(key=lambda o: (o[0] ** 2 + o[1] ** 2, math.atan2(o[0], o[1])))
+    return offs
+
+
+def causal_neighbourhood(order: int) -> np.ndarray:
+    """The causal neighbourhood of a given order: all causal offsets within the ``order``-th distinct
+    distance. Order 1: the left and upper pixels (η = 2); order 2 adds the two upper diagonals (η = 4);
+    order 3 adds distance 2 (η = 6, the thesis's usual six support pixels); ..."""
+    if order < 1:
+        raise InputError("CAR neighbourhood", "order ≥ 1", str(order))
+    offs = causal_offsets(radius=max(2, order + 1))
+    dists = sorted({o[0] ** 2 + o[1] ** 2 for o in offs})
+    limit = dists[min(order, len(dists)) - 1]
+    return np.array([o for o in offs if o[0] ** 2 + o[1] ** 2 <= limit], dtype=np.int64)
+
+
+def _design(planes: np.ndarray, offsets: np.ndarray, margins=None):
+    """Data vectors of all pixels whose whole causal neighbourhood lies inside the image.
+
+    planes: (H, W, d). Returns Y (n, d) and X (n, d·η) in scan order, X blocks ordered by offset.
+    ``margins`` (my, mx) fixes the excluded border, so that candidate neighbourhoods are compared on
+    the same pixels."""
+    H, W, d = planes.shape
+    my = int(-offsets[:, 0].min())
+    mx = int(np.abs(offsets[:, 1]).max())
+    if margins is not None:
+        my, mx = max(my, margins[0]), max(mx, margins[1])
+    if H <= my + 1 or W <= 2 * mx + 1:
+        raise InputError("CAR estimation", f"an image larger than the neighbourhood ({my + 2}x{2 * mx + 2})",
+                         f"{H}x{W}")
+    core = planes[my:, mx:W - mx]
+    Y = core.reshape(-1, d)
+    cols = []
+    for dy, dx in offsets:
+        cols.append(planes[my + dy:H + dy, mx + dx:W - mx + dx].reshape(-1, d))
+    X = np.concatenate(cols, axis=1)
+    return Y, X
+
+
+@dataclass
+class CARModel:
+    """A fitted CAR model of one (multi)spectral plane (d = 1 for 2D CAR)."""
+
+    offsets: np.ndarray          # (η, 2) causal offsets (dy, dx)
+    theta: np.ndarray            # (d, d·η) parameter matrix Θ = [A_1 ... A_η]
+    sigma: np.ndarray            # (d, d) noise covariance Σ
+    mean: np.ndarray             # (d,) removed before fitting
+    psi: float = 1.0             # forgetting factor
+    statistic: float = 0.0       # D_j of the chosen model
+    candidates: list = field(default_factory=list)   # (order, ψ, D_j) of all candidates tried
+    regularised: bool = False
+    shrink: float = 1.0
+
+    @property
+    def d(self) -> int:
+        return self.theta.shape[0]
+
+    @property
+    def eta(self) -> int:
+        return len(self.offsets)
+
+    def to_arrays(self, prefix: str) -> dict:
+        return {f"{prefix}offsets": self.offsets.astype(np.int8), f"{prefix}theta": self.theta.astype(np.float32),
+                f"{prefix}sigma": self.sigma.astype(np.float32), f"{prefix}mean": self.mean.astype(np.float32),
+                f"{prefix}info": np.array([self.psi, self.statistic, float(self.regularised), self.shrink],
+                                          np.float32)}
+
+    @classmethod
+    def from_arrays(cls, a: dict, prefix: str) -> "CARModel":
+        info = a[f"{prefix}info"]
+        return cls(a[f"{prefix}offsets"].astype(np.int64), a[f"{prefix}theta"].astype(np.float64),
+                   a[f"{prefix}sigma"].astype(np.float64), a[f"{prefix}mean"].astype(np.float64),
+                   psi=float(info[0]), statistic=float(info[1]), regularised=bool(info[2]), shrink=float(info[3]))
+
+
+def _statistics(Y, X, psi, prior):
+    n = len(Y)
+    if psi < 1.0:
+        w = psi ** np.arange(n - 1, -1, -1, dtype=np.float64)
+        Xw = X * w[:, None]
+        count = float(w.sum())
+    else:
+        Xw = X
+        count = float(n)
+    Vxx = Xw.T @ X
+    Vxy = Xw.T @ Y
+    Vyy = (Y * (w[:, None] if psi < 1.0 else 1.0)).T @ Y
+    scale = max(np.trace(Vxx) / max(1, Vxx.shape[0]), 1e-300)
+    Vxx = Vxx + prior * scale * np.eye(Vxx.shape[0])
+    Vyy = Vyy + prior * scale * np.eye(Vyy.shape[0])
+    return Vxx, Vxy, Vyy, count
+
+
+def decision_statistic(Vxx, lam, beta, beta0, d, eta) -> float:
+    """D_j of eq. 7.16 (up to the common constant k)."""
+    s1, logdet_xx = np.linalg.slogdet(Vxx)
+    s2, logdet_lam = np.linalg.slogdet(lam)
+    if s1 <= 0 or s2 <= 0:
+        return -np.inf
+    D = -d / 2 * logdet_xx - (beta - d * eta + d + 1) / 2 * logdet_lam + d * d * eta / 2 * np.log(np.pi)
+    for i in range(1, d + 1):
+        D += gammaln((beta - d * eta + d + 2 - i) / 2) - gammaln((beta0 - d * eta + d + 2 - i) / 2)
+    return float(D)
+
+
+def fit_car(planes, orders=(1, 2, 3), psis=(1.0,), prior: float = 1e-6, check_stability: bool = True,
+            seed: int = 0) -> CARModel:
+    """Fit a CAR model to ``planes`` (H, W) for 2D CAR or (H, W, d) for 3D CAR.
+
+    Parameters
+    ----------
+    orders : candidate causal neighbourhood orders (see :func:`causal_neighbourhood`).
+    psis : candidate forgetting factors ψ ∈ (0, 1].
+    prior : strength of the normal-Wishart prior V(0) = prior · mean diag(Ṽ) · I (regularises
+        near-singular estimates, e.g. constant images).
+    check_stability : probe the synthesis and regularise a diverging model (reported).
+    """
+    a = np.asarray(planes, np.float64)
+    if a.ndim == 2:
+        a = a[..., None]
+    if not np.all(np.isfinite(a)):
+        raise InputError("CAR estimation", "finite pixel values", "NaN or inf")
+    mean = a.reshape(-1, a.shape[2]).mean(axis=0)
+    c = a - mean
+    d = c.shape[2]
+    best = None
+    cands = []
+    all_offs = np.concatenate([causal_neighbourhood(o) for o in orders])
+    margins = (int(-all_offs[:, 0].min()), int(np.abs(all_offs[:, 1]).max()))
+    for order in orders:
+        offs = causal_neighbourhood(order)
+        Y, X = _design(c, offs, margins)
+        eta = len(offs)
+        beta0 = d * eta + 1.0
+        for psi in psis:
+            if not 0 < psi <= 1:
+                raise InputError("CAR estimation", "forgetting factor 0 < ψ ≤ 1", str(psi))
+            Vxx, Vxy, Vyy, count = _statistics(Y, X, psi, prior)
+            thetaT = np.linalg.solve(Vxx, Vxy)            # (dη, d)
+            lam = Vyy - Vxy.T @ thetaT
+            lam = 0.5 * (lam + lam.T)
+            beta = beta0 + count - 1
+            D = decision_statistic(Vxx, lam, beta, beta0, d, eta)
+            sigma = lam / beta
+            # D_j is a log evidence of the (weighted) history; candidates with another ψ see another
+            # effective amount of data, so models are ranked by D_j per effective observation (for
+            # equal ψ this is the plain argmax of D_j).
+            score = D / count
+            cands.append((int(order), float(psi), D))
+            if best is None or score > best[0]:
+                best = (score, offs, thetaT.T.copy(), sigma, psi, D)
+    _, offs, theta, sigma, psi, D = best
+    # constant or near-constant planes: a tiny noise floor keeps the synthesis well defined
+    floor = 1e-12 * max(1.0, float(np.abs(mean).max()) ** 2)
+    sigma = sigma + floor * np.eye(d)
+    model = CARModel(offs, theta, sigma, mean, psi=psi, statistic=D, candidates=cands)
+    if check_stability:
+        stabilise(model, reference_var=np.maximum(c.reshape(-1, d).var(axis=0), floor), seed=seed)
+    return model
+
+
+# --------------------------------------------------------------------------- synthesis
+
+@numba.njit(cache=True, nogil=True)
+def _synth2d_kernel(gamma, dy, dx, Y):
+    """In place: Y[i, j] = Σ γ_k Y[i+dy_k, j+dx_k] + Y[i, j] (Y holds the scaled noise on entry)."""
+    Ht, Wt = Y.shape
+    eta = dy.shape[0]
+    my = 0
+    mx = 0
+    for k in range(eta):
+        my = max(my, -dy[k])
+        mx = max(mx, abs(dx[k]))
+    for i in range(Ht):
+        inner = i >= my
+        for j in range(Wt):
+            acc = 0.0
+            if inner and j >= mx and j < Wt - mx:
+                for k in range(eta):
+                    acc += gamma[k] * Y[i + dy[k], j + dx[k]]
+            else:
+                for k in range(eta):
+                    ii = i + dy[k]
+                    jj = j + dx[k]
+                    if ii >= 0 and jj >= 0 and jj < Wt:
+                        acc += gamma[k] * Y[ii, jj]
+            Y[i, j] += acc
+
+
+@numba.njit(cache=True, nogil=True)
+def _synth3d_kernel(theta, dy, dx, Y):
+    """In place, vector version: Y[i, j, :] += Σ_k A_k Y[i+dy_k, j+dx_k, :]."""
+    Ht, Wt, d = Y.shape
+    eta = dy.shape[0]
+    for i in range(Ht):
+        for j in range(Wt):
+            for k in range(eta):
+                ii = i + dy[k]
+                jj = j + dx[k]
+                if ii >= 0 and jj >= 0 and jj < Wt:
+                    for a in range(d):
+                        acc = 0.0
+                        for b in range(d):
+                            acc += theta[a, k * d + b] * Y[ii, jj, b]
+                        Y[i, j, a] += acc
+
+
+def default_margin(model: "CARModel", shape) -> int:
+    """Burn-in rows/columns synthesised and discarded around the output (the field starts from zeros)."""
+    return int(max(16, 4 * np.abs(model.offsets).max()))
+
+
+def synthesize_car(model: CARModel, shape, seed: int = 0, margin: int | None = None, rng=None) -> np.ndarray:
+    """Synthesise a field of ``shape`` (H, W) from ``model``; returns (H, W) for d = 1, else (H, W, d).
+
+    The white noise comes from numpy's ziggurat generator (seeded), the recursion from a numba kernel.
+    """
+    H, W = int(shape[0]), int(shape[1])
+    if margin is None:
+        margin = default_margin(model, shape)
+    rng = rng if rng is not None else np.random.default_rng(int(seed))
+    d = model.d
+    ev = np.linalg.eigvalsh(model.sigma)
+    chol = np.linalg.cholesky(model.sigma) if np.all(ev > 0) else np.diag(np.sqrt(np.maximum(np.diag(model.sigma), 0)))
+    Ht, Wt = H + margin, W + 2 * margin
+    dy = np.ascontiguousarray(model.offsets[:, 0])
+    dx = np.ascontiguousarray(model.offsets[:, 1])
+    if d == 1:
+        Y = rng.standard_normal((Ht, Wt), dtype=np.float32).astype(np.float64)
+        Y *= float(chol[0, 0])
+        _synth2d_kernel(np.ascontiguousarray(model.theta[0]), dy, dx, Y)
+        out = Y[margin:, margin:margin + W] + model.mean[0]
+        return out
+    Y = rng.standard_normal((Ht, Wt, d)) @ chol.T
+    Y = np.ascontiguousarray(Y)
+    _synth3d_kernel(np.ascontiguousarray(model.theta), dy, dx, Y)
+    return Y[margin:, margin:margin + W, :] + model.mean
+
+
+def stabilise(model: CARModel, reference_var, seed: int = 0, probe: int = 96, max_steps: int = 60) -> CARModel:
+    """Detect a diverging CAR synthesis and regularise it by shrinking Θ; report what was done."""
+    ref = np.asarray(reference_var, np.float64)
+    ok = _probe_ok(model, ref, seed, probe)
+    if ok:
+        return model
+    theta0 = model.theta.copy()
+    shrink = 1.0
+    for _ in range(max_steps):
+        shrink *= 0.97
+        model.theta = theta0 * shrink
+        if _probe_ok(model, ref, seed, probe):
+            break
+    model.regularised = True
+    model.shrink = shrink
+    warnings.warn(f"CAR model (η={model.eta}, ψ={model.psi}) diverged in synthesis; parameters shrunk by "
+                  f"{shrink:.3f} to stabilise it", NumericalWarning, stacklevel=2)
+    return model
+
+
+def _probe_ok(model, ref_var, seed, probe):
+    mean = model.mean
+    model.mean = np.zeros_like(mean)
+    try:
+        y = synthesize_car(model, (probe, probe), seed=seed, margin=16)
+    finally:
+        model.mean = mean
+    if not np.all(np.isfinite(y)):
+        return False
+    y = y.reshape(probe, probe, -1)
+    top = y[: probe // 3].reshape(-1, y.shape[2]).var(axis=0)
+    bottom = y[-probe // 3:].reshape(-1, y.shape[2]).var(axis=0)
+    v = y.reshape(-1, y.shape[2]).var(axis=0)
+    growing = np.any(bottom > 4.0 * np.maximum(top, 1e-300))
+    exploded = np.any(v > 25.0 * np.maximum(ref_var, 1e-300))
+    return not (growing or exploded)
