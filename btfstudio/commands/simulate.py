@@ -48,7 +48,7 @@ def run(args):
     if not args.out and not args.contact_sheet:
         raise InputError("simulate --out", "a dataset folder (or --contact-sheet PNG)", "none given")
     from ..core.geometry import sampling
-    from ..core.imageio import write_png8
+    from ..core.materials.simulate import write_sheet_png
     from ..core.jobs import terminal_progress
     opts = {"shadows": not args.no_shadows, "masking": not args.no_masking, "step_px": args.step_px}
     if args.subsurface != "auto":
@@ -58,7 +58,7 @@ def run(args):
     mat = make_material(args.preset, args.size, args.seed)
     result = {"preset": args.preset, "size": args.size, "seed": args.seed}
     if args.contact_sheet:
-        write_png8(args.contact_sheet, contact_sheet(mat, **opts))
+        write_sheet_png(args.contact_sheet, contact_sheet(mat, **opts))
         result["contact_sheet"] = args.contact_sheet
     if args.out:
         views = sampling(args.view_directions or args.directions)

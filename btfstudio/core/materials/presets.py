@@ -36,28 +36,29 @@ def _mix(a, b, t):
 def _leather(N, seed):
     s = _ss(N)
     M = N * s
-    n_cells = 420
+    n_cells = 600
     cell = 1.0 / math.sqrt(n_cells)
-    f1, f2, idx, vals = voronoi(N, seed, 11, n_cells, supersample=s, jitter=0.9)
+    f1, f2, idx, vals = voronoi(N, seed, 11, n_cells, supersample=s, jitter=1.0)
     edge = f2 - f1
-    plateau = smoothstep(0.0, 0.45 * cell, edge)
-    dome = np.sqrt(np.clip(1.0 - (f1 / (0.9 * cell)) ** 2, 0.0, 1.0))
+    plateau = smoothstep(0.0, 0.35 * cell, edge) ** 0.6
+    dome = np.sqrt(np.clip(1.0 - (f1 / (1.1 * cell)) ** 2, 0.0, 1.0))
+    # coarse crease network (the large-scale grain of hides), meandering
+    wig = spectral_noise(M, seed, 16, beta=2.0, f_min=4, f_max=30)
+    g1, g2, _, _ = voronoi(N, seed, 14, 40, supersample=s)
+    crease = 1.0 - smoothstep(0.0, 0.02, g2 - g1 + 0.006 * wig)
     wrinkle = spectral_noise(M, seed, 12, beta=3.0, f_min=2, f_max=20)
     fine = spectral_noise(M, seed, 13, beta=1.0, f_min=40, f_max=200)
-    # secondary coarse crease network (the large-scale grain of hides)
-    g1, g2, _, _ = voronoi(N, seed, 14, 36, supersample=s)
-    crease = 1.0 - smoothstep(0.0, 0.025, g2 - g1)
-    h = (0.0045 * plateau * (0.75 + 0.25 * vals[idx]) + 0.0012 * dome * plateau
-         - 0.0035 * crease + 0.0009 * wrinkle + 0.00012 * fine)
+    h = (0.0035 * plateau * (0.8 + 0.2 * vals[idx]) + 0.0008 * dome * plateau
+         - 0.0030 * crease + 0.0010 * wrinkle + 0.00012 * fine)
     mottle = spectral_noise(M, seed, 15, beta=2.5, f_min=1, f_max=30)
-    base = np.array([0.20, 0.085, 0.035])
-    shade = (0.55 + 0.45 * plateau) * (1.0 - 0.35 * crease) * (1 + 0.12 * mottle) * (0.9 + 0.2 * vals[idx])
+    base = np.array([0.155, 0.068, 0.030])  # tan-brown aniline leather
+    shade = ((0.72 + 0.28 * plateau) * (1.0 - 0.3 * crease) * (1 + 0.10 * mottle)
+             * (0.93 + 0.14 * vals[idx]))
     albedo = np.clip(base * shade[..., None], 0, 1)
-    spec = 0.03 + 0.05 * plateau * (1 - crease)
-    rough = 0.55 - 0.25 * plateau
+    spec = 0.025 + 0.03 * plateau * (1 - crease)
+    rough = 0.6 - 0.22 * plateau
     return dict(height=box_down(h, s), albedo=box_down(albedo, s), specular=box_down(spec, s),
-                roughness=box_down(rough, s), tangent_deg=0.0,
-                description="full-grain leather: polished cells of grain between dark creases")
+                roughness=box_down(rough, s), tangent_deg=0.0)
 
 
 def _fabric(N, seed):
@@ -151,7 +152,7 @@ def _wool(N, seed):
     halo = spectral_noise(M, seed, 33, beta=2.0, f_min=8, f_max=60)
     h = h + 0.0012 * fuzz + 0.0006 * halo
     mottle = spectral_noise(M, seed, 34, beta=2.5, f_min=1, f_max=12)
-    base = np.array([0.56, 0.075, 0.06])  # madder red
+    base = np.array([0.46, 0.055, 0.045])  # madder red
     yarn = (0.85 + 0.15 * np.clip(hmax, 0, None) / 0.024) * (1 + 0.08 * mottle) * (1 + 0.05 * fuzz)
     albedo = np.clip(base * yarn[..., None], 0, 1)
     albedo = np.where(core[..., None], albedo, base * 0.35)
@@ -168,14 +169,14 @@ def _wood(N, seed):
     s = _ss(N)
     M = N * s
     x, y = grid(N, s)
-    n_rings = 7
-    warp = spectral_noise(M, seed, 41, beta=3.0, f_min=1, f_max=5, stretch=(2.5, 1.0))
-    g = y * n_rings + 0.9 * warp + 0.35 * np.sin(2 * np.pi * x) + 0.15 * np.sin(4 * np.pi * x + 1.0)
+    n_rings = 9
+    warp = spectral_noise(M, seed, 41, beta=3.0, f_min=1, f_max=6, stretch=(4.0, 1.0))
+    g = y * n_rings + 0.45 * warp + 0.25 * np.sin(2 * np.pi * x + 0.7 * warp) + 0.1 * np.sin(4 * np.pi * x + 1.0)
     ring = _fract(g)
     late = smoothstep(0.50, 0.82, ring) * (1 - smoothstep(0.93, 1.0, ring))
     streak = spectral_noise(M, seed, 42, beta=1.5, f_min=8, f_max=160, stretch=(10.0, 1.0))
     pores_n = spectral_noise(M, seed, 43, beta=0.0, f_min=40, f_max=220, stretch=(7.0, 1.0))
-    pores = smoothstep(1.5, 2.3, pores_n) * (1 - 0.7 * late)
+    pores = smoothstep(1.1, 1.9, pores_n) * (1 - 0.6 * late)
     early_c = np.array([0.62, 0.38, 0.19])
     late_c = np.array([0.30, 0.135, 0.055])
     col = _mix(early_c, late_c, late) * (1 + 0.09 * streak)[..., None]
@@ -190,9 +191,9 @@ def _wood(N, seed):
     t2c = box_down(np.cos(np.radians(2 * tangent)), s)
     t2s = box_down(np.sin(np.radians(2 * tangent)), s)
     tangent_deg = np.degrees(0.5 * np.arctan2(t2s, t2c))
-    spec = 0.09 * (1 - 0.5 * box_down(pores, s))
-    return dict(height=box_down(h, s), albedo=box_down(albedo, s), specular=spec, roughness=0.06,
-                roughness_y=0.16, tangent_deg=tangent_deg,
+    spec = 0.06 * (1 - 0.5 * box_down(pores, s))
+    return dict(height=box_down(h, s), albedo=box_down(albedo, s), specular=spec, roughness=0.09,
+                roughness_y=0.22, tangent_deg=tangent_deg,
                 description="lacquered oak: growth rings and pores under a glossy, grain-aligned coat")
 
 
@@ -221,15 +222,15 @@ def _foil(N, seed):
     n = 9
     a = _fract(x * n + y * n) - 0.5
     b = _fract(x * n - y * n) - 0.5
-    d = np.maximum(np.abs(a), np.abs(b))
-    pillow = smoothstep(0.5, 0.18, d)
-    dot = np.clip(1 - (np.hypot(a, b) / 0.12) ** 2, 0, 1)
-    crinkle = 1 - np.abs(spectral_noise(M, seed, 61, beta=2.0, f_min=6, f_max=80))
-    h = 0.0035 * pillow - 0.0015 * dot + 0.0007 * crinkle
+    d = np.maximum(np.abs(a), np.abs(b))            # 0 at a diamond's centre, 0.5 on its rim
+    pillow = np.cos(np.pi * np.clip(d, 0, 0.5)) ** 0.8  # rounded quilt: slopes steepest at the rim
+    dot = np.clip(1 - (np.hypot(a, b) / 0.13) ** 2, 0, 1) ** 0.5
+    crinkle = 1 - np.abs(spectral_noise(M, seed, 61, beta=2.2, f_min=4, f_max=90))
+    h = 0.011 * pillow - 0.004 * dot + 0.0016 * crinkle
     col = np.array([0.91, 0.90, 0.86])
     albedo = np.broadcast_to(col, x.shape + (3,))
-    return dict(height=box_down(h, s), albedo=box_down(albedo, s), specular=0.95, roughness=0.07,
-                roughness_y=0.11, tangent_deg=0.0, metallic=1.0,
+    return dict(height=box_down(h, s), albedo=box_down(albedo, s), specular=0.95, roughness=0.10,
+                roughness_y=0.17, tangent_deg=0.0, metallic=1.0,
                 description="embossed aluminium foil: quilted diamonds with crinkles, glossy metal")
 
 

@@ -12,7 +12,8 @@ from .material import Material
 from .presets import make_material
 from .render import _shade_view, prepare_view
 
-__all__ = ["ground_truth", "simulate_dataset", "contact_sheet", "DEFAULT_SHEET_PAIRS"]
+__all__ = ["ground_truth", "simulate_dataset", "contact_sheet", "tone_map", "write_sheet_png",
+           "DEFAULT_SHEET_PAIRS"]
 
 _RENDER_KEYS = ("shadows", "masking", "subsurface", "interreflection", "step_px", "shadow_softness_px")
 
@@ -130,39 +131,67 @@ def simulate_dataset(preset, size: int, views, lights, out, seed: int = 0, progr
     return open_dataset(out, "r")
 
 
-#: (θv, φv, θl, φl) pairs of the contact sheets: head-on, oblique, grazing light, grazing view
+#: (θv, φv, θl, φl) pairs of the contact sheets: head-on; oblique and grazing light; a mirror pair;
+#: off-specular oblique; a grazing view (parallax, masking); forward and back scattering at grazing
 DEFAULT_SHEET_PAIRS = ((0, 0, 0, 0), (0, 0, 45, 135), (0, 0, 75, 0), (45, 270, 45, 90),
-                       (60, 0, 30, 180), (75, 90, 60, 270), (60, 180, 60, 0), (75, 0, 75, 180))
+                       (60, 0, 45, 90), (75, 90, 45, 0), (60, 180, 60, 0), (75, 0, 60, 0))
+
+
+def tone_map(image, exposure: float = 1.0, knee: float = 0.7) -> np.ndarray:
+    """Display tone curve for linear radiance: identity below ``knee``, soft roll-off to 1 above.
+
+    Highlights of glossy presets (foil, lacquer) exceed 1 by far under a collimated light; the
+    roll-off keeps their shape visible instead of clipping. Returns float32 in [0, 1].
+    """
+    x = np.asarray(image, np.float64) * float(exposure)
+    k = float(knee)
+    y = np.where(x < k, x, k + (1 - k) * (1 - np.exp(-(x - k) / (1 - k))))
+    return np.clip(y, 0, 1).astype(np.float32)
 
 
 def contact_sheet(material: Material, pairs=DEFAULT_SHEET_PAIRS, *, columns: int = 4, gap: int = 2,
-                  exposure: float = 1.0, labels: bool = True, **render_options) -> np.ndarray:
+                  exposure: float = 1.0, knee: float = 0.7, labels: bool = True, **render_options) -> np.ndarray:
     """A grid of rendered (view, light) pairs as uint8 sRGB (H, W, 3).
 
     Parameters
     ----------
     pairs : sequence of (θv, φv, θl, φl) in degrees.
     columns : tiles per row; gap : pixels between tiles.
-    exposure : linear scale before the sRGB encoding.
-    labels : print "v θ/φ  l θ/φ" on each tile (OpenCV Hershey font).
+    exposure : linear scale before the sRGB encoding; knee : start of the highlight roll-off
+        (:func:`tone_map`; 1 disables it).
+    labels : print "view θ/φ  light θ/φ" (degrees) under each tile.
     """
     from ..colour import to_srgb8
     H, W = material.shape
+    lab = 14 if labels else 0
     rows = int(np.ceil(len(pairs) / columns))
-    sheet = np.full((rows * H + (rows + 1) * gap, columns * W + (columns + 1) * gap, 3), 24, np.uint8)
+    sheet = np.full((rows * (H + lab) + (rows + 1) * gap, columns * W + (columns + 1) * gap, 3), 24, np.uint8)
     for k, (tv, pv, tl, pl) in enumerate(pairs):
         img = prepare_and_render(material, tl, pl, tv, pv, **render_options)
-        tile = to_srgb8(img, exposure)
-        if labels and W >= 96:
-            import cv2
-            txt = f"v{tv:g}/{pv:g} l{tl:g}/{pl:g}"
-            scale = W / 400.0
-            cv2.putText(tile, txt, (3, H - 4), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
-            cv2.putText(tile, txt, (3, H - 4), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA)
+        tile = to_srgb8(tone_map(img, exposure, knee) if knee < 1 else img * exposure)
         r, c = divmod(k, columns)
-        y0, x0 = gap + r * (H + gap), gap + c * (W + gap)
+        y0, x0 = gap + r * (H + lab + gap), gap + c * (W + gap)
         sheet[y0:y0 + H, x0:x0 + W] = tile
+        if labels:
+            import cv2
+            txt = f"view {tv:g}/{pv:g}  light {tl:g}/{pl:g}"
+            scale = min(0.4, 0.95 * W / (len(txt) * 19.0))
+            cv2.putText(sheet, txt, (x0 + 1, y0 + H + lab - 4), cv2.FONT_HERSHEY_SIMPLEX, scale, (235, 235, 235),
+                        1, cv2.LINE_AA)
     return sheet
+
+
+def write_sheet_png(path, sheet: np.ndarray) -> Path:
+    """Write a uint8 RGB sheet as a maximally compressed PNG, atomically."""
+    import cv2
+
+    from .. import atomic
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(np.ascontiguousarray(sheet), cv2.COLOR_RGB2BGR),
+                           [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    if not ok:
+        raise InputError(path, "an image OpenCV can encode as PNG", f"shape {sheet.shape}")
+    atomic.write_bytes(path, buf.tobytes(), durable=False)
+    return Path(path)
 
 
 def prepare_and_render(material, theta_l, phi_l, theta_v, phi_v, **opts):
