@@ -71,6 +71,9 @@ class RectifyParams:
         Marker corner refinement: edge-line fits (most accurate), ``cv2.cornerSubPix``, or ArUco's own.
     refine_iterations : int
         Passes of the edge-line refinement.
+    hough_refine : bool
+        Refine the Hough lines by least-squares fits to sub-pixel edge points (False: the plain thesis
+        method, corners straight from the Hough accumulator's lines; the benchmark's baseline).
     ransac : {"magsac", "ransac", "lmeds", "none"}
         Outlier rejection for the homography.
     ransac_threshold_px : float
@@ -97,6 +100,7 @@ class RectifyParams:
     detect_max_side: int = 2400
     refine: str = "lines"
     refine_iterations: int = 2
+    hough_refine: bool = True
     ransac: str = "ransac"
     ransac_threshold_px: float = 1.5
     max_residual_px: float = 1.0
@@ -530,13 +534,14 @@ def detect_hough(gray: np.ndarray, spec: HolderSpec = HolderSpec(), params: Rect
         nn = evec[:, 0]
         fitted.append(np.array([nn[0], nn[1], -nn @ m]))
     corners_small2 = np.array([_intersect(fitted[i - 1], fitted[i]) for i in range(4)])
-    if np.all(np.isfinite(corners_small2)) and np.max(np.abs(corners_small2 - corners_small)) < 0.05 * max(h, w):
+    if params.hough_refine and np.all(np.isfinite(corners_small2)) \
+            and np.max(np.abs(corners_small2 - corners_small)) < 0.05 * max(h, w):
         corners_small = corners_small2
     # refine the four lines at full resolution by least-squares fits to sub-pixel edge points
     corners = _up(corners_small, f)
-    lines = None
+    lines = np.array([[l[0], l[1], l[2] / f + 0.5 * (1 - 1 / f) * (l[0] + l[1])] for l in lines_small])
     sig = np.full(4, np.nan)
-    for it in range(max(2, params.refine_iterations + 1)):
+    for it in range(max(2, params.refine_iterations + 1) if params.hough_refine else 0):
         p0, p1, nrm, depth, L = _quad_edges(corners)
         if np.any(L < 8):
             return None

@@ -51,7 +51,8 @@ def camera_homography(theta_v_deg: float, phi_v_deg: float, *, width: int = 2000
 
 def render_frame(texture: np.ndarray, T: np.ndarray, H: np.ndarray, *, width: int = 2000, height: int = 1500,
                  supersample: int = 2, psf_px: float = 0.5, read_noise: float = 0.002, full_well: float = 4000.0,
-                 illumination: float = 1.0, background: float = 0.02, seed: int = 0) -> np.ndarray:
+                 illumination: float = 1.0, background: float = 0.02, seed: int = 0, cfa: bool = False,
+                 channel_gains=(0.55, 1.0, 0.75)) -> np.ndarray:
     """Render one raw frame (H, W, 3) float32 in [0, 1] (clipped at 1 = saturation).
 
     Parameters
@@ -70,6 +71,9 @@ def render_frame(texture: np.ndarray, T: np.ndarray, H: np.ndarray, *, width: in
         Scene radiance scale.
     background : float
         Radiance of what surrounds the holder.
+    cfa : bool
+        Sample through an RGGB Bayer mosaic with ``channel_gains`` (noise per photosite) and demosaic it
+        again with :func:`btfstudio.core.raw.demosaic_bilinear`, as a decoded raw frame would be.
     """
     rng = np.random.default_rng(seed)
     tex = np.asarray(texture, np.float32)
@@ -108,6 +112,20 @@ def render_frame(texture: np.ndarray, T: np.ndarray, H: np.ndarray, *, width: in
     if psf_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), psf_px)
     img = np.clip(img, 0, None)
+    if cfa:
+        from .raw import demosaic_bilinear
+        hh, ww = img.shape[:2]
+        pat = np.array([[0, 1], [3, 2]])
+        colors = np.tile(pat, ((hh + 1) // 2, (ww + 1) // 2))[:hh, :ww]
+        ch = np.where(colors == 3, 1, colors)
+        g = np.asarray(channel_gains, np.float32)
+        m = np.take_along_axis(img, ch[..., None], axis=2)[..., 0] * g[ch]
+        if full_well > 0:
+            m = rng.poisson(m * full_well).astype(np.float32) / np.float32(full_well)
+        if read_noise > 0:
+            m = m + rng.normal(0, read_noise, m.shape).astype(np.float32)
+        m = np.clip(m, 0, 1)
+        return np.clip(demosaic_bilinear(m, colors), 0, 1).astype(np.float32)
     if full_well > 0:
         img = rng.poisson(img * full_well).astype(np.float32) / np.float32(full_well)
     if read_noise > 0:
