@@ -10,7 +10,8 @@ made before the timing starts and the numba kernels are loaded/compiled by a war
 Baseline (same run): the naive path, one :func:`render_image` call per (view, light) pair, which
 redoes the view ray march for every image; timed on ``--baseline-images`` pairs and extrapolated.
 With ``--limit N`` only the first N images (view-major) are rendered and ``seconds_extrapolated``
-scales the time to the full set.
+scales the time to the full set. ``single_256_ms_median`` times one 256² image (θl = 60°, θv = 75°;
+median of 5, new directions each time, material and kernels prepared beforehand).
 """
 from __future__ import annotations
 
@@ -100,5 +101,14 @@ def run(args) -> dict:
         result.update({"baseline": "render_image per pair (view march redone per image), no writing",
                        "baseline_seconds_extrapolated": round(b * n_total, 1),
                        "speedup_vs_baseline": round(b / per_image, 2) if per_image > 0 else None})
+    # one 256² image (issue: "well under a second"), grazing view, median of 5
+    big = make_material(args.preset, 256, args.seed)
+    render_image(big, 30, 0, 30, 180)
+    ts = []
+    for k in range(5):
+        t2 = time.perf_counter()
+        render_image(big, 60, 72.0 * k, 75, 90 + 72.0 * k)
+        ts.append(time.perf_counter() - t2)
+    result["single_256_ms_median"] = round(1e3 * sorted(ts)[2], 1)
     result.update({"load_before": load0, "load_after": _load(), "cpus": os.cpu_count()})
     return result

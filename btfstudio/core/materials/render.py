@@ -26,7 +26,9 @@ a flat Lambertian reads ρd · cos θi. Output is linear float32 RGB (H, W, 3), 
 
 Implementation: numba (``parallel=True`` over image rows, ``cache=True``); per view the ray march
 and attribute look-ups are done once and reused for all lights (:func:`render_images` groups by
-view). One 256² image takes a few tens of milliseconds on one core.
+view). One 256² image at a grazing view (θv = 75°) takes about 0.1-0.2 s on the shared 2-core
+development machine (load ≈ 5), a 128² image of a bonn81 dataset about 7 ms on average
+(``btfstudio bench simulate``).
 """
 from __future__ import annotations
 
@@ -146,10 +148,13 @@ def _gather(attrs, cc, rr, out):
 
 @njit(cache=True, parallel=True)
 def _shade(h, hmax, cc, rr, zz, g, lx, ly, lz, vx, vy, vz, dlc, dlr, tan_l, step, shadows, softness,
-           out_irr, out_spec):
+           kir, out_irr, out):
     """Per pixel: shadow march toward the light, then the BRDF on the local frame.
 
-    out_irr: cos θi · visibility (local, ≥ 0);  out_spec: π · f_spec · cos θi · visibility (RGB).
+    out_irr: cos θi · visibility (local, ≥ 0);
+    out: ρd_eff · (out_irr + kir · (1 - openness) · ρd_eff) + π · f_spec · cos θi · visibility (RGB),
+    i.e. the finished image without subsurface blur (kir = inter-reflection strength · cos θi of
+    the mean plane).
     """
     H, W = cc.shape
     for i in prange(H):
@@ -159,11 +164,12 @@ def _shade(h, hmax, cc, rr, zz, g, lx, ly, lz, vx, vy, vz, dlc, dlr, tan_l, step
             nz = g[i, j, _NZ]
             ndl = nx * lx + ny * ly + nz * lz
             ndv = nx * vx + ny * vy + nz * vz
+            cav = kir * (1.0 - g[i, j, _OPEN])
             if ndl <= 0.0 or ndv <= 0.0:
                 out_irr[i, j] = 0.0
-                out_spec[i, j, 0] = 0.0
-                out_spec[i, j, 1] = 0.0
-                out_spec[i, j, 2] = 0.0
+                for c in range(3):
+                    d = g[i, j, _DIFF + c]
+                    out[i, j, c] = d * cav * d
                 continue
             vis = 1.0
             if shadows and tan_l > 1e-9:
@@ -184,9 +190,9 @@ def _shade(h, hmax, cc, rr, zz, g, lx, ly, lz, vx, vy, vz, dlc, dlr, tan_l, step
                         vis = 0.0
             if vis <= 0.0:
                 out_irr[i, j] = 0.0
-                out_spec[i, j, 0] = 0.0
-                out_spec[i, j, 1] = 0.0
-                out_spec[i, j, 2] = 0.0
+                for c in range(3):
+                    d = g[i, j, _DIFF + c]
+                    out[i, j, c] = d * cav * d
                 continue
             # local frame: tangent projected onto the tangent plane
             tx = g[i, j, _TC]
@@ -218,10 +224,11 @@ def _shade(h, hmax, cc, rr, zz, g, lx, ly, lz, vx, vy, vz, dlc, dlr, tan_l, step
                 ay = 0.02
             lobe = ggx_lobe(llx, lly, ndl, vvx, vvy, ndv, ax, ay)
             k = math.pi * lobe * ndl * vis
-            out_irr[i, j] = ndl * vis
-            out_spec[i, j, 0] = g[i, j, _SPEC] * k
-            out_spec[i, j, 1] = g[i, j, _SPEC + 1] * k
-            out_spec[i, j, 2] = g[i, j, _SPEC + 2] * k
+            e = ndl * vis
+            out_irr[i, j] = e
+            for c in range(3):
+                d = g[i, j, _DIFF + c]
+                out[i, j, c] = d * (e + cav * d) + g[i, j, _SPEC + c] * k
 
 
 @njit(cache=True, parallel=True)
@@ -344,26 +351,24 @@ def _shade_view(material: Material, vc: ViewCache, theta_l: float, phi_l: float,
     dlc, dlr = (l[0] / rxy, -l[1] / rxy) if rxy > 1e-12 else (1.0, 0.0)
     tan_l = math.tan(math.radians(tl))
     irr = np.empty((H, W), np.float32)
-    spec = np.empty((H, W, 3), np.float32)
+    out = np.empty((H, W, 3), np.float32)
     v = vc.v
+    k = material.interreflection if interreflection is None else float(interreflection)
+    kir = k * float(l[2]) if (k > 0 and l[2] > 0) else 0.0
     _shade(hp, float(hp.max()), vc.cc, vc.rr, vc.zz, vc.g, float(l[0]), float(l[1]), float(l[2]),
            float(v[0]), float(v[1]), float(v[2]), dlc, dlr, tan_l, float(step_px), bool(shadows),
-           float(max(shadow_softness_px, 1e-3)), irr, spec)
-    diff = vc.g[..., _DIFF:_DIFF + 3]
+           float(max(shadow_softness_px, 1e-3)), kir, irr, out)
     use_sss = material.translucent if subsurface is None else bool(subsurface)
     if use_sss and material.translucency > 0 and max(material.subsurface_radius) > 0:
+        # light entering the surface re-emerges blurred: replace the direct irradiance by its mix
+        # with a per-channel Gaussian of it (red travels furthest), before it meets the albedo
         t = float(material.translucency)
-        e = np.empty((H, W, 3), np.float32)
+        diff = vc.g[..., _DIFF:_DIFF + 3]
         for c in range(3):
             sig = material.subsurface_radius[c] * W
-            e[..., c] = (1 - t) * irr + t * gaussian_filter(irr, sig, mode="wrap") if sig > 0 else irr
-    else:
-        e = np.repeat(irr[..., None], 3, axis=2)
-    k = material.interreflection if interreflection is None else float(interreflection)
-    if k > 0 and l[2] > 0:
-        cav = (1.0 - vc.g[..., _OPEN])[..., None]
-        e = e + (k * float(l[2])) * cav * diff
-    out = diff * e + spec
+            if sig > 0:
+                blurred = gaussian_filter(irr, sig, mode="wrap")
+                out[..., c] += diff[..., c] * (t * (blurred - irr))
     return out.astype(np.float32, copy=False)
 
 
