@@ -31,10 +31,10 @@ KINDS = ("lm", "plm", "plmc")
 
 DEFAULTS = {
     "lm": dict(start_mode="peak+median", init_sample=4096, max_iter=40, tol=1e-6, saturation=None,
-               n_max=1e4, retry_rel=0.05),
+               n_max=1e4, retry_rel=0.3),
     "plm": dict(degree=5),
-    "plmc": dict(clusters=256, n_subset=10, index_mode="rgb", table_dtype="float16", kmeans_sample=20000,
-                 degree=5),
+    "plmc": dict(clusters=256, n_subset=10, index_mode="rgb", features="subset", pca_dims=24,
+                 table_dtype="float16", kmeans_sample=20000, degree=5),
 }
 
 
@@ -69,7 +69,9 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
     out = {}
     lmo = _lm_options(settings)
     if kind in ("lm", "plm"):
+        t0 = time.perf_counter()
         params, cost, iters = fit_reflectance_field(F, lights_deg, seed=seed, **lmo)
+        out["lm_seconds"] = time.perf_counter() - t0
         lm = lafortune_eval(params, lights_deg)
         out["params"] = params
         out["mae_lm"] = mae_images(F, lm, white)
@@ -83,7 +85,8 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
     else:
         idx, table, coef, sub = fit_plmc_field(
             F, lights_deg, clusters=int(settings["clusters"]), n_subset=int(settings["n_subset"]),
-            index_mode=settings["index_mode"], degree=int(settings["degree"]), seed=seed, white=white,
+            index_mode=settings["index_mode"], features=settings["features"], pca_dims=int(settings["pca_dims"]),
+            degree=int(settings["degree"]), seed=seed, white=white,
             table_dtype=settings["table_dtype"], kmeans_sample=settings["kmeans_sample"], **lmo)
         out.update(index=idx, table=table, coef=coef, subset=sub)
         t32 = table.astype(np.float32)
@@ -171,7 +174,8 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
              "mae_lm": float(np.mean(mae_lm_curve)), "mae_lm_curve": mae_lm_curve,
              "raw_bytes": raw_bytes(len(views), ds.n_lights, H, W)}
     seconds = time.perf_counter() - t0
-    result = {"kind": kind, "mae": attrs["mae"], "mae_curve": mae_curve, "mae_lm": attrs["mae_lm"],
+    lm_seconds = float(sum(float(per_view[v].get("lm_seconds", 0.0)) for v in views))
+    result = {"lm_seconds": lm_seconds, "kind": kind, "mae": attrs["mae"], "mae_curve": mae_curve, "mae_lm": attrs["mae_lm"],
               "mae_lm_curve": mae_lm_curve, "fits": fits,
               "mae_images": np.stack([np.asarray(per_view[v]["mae"]) for v in views]), "seconds": seconds, "raw_bytes": attrs["raw_bytes"]}
     model = ReflectanceModel(kind, np.asarray(attrs["views"]), lights_deg.copy(), arrays, attrs)

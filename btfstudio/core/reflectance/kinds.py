@@ -33,6 +33,8 @@ def _add_arguments(kind):
                            help="images chosen by Jeffrey divergence for the features (10)")
             p.add_argument("--index-mode", default=None, choices=["rgb", "channel"],
                            help="one index per pixel (rgb, default) or per pixel and channel (thesis)")
+            p.add_argument("--features", default=None, choices=["subset", "pca"],
+                           help="clustering features: Alg. 5 image subset (thesis, default) or PCA of all images")
             p.add_argument("--table-dtype", default=None, choices=["float16", "float32"],
                            help="dtype of the cluster tables and mappings (float16)")
         p.add_argument("--no-resume", action="store_true", help="discard a checkpoint of an interrupted run")
@@ -54,7 +56,7 @@ def _fit(kind):
                 raise InputError("--views", "comma-separated integers", repr(args.views)) from None
         opts = {}
         for k in ("start_mode", "init_sample", "max_iter", "tol", "degree", "clusters", "n_subset",
-                  "index_mode", "table_dtype"):
+                  "index_mode", "table_dtype", "features"):
             v = getattr(args, k, None)
             if v is not None:
                 opts[k] = v

@@ -519,6 +519,13 @@ def fit_reflectance_field(field, lights, *, start_mode: str = "peak+median", ini
             it.reshape(H, W, C))
 
 
+def _peak_start_py(y, U, n0: float = 1.0) -> np.ndarray:
+    """The data-driven start of :func:`fit_lafortune` (``peak_start``) for one sample vector."""
+    out = np.empty(5)
+    _peak_start(np.ascontiguousarray(y, np.float64), np.ascontiguousarray(U, np.float64), float(n0), out)
+    return out
+
+
 def lafortune_eval(params, lights) -> np.ndarray:
     """Evaluate LM parameters (..., 5) at lights (L, ...) -> values (L, ...), float32.
 

@@ -80,12 +80,44 @@ def kmeans(features, k: int, *, seed: int = 0, max_iter: int = 30, sample: int |
     return labels.astype(np.int64), km.cluster_centers_
 
 
+def _pca_reduce(X, d: int, seed: int = 0, sample: int = 8192):
+    """Project rows of X (N, D) on their top-d principal axes (learnt on a seeded subset of rows)."""
+    X = np.asarray(X, np.float32)
+    d = int(min(d, X.shape[1]))
+    rng = np.random.default_rng(seed)
+    S = X if len(X) <= sample else X[np.sort(rng.choice(len(X), sample, replace=False))]
+    mu = S.mean(axis=0)
+    _, _, Vt = np.linalg.svd(S - mu, full_matrices=False)
+    return (X - mu) @ Vt[:d].T
+
+
 def cluster_field(field, lights_deg, *, clusters: int = 256, n_subset: int = 10, index_mode: str = "rgb",
-                  seed: int = 0, white: float = 1.0, kmeans_sample: int | None = 20000):
-    """Cluster index of a reflectance field (L, H, W, C): (H, W) for 'rgb' or (H, W, C) for 'channel'."""
+                  features: str = "subset", pca_dims: int = 24, seed: int = 0, white: float = 1.0,
+                  kmeans_sample: int | None = 20000):
+    """Cluster index of a reflectance field (L, H, W, C): (H, W) for 'rgb' or (H, W, C) for 'channel'.
+
+    ``features='subset'``: the 8-bit values of the ``n_subset`` images of Alg. 5 (the thesis);
+    ``'pca'``: the 8-bit values of all L images projected on their ``pca_dims`` principal axes
+    (more information per dimension, same K-means cost).
+    """
     if index_mode not in ("rgb", "channel"):
         raise InputError("index_mode", "'rgb' or 'channel'", repr(index_mode))
+    if features not in ("subset", "pca"):
+        raise InputError("features", "'subset' or 'pca'", repr(features))
     L, H, W, C = field.shape
+    if features == "pca":
+        sub = np.arange(L)
+        codes = codes8(field, white).astype(np.float32)  # (L, H, W, C)
+        if index_mode == "rgb":
+            X = _pca_reduce(np.moveaxis(codes, 0, -1).reshape(H * W, C * L), pca_dims, seed)
+            lab, _ = kmeans(X, clusters, seed=seed, sample=kmeans_sample)
+            return lab.reshape(H, W), sub
+        idx = np.empty((H, W, C), np.int64)
+        for c in range(C):
+            X = _pca_reduce(np.moveaxis(codes[..., c], 0, -1).reshape(H * W, L), pca_dims, seed)
+            lab, _ = kmeans(X, clusters, seed=seed + c, sample=kmeans_sample)
+            idx[..., c] = lab.reshape(H, W)
+        return idx, sub
     sub = choose_subset(field, lights_deg, n_subset, white)
     feats = codes8(field[sub], white).astype(np.float32)  # (S, H, W, C)
     if index_mode == "rgb":
@@ -101,7 +133,7 @@ def cluster_field(field, lights_deg, *, clusters: int = 256, n_subset: int = 10,
 
 
 def fit_plmc_field(field, lights_deg, *, clusters: int = 256, n_subset: int = 10, index_mode: str = "rgb",
-                   degree: int = 5, seed: int = 0, white: float = 1.0, table_dtype: str = "float16",
+                   features: str = "subset", pca_dims: int = 24, degree: int = 5, seed: int = 0, white: float = 1.0, table_dtype: str = "float16",
                    kmeans_sample: int | None = 20000, **lm_options):
     """PLM-C of one reflectance field.
 
@@ -112,6 +144,7 @@ def fit_plmc_field(field, lights_deg, *, clusters: int = 256, n_subset: int = 10
     clusters : number of clusters (per channel for 'channel').
     n_subset : images chosen by Alg. 5 for the features.
     index_mode : 'rgb' (one index per pixel) or 'channel' (one per pixel and channel, the thesis).
+    features, pca_dims : clustering features (see :func:`cluster_field`).
     degree : polynomial degree of the mappings.
     table_dtype : dtype of the stored tables and mappings ('float16' or 'float32').
     **lm_options : passed to :func:`~.lafortune.fit_samples`.
@@ -123,7 +156,7 @@ def fit_plmc_field(field, lights_deg, *, clusters: int = 256, n_subset: int = 10
     F = np.nan_to_num(np.asarray(field, np.float32), nan=0.0)
     L, H, W, C = F.shape
     idx, sub = cluster_field(F, lights_deg, clusters=clusters, n_subset=n_subset, index_mode=index_mode,
-                             seed=seed, white=white, kmeans_sample=kmeans_sample)
+                             features=features, pca_dims=pca_dims, seed=seed, white=white, kmeans_sample=kmeans_sample)
     M = int(idx.max()) + 1
     flat = np.moveaxis(F, 0, -1).reshape(H * W, C, L)  # (P, C, L)
     means = np.zeros((M, C, L))

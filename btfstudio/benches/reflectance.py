@@ -1,0 +1,177 @@
+"""``btfstudio bench reflectance --json``: LM fitter speed vs scipy, and LM / PLM / PLM-C / PCA on the presets.
+
+For every virtual-material preset a dataset is rendered (``--size``² pixels, ``--views`` view
+sampling × bonn81 lights; the presets exactly as :mod:`btfstudio.core.materials` defines them),
+then LM+PLM and PLM-C are fitted and stored as derived products, and measured:
+
+* ``mae_lm``, ``mae_plm``, ``mae_plmc``: eq. 8.15 on 8-bit sRGB images averaged over the views
+  (:mod:`btfstudio.core.reflectance.evaluate`);
+* ``mae_pca_equal_size``: the per-view PCA baseline (2.5.3) with as many components as fit in the
+  PLM model's storage (``pca_components`` says how many);
+* ``compression_plm``, ``compression_plmc``: raw 8-bit size (views × lights × H × W × 3) over the
+  model's size on disk, at the same resolution.
+
+Speed: ``fits_per_s`` is the number of (pixel, channel) fits of the LM stage of all presets divided
+by its wall time (stage-1 fits included in the time, not in the count). ``scipy_fits_per_s`` fits
+``--scipy-fits`` of the same ABRDFs (drawn with the seed) with ``scipy.optimize.least_squares``
+(Levenberg–Marquardt, the same analytic Jacobian, the same start) in the same run; our fitter refits
+exactly those ABRDFs and ``residual_ours`` / ``residual_scipy`` give the summed squared residuals.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+STAGE = "reflectance"
+HELP = "LM fitter speed vs scipy; LM/PLM/PLM-C/PCA MAE and compression on the virtual presets"
+
+
+def add_arguments(p):
+    p.add_argument("--presets", default=None, help="comma-separated presets (default: all)")
+    p.add_argument("--size", type=int, default=256, help="pixels per side of each preset dataset (256)")
+    p.add_argument("--views", default="rings:0/1,30/1,60/1,75/1",
+                   help="view sampling (default 4 views, one per elevation 0/30/60/75)")
+    p.add_argument("--plmc-features", default="pca", choices=["subset", "pca"],
+                   help="PLM-C clustering features (default pca; 'subset' is Alg. 5)")
+    p.add_argument("--plmc-clusters", type=int, default=256, help="PLM-C clusters per view (256)")
+    p.add_argument("--lights", default="bonn81", help="light sampling (bonn81)")
+    p.add_argument("--scipy-fits", type=int, default=300, help="ABRDFs fitted by scipy for the baseline")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--work", default=None, help="folder for the datasets (default: a temporary folder)")
+    p.add_argument("--keep", action="store_true", help="keep the rendered datasets")
+
+
+def _scipy_fit(Y, U, starts):
+    from scipy.optimize import least_squares
+
+    def model(p, U):
+        s = U @ p[1:4]
+        sp = np.where(s > 1e-9, s, 1.0)
+        g = np.where(s > 1e-9, np.exp(np.minimum(p[4] * np.log(sp), 80.0)), 0.0)
+        return s, sp, g
+
+    def fun(p, y):
+        _, _, g = model(p, U)
+        return p[0] * g - y
+
+    def jac(p, y):
+        s, sp, g = model(p, U)
+        J = np.empty((len(y), 5))
+        J[:, 0] = g
+        c = p[0] * p[4] * g / np.maximum(sp, 1e-6)
+        J[:, 1:4] = (c * (s > 1e-9))[:, None] * U
+        J[:, 4] = p[0] * g * np.log(sp)
+        return J
+
+    P = np.empty_like(starts)
+    cost = np.empty(len(Y))
+    for k in range(len(Y)):
+        lb = [0.0, -np.inf, -np.inf, -np.inf, 1e-3]
+        x0 = starts[k].copy()
+        r = least_squares(fun, x0, jac=jac, args=(Y[k],), method="trf", bounds=(lb, [np.inf] * 4 + [1e4]),
+                          x_scale="jac", max_nfev=200)
+        P[k] = r.x
+        cost[k] = 2 * r.cost
+    return P, cost
+
+
+def run(args):
+    from ..core.geometry import sampling
+    from ..core.materials import PRESETS, simulate_dataset
+    from ..core.reflectance.evaluate import compression_ratio, disk_bytes, mae_images
+    from ..core.reflectance.fitting import fit_model, settings_for
+    from ..core.reflectance.lafortune import fit_lafortune, light_vectors, _peak_start_py
+    from ..core.reflectance.pca import components_for_bytes, pca_bytes, pca_field
+    from ..core.store import open_dataset
+
+    presets = [p for p in (args.presets.split(",") if args.presets else PRESETS) if p]
+    views = sampling(args.views)
+    lights = sampling(args.lights)
+    root = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench-reflectance-"))
+    root.mkdir(parents=True, exist_ok=True)
+    out = {"size": args.size, "views": len(views), "plmc_features": args.plmc_features,
+           "plmc_clusters": args.plmc_clusters, "lights": len(lights), "presets": presets,
+           "load_avg_start": os.getloadavg()[0]}
+    mae_lm, mae_plm, mae_plmc, mae_pca, comp_plm, comp_plmc, pca_k = {}, {}, {}, {}, {}, {}, {}
+    fit_seconds = 0.0
+    fits = 0
+    scipy_pool = []
+    rng = np.random.default_rng(args.seed)
+    t_all = time.perf_counter()
+    for pi, preset in enumerate(presets):
+        path = root / f"{preset}_{args.size}.btfd"
+        ds = simulate_dataset(preset, args.size, views, lights, path, seed=args.seed)
+        ds.close()
+        ds = open_dataset(path, "a")
+        # LM + PLM (LM time measured alone for fits_per_s)
+        from ..core.reflectance import fitting as F
+        t0 = time.perf_counter()
+        r = fit_model(ds, "plm", seed=args.seed)
+        elapsed = time.perf_counter() - t0
+        fit_seconds += r.get("lm_seconds", elapsed)
+        fits += r["fits"]
+        mae_lm[preset] = r["mae_lm"]
+        mae_plm[preset] = r["mae"]
+        comp_plm[preset] = r["compression"]
+        rc = fit_model(ds, "plmc", seed=args.seed, features=args.plmc_features, clusters=args.plmc_clusters)
+        mae_plmc[preset] = rc["mae"]
+        comp_plmc[preset] = rc["compression"]
+        # PCA at the PLM's storage per view
+        budget = r["bytes"] / len(views)
+        k = components_for_bytes(budget, ds.height, ds.width, len(lights))
+        pca_k[preset] = k
+        errs = []
+        for v in range(len(views)):
+            fld = ds.read_reflectance_field(v)
+            errs.append(float(np.mean(mae_images(fld, pca_field(fld, k)))))
+            if v == len(views) - 1:
+                # ABRDFs for the scipy comparison: random pixels/channels of this view
+                L, H, W, C = fld.shape
+                m = max(1, args.scipy_fits // len(presets) + (1 if pi < args.scipy_fits % len(presets) else 0))
+                yy = rng.integers(0, H, m)
+                xx = rng.integers(0, W, m)
+                cc = rng.integers(0, C, m)
+                scipy_pool.append(fld[:, yy, xx, cc].T.astype(np.float64))
+        mae_pca[preset] = float(np.mean(errs))
+        ds.close()
+        if not args.keep:
+            shutil.rmtree(path, ignore_errors=True)
+    out["seconds_total"] = time.perf_counter() - t_all
+    # speed vs scipy on the same ABRDFs, same start (the data-driven start), same model and Jacobian
+    Y = np.concatenate(scipy_pool)[: args.scipy_fits]
+    U = light_vectors(lights)
+    starts = np.stack([_peak_start_py(y, U) for y in Y])
+    s = settings_for("lm")
+    t0 = time.perf_counter()
+    P_ours, cost_ours, _ = fit_lafortune(Y, U, start=starts, max_iter=s["max_iter"], tol=s["tol"])
+    t_ours_small = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    P_sp, cost_sp = _scipy_fit(Y, U, starts)
+    t_sp = time.perf_counter() - t0
+    out["fits_per_s"] = fits / max(fit_seconds, 1e-9)
+    out["fits_measured"] = fits
+    out["scipy_fits_per_s"] = len(Y) / t_sp
+    out["speedup_vs_scipy"] = out["fits_per_s"] / out["scipy_fits_per_s"]
+    out["residual_ours"] = float(cost_ours.sum())
+    out["residual_scipy"] = float(cost_sp.sum())
+    out["residual_ours_le_scipy_fraction"] = float(np.mean(cost_ours <= cost_sp * (1 + 1e-6) + 1e-12))
+    out["mae_lm"] = mae_lm
+    out["mae_plm"] = mae_plm
+    out["mae_plmc"] = mae_plmc
+    out["mae_pca_equal_size"] = mae_pca
+    out["pca_components"] = pca_k
+    out["compression_plm"] = comp_plm
+    out["compression_plmc"] = comp_plmc
+    ratios = [mae_plm[p] / mae_lm[p] for p in presets if mae_lm[p] > 0]
+    out["mean_ratio_plm_lm"] = float(np.mean(ratios)) if ratios else None
+    out["max_ratio_plmc_plm"] = float(max(mae_plmc[p] / max(mae_plm[p], 1e-12) for p in presets))
+    out["min_compression_plmc"] = float(min(comp_plmc.values()))
+    out["load_avg_end"] = os.getloadavg()[0]
+    if not args.work and not args.keep:
+        shutil.rmtree(root, ignore_errors=True)
+    return out
