@@ -102,7 +102,7 @@ class RectifyParams:
     refine_iterations: int = 2
     hough_refine: bool = True
     ransac: str = "ransac"
-    ransac_threshold_px: float = 1.5
+    ransac_threshold_px: float = 1.0
     max_residual_px: float = 1.0
     max_blur_px: float = 3.0
     max_saturated_fraction: float = 0.01
@@ -303,6 +303,35 @@ def fit_edges(gray: np.ndarray, p0: np.ndarray, p1: np.ndarray, normal: np.ndarr
     return lines, sig_med, n_used
 
 
+def edge_blur(gray: np.ndarray, p0, p1, normal, inner_px, outer_px, n_along: int = 16, n_across: int = 41) -> float:
+    """Blur sigma (px) of dark-to-bright edges from profiles reaching the plateaus on both sides.
+
+    The contrast is measured between the plateaus ``inner_px`` inside (dark side) and ``outer_px``
+    outside (bright side), the slope at its steepest: sigma = contrast / (max gradient * sqrt(2 pi)) for a
+    Gaussian-blurred step. Returns the median over all profiles of all edges.
+    """
+    p0 = np.asarray(p0, np.float64).reshape(-1, 2)
+    p1 = np.asarray(p1, np.float64).reshape(-1, 2)
+    nrm = np.asarray(normal, np.float64).reshape(-1, 2)
+    E = len(p0)
+    inner = np.broadcast_to(np.asarray(inner_px, np.float64), (E,))
+    outer = np.broadcast_to(np.asarray(outer_px, np.float64), (E,))
+    t = np.linspace(0.2, 0.8, n_along)
+    base = p0[:, None] + t[None, :, None] * (p1 - p0)[:, None]
+    off = -inner[:, None] + (inner + outer)[:, None] * np.linspace(0, 1, n_across)[None]
+    xy = base[:, :, None, :] + off[:, None, :, None] * nrm[:, None, None, :]
+    prof = cv2.remap(gray, xy[..., 0].reshape(E * n_along, -1).astype(np.float32),
+                     xy[..., 1].reshape(E * n_along, -1).astype(np.float32), cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE).reshape(E, n_along, n_across).astype(np.float64)
+    step = ((inner + outer) / (n_across - 1))[:, None]
+    gmax = (np.diff(prof, axis=2) / step[..., None]).max(axis=2)
+    contrast = prof[:, :, -2:].mean(axis=2) - prof[:, :, :2].mean(axis=2)
+    ok = (gmax > 0) & (contrast > 0)
+    if not ok.any():
+        return float("nan")
+    return float(np.median(contrast[ok] / (gmax[ok] * math.sqrt(2 * math.pi))))
+
+
 def _quad_edges(c: np.ndarray):
     """For quads (Q, 4, 2): segment ends (Q*4, 2) x2, outward unit normals (Q*4, 2), depth (Q*4,)."""
     c = np.asarray(c, np.float64).reshape(-1, 4, 2)
@@ -403,9 +432,18 @@ def detect_markers(gray: np.ndarray, spec: HolderSpec = HolderSpec(), params: Re
         quads, ok, sig = refine_marker_corners(g, quads, nmod, params.refine_iterations)
         for i, o in zip(mids, ok):
             if not o:
-                notes.append(f"marker {i}: edge refinement failed, kept the detector's corners")
-        if np.any(ok & np.isfinite(sig)):
-            sigma = float(np.median(sig[ok & np.isfinite(sig)]))
+                notes.append(f"marker {i}: edge refinement failed, marker left out")
+        if ok.any():
+            p0, p1, n, depth, L = _quad_edges(quads[ok])
+            module = depth / nmod
+            px_per_mm = module * nmod / spec.marker_mm
+            sigma = edge_blur(g, p0, p1, n, 0.5 * module, np.maximum(0.5 * spec.quiet_mm * px_per_mm, 1.0))
+        if not ok.all():
+            # an unrefined corner is ~1 px off: leave such markers out rather than dilute the fit
+            quads = quads[ok]
+            mids = [i for i, o in zip(mids, ok) if o]
+            if not mids:
+                return None
     elif params.refine == "subpix":
         for q in range(len(quads)):
             c = quads[q]
@@ -419,7 +457,7 @@ def detect_markers(gray: np.ndarray, spec: HolderSpec = HolderSpec(), params: Re
     mod_pts = [model[i] for i in mids]
     pid = [i for i in mids for _ in range(4)]
     det = Detection(method="markers", image_points=np.concatenate(img_pts), model_points=np.concatenate(mod_pts),
-                    ids=np.array(pid), markers_found=len(keep), notes=notes, blur_px=sigma)
+                    ids=np.array(pid), markers_found=len(mids), notes=notes, blur_px=sigma)
     return det
 
 
@@ -556,6 +594,10 @@ def detect_hough(gray: np.ndarray, spec: HolderSpec = HolderSpec(), params: Rect
         if not np.all(np.isfinite(new)):
             return None
         corners = new
+    p0, p1, nrm, depth, L = _quad_edges(corners)
+    px_per_mm = depth / (2 * spec.frame_outer_mm)
+    blur = edge_blur(g, p0, p1, nrm, np.maximum(0.5 * spec.frame_mm * px_per_mm, 1.0),
+                     np.maximum(0.5 * spec.quiet_mm * px_per_mm, 1.0))
     img_quad = _order_quad(corners)
     model = spec.edge_corners_mm()
     cands = [np.roll(img_quad, -k, axis=0) for k in range(4)]
@@ -568,8 +610,7 @@ def detect_hough(gray: np.ndarray, spec: HolderSpec = HolderSpec(), params: Rect
     H = cv2.getPerspectiveTransform(model.astype(np.float32), img.astype(np.float32)).astype(np.float64)
     det = Detection(method="hough", image_points=img, model_points=model, ids=-np.ones(4, int), H=H,
                     inliers=np.ones(4, bool), residuals=np.zeros(4), lines=np.asarray(lines),
-                    blur_px=float(np.nanmedian(sig)) if np.any(np.isfinite(sig)) else float("nan"),
-                    markers_found=0)
+                    blur_px=blur, markers_found=0)
     return det
 
 
