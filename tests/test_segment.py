@@ -279,3 +279,15 @@ def test_index_image_and_demo_stage(tmp_path, groups4):
     assert ctx.state["segmentation"]["version"] == 1
     assert sec.figures["clusters"] == 4 and sec.figures["ari_vs_truth"] >= 0.95
     assert len(list((tmp_path / "rep" / "img").glob("*.png"))) == 2
+
+
+def test_bench_runs_small():
+    """The benchmark's figures are all there (tiny settings; speed is never checked here)."""
+    import argparse
+    from btfstudio.benches import segment as bench
+    p = argparse.ArgumentParser()
+    bench.add_arguments(p)
+    out = bench.run(p.parse_args(["--sampling", "sparse", "--size", "16", "--groups", "3", "--baseline-images", "4"]))
+    assert {"images", "image_size", "seconds", "clusters_pca", "clusters_split"} <= set(out)
+    assert out["images"] == 225 and out["image_size"] == [16, 16] and out["true_groups"] == 3
+    assert out["kernel_vs_reference_max_abs"] <= 2 / 256

@@ -4,7 +4,8 @@ The images come from :class:`btfstudio.core.segment_synth.GroupBTF` (procedural 
 light-elevation ring with elevation shading, a specular lobe and sensor noise), generated one
 reflectance field at a time in memory. ``seconds`` times the segmentation itself: the Lab cumulative
 histogram features of every image, the PCA estimate (eq. 6.6), the splitting estimate (6.2) and the
-final K-means; the image generation is timed apart and excluded (``seconds_generation``). With
+final K-means; the image generation is timed apart and excluded (``seconds_generation_excluded``),
+as are the one-off Numba cache load and scikit-learn import (``seconds_warmup_excluded``). With
 ``--dataset PATH`` a dataset on disk is segmented instead and ``seconds`` includes reading it.
 
 The baseline, measured in the same run, is the plain numpy feature definition
@@ -50,7 +51,11 @@ def run(args) -> dict:
 
     clusters = args.clusters if args.clusters == "auto" else int(args.clusters)
     load0 = _load()
-    S.lab_cumulative_histograms(np.zeros((1, 8, 8, 3), np.float32))  # JIT/cache load outside the timing
+    # one-off costs outside the timing (reported): Numba cache load, scikit-learn import
+    tw = time.perf_counter()
+    S.lab_cumulative_histograms(np.zeros((1, 8, 8, 3), np.float32))
+    S.kmeans(np.random.default_rng(0).random((16, 4)), 2)
+    t_warm = time.perf_counter() - tw
     truth = None
     gen_s = 0.0
     if args.dataset:
@@ -104,6 +109,7 @@ def run(args) -> dict:
         "seconds_features": round(t_feat, 3),
         "seconds_clustering": round(t_clu, 3),
         "seconds_generation_excluded": round(gen_s, 3),
+        "seconds_warmup_excluded": round(t_warm, 3),
         "target_seconds": 30.0,
         "meets_target": bool(t_feat + t_clu <= 30.0),
         "baseline": "numpy reference features (colour.linear_rgb_to_lab + bincount), "

@@ -125,41 +125,47 @@ def _check_spec(bins, ranges, window, step, shape, source="images"):
 def _kernel():
     from numba import njit, prange
 
+    @njit(inline="always", fastmath=True, cache=True)
+    def f_lab(t, lut, lut_scale, tmax, eps, lin_k):
+        # CIE f(t): linear below eps, cube root above (table with linear interpolation up to tmax)
+        if t <= eps:
+            return t * lin_k + 4.0 / 29.0
+        if t < tmax:
+            u = t * lut_scale
+            i = int(u)
+            w = u - i
+            return lut[i] + w * (lut[i + 1] - lut[i])
+        return t ** (1.0 / 3.0)
+
+    @njit(inline="always", cache=True)
+    def bin_of(x, lo, invw, bins):
+        k = int((x - lo) * invw) if x > lo else 0
+        return k if k < bins else bins - 1
+
     @njit(parallel=True, cache=True, fastmath=True, nogil=True)
     def lab_hist(imgs, y0, y1, x0, x1, step, scale, m, lut, lut_scale, tmax, eps, lo, invw, bins,
                  hist, mean_lab):
-        n_img = imgs.shape[0]
         lin_k = 1.0 / (3.0 * (6.0 / 29.0) ** 2)
-        for n in prange(n_img):
+        m00, m01, m02 = m[0, 0] * scale, m[0, 1] * scale, m[0, 2] * scale
+        m10, m11, m12 = m[1, 0] * scale, m[1, 1] * scale, m[1, 2] * scale
+        m20, m21, m22 = m[2, 0] * scale, m[2, 1] * scale, m[2, 2] * scale
+        lo0, lo1, lo2 = lo[0], lo[1], lo[2]
+        iw0, iw1, iw2 = invw[0], invw[1], invw[2]
+        for n in prange(imgs.shape[0]):
             sL = 0.0
             sa = 0.0
             sb = 0.0
             cnt = 0
+            h = hist[n]
             for y in range(y0, y1, step):
+                row = imgs[n, y]
                 for x in range(x0, x1, step):
-                    r = imgs[n, y, x, 0] * scale
-                    g = imgs[n, y, x, 1] * scale
-                    b = imgs[n, y, x, 2] * scale
-                    fx = 0.0
-                    fy = 0.0
-                    fz = 0.0
-                    for c in range(3):
-                        t = m[c, 0] * r + m[c, 1] * g + m[c, 2] * b
-                        if t <= eps:
-                            f = t * lin_k + 4.0 / 29.0
-                        elif t < tmax:
-                            u = t * lut_scale
-                            i = int(u)
-                            w = u - i
-                            f = lut[i] + w * (lut[i + 1] - lut[i])
-                        else:
-                            f = t ** (1.0 / 3.0)
-                        if c == 0:
-                            fx = f
-                        elif c == 1:
-                            fy = f
-                        else:
-                            fz = f
+                    r = row[x, 0]
+                    g = row[x, 1]
+                    b = row[x, 2]
+                    fx = f_lab(m00 * r + m01 * g + m02 * b, lut, lut_scale, tmax, eps, lin_k)
+                    fy = f_lab(m10 * r + m11 * g + m12 * b, lut, lut_scale, tmax, eps, lin_k)
+                    fz = f_lab(m20 * r + m21 * g + m22 * b, lut, lut_scale, tmax, eps, lin_k)
                     L = 116.0 * fy - 16.0
                     A = 500.0 * (fx - fy)
                     B = 200.0 * (fy - fz)
@@ -167,18 +173,9 @@ def _kernel():
                     sa += A
                     sb += B
                     cnt += 1
-                    k = int((L - lo[0]) * invw[0]) if L > lo[0] else 0
-                    if k >= bins:
-                        k = bins - 1
-                    hist[n, 0, k] += 1
-                    k = int((A - lo[1]) * invw[1]) if A > lo[1] else 0
-                    if k >= bins:
-                        k = bins - 1
-                    hist[n, 1, k] += 1
-                    k = int((B - lo[2]) * invw[2]) if B > lo[2] else 0
-                    if k >= bins:
-                        k = bins - 1
-                    hist[n, 2, k] += 1
+                    h[0, bin_of(L, lo0, iw0, bins)] += 1
+                    h[1, bin_of(A, lo1, iw1, bins)] += 1
+                    h[2, bin_of(B, lo2, iw2, bins)] += 1
             if cnt > 0:
                 mean_lab[n, 0] = sL / cnt
                 mean_lab[n, 1] = sa / cnt
@@ -409,7 +406,7 @@ def dataset_features(ds, *, bins: int = 256, ranges=DEFAULT_RANGES, window=None,
 
 
 # --------------------------------------------------------------------------- dimensionality
-def pca_dimensionality(samples, energy: float = 0.9, *, eigen_power: float = 1.0):
+def pca_dimensionality(samples, energy: float = 0.9, *, eigen_power: float = 1.0, threads: int | None = -1):
     """BTF dimensionality by PCA energy (thesis 6.2.1, eqs. 6.4-6.6).
 
     Parameters
@@ -421,6 +418,8 @@ def pca_dimensionality(samples, energy: float = 0.9, *, eigen_power: float = 1.0
     eigen_power : float
         Power of the eigenvalues of M = AᵀA summed in eq. 6.6. 1 sums the eigenvalues (the captured
         variance, the usual PCA energy); 2 is the literal reading "squared eigenvalues".
+    threads : int or None
+        BLAS/LAPACK threads (-1 = :data:`THREADS`, None = no limit).
 
     Returns
     -------
@@ -435,8 +434,9 @@ def pca_dimensionality(samples, energy: float = 0.9, *, eigen_power: float = 1.0
     if A.ndim != 2 or A.shape[0] < 2:
         raise InputError("samples", "an array (N ≥ 2, P)", f"shape {A.shape}")
     A = A - A.astype(np.float64).mean(axis=0, keepdims=True).astype(np.float32)
-    G = A.T @ A if A.shape[1] <= A.shape[0] else A @ A.T
-    ev = np.linalg.eigvalsh(G.astype(np.float64))[::-1]
+    with _limit_threads(threads):
+        G = A.T @ A if A.shape[1] <= A.shape[0] else A @ A.T
+        ev = np.linalg.eigvalsh(G.astype(np.float64))[::-1]
     ev = np.clip(ev, 0.0, None)
     w = ev ** eigen_power
     tot = w.sum()
@@ -466,9 +466,16 @@ def inner_variance(features, labels, centres) -> np.ndarray:
     return np.bincount(lab, weights=d, minlength=len(C))
 
 
-#: Threads scikit-learn's K-means may use. The problem is small (V·L × 768); on a busy 2-core machine
-#: OpenMP spin-waiting makes more threads ~10x slower, so one is the default. None = library default.
-KMEANS_THREADS: int | None = 1
+#: Threads scikit-learn's K-means and the BLAS/LAPACK calls of the PCA estimate may use. The problems
+#: are small (V·L × 768 features, a 1200² Gram matrix); on a busy 2-core machine OpenMP/BLAS
+#: spin-waiting made two threads 10-15x slower than one (measured: eigh 9.0 s vs 0.58 s), so one is
+#: the default. None = the libraries' default.
+THREADS: int | None = 1
+
+
+def _limit_threads(threads):
+    from threadpoolctl import threadpool_limits
+    return threadpool_limits(limits=THREADS if threads == -1 else threads)
 
 
 def kmeans(features, k: int, *, seed: int = 0, n_init: int = 4, max_iter: int = 300, tol: float = 1e-6,
@@ -476,12 +483,9 @@ def kmeans(features, k: int, *, seed: int = 0, n_init: int = 4, max_iter: int = 
     """K-means (scikit-learn, Lloyd) on feature rows; returns (labels int32, centres float32).
 
     ``init`` may give starting centres (k, F); then one run is made from them. ``threads`` limits
-    the OpenMP/BLAS threads (-1 = :data:`KMEANS_THREADS`, None = no limit).
+    the OpenMP/BLAS threads (-1 = :data:`THREADS`, None = no limit).
     """
-    from threadpoolctl import threadpool_limits
-    if threads == -1:
-        threads = KMEANS_THREADS
-    with threadpool_limits(limits=threads):
+    with _limit_threads(threads):
         return _kmeans(features, k, seed=seed, n_init=n_init, max_iter=max_iter, tol=tol, init=init)
 
 
