@@ -47,7 +47,8 @@ from .errors import InputError
 from .holder import HolderSpec
 
 __all__ = ["RectifyParams", "Detection", "FrameResult", "detect_markers", "detect_hough", "fit_homography",
-           "sample_to_output", "warp_sample", "rectify_frame", "to_gray", "apply_h", "FLAG_NAMES"]
+           "sample_to_output", "warp_sample", "rectify_frame", "to_gray", "apply_h", "FLAG_NAMES",
+           "draw_detection", "fit_edges", "edge_blur", "refine_marker_corners"]
 
 FLAG_NAMES = ("underexposed", "no_holder", "markers_missing", "saturated", "blur", "residual")
 
@@ -841,3 +842,61 @@ def rectify_frame(image: np.ndarray, *, spec: HolderSpec = HolderSpec(), params:
         out = warp_sample(img, H, params.size, spec, params.supersample, params.max_supersample, params.margin_mm)
     stats["seconds"] = time.perf_counter() - t0
     return FrameResult(ok, flags, method, H, out, det, stats)
+
+
+# ----------------------------------------------------------------------------- pictures
+
+def draw_detection(image: np.ndarray, det: Detection | None, spec: HolderSpec = HolderSpec(),
+                   exposure: float | None = None, max_side: int = 960) -> np.ndarray:
+    """An 8-bit sRGB picture of a raw frame with what was detected drawn on it.
+
+    Markers: green outlines and ids at the refined corners; Hough: the four edge lines in orange and
+    their corners; the sample square under the fitted homography in cyan. ``exposure`` scales the linear
+    frame (default: its 99.5th percentile maps to white). The picture is downscaled to ``max_side``.
+    """
+    from .colour import to_srgb8
+    img = np.asarray(image, np.float32)
+    if img.ndim == 2:
+        img = np.repeat(img[..., None], 3, axis=2)
+    if exposure is None:
+        hi = float(np.percentile(_subsample(to_gray(img)), 99.5))
+        exposure = 1.0 / hi if hi > 1e-6 else 1.0
+    s = min(1.0, max_side / max(img.shape[:2]))
+    if s < 1.0:
+        img = cv2.resize(img, (int(round(img.shape[1] * s)), int(round(img.shape[0] * s))),
+                         interpolation=cv2.INTER_AREA)
+    pic = np.ascontiguousarray(to_srgb8(img, exposure))
+    if det is None:
+        return pic
+
+    def P(pts):
+        return np.round((np.asarray(pts) + 0.5) * s - 0.5).astype(np.int32)
+
+    th = max(1, int(round(2 * s + 0.5)))
+    if det.method == "markers":
+        pts = det.image_points.reshape(-1, 4, 2)
+        for q, i in zip(pts, det.ids[::4]):
+            cv2.polylines(pic, [P(q)], True, (40, 220, 40), th, cv2.LINE_AA)
+            c = P(q.mean(axis=0))
+            cv2.putText(pic, str(int(i)), tuple(int(v) for v in c), cv2.FONT_HERSHEY_SIMPLEX, 0.35 + 0.4 * s,
+                        (255, 60, 60), 1, cv2.LINE_AA)
+    elif det.lines is not None:
+        h, w = pic.shape[:2]
+        for l in np.asarray(det.lines):
+            if not np.all(np.isfinite(l)):
+                continue
+            a, b, c = l
+            # line in full-res px -> picture px: a x + b y + c = 0 with x = (X + 0.5) / s - 0.5
+            cs = c + (a + b) * (0.5 / s - 0.5)
+            if abs(b) > abs(a):
+                xs = np.array([0, w - 1.0])
+                ys = -(a * xs / s + cs) / (b / s)
+            else:
+                ys = np.array([0, h - 1.0])
+                xs = -(b * ys / s + cs) / (a / s)
+            cv2.line(pic, (int(xs[0]), int(ys[0])), (int(xs[1]), int(ys[1])), (255, 150, 30), th, cv2.LINE_AA)
+        for p in P(det.image_points):
+            cv2.circle(pic, (int(p[0]), int(p[1])), 3 * th, (255, 60, 60), th, cv2.LINE_AA)
+    if det.H is not None:
+        cv2.polylines(pic, [P(apply_h(det.H, spec.sample_corners_mm()))], True, (40, 220, 255), th, cv2.LINE_AA)
+    return pic
