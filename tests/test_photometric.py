@@ -72,6 +72,26 @@ def test_robust_beats_least_squares_on_glossy():
     assert np.allclose(np.median(r.albedo.reshape(-1, 3), axis=0), ALB, rtol=0.05)
 
 
+def test_specular_fallback_with_view():
+    # a polished metal: no diffuse term, a narrow lobe; the Lambertian fit fails, the half vector does not
+    _, n = _surface()
+    S = bonn81()
+    L = PS.light_vectors(S)
+    h = L + np.array([0, 0, 1.0])
+    h /= np.linalg.norm(h, axis=1, keepdims=True)
+    nh = np.maximum(np.einsum("hwk,nk->nhw", n, h), 0)
+    nl = np.einsum("hwk,nk->nhw", n, L) > 0
+    imgs = (nl * nh ** 200.0)[..., None].repeat(3, -1).astype(np.float32) + 1e-4
+    e_ls = np.mean(PS.angular_error_deg(PS.photometric_stereo(imgs, S).normals, n))
+    r = PS.photometric_stereo(imgs, S, robust=True, view=(0.0, 0.0))
+    e_sp = np.mean(PS.angular_error_deg(r.normals, n))
+    assert r.specular.mean() > 0.9
+    assert e_sp < 2.0 and e_sp < 0.25 * e_ls
+    # a Lambertian surface never takes the specular path
+    lamb = PS.render_lambertian(n, np.full(n.shape[:2], 0.5), S)
+    assert not PS.photometric_stereo(lamb, S, robust=True, view=(0.0, 0.0)).specular.any()
+
+
 def test_robust_rejects_cast_shadows():
     _, n = _surface()
     S = bonn81()

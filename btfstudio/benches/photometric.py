@@ -11,7 +11,8 @@ Figures
     ``lambertian_additive_noise_mean_angular_error_deg`` the plain one with additive noise of
     ``--noise`` × the brightest reading instead.
 ``preset_mean_angular_error_deg``
-    The same for every preset: ``{"ls": …, "robust": …, "robust_better": …}``.
+    The same for every preset: ``{"ls": …, "robust": …, "robust_better": …}`` (robust is given the
+    view direction, which enables its specular half-vector fallback for mirror-like pixels).
 ``fc_rmse_nonperiodic``, ``dct_rmse_nonperiodic``, ``local_rmse_nonperiodic``
     RMS height error (pixel units, both means removed) of each integrator from the exact analytic
     normals of a non-periodic surface (a tilted plane, a quadratic bowl and Gaussian bumps, std of the
@@ -113,7 +114,7 @@ def run(args) -> dict:
             warnings.simplefilter("ignore", NumericalWarning)
             for label, robust in (("ls", False), ("robust", True)):
                 t0 = time.perf_counter()
-                r = photometric_stereo(imgs, S, robust=robust)
+                r = photometric_stereo(imgs, S, robust=robust, view=(0.0, 0.0) if robust else None)
                 t_ps[label] = time.perf_counter() - t0
                 row[label] = float(np.mean(angular_error_deg(r.normals, mat.normals)))
                 if name == "lambertian" and robust:

@@ -61,6 +61,8 @@ class PSResult:
         RMS residual of the grey readings used, relative to the pixel's albedo.
     normals_channel : float32 (H, W, C, 3) or None
         Normals fitted per channel (``per_channel=True``).
+    specular : bool (H, W) or None
+        Pixels whose normal came from the specular (half-vector) fallback (robust with a ``view``).
     params : dict
         The knobs used (for provenance).
     warnings : list of str
@@ -73,6 +75,7 @@ class PSResult:
     inliers: np.ndarray
     residual: np.ndarray
     normals_channel: np.ndarray | None = None
+    specular: np.ndarray | None = None
     params: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
 
@@ -189,7 +192,8 @@ def _tukey(u):
 
 
 def _solve_block(Yc, finite, usable, L, *, robust, per_channel, black_level, shadow_fraction, trim_high,
-                 iterations, tukey_c, noise_floor, min_inliers, min_nz, min_variation):
+                 iterations, tukey_c, noise_floor, min_inliers, min_nz, min_variation, half_vectors=None,
+                 specular_ratio=20.0, specular_power=2.0):
     """Photometric stereo for a block of pixels: Yc (P, N, C) readings, finite/usable (P, N) masks."""
     N = L.shape[0]
     Yc = Yc.astype(np.float64)
@@ -263,6 +267,19 @@ def _solve_block(Yc, finite, usable, L, *, robust, per_channel, black_level, sha
     rho_g = np.linalg.norm(g, axis=1)
     nrm = g / np.maximum(rho_g, 1e-300)[:, None]
     bad = ~np.isfinite(nrm).all(axis=1) | (rho_g <= 0) | ~ok
+    spec = np.zeros(P, bool)
+    if half_vectors is not None:
+        med = _masked_median(Y, usable)
+        spec = usable.any(axis=1) & ~black & (ymax > specular_ratio * np.maximum(med, black_level))
+        if spec.any():
+            w = np.where(usable[spec], Y[spec], 0.0) ** specular_power
+            hs = w @ half_vectors
+            hn = np.linalg.norm(hs, axis=1)
+            good = hn > 0
+            idx = np.flatnonzero(spec)[good]
+            nrm[idx] = hs[good] / hn[good, None]
+            bad[idx] = False
+            spec[np.flatnonzero(spec)[~good]] = False
     nrm[bad] = (0.0, 0.0, 1.0)
     low = (nrm[:, 2] < min_nz) & ~black
     if low.any():
@@ -289,7 +306,7 @@ def _solve_block(Yc, finite, usable, L, *, robust, per_channel, black_level, sha
             nc[~(okc & np.isfinite(nc).all(axis=1))] = (0.0, 0.0, 1.0)
             nch[:, c] = nc
     return {"nrm": nrm, "alb": alb, "valid": None, "inl": wb.sum(axis=1), "res": res, "black": black,
-            "few": few, "flat": flat, "bad": bad, "low": low, "nch": nch}
+            "few": few, "flat": flat, "bad": bad, "low": low, "nch": nch, "spec": spec}
 
 
 # --------------------------------------------------------------------------- main entry
@@ -299,6 +316,7 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
                        trim_high: float = 0.1, iterations: int = 6, tukey_c: float = 4.685,
                        noise_floor: float = 0.01, min_inliers: int = 4, min_nz: float = 1e-2,
                        min_variation: float = 1e-3, cond_warn: float = 4.0, grazing_deg: float = 75.0,
+                       view=None, specular_ratio: float = 20.0, specular_power: float = 2.0,
                        chunk_pixels: int = 65536, progress=None, source: str = "images") -> PSResult:
     """Normals and albedo per pixel from ``N ≥ 3`` images of one view under known lights.
 
@@ -342,6 +360,18 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
         are consistent with a normal along the light set's axis and are kept).
     cond_warn, grazing_deg : float
         See :func:`check_lights`.
+    view : (θ, φ) in degrees or a 3-vector, optional
+        The view direction. With ``robust`` it enables the specular fallback: a pixel whose brightest
+        reading exceeds ``specular_ratio`` times its median reading is dominated by a mirror-like lobe
+        (metals, varnish) where the Lambertian model fails; its normal is taken as the half vector
+        ``normalize(Σ_i w_i h_i)`` of the half vectors ``h_i = normalize(l_i + v)`` weighted by
+        ``w_i = I_i ** specular_power`` (the lobe peaks where ``n = h``; Ikeuchi 1981). Those pixels are
+        reported in ``PSResult.specular``.
+    specular_ratio : float, default 20.0
+        Peak-to-median ratio above which a pixel counts as specular (a Lambertian pixel under the bonn81
+        lights has about 2, a glossy dielectric about 6, a polished metal over 100).
+    specular_power : float, default 2.0
+        Weight exponent of the half-vector estimate.
     chunk_pixels : int, default 65536
         Pixels solved at a time (memory vs overhead).
     progress : Progress, optional
@@ -398,9 +428,16 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
             usable &= ~sat
             warn(f"{int(sat.sum())} saturated reading(s) (≥ {sat_level:.4g}) in "
                  f"{int(sat.any(axis=1).sum())} pixel(s) left out")
+    Hv = None
+    if robust and view is not None:
+        v = np.asarray(view, dtype=np.float64).reshape(-1)
+        v = sph_to_vec_deg(v[0], v[1]) if v.size == 2 else v / np.linalg.norm(v)
+        Hv = L + v[None, :]
+        Hv /= np.maximum(np.linalg.norm(Hv, axis=1, keepdims=True), 1e-12)
     P = pix.size
     chunk = max(1, int(chunk_pixels))
-    out = {k: [] for k in ("nrm", "alb", "valid", "inl", "res", "black", "few", "flat", "bad", "low", "nch")}
+    out = {k: [] for k in ("nrm", "alb", "valid", "inl", "res", "black", "few", "flat", "bad", "low", "nch",
+                           "spec")}
     for c0 in range(0, max(P, 1), chunk):
         if P == 0:
             break
@@ -409,7 +446,8 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
                            per_channel=per_channel, black_level=black_level, shadow_fraction=shadow_fraction,
                            trim_high=trim_high, iterations=iterations, tukey_c=tukey_c,
                            noise_floor=noise_floor, min_inliers=min_inliers, min_nz=min_nz,
-                           min_variation=min_variation)
+                           min_variation=min_variation, half_vectors=Hv, specular_ratio=specular_ratio,
+                           specular_power=specular_power)
         for k in out:
             out[k].append(blk[k])
     report(progress, P, P, "photometric stereo")
@@ -418,7 +456,7 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
         cat = {"nrm": np.zeros((0, 3)), "alb": np.zeros((0, C)), "valid": np.zeros(0, bool),
                "inl": np.zeros(0, int), "res": np.zeros(0), "black": np.zeros(0, bool),
                "few": np.zeros(0, bool), "flat": np.zeros(0, bool), "bad": np.zeros(0, bool),
-               "low": np.zeros(0, bool), "nch": None}
+               "low": np.zeros(0, bool), "nch": None, "spec": np.zeros(0, bool)}
     black, few, flat, bad, low = (cat[k] for k in ("black", "few", "flat", "bad", "low"))
     # isolated pixels whose readings coincide are consistent with a normal along the light set's axis;
     # many of them mean constant (or fully saturated) images without shading information
@@ -448,6 +486,7 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
     valid = np.zeros(H * W, bool); valid[pix] = valid_p
     inliers = np.zeros(H * W, np.int16); inliers[pix] = cat["inl"]
     residual = np.zeros(H * W, np.float32); residual[pix] = cat["res"]
+    specular = np.zeros(H * W, bool); specular[pix] = cat["spec"]
 
     nch = None
     if per_channel:
@@ -458,9 +497,12 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
     params = {"robust": bool(robust), "n_lights": int(N), "saturation": sat_level, "black_level": black_level,
               "shadow_fraction": shadow_fraction, "trim_high": trim_high, "iterations": int(iterations),
               "tukey_c": tukey_c, "noise_floor": noise_floor, "min_inliers": int(min_inliers),
-              "min_nz": min_nz, "light_condition": info["condition"], "n_grazing": info["n_grazing"]}
+              "min_nz": min_nz, "light_condition": info["condition"], "n_grazing": info["n_grazing"],
+              "view": None if view is None else np.asarray(view, float).tolist(),
+              "specular_ratio": specular_ratio, "specular_power": specular_power,
+              "n_specular": int(specular.sum())}
     return PSResult(normals.reshape(H, W, 3), albedo.reshape(H, W, C), valid.reshape(H, W),
-                    inliers.reshape(H, W), residual.reshape(H, W), nch, params, caught)
+                    inliers.reshape(H, W), residual.reshape(H, W), nch, specular.reshape(H, W), params, caught)
 
 
 # --------------------------------------------------------------------------- evaluation and synthesis

@@ -202,6 +202,7 @@ def range_map_from_dataset(dataset, *, view=(0.0, 0.0), method: str = "dct", rob
         idx = select_lights(ds, v, lights, max_theta=max_theta)
         rf = ds.read_reflectance_field(v, allow_missing=True)[idx]
         spacing, units = height_spacing(ds)
+        ps_options.setdefault("view", vdeg)               # enables the specular fallback of robust PS
         res = estimate_range_map(rf, ds.lights.angles_deg[idx], method=method, robust=robust, mask=mask,
                                  spacing=spacing, fc_kernel=fc_kernel, progress=progress,
                                  source=f"{ds.path} view {v}", **ps_options)
