@@ -179,3 +179,37 @@ def test_light_vector_inputs_agree():
     assert np.allclose(a, b) and np.allclose(a, c)
     with pytest.raises(InputError):
         PS.light_vectors(np.zeros((4, 5)))
+
+
+@pytest.fixture(scope="module")
+def _rendered():
+    """Virtual materials at 32² under the 81 bonn81 lights, head-on view, shadows and masking on."""
+    from btfstudio.core.materials import make_material, render_images
+    S = bonn81()
+    out = {}
+    for k, name in enumerate(("lambertian", "leather", "foil")):
+        m = make_material(name, 32, 0)
+        clean = render_images(m, S.angles_deg, np.array([[0.0, 0.0]]))
+        rng = np.random.default_rng([7, k])
+        out[name] = (m, clean * (1 + 0.01 * rng.standard_normal(clean.shape)).astype(np.float32))
+    return S, out
+
+
+def test_lambertian_preset_one_percent_noise(_rendered):
+    S, data = _rendered
+    m, imgs = data["lambertian"]
+    for robust in (False, True):
+        r = PS.photometric_stereo(imgs, S, robust=robust, view=(0, 0))
+        assert np.mean(PS.angular_error_deg(r.normals, m.normals)) <= 1.0     # all pixels, shadows included
+
+
+@pytest.mark.parametrize("preset", ["leather", "foil"])
+def test_glossy_presets_robust_beats_least_squares(_rendered, preset):
+    S, data = _rendered
+    m, imgs = data[preset]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NumericalWarning)
+        e_ls = np.mean(PS.angular_error_deg(PS.photometric_stereo(imgs, S).normals, m.normals))
+        e_rob = np.mean(PS.angular_error_deg(PS.photometric_stereo(imgs, S, robust=True, view=(0, 0)).normals,
+                                             m.normals))
+    assert e_rob < e_ls
