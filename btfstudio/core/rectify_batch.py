@@ -321,6 +321,10 @@ def rectify_session(session, out, *, follow: float = 0.0, poll_s: float = 1.0, p
         if not root.is_dir():
             raise InputError(root, "a capture session folder", "no such folder")
         get = lambda: read_journal(root)  # noqa: E731
+    plan = getattr(session, "plan", None)
+    if plan is not None and getattr(plan, "views", None) is not None and getattr(plan, "lights", None) is not None:
+        kw.setdefault("views", plan.views)
+        kw.setdefault("lights", plan.lights)
     if "views" not in kw or "lights" not in kw:
         v, l = _session_samplings(root)
         kw.setdefault("views", v)
