@@ -143,7 +143,7 @@ def _fc_freqs(h: int, w: int, kernel: str = "spectral"):
     return wx, wr, den
 
 
-def fc_project(p, q, *, spacing: float = 1.0, kernel: str = "spectral"):
+def fc_project(p, q, *, spacing: float = 1.0, kernel: str = "spectral", slopes: bool = True):
     """Frankot-Chellappa projection of a gradient field on the integrable subspace.
 
     Returns the height ``z`` (zero mean, periodic) and its integrable slopes ``(p̃, q̃)``
@@ -153,7 +153,7 @@ def fc_project(p, q, *, spacing: float = 1.0, kernel: str = "spectral"):
     ``iω`` with ``ω = 2πk/N``; Frankot and Chellappa's choice) or ``"central"`` (central differences,
     ``i sin ω``: exact for normal maps computed from a sampled height field by central differences,
     such as the virtual materials' ground truth; the Nyquist frequencies, which central differences
-    cannot see, are set to zero).
+    cannot see, are set to zero). With ``slopes=False`` only the height is computed (``p̃, q̃`` are None).
     """
     if kernel not in FC_KERNELS:
         raise InputError("Frankot-Chellappa kernel", f"one of {FC_KERNELS}", repr(kernel))
@@ -165,6 +165,8 @@ def fc_project(p, q, *, spacing: float = 1.0, kernel: str = "spectral"):
     G = sfft.fft2(-q)                                     # ∂z/∂row = -∂z/∂y
     Z = (-1j * wx * P - 1j * wr * G) / den
     z = sfft.ifft2(Z).real
+    if not slopes:
+        return z, None, None
     pt = sfft.ifft2(1j * wx * Z).real / spacing
     qt = -sfft.ifft2(1j * wr * Z).real / spacing
     return z, pt, qt
@@ -191,7 +193,7 @@ def frankot_chellappa(p, q, *, mask=None, spacing: float = 1.0, kernel: str = "s
     p, q, m = _check_pq(p, q, mask)
     p = np.where(m, p, 0.0)
     q = np.where(m, q, 0.0)
-    z, _, _ = fc_project(p, q, spacing=spacing, kernel=kernel)
+    z, _, _ = fc_project(p, q, spacing=spacing, kernel=kernel, slopes=False)
     return _finish(z, m)
 
 
