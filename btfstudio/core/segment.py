@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
 import numpy as np
+from numba import njit, prange
 
 from .errors import DatasetError, InputError
 from .jobs import Progress, report
@@ -122,75 +123,63 @@ def _check_spec(bins, ranges, window, step, shape, source="images"):
     return rng, win
 
 
-def _kernel():
-    from numba import njit, prange
-
-    @njit(inline="always", fastmath=True, cache=True)
-    def f_lab(t, lut, lut_scale, tmax, eps, lin_k):
-        # CIE f(t): linear below eps, cube root above (table with linear interpolation up to tmax)
-        if t <= eps:
-            return t * lin_k + 4.0 / 29.0
-        if t < tmax:
-            u = t * lut_scale
-            i = int(u)
-            w = u - i
-            return lut[i] + w * (lut[i + 1] - lut[i])
-        return t ** (1.0 / 3.0)
-
-    @njit(inline="always", cache=True)
-    def bin_of(x, lo, invw, bins):
-        k = int((x - lo) * invw) if x > lo else 0
-        return k if k < bins else bins - 1
-
-    @njit(parallel=True, cache=True, fastmath=True, nogil=True)
-    def lab_hist(imgs, y0, y1, x0, x1, step, scale, m, lut, lut_scale, tmax, eps, lo, invw, bins,
-                 hist, mean_lab):
-        lin_k = 1.0 / (3.0 * (6.0 / 29.0) ** 2)
-        m00, m01, m02 = m[0, 0] * scale, m[0, 1] * scale, m[0, 2] * scale
-        m10, m11, m12 = m[1, 0] * scale, m[1, 1] * scale, m[1, 2] * scale
-        m20, m21, m22 = m[2, 0] * scale, m[2, 1] * scale, m[2, 2] * scale
-        lo0, lo1, lo2 = lo[0], lo[1], lo[2]
-        iw0, iw1, iw2 = invw[0], invw[1], invw[2]
-        for n in prange(imgs.shape[0]):
-            sL = 0.0
-            sa = 0.0
-            sb = 0.0
-            cnt = 0
-            h = hist[n]
-            for y in range(y0, y1, step):
-                row = imgs[n, y]
-                for x in range(x0, x1, step):
-                    r = row[x, 0]
-                    g = row[x, 1]
-                    b = row[x, 2]
-                    fx = f_lab(m00 * r + m01 * g + m02 * b, lut, lut_scale, tmax, eps, lin_k)
-                    fy = f_lab(m10 * r + m11 * g + m12 * b, lut, lut_scale, tmax, eps, lin_k)
-                    fz = f_lab(m20 * r + m21 * g + m22 * b, lut, lut_scale, tmax, eps, lin_k)
-                    L = 116.0 * fy - 16.0
-                    A = 500.0 * (fx - fy)
-                    B = 200.0 * (fy - fz)
-                    sL += L
-                    sa += A
-                    sb += B
-                    cnt += 1
-                    h[0, bin_of(L, lo0, iw0, bins)] += 1
-                    h[1, bin_of(A, lo1, iw1, bins)] += 1
-                    h[2, bin_of(B, lo2, iw2, bins)] += 1
-            if cnt > 0:
-                mean_lab[n, 0] = sL / cnt
-                mean_lab[n, 1] = sa / cnt
-                mean_lab[n, 2] = sb / cnt
-    return lab_hist
+@njit(inline="always", fastmath=True, cache=True)
+def _f_lab(t, lut, lut_scale, tmax, eps, lin_k):
+    # CIE f(t): linear below eps, cube root above (table with linear interpolation up to tmax)
+    if t <= eps:
+        return t * lin_k + 4.0 / 29.0
+    if t < tmax:
+        u = t * lut_scale
+        i = int(u)
+        w = u - i
+        return lut[i] + w * (lut[i + 1] - lut[i])
+    return t ** (1.0 / 3.0)
 
 
-_KERNEL = None
+@njit(inline="always", cache=True)
+def _bin_of(x, lo, invw, bins):
+    k = int((x - lo) * invw) if x > lo else 0
+    return k if k < bins else bins - 1
 
 
-def _get_kernel():
-    global _KERNEL
-    if _KERNEL is None:
-        _KERNEL = _kernel()
-    return _KERNEL
+@njit(parallel=True, cache=True, fastmath=True, nogil=True)
+def _lab_hist(imgs, y0, y1, x0, x1, step, scale, m, lut, lut_scale, tmax, eps, lo, invw, bins,
+             hist, mean_lab):
+    lin_k = 1.0 / (3.0 * (6.0 / 29.0) ** 2)
+    m00, m01, m02 = m[0, 0] * scale, m[0, 1] * scale, m[0, 2] * scale
+    m10, m11, m12 = m[1, 0] * scale, m[1, 1] * scale, m[1, 2] * scale
+    m20, m21, m22 = m[2, 0] * scale, m[2, 1] * scale, m[2, 2] * scale
+    lo0, lo1, lo2 = lo[0], lo[1], lo[2]
+    iw0, iw1, iw2 = invw[0], invw[1], invw[2]
+    for n in prange(imgs.shape[0]):
+        sL = 0.0
+        sa = 0.0
+        sb = 0.0
+        cnt = 0
+        h = hist[n]
+        for y in range(y0, y1, step):
+            row = imgs[n, y]
+            for x in range(x0, x1, step):
+                r = row[x, 0]
+                g = row[x, 1]
+                b = row[x, 2]
+                fx = _f_lab(m00 * r + m01 * g + m02 * b, lut, lut_scale, tmax, eps, lin_k)
+                fy = _f_lab(m10 * r + m11 * g + m12 * b, lut, lut_scale, tmax, eps, lin_k)
+                fz = _f_lab(m20 * r + m21 * g + m22 * b, lut, lut_scale, tmax, eps, lin_k)
+                L = 116.0 * fy - 16.0
+                A = 500.0 * (fx - fy)
+                B = 200.0 * (fy - fz)
+                sL += L
+                sa += A
+                sb += B
+                cnt += 1
+                h[0, _bin_of(L, lo0, iw0, bins)] += 1
+                h[1, _bin_of(A, lo1, iw1, bins)] += 1
+                h[2, _bin_of(B, lo2, iw2, bins)] += 1
+        if cnt > 0:
+            mean_lab[n, 0] = sL / cnt
+            mean_lab[n, 1] = sa / cnt
+            mean_lab[n, 2] = sb / cnt
 
 
 def lab_cumulative_histograms(images, bins: int = 256, *, ranges=DEFAULT_RANGES, window=None,
@@ -234,7 +223,7 @@ def lab_cumulative_histograms(images, bins: int = 256, *, ranges=DEFAULT_RANGES,
     hist = np.zeros((a.shape[0], 3, bins), np.int64)
     mean_lab = np.zeros((a.shape[0], 3), np.float64)
     if a.shape[0]:
-        _get_kernel()(a, y0, y1, x0, x1, int(step), float(scale), _M_NORM, _LUT, _LUT_N / _LUT_TMAX,
+        _lab_hist(a, y0, y1, x0, x1, int(step), float(scale), _M_NORM, _LUT, _LUT_N / _LUT_TMAX,
                       _LUT_TMAX, _EPS, np.ascontiguousarray(rng[:, 0]), bins / (rng[:, 1] - rng[:, 0]),
                       bins, hist, mean_lab)
     feats = _cumulate(hist)
