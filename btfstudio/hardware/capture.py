@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.atomic import write_bytes, write_json
+from ..core.atomic import atomic_dir, write_bytes, write_json
 from ..core.errors import Cancelled, DeviceError, InputError
 from .drivers import Camera, DeviceRefused, Lamp, MotionController
 from .kinematics import Rig, load_rig
@@ -203,24 +203,28 @@ def open_session(path) -> Session:
 
 
 def create_session(path, plan: Plan, rig: Rig, *, material: str | None = None, exposure_s: float | None = None,
-                   camera: dict | None = None, sim: dict | None = None, notes: str = "") -> Session:
+                   camera: dict | None = None, sim: dict | None = None, time_scale: float = 1.0,
+                   notes: str = "") -> Session:
     """Create a new session folder for ``plan`` on ``rig`` (the folder must not hold a session yet)."""
     path = Path(path)
     if is_session(path):
         raise InputError(path, "a new session folder (use --resume to continue this one)", "an existing session")
-    if path.exists() and any(path.iterdir()):
-        raise InputError(path, "an empty or new folder for the session", "a folder with other files")
-    path.mkdir(parents=True, exist_ok=True)
-    (path / "frames").mkdir(exist_ok=True)
+    if path.exists():
+        if not path.is_dir() or any(path.iterdir()):
+            raise InputError(path, "an empty or new folder for the session", "a folder with other files")
+        path.rmdir()
     toml_text = rig.to_toml_text()
     meta = {"format": FORMAT, "version": VERSION, "created": time.time(),
             "plan": plan.to_dict(), "planned_duration": plan.duration(rig),
             "rig": {"name": rig.name, "source": rig.source, "config": rig.config, "toml": toml_text},
             "material": material, "exposure_s": float(exposure_s if exposure_s is not None
                                                       else rig.timing["exposure_s"]),
-            "camera": camera or {}, "sim": sim, "notes": notes}
-    write_bytes(path / "rig.toml", toml_text.encode())
-    write_json(path / "session.json", meta)
+            "camera": camera or {}, "sim": sim, "time_scale": float(time_scale), "notes": notes}
+    # built in a temporary folder and renamed: a crash leaves either no session or a complete one
+    with atomic_dir(path) as tmp:
+        (tmp / "frames").mkdir()
+        write_bytes(tmp / "rig.toml", toml_text.encode())
+        write_json(tmp / "session.json", meta)
     return Session(path)
 
 
@@ -571,7 +575,7 @@ def run_capture(out, *, plan="sparse", rig="bonn", sim: bool = True, resume: boo
                 faults: str | None = None, renderer: str | None = None, exposure_s: float | None = None,
                 order: str = "optimize", order_time_s: float = 3.0, subset: int | None = None,
                 max_retries: int = 3, retry_wait_s: float = 0.2, timeout: float | None = None,
-                progress=None, on_event=None, engine_hook=None) -> dict:
+                reconnect_s: float | None = None, progress=None, on_event=None, engine_hook=None) -> dict:
     """Create (or resume) a session and capture it, on the simulated rig or on devices at ``urls``.
 
     When resuming, the plan, rig and simulator settings come from the session (``faults`` may be
@@ -595,9 +599,7 @@ def run_capture(out, *, plan="sparse", rig="bonn", sim: bool = True, resume: boo
         simcfg = {"material": material, "size": int(size), "seed": int(seed), "frame": [int(frame[0]), int(frame[1])],
                   "time_scale": float(time_scale), "faults": faults, "renderer": renderer} if sim else None
         session = create_session(out, p, kin, material=material if sim else None, exposure_s=exposure_s,
-                                 camera={"frame": list(frame)} if sim else {}, sim=simcfg)
-        session.meta["time_scale"] = float(time_scale)
-        write_json(session.path / "session.json", session.meta)
+                                 camera={"frame": list(frame)} if sim else {}, sim=simcfg, time_scale=time_scale)
     simulator = None
     try:
         if sim and urls is None:
@@ -617,7 +619,8 @@ def run_capture(out, *, plan="sparse", rig="bonn", sim: bool = True, resume: boo
             else:
                 ts = float(time_scale)
         t_out = timeout if timeout is not None else max(0.2, min(1.0, 20 * ts + 0.1))
-        conn = RigConnection(kin, urls, timeout=t_out, reconnect_s=max(1.0, 3 * t_out))
+        conn = RigConnection(kin, urls, timeout=t_out,
+                             reconnect_s=reconnect_s if reconnect_s is not None else max(1.0, 3 * t_out))
         try:
             eng = CaptureEngine(session, conn, progress=progress, max_retries=max_retries, retry_wait_s=retry_wait_s,
                                 time_scale=ts, on_event=on_event)

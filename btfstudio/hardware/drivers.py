@@ -67,13 +67,28 @@ class Instrument:
         self.reconnect_s = float(reconnect_s)
         self._port = open_port(port, self.timeout) if isinstance(port, str) else port
         self._tag = 0
-        self.stats = {"commands": 0, "retries": 0, "timeouts": 0, "garbled": 0, "stale": 0, "reconnects": 0}
+        self.stats = {"commands": 0, "retries": 0, "timeouts": 0, "garbled": 0, "stale": 0, "junk": 0,
+                      "reconnects": 0}
 
     # ---------------------------------------------------------------- link
     def close(self) -> None:
+        port, self._port = self._port, None
+        if port is None:
+            return
         try:
-            if self._port is not None:
-                self._port.close()
+            sock = getattr(port, "_socket", None)
+            if sock is not None:
+                # pyserial's socket:// close() sleeps 0.3 s "for quick reconnects"; close the socket directly
+                import socket as _socket
+                try:
+                    sock.shutdown(_socket.SHUT_RDWR)
+                except OSError:
+                    pass
+                sock.close()
+                port._socket = None
+                port.is_open = False
+            else:
+                port.close()
         except Exception:
             pass
 
@@ -91,7 +106,6 @@ class Instrument:
         if self.url is None:
             raise DeviceError(self.name, "an open connection", f"connection lost ({why})")
         self.close()
-        self._port = None
         t_end = time.monotonic() + self.reconnect_s
         wait = 0.02
         last = why
@@ -120,6 +134,12 @@ class Instrument:
                 buf.extend(chunk)
                 if buf.endswith(b"\n"):
                     return bytes(buf)
+
+    def _drain(self) -> None:
+        """Discard whatever the device sent that was not read (before re-sending a command)."""
+        reset = getattr(self._port, "reset_input_buffer", None)
+        if reset is not None:
+            reset()
 
     def _set_timeout(self, t: float) -> None:
         try:
@@ -157,14 +177,12 @@ class Instrument:
             if attempt:
                 self.stats["retries"] += 1
             if self._port is None:
-                try:
-                    self._reconnect("port closed")
-                except DeviceError as exc:
-                    problems.append(str(exc))
-                    continue
+                self._reconnect("port closed")      # raises when the device stays away
             tag = self._next_tag()
             line = frame(tag, word, *args, **fields)
             try:
+                if attempt:
+                    self._drain()
                 self._port.write(line)
                 flush = getattr(self._port, "flush", None)
                 if flush is not None:
@@ -172,11 +190,7 @@ class Instrument:
                 got = self._await(tag, word, _payload)
             except (serial.SerialException, OSError) as exc:
                 problems.append(f"connection lost ({exc})")
-                try:
-                    self._reconnect(str(exc))
-                except DeviceError as exc2:
-                    problems.append(str(exc2))
-                    self._port = None
+                self._reconnect(str(exc))            # raises when the device stays away
                 continue
             if isinstance(got, str):
                 problems.append(got)
@@ -199,8 +213,11 @@ class Instrument:
             try:
                 msg = parse_line(raw, self.name)
             except ProtocolError as exc:
+                if not raw.startswith(b"#"):
+                    self.stats["junk"] += 1      # not a reply line (e.g. the rest of a cut payload): skip
+                    continue
                 self.stats["garbled"] += 1
-                return f"garbled reply ({exc.found})"
+                return f"garbled reply ({exc.found[:60]})"
             if msg.tag != tag and msg.tag != 0:
                 self.stats["stale"] += 1
                 if payload and msg.word == "DATA":  # skip a stale payload

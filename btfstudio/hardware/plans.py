@@ -132,67 +132,15 @@ def _nn_order(P: np.ndarray, inv_speed: np.ndarray, start: np.ndarray) -> np.nda
 
 
 def _two_opt(Ps: np.ndarray, order: np.ndarray, time_limit_s: float) -> np.ndarray:
-    fn = _two_opt_kernel()
-    route = Ps[order]
-    t_end = time.monotonic() + time_limit_s
+    from ._route import two_opt_pass
+    route = np.ascontiguousarray(Ps[order])
     idx = order.copy()
+    t_end = time.monotonic() + time_limit_s
     while time.monotonic() < t_end:
-        improved, route, idx = fn(route, idx)
+        improved, route, idx = two_opt_pass(route, idx)
         if not improved:
             break
     return idx
-
-
-_KERNEL = None
-
-
-def _two_opt_kernel():
-    global _KERNEL
-    if _KERNEL is None:
-        from numba import njit
-
-        @njit(cache=True)
-        def kernel(route, idx):
-            n, k = route.shape
-            improved = False
-
-            def dist(a, b):
-                m = 0.0
-                for q in range(k):
-                    x = abs(route[a, q] - route[b, q])
-                    if x > m:
-                        m = x
-                return m
-            # route[0] is the fixed start (home)
-            for i in range(0, n - 2):
-                dab = dist(i, i + 1)
-                best_d = -1e-12
-                best_j = -1
-                for j in range(i + 2, n):
-                    dcd = dist(j, j + 1) if j + 1 < n else 0.0
-                    dac = dist(i, j)
-                    dbd = dist(i + 1, j + 1) if j + 1 < n else 0.0
-                    delta = dac + dbd - dab - dcd
-                    if delta < best_d:
-                        best_d = delta
-                        best_j = j
-                if best_j > 0:
-                    a, b = i + 1, best_j
-                    while a < b:
-                        for q in range(k):
-                            t = route[a, q]
-                            route[a, q] = route[b, q]
-                            route[b, q] = t
-                        t2 = idx[a]
-                        idx[a] = idx[b]
-                        idx[b] = t2
-                        a += 1
-                        b -= 1
-                    improved = True
-                    dab = dist(i, i + 1)
-            return improved, route, idx
-        _KERNEL = kernel
-    return _KERNEL
 
 
 def order_pairs(rig: Rig, positions: np.ndarray, *, method: str = "optimize", time_limit_s: float = 5.0,

@@ -1,0 +1,192 @@
+"""Capture engine: sessions, SIGKILL crash/resume, injected faults, operator pause/abort, plans."""
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rawpy
+
+from btfstudio.commands.info import describe
+from btfstudio.core.errors import InputError
+from btfstudio.core.geometry import angular_distance, sph_to_vec_deg
+from btfstudio.hardware.capture import is_session, open_session, run_capture
+from btfstudio.hardware.kinematics import load_rig
+from btfstudio.hardware.plans import make_plan, route_time
+
+FAST = dict(frame=(64, 48), size=16, time_scale=0.002, order="nn", retry_wait_s=0.02)
+
+
+def _check_session(path, planned):
+    s = open_session(path)
+    recs = s.frame_records()
+    idx = [r["index"] for r in recs]
+    assert sorted(idx) == list(range(planned)), "exactly one journal record per planned frame"
+    for r in recs:
+        f = Path(path) / r["file"]
+        assert hashlib.sha256(f.read_bytes()).hexdigest() == r["sha256"]
+        with rawpy.imread(str(f)) as raw:
+            assert raw.raw_image_visible.shape == (48, 64)
+        assert r["truth"] is not None and len(r["truth"]["homography_mm_to_px"]) == 3
+        for key in ("commanded", "reported", "exposure_s", "t_start", "t_trigger", "t_done"):
+            assert key in r
+    assert not list((Path(path) / "frames").glob(".*"))
+    d = describe(path)
+    assert (d["planned"], d["captured"], d["missing"], d["duplicates"]) == (planned, planned, 0, 0)
+    return s
+
+
+def test_capture_session_layout_and_info(tmp_path, capsys):
+    out = tmp_path / "s"
+    res = run_capture(out, plan="rings:0/1,40/2", **FAST)
+    assert res["state"] == "done" and res["captured"] == res["planned"] == 9
+    s = _check_session(out, 9)
+    meta = json.loads((out / "session.json").read_text())
+    assert meta["format"] == "btfstudio-capture" and meta["rig"]["name"] == "bonn" and meta["material"] == "leather"
+    assert (out / "rig.toml").read_text() == meta["rig"]["toml"]
+    frames = list(s.frames())
+    assert [f["index"] for f in frames] == list(range(9))
+    # the truth angles are the planned ones, and reported positions are the commanded ones
+    for f in frames:
+        t = f["truth"]
+        for a, b in (("theta_l", "phi_l"), ("theta_v", "phi_v")):
+            err = angular_distance(sph_to_vec_deg(t[a], t[b]), sph_to_vec_deg(f[a], f[b]))
+            assert np.degrees(err) < 1e-5
+            err = angular_distance(sph_to_vec_deg(*f["reported_angles"][(0 if a == "theta_l" else 2):][:2]),
+                                   sph_to_vec_deg(f[a], f[b]))
+            assert np.degrees(err) < 1e-3
+    with pytest.raises(InputError, match="--resume"):
+        run_capture(out, plan="sparse", **FAST)
+    from btfstudio.cli import main
+    assert main(["info", str(out), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert {k: info[k] for k in ("planned", "captured", "missing", "duplicates")} == \
+        {"planned": 9, "captured": 9, "missing": 0, "duplicates": 0}
+
+
+def _frames_in_journal(path):
+    j = Path(path) / "journal.jsonl"
+    if not j.exists():
+        return 0
+    return sum(1 for line in j.read_bytes().splitlines() if b'"event":"frame"' in line)
+
+
+def test_sigkill_at_random_moments_then_resume(tmp_path):
+    out = tmp_path / "crash"
+    planned = 20
+    base = [sys.executable, "-m", "btfstudio", "capture", "--sim", "--plan", "sparse", "--subset", str(planned),
+            "--frame", "64x48", "--size", "16", "--time-scale", "0.002", "--order", "nn", "--json"]
+    rng = np.random.default_rng(2024)
+    kills = 0
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    while kills < 5:
+        cmd = base + (["--resume", str(out)] if is_session(out) else ["--out", str(out)])
+        n0 = _frames_in_journal(out)
+        target = n0 + int(rng.integers(0, 4))          # 0..3 more frames, then a random fraction of a frame
+        p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+        t_end = time.monotonic() + 60
+        while p.poll() is None and _frames_in_journal(out) < target and time.monotonic() < t_end:
+            time.sleep(0.002)
+        time.sleep(float(rng.uniform(0.0, 0.12)))
+        if p.poll() is None:
+            p.send_signal(signal.SIGKILL)
+            p.wait()
+            kills += 1
+        else:
+            pytest.fail(f"the capture finished before kill {kills + 1}; make the plan longer")
+    assert _frames_in_journal(out) < planned
+    p = subprocess.run(base + ["--resume", str(out)], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    res = json.loads(p.stdout.strip().splitlines()[-1])
+    assert res["state"] == "done" and res["duplicates"] == 0 and res["missing"] == 0
+    s = _check_session(out, planned)
+    starts = [r for r in s.records() if r["event"] == "start"]
+    assert len(starts) >= 5 and len(starts) <= 6
+
+
+@pytest.mark.parametrize("spec", ["drop=0.08,seed=1", "garble=0.08,seed=2", "delay=0.04/0.25,seed=3",
+                                  "disconnect=0.015/0.25,seed=4", "stall=0.25,seed=5"])
+def test_each_fault_kind_is_survived(tmp_path, spec):
+    out = tmp_path / "f"
+    res = run_capture(out, plan="rings:0/1,40/3", subset=10, faults=spec, timeout=0.1, max_retries=4,
+                      reconnect_s=1.0, **FAST)
+    assert res["faults_injected"] > 0, "the fault must actually strike"
+    assert res["state"] == "done", res["reason"]
+    _check_session(out, 10)
+    kind = spec.split("=")[0]
+    stats = {k: sum(d[k] for d in res["driver_stats"].values()) for k in ("timeouts", "garbled", "reconnects")}
+    if kind in ("drop", "delay"):
+        assert stats["timeouts"] > 0
+    if kind == "garble":
+        assert stats["garbled"] > 0
+    if kind == "disconnect":
+        assert stats["reconnects"] > 0
+    if kind == "stall":
+        faults = [r for r in open_session(out).records() if r["event"] == "fault"]
+        assert faults and all("stall" in r["error"] for r in faults)
+
+
+def test_device_lost_for_good_pauses_clearly_and_resumes(tmp_path):
+    out = tmp_path / "down"
+    res = run_capture(out, plan="rings:0/1,40/3", subset=10, faults="down@camera=#30", timeout=0.1,
+                      max_retries=2, reconnect_s=0.3, **FAST)
+    assert res["state"] == "paused"
+    assert "camera" in res["reason"] and "after 3 tries" in res["reason"]
+    n = res["captured"]
+    assert 0 < n < 10
+    d = describe(out)
+    assert (d["captured"], d["missing"], d["duplicates"], d["state"]) == (n, 10 - n, 0, "paused")
+    res = run_capture(out, resume=True, faults="", **FAST)      # the camera is back
+    assert res["state"] == "done"
+    _check_session(out, 10)
+
+
+def test_operator_pause_resume_and_abort(tmp_path):
+    out = tmp_path / "op"
+    box = {}
+
+    def hook(engine):
+        box["engine"] = engine
+
+    def on_event(rec):
+        if rec.get("event") == "frame" and rec["index"] == 2:
+            box["engine"].request_pause()
+    res = run_capture(out, plan="rings:0/1,40/3", subset=8, engine_hook=hook, on_event=on_event, **FAST)
+    assert (res["state"], res["captured"], res["reason"]) == ("paused", 3, "paused by the operator")
+
+    def on_event2(rec):
+        if rec.get("event") == "frame" and rec["index"] == 5:
+            box["engine"].request_abort()
+    res = run_capture(out, resume=True, engine_hook=hook, on_event=on_event2, **FAST)
+    assert (res["state"], res["captured"]) == ("aborted", 6)
+    assert describe(out)["state"] == "aborted"
+    res = run_capture(out, resume=True, **FAST)
+    assert res["state"] == "done"
+    _check_session(out, 8)
+
+
+def test_plans_order_and_duration(tmp_path):
+    rig = load_rig("bonn")
+    naive = make_plan(rig, "sparse", order="given")
+    best = make_plan(rig, "sparse", order="optimize", time_limit_s=1.0)
+    assert len(best) == len(naive) == 225
+    assert sorted(map(tuple, best.angles.tolist())) == sorted(map(tuple, naive.angles.tolist()))
+    home = rig.position_vector(rig.home_positions())
+    assert route_time(rig, best.positions, home) < 0.6 * route_time(rig, naive.positions, home)
+    d = best.duration(rig)
+    assert d["frames"] == 225 and d["total_s"] == pytest.approx(
+        d["motion_s"] + 225 * d["per_frame_s"] + d["warmup_s"], rel=1e-9)
+    # a custom list, with an unreachable pair skipped and reported
+    csv = tmp_path / "pairs.csv"
+    csv.write_text("# theta_l, phi_l, theta_v, phi_v\n30,0,0,0\n45,90,30,270\n95,0,0,0\n")
+    with pytest.raises(InputError, match="θl within"):
+        make_plan(rig, str(csv))
+    p = make_plan(rig, str(csv), skip_unreachable=True)
+    assert len(p) == 2 and len(p.skipped) == 1 and "95" in p.skipped[0]["reason"]
+    sub = make_plan(rig, "bonn81", subset=50, seed=3, order="nn")
+    assert len(sub) == 50 and sub.views.name == "bonn81"
