@@ -97,3 +97,18 @@ def test_cli_json(analytic_dataset, capsys):
     err = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert err["type"] == "DatasetError"
     assert main(["rangemap", str(path), "--view", "x", "--json"]) == 2
+
+
+def test_sfs_from_dataset_and_cli(analytic_dataset, capsys):
+    from btfstudio.core.rangemap import sfs_from_dataset
+    path, z, _ = analytic_dataset
+    res = sfs_from_dataset(path, light=(60.0, 45.0), save=False)
+    assert res.method == "sfs" and res.light_indices and np.isfinite(res.height).all()
+    assert res.lights_deg[0][0] == 60.0
+    assert "height_rmse" in res.errors and res.errors["sfs_iterations"] >= 1
+    # the periodic part of the surface is recovered (the slope 0.2 x is not: SFS is periodic)
+    zp = z - 0.2 * np.arange(z.shape[1])[None, :]
+    assert np.corrcoef(res.height.ravel(), zp.ravel())[0, 1] > 0.5
+    assert main(["rangemap", str(path), "--sfs", "60,45", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["method"] == "sfs" and out["saved"]["range_map"] >= 1

@@ -41,6 +41,10 @@ def register(sub):
                    help="derivative model of --method fc: spectral (iω, default) or central differences")
     p.add_argument("--robust", action="store_true",
                    help="reject shadowed and specular readings per pixel (recommended on real or glossy data)")
+    p.add_argument("--sfs", metavar="θ,φ", default=None,
+                   help="shape from shading from the single image lit from the nearest light to θ,φ "
+                        "(thesis Alg. 2) instead of photometric stereo")
+    p.add_argument("--lam", type=float, default=0.5, help="λ of shape from shading (default 0.5)")
     p.add_argument("--lights", default=None, help="light indices to use (default: all written)")
     p.add_argument("--max-theta", type=float, default=None, help="leave out lights beyond this θ (degrees)")
     p.add_argument("--saturation", default="auto",
@@ -68,11 +72,18 @@ def run(args):
         sat = None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NumericalWarning)   # reported in the result instead
-        res = range_map_from_dataset(args.dataset, view=_angles(args.view), method=args.method,
-                                     robust=args.robust, lights=_indices(args.lights) if args.lights else None,
-                                     max_theta=args.max_theta, save=not args.no_save, saturation=sat,
-                                     iterations=args.iterations, fc_kernel=args.fc_kernel,
-                                     progress=terminal_progress("rangemap", quiet=args.quiet or args.json))
+        if args.sfs:
+            from ..core.rangemap import sfs_from_dataset
+            res = sfs_from_dataset(args.dataset, view=_angles(args.view), light=_angles(args.sfs), lam=args.lam,
+                                   save=not args.no_save,
+                                   progress=terminal_progress("sfs", quiet=args.quiet or args.json))
+        else:
+            res = range_map_from_dataset(args.dataset, view=_angles(args.view), method=args.method,
+                                         robust=args.robust,
+                                         lights=_indices(args.lights) if args.lights else None,
+                                         max_theta=args.max_theta, save=not args.no_save, saturation=sat,
+                                         iterations=args.iterations, fc_kernel=args.fc_kernel,
+                                         progress=terminal_progress("rangemap", quiet=args.quiet or args.json))
     out = res.summary()
     out["dataset"] = str(args.dataset)
     if not args.json:

@@ -32,7 +32,7 @@ from .errors import DatasetError, InputError, NumericalWarning
 from .photometric import PSResult, angular_error_deg, photometric_stereo
 from .store import BTFDataset, open_dataset, provenance_step
 
-__all__ = ["RangeMapResult", "estimate_range_map", "compare_with_truth", "select_lights",
+__all__ = ["RangeMapResult", "estimate_range_map", "sfs_from_dataset", "compare_with_truth", "select_lights",
            "range_map_from_dataset", "compare_methods", "load_ground_truth", "height_spacing"]
 
 
@@ -225,6 +225,63 @@ def range_map_from_dataset(dataset, *, view=(0.0, 0.0), method: str = "dct", rob
             d3 = ds.save_derived("range_map", {"height": res.height},
                                  dict(attrs, units=units, spacing=spacing), [step])
             res.saved = {"normal_map": d1.version, "albedo": d2.version, "range_map": d3.version}
+        return res
+    finally:
+        if own:
+            ds.close()
+
+
+def sfs_from_dataset(dataset, *, view=(0.0, 0.0), light=(45.0, 0.0), lam: float = 0.5, max_iter: int = 500,
+                     albedo: float | None = None, save: bool = True, progress=None) -> RangeMapResult:
+    """Range map of one image by shape from shading (thesis Alg. 2), stored as ``range_map``.
+
+    Parameters
+    ----------
+    dataset : BTFDataset or path
+    view : (θ, φ) in degrees or int
+    light : (θ, φ) in degrees (the nearest written light is used) or int
+    lam, max_iter, albedo
+        See :func:`btfstudio.core.sfs.shape_from_shading`.
+    save : bool, default True
+        Store a new ``range_map`` version (method ``sfs``) with provenance.
+    """
+    from .sfs import shape_from_shading
+    own = not isinstance(dataset, BTFDataset)
+    ds = open_dataset(dataset, "a" if save else "r") if own else dataset
+    try:
+        v = int(view) if isinstance(view, (int, np.integer)) else int(ds.views.nearest(float(view[0]),
+                                                                                       float(view[1])))
+        ds._check_index(v)
+        l = int(light) if isinstance(light, (int, np.integer)) else int(ds.lights.nearest(float(light[0]),
+                                                                                         float(light[1])))
+        img = ds.read_image(v, l)
+        ldeg = (float(ds.lights.theta_deg[l]), float(ds.lights.phi_deg[l]))
+        vdeg = (float(ds.views.theta_deg[v]), float(ds.views.phi_deg[v]))
+        spacing, units = height_spacing(ds)
+        with warnings.catch_warnings(record=True) as rec:
+            warnings.simplefilter("always", NumericalWarning)
+            r = shape_from_shading(img, ldeg, lam=lam, max_iter=max_iter, albedo=albedo, spacing=spacing,
+                                   progress=progress)
+        msgs = [str(w.message) for w in rec]
+        res = RangeMapResult(r.normals.astype(np.float32), np.full(img.shape, r.albedo, np.float32),
+                             r.height.astype(np.float32), np.ones(img.shape[:2], bool), "sfs", False,
+                             np.array([ldeg]), view_deg=vdeg, view_index=v, light_indices=[l], units=units,
+                             spacing=spacing, warnings=msgs)
+        truth = load_ground_truth(ds)
+        if truth is not None:
+            res.errors = compare_with_truth(res.normals, res.height, truth)
+            res.errors["pixels"] = "all"
+        res.errors["sfs_iterations"] = r.iterations
+        res.errors["sfs_converged"] = r.converged
+        if save:
+            params = {"view_deg": list(vdeg), "view_index": v, "light": l, "light_deg": list(ldeg),
+                      "method": "sfs", "sfs": r.params, "spacing": spacing}
+            step = provenance_step("rangemap.sfs", params, inputs=[f"{ds.path}#view{v}/light{l}"])
+            d = ds.save_derived("range_map", {"height": res.height},
+                                {"view_deg": list(vdeg), "view_index": v, "method": "sfs", "robust": False,
+                                 "n_lights": 1, "errors": res.errors, "units": units, "spacing": spacing},
+                                [step])
+            res.saved = {"range_map": d.version}
         return res
     finally:
         if own:
