@@ -5,6 +5,7 @@ import logging
 import os
 from pathlib import Path
 
+from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDialog, QDialogButtonBox, QFileDialog, QFormLayout,
                                QHBoxLayout, QLabel, QMessageBox, QPushButton, QSpinBox)
 
@@ -144,6 +145,23 @@ class ImportDialog(QDialog):
         self.buttons.button(QDialogButtonBox.Ok).setEnabled(bool(self.src_path and self.out_path))
 
 
+def show_message(parent, title: str, text: str, level: str = "warning") -> QMessageBox | None:
+    """Show a message box over ``parent`` without blocking (the caller goes on; the user closes it).
+
+    Errors raised in jobs reach the GUI through callbacks; a blocking ``QMessageBox.warning`` there
+    would stall the event loop (and scripted use). Returns the box (None when ``parent`` is None).
+    """
+    if parent is None:
+        return None
+    icon = {"info": QMessageBox.Information, "warning": QMessageBox.Warning,
+            "error": QMessageBox.Critical}.get(level, QMessageBox.Warning)
+    box = QMessageBox(icon, title, text, QMessageBox.Ok, parent)
+    box.setAttribute(Qt.WA_DeleteOnClose, True)
+    box.setObjectName("btfstudio_message")
+    box.open()
+    return box
+
+
 def start_import(ctx: AppContext, fmt: importers.ImportFormat, src, out, parent=None,
                  open_when_done: bool = True, on_done=None):
     """Import ``src`` (format ``fmt``) into the new dataset folder ``out`` as a background job.
@@ -158,7 +176,7 @@ def start_import(ctx: AppContext, fmt: importers.ImportFormat, src, out, parent=
                 ctx.open_dataset(path)
             except Exception as exc:
                 if parent is not None:
-                    QMessageBox.warning(parent, "Open dataset", str(exc))
+                    show_message(parent, "Open dataset", str(exc))
                 return
         if on_done is not None:
             on_done(path)
@@ -169,7 +187,7 @@ def start_import(ctx: AppContext, fmt: importers.ImportFormat, src, out, parent=
         else:
             ctx.log(f"import of {src} failed: {exc}", "error")
             if parent is not None:
-                QMessageBox.warning(parent, "Import", str(exc))
+                show_message(parent, "Import", str(exc), "error")
 
     return ctx.jobs.submit(importers.run_import, fmt.name, str(src), str(out),
                            title=f"Import {fmt.label}", on_done=done, on_error=failed)

@@ -7,7 +7,7 @@ A panel starts a computation with::
 
 ``core_function(arg1, arg2, progress=Progress, lobes=2)`` then runs in a worker thread of a
 :class:`~PySide6.QtCore.QThreadPool`. Its ``progress.update(done, total, message)`` calls reach the GUI
-thread as queued signals (throttled), carrying the fraction, message and ETA; :meth:`Job.cancel` sets
+thread as queued signals (coalesced: the GUI sees the newest report, never a backlog), carrying the fraction, message and ETA; :meth:`Job.cancel` sets
 the job's :class:`~btfstudio.core.jobs.CancelToken`, so the next ``progress.update`` (or
 ``progress.check()``) raises :class:`~btfstudio.core.errors.Cancelled` inside the worker.
 
@@ -92,13 +92,13 @@ class Job(QObject):
 
     # worker-thread -> GUI-thread bridges (connected queued in __init__)
     _w_started = Signal()
-    _w_progress = Signal(float, str, object)
+    _w_progress = Signal()                      # "new progress is waiting" (coalesced)
     _w_finished = Signal(object, object, str)   # result, error, traceback text
 
     def __init__(self, fn: Callable, args: tuple, kwargs: dict, title: str = "",
                  on_done: Callable[[Any], None] | None = None,
                  on_error: Callable[[BaseException], None] | None = None,
-                 min_interval: float = 0.05, parent: QObject | None = None):
+                 parent: QObject | None = None):
         super().__init__(parent)
         self.id = next(_ids)
         self.fn, self.args, self.kwargs = fn, args, kwargs
@@ -113,8 +113,9 @@ class Job(QObject):
         self.submitted_at = time.monotonic()
         self.started_at: float | None = None
         self.ended_at: float | None = None
-        self.min_interval = float(min_interval)
-        self._last_emit = 0.0
+        self._latest: tuple | None = None          # newest report from the worker, not yet shown
+        self._pending = False                        # a _w_progress signal is queued
+        self._lock = threading.Lock()
         self._ended_event = threading.Event()
         self._w_started.connect(self._on_started, Qt.QueuedConnection)
         self._w_progress.connect(self._on_progress, Qt.QueuedConnection)
@@ -170,11 +171,15 @@ class Job(QObject):
             self._w_finished.emit(result, None, "")
 
     def _report(self, fraction: float, message: str, eta: float | None) -> None:
-        now = time.monotonic()
-        if fraction < 1.0 and now - self._last_emit < self.min_interval:
-            return
-        self._last_emit = now
-        self._w_progress.emit(float(fraction), str(message), eta)
+        # Coalesce: keep only the newest report; signal the GUI thread only when it has taken the
+        # previous one. A worker reporting a million times costs a million tuple stores, not a
+        # million queued events, and the newest state always arrives.
+        with self._lock:
+            self._latest = (float(fraction), str(message), eta)
+            if self._pending:
+                return
+            self._pending = True
+        self._w_progress.emit()
 
     # --------------------------------------------------------------- GUI side
     @Slot()
@@ -184,10 +189,13 @@ class Job(QObject):
             self.started_at = time.monotonic()
             self.state_changed.emit(RUNNING)
 
-    @Slot(float, str, object)
-    def _on_progress(self, fraction: float, message: str, eta) -> None:
-        if self.state in TERMINAL:
+    @Slot()
+    def _on_progress(self) -> None:
+        with self._lock:
+            latest, self._latest, self._pending = self._latest, None, False
+        if latest is None or self.state in TERMINAL:
             return
+        fraction, message, eta = latest
         self.fraction, self.message, self.eta = fraction, message, eta
         self.progressed.emit(fraction, message, eta)
 

@@ -23,7 +23,7 @@ from .. import __version__
 from ..core.errors import BTFStudioError
 from . import importers
 from .context import AppContext
-from .dialogs import ImportDialog, SettingsDialog, apply_settings_to_context, start_import
+from .dialogs import ImportDialog, SettingsDialog, apply_settings_to_context, show_message, start_import
 from .jobs import JobStatusWidget
 from .panels import available_panels, skipped as skipped_panels
 
@@ -239,7 +239,7 @@ class MainWindow(QMainWindow):
         except BTFStudioError as exc:
             if str(path) in self.ctx.recent_files() or str(Path(path).resolve()) in self.ctx.recent_files():
                 self.ctx.remove_recent_file(path)
-            QMessageBox.warning(self, "Open dataset", str(exc))
+            show_message(self, "Open dataset", str(exc))
             return False
 
     @Slot()
@@ -253,7 +253,7 @@ class MainWindow(QMainWindow):
     @Slot()
     def import_dialog(self) -> None:
         if not self.import_formats:
-            QMessageBox.information(self, "Import", "No format readers are installed.")
+            show_message(self, "Import", "No format readers are installed.", "info")
             return
         dlg = ImportDialog(self.ctx, self.import_formats, self)
         if dlg.exec() == QDialog.Accepted:

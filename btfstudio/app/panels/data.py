@@ -20,12 +20,13 @@ from pathlib import Path
 import numpy as np
 from PySide6.QtCore import Qt, Slot
 from PySide6.QtWidgets import (QAbstractItemView, QFileDialog, QHBoxLayout, QHeaderView, QLabel,
-                               QListWidget, QMenu, QMessageBox, QPushButton, QSlider, QSplitter,
+                               QListWidget, QMenu, QPushButton, QSlider, QSplitter,
                                QTableWidget, QTableWidgetItem, QToolButton, QVBoxLayout, QWidget, QDialog)
 
 from ...core import browse, display
 from ...core.errors import Cancelled
 from .. import importers
+from ..dialogs import show_message
 from ..widgets import ImageCanvas, PolarPlot
 from .base import Panel
 
@@ -178,14 +179,15 @@ class DataPanel(Panel):
 
     def _open_failed(self, exc) -> None:
         if not isinstance(exc, Cancelled) and self.isVisible():
-            QMessageBox.warning(self, "Open dataset", str(exc))
+            show_message(self, "Open dataset", str(exc))
 
     @Slot()
     def import_dialog(self) -> None:
         from ..dialogs import ImportDialog, start_import
+
         formats = importers.available_formats()
         if not formats:
-            QMessageBox.information(self, "Import", "No format readers are installed.")
+            show_message(self, "Import", "No format readers are installed.", "info")
             return
         dlg = ImportDialog(self.ctx, formats, self)
         if dlg.exec() == QDialog.Accepted:

@@ -1,0 +1,380 @@
+"""GUI tests of the workstation shell: main window, panels, job runner, Data panel, screenshot."""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PySide6.QtCore import QPoint, Qt, QThread
+from PySide6.QtWidgets import QApplication, QMessageBox
+
+from btfstudio.app import panels as panels_pkg
+from btfstudio.app.jobs import CANCELLED, DONE, FAILED, JobRunner, format_eta
+from btfstudio.app.main import MainWindow
+from btfstudio.app.panels.base import Panel
+from btfstudio.core.errors import Cancelled, DatasetError
+from btfstudio.core.store import open_dataset
+
+from _appdata import bumpy_dataset, pixel_value
+
+pytestmark = pytest.mark.gui
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _counting_job(n, delay=0.0, progress=None, fail_at=None, started=None, release=None):
+    if started is not None:
+        started.set()
+    for i in range(n):
+        if release is not None:
+            release.wait(5)
+        if delay:
+            time.sleep(delay)
+        if fail_at is not None and i == fail_at:
+            raise ValueError(f"failed at {i}")
+        progress.update(i + 1, n, f"step {i + 1}/{n}")
+    return {"n": n, "thread": threading.current_thread().name}
+
+
+def _gated_job(n, gate, progress=None):
+    for i in range(n):
+        gate.acquire(timeout=10)
+        progress.update(i + 1, n, f"step {i + 1} of {n}")
+    return n
+
+
+def _window(qtbot, ctx, **kw):
+    win = MainWindow(ctx, **kw)
+    qtbot.addWidget(win)
+    win.show()
+    qtbot.waitExposed(win)
+    return win
+
+
+# ----------------------------------------------------------------------------- panels / window
+
+def test_discovery_lists_data_panel_sorted():
+    found = panels_pkg.discover_panels()
+    titles = [c.TITLE for c in found]
+    assert "Data" in titles
+    orders = [c.ORDER for c in found]
+    assert orders == sorted(orders)
+    assert all(issubclass(c, Panel) for c in found)
+    assert not any(name == "data" for name in panels_pkg.skipped), panels_pkg.skipped
+
+
+def test_sidebar_lists_only_available_panels(qtbot, ctx, monkeypatch):
+    class Works(Panel):
+        TITLE, ORDER = "Works", 5
+
+    class NeedsRig(Panel):
+        TITLE, ORDER = "Needs rig", 7
+
+        @classmethod
+        def available(cls):
+            return False
+
+    class Broken(Panel):
+        TITLE, ORDER = "Broken", 8
+
+        @classmethod
+        def available(cls):
+            raise RuntimeError("probe exploded")
+
+    real = panels_pkg.discover_panels()
+    monkeypatch.setattr(panels_pkg, "discover_panels", lambda: sorted(real + [NeedsRig, Works, Broken],
+                                                                      key=lambda c: c.ORDER))
+    win = _window(qtbot, ctx)
+    titles = win.panel_titles()
+    assert titles[0] == "Works"                 # ORDER 5 sorts before Data (10)
+    assert "Data" in titles
+    assert "Needs rig" not in titles and "Broken" not in titles
+    assert [p.TITLE for p in win.panels] == titles
+    win.sidebar.setCurrentRow(titles.index("Data"))
+    assert win.stack.currentWidget() is win.panel("Data")
+    assert "left out" in win.log_dock.text()    # the broken probe is reported, not fatal
+
+
+def test_main_window_menus(qtbot, ctx):
+    win = _window(qtbot, ctx)
+    menus = {a.text().replace("&", ""): a.menu() for a in win.menuBar().actions()}
+    assert {"File", "Help"} <= set(menus)
+    file_items = [a.text().replace("&", "") for a in menus["File"].actions() if a.text()]
+    for needed in ("Open dataset…", "Import…", "Recent files", "Settings…", "Quit"):
+        assert needed in file_items
+    assert win.act_import.isEnabled() == bool(win.import_formats)
+    assert win.job_status.isHidden()            # no job yet
+
+
+# ----------------------------------------------------------------------------- jobs
+
+def test_job_reports_progress_and_delivers_on_gui_thread(qtbot, ctx):
+    got, fractions = [], []
+    job = ctx.jobs.submit(_counting_job, 20, delay=0.005, title="count", on_done=lambda r: got.append(
+        (r, QThread.currentThread() is QApplication.instance().thread())))
+    job.progressed.connect(lambda f, m, eta: fractions.append((f, m, eta)))
+    assert job.wait(10)
+    assert job.state == DONE and job.fraction == 1.0
+    (result, on_gui), = got
+    assert on_gui and result["n"] == 20
+    assert result["thread"] != threading.current_thread().name      # it ran in a worker
+    fs = [f for f, _, _ in fractions]
+    assert fs == sorted(fs) and fs[-1] == 1.0 and len(fs) >= 2
+    assert any(eta is not None for _, _, eta in fractions)
+
+
+def test_job_cancel_from_status_bar(qtbot, ctx):
+    win = _window(qtbot, ctx)
+    errors = []
+    release = threading.Event()
+    job = ctx.jobs.submit(_counting_job, 10_000, delay=0.001, title="long job", on_error=errors.append,
+                          on_done=lambda r: errors.append("done?!"), release=release)
+    release.set()
+    qtbot.waitUntil(lambda: job.fraction > 0.005, timeout=10000)
+    bar = win.job_status
+    assert bar.isVisible()
+    assert "long job" in bar.title_label.text()
+    assert bar.eta_label.text().startswith("ETA ")
+    assert 0 < bar.bar.value() < 1000
+    qtbot.mouseClick(bar.cancel_button, Qt.LeftButton)
+    assert job.wait(10)
+    assert job.state == CANCELLED
+    assert len(errors) == 1 and isinstance(errors[0], Cancelled)
+    assert job.fraction < 1.0
+    qtbot.waitUntil(lambda: bar.isHidden(), timeout=2000)
+    assert "cancelled" in win.log_dock.text()
+
+
+def test_failed_job_reports_error_and_logs(qtbot, ctx):
+    errors = []
+    job = ctx.jobs.submit(_counting_job, 10, fail_at=3, title="bad job", on_error=errors.append)
+    assert job.wait(10)
+    assert job.state == FAILED and isinstance(job.error, ValueError)
+    assert "failed at 3" in str(errors[0]) and "ValueError" in job.traceback
+    job2 = ctx.jobs.submit(_counting_job, 5, fail_at=0, title="unhandled")   # no on_error: logged as error
+    assert job2.wait(10)
+    qtbot.waitUntil(lambda: any(lv == "error" and "unhandled" in m for _, lv, m, _ in ctx.records), timeout=2000)
+    assert ctx.jobs.active == []
+
+
+def test_jobs_queue_beyond_pool_and_cancel_queued(qtbot, qapp):
+    runner = JobRunner(max_threads=1)
+    started, release = threading.Event(), threading.Event()
+    first = runner.submit(_counting_job, 3, started=started, release=release, title="first")
+    second = runner.submit(_counting_job, 3, title="second")
+    assert started.wait(5)
+    assert second.state == "queued"
+    second.cancel()
+    release.set()
+    assert runner.wait_all(10)
+    assert first.state == DONE and second.state == CANCELLED
+    assert runner.shutdown()
+
+
+def test_function_without_progress_parameter_runs(qtbot, ctx):
+    job = ctx.jobs.submit(np.add, 2, 3, title="np.add")
+    job2 = ctx.jobs.submit(lambda a, b: a * b, 4, 5)
+    assert job.wait(5) and job2.wait(5)
+    assert (job.state, job2.state) == (DONE, DONE) and (job.result, job2.result) == (5, 20)
+
+
+def test_format_eta():
+    assert format_eta(None) == "--:--"
+    assert format_eta(5.2) == "0:05"
+    assert format_eta(125) == "2:05"
+    assert format_eta(3725) == "1:02:05"
+
+
+# ----------------------------------------------------------------------------- log, recent, settings
+
+def test_log_dock_receives_python_logging_from_any_thread(qtbot, ctx):
+    win = _window(qtbot, ctx)
+    logging.getLogger("btfstudio.testing").warning("warned from the GUI thread")
+    t = threading.Thread(target=lambda: logging.getLogger("btfstudio.testing").error("error from a worker"))
+    t.start()
+    t.join()
+    ctx.log("a context message", "info")
+    qtbot.waitUntil(lambda: "error from a worker" in win.log_dock.text(), timeout=2000)
+    text = win.log_dock.text()
+    assert "WARNING: warned from the GUI thread" in text and "a context message" in text
+    logging.getLogger("some.other.library").info("chatter")            # below WARNING: not shown
+    QApplication.processEvents()
+    assert "chatter" not in win.log_dock.text()
+    with pytest.raises(ValueError):
+        ctx.log("x", "loud")
+
+
+def test_recent_files_and_settings(qtbot, ctx, tiny_dataset, tmp_path):
+    win = _window(qtbot, ctx)
+    assert ctx.recent_files() == []
+    ctx.open_dataset(tiny_dataset)
+    assert ctx.recent_files() == [str(tiny_dataset.resolve())]
+    items = [a.text() for a in win.recent_menu.actions() if a.text()]
+    assert str(tiny_dataset.resolve()) in items
+    for i in range(ctx.MAX_RECENT + 3):
+        ctx.add_recent_file(tmp_path / f"d{i}")
+    files = ctx.recent_files()
+    assert len(files) == ctx.MAX_RECENT and files[0].endswith(f"d{ctx.MAX_RECENT + 2}")
+    assert str(tiny_dataset.resolve()) not in files             # the oldest fell off
+    ctx.settings.sync()
+    again = type(ctx.settings)(ctx.settings.fileName(), ctx.settings.format())
+    assert [str(v) for v in again.value("recent_files")] == files   # persisted
+    from btfstudio.app.dialogs import apply_settings
+    apply_settings(ctx, max_threads=1, max_recent=4, log_level="warning")
+    assert ctx.jobs.pool.maxThreadCount() == 1 and ctx.MAX_RECENT == 4
+    assert len(ctx.recent_files()) == 4
+    apply_settings(ctx, log_level="info")
+    ctx.clear_recent_files()
+    assert ctx.recent_files() == []
+
+
+def test_open_bad_dataset_keeps_current(qtbot, ctx, tiny_dataset, tmp_path):
+    ctx.open_dataset(tiny_dataset)
+    before = ctx.dataset
+    (tmp_path / "junk").mkdir()
+    with pytest.raises(DatasetError) as ei:
+        ctx.open_dataset(tmp_path / "junk")
+    assert "junk" in str(ei.value) and "btf.json" in str(ei.value)
+    assert ctx.dataset is before
+    errors = []
+    job = ctx.open_dataset_job(tmp_path / "nowhere", on_error=errors.append)
+    assert job.wait(5) and job.state == FAILED and isinstance(errors[0], DatasetError)
+    assert ctx.dataset is before
+
+
+# ----------------------------------------------------------------------------- Data panel
+
+def test_data_panel_browses_image_and_abrdf(qtbot, ctx, tiny_dataset):
+    win = _window(qtbot, ctx)
+    panel = win.show_panel("Data")
+    job = panel.open_path(tiny_dataset)
+    assert job.wait(10) and job.state == DONE
+    assert ctx.dataset is not None and panel.ds is ctx.dataset
+    ds = open_dataset(tiny_dataset)
+    nv, nl = ds.n_views, ds.n_lights
+    assert panel.view_list.count() == nv and panel.light_list.count() == nl
+    t, p = ds.views.angles_deg[9]
+    assert panel.view_list.item(9).text() == f"9: θ {t:.0f}° φ {p:.0f}°"
+    info = panel.info_rows()
+    assert info["views"] == str(nv) and info["height"] == "6" and info["material"] == "tiny-test"
+
+    # browse an image by (view, light) through the pickers
+    panel.view_list.setCurrentRow(3)
+    panel.light_list.setCurrentRow(11)
+    assert (panel.view, panel.light) == (3, 11)
+    np.testing.assert_array_equal(panel.image, ds.read_image(3, 11))
+    assert "view 3" in panel.image_title.text() and "light 11" in panel.image_title.text()
+    assert panel.polar.selected == {"view": 3, "light": 11}
+    assert panel.image_canvas.image_shape == (6, 8)
+
+    # exposure changes the picture, not the data
+    qimg_before = panel.image_canvas._image.copy()
+    panel.set_exposure(panel.stops + 2.0)
+    assert panel.image_canvas._image != qimg_before
+    np.testing.assert_array_equal(panel.image, ds.read_image(3, 11))
+
+    # click a pixel: its ABRDF is read in a job and shown as the view x light image (fig. 2.4)
+    ctx.jobs.wait_all(10)
+    y, x = 4, 5
+    pos = panel.image_canvas.pixel_to_widget(y, x)
+    qtbot.mouseClick(panel.image_canvas, Qt.LeftButton, pos=QPoint(int(pos.x()), int(pos.y())))
+    assert panel.pixel == (y, x)
+    assert panel.abrdf_job.wait(10) and panel.abrdf_job.state == DONE
+    a = panel.abrdf
+    assert a.shape == (nl, nv, 3) and panel.abrdf_pixel == (y, x)
+    vv, ll = np.meshgrid(np.arange(nv), np.arange(nl))
+    for c in range(3):
+        np.testing.assert_allclose(a[..., c], pixel_value(vv, ll, y, x, c), rtol=1e-6)
+    assert panel.abrdf_canvas.image_shape == (nl, nv)
+
+    # a click on the ABRDF picks that (view, light) pair: column = view, row = light
+    pos = panel.abrdf_canvas.pixel_to_widget(2, 6)
+    qtbot.mouseClick(panel.abrdf_canvas, Qt.LeftButton, pos=QPoint(int(pos.x()), int(pos.y())))
+    assert (panel.view, panel.light) == (6, 2)
+    assert panel.view_list.currentRow() == 6 and panel.light_list.currentRow() == 2
+    np.testing.assert_array_equal(panel.image, ds.read_image(6, 2))
+
+    ctx.close_dataset()
+    assert panel.view_list.count() == 0 and panel.image is None
+    ds.close()
+
+
+def test_data_panel_shows_missing_images(qtbot, ctx, tmp_path):
+    from btfstudio.core.geometry import sparse
+    from btfstudio.core.store import create_dataset
+    path = tmp_path / "partial.btfds"
+    with create_dataset(path, sparse(), sparse(), 4, 4) as ds:
+        ds.write_image(0, 0, np.full((4, 4, 3), 0.5, np.float32))
+    win = _window(qtbot, ctx)
+    panel = win.panel("Data")
+    ctx.open_dataset(path)
+    panel.show_pair(1, 1)                       # never written
+    assert np.isnan(panel.image).all() and "100% missing" in panel.image_title.text()
+    assert panel.abrdf_job.wait(10) and panel.abrdf_job.state == DONE
+    assert np.isfinite(panel.abrdf[0, 0]).all() and np.isnan(panel.abrdf[1, 1]).all()
+
+
+def test_import_job_opens_the_dataset(qtbot, ctx, tiny_dataset, tmp_path):
+    from btfstudio.app import importers
+    fmt = {f.name: f for f in importers.available_formats()}.get("utia")
+    if fmt is None:
+        pytest.skip("the UTIA reader (btfstudio.core.formats.utia) is not installed")
+    from btfstudio.core.formats.utia import export_utia
+    with open_dataset(tiny_dataset) as src:
+        export_utia(src, tmp_path / "utia", encoding="exr")
+    win = _window(qtbot, ctx)
+    job = win.start_import(fmt, tmp_path / "utia", tmp_path / "imported.btfds")
+    assert job.wait(20), job
+    assert job.state == DONE, job.error
+    assert ctx.dataset is not None and Path(ctx.dataset.path) == tmp_path / "imported.btfds"
+    with open_dataset(tiny_dataset) as src:
+        np.testing.assert_allclose(ctx.dataset.read_image(2, 3), src.read_image(2, 3), rtol=1e-3, atol=1e-4)
+    bad = win.start_import(fmt, tmp_path / "nothing-here", tmp_path / "never.btfds")
+    assert bad.wait(10) and bad.state == FAILED
+    assert not (tmp_path / "never.btfds").exists()
+    box = win.findChild(QMessageBox, "btfstudio_message")          # shown without blocking the loop
+    assert box is not None and "nothing-here" in box.text()
+    box.close()
+
+
+def test_gui_command_checks_its_argument(tmp_path):
+    from btfstudio.cli import build_parser
+    from btfstudio.core.errors import InputError
+    args = build_parser().parse_args(["gui", str(tmp_path / "missing")])
+    with pytest.raises(InputError) as ei:
+        args.func(args)
+    assert "missing" in str(ei.value)
+
+
+# ----------------------------------------------------------------------------- screenshot
+
+def test_screenshot_main_window(qtbot, ctx, tmp_path):
+    path = bumpy_dataset(tmp_path / "bumpy.btfds")
+    win = _window(qtbot, ctx)
+    win.resize(1400, 900)
+    panel = win.show_panel("Data")
+    ctx.open_dataset(path)
+    panel.show_pair(5, 9)
+    panel.auto_expose()
+    job = panel.set_pixel(20, 30)
+    assert job.wait(10)
+    ctx.jobs.wait_all(10)
+    gate = threading.Semaphore(0)
+    running = ctx.jobs.submit(_gated_job, 100, gate, title="Example job")
+    for _ in range(35):          # let the job make 35 of its 100 steps, then hold it for the picture
+        gate.release()
+    qtbot.waitUntil(lambda: running.fraction >= 0.35, timeout=5000)
+    qtbot.waitUntil(lambda: win.job_status.isVisible(), timeout=2000)
+    QApplication.processEvents()
+    out = REPO / "docs" / "screenshots" / "main_window.png"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    img = win.grab()
+    assert img.width() >= 1000 and img.height() >= 600
+    assert img.save(str(out))
+    assert out.stat().st_size > 10_000
+    running.cancel()
+    gate.release()
+    assert running.wait(10) and running.state == CANCELLED
