@@ -82,6 +82,18 @@ def test_view_and_light_picking(qtbot, panel):
     assert p.result.method == "local" and not p.result.robust
 
 
+def test_shape_from_shading_button(qtbot, panel):
+    p = panel
+    p.set_lights([9])                                   # one light: photometric stereo impossible, SFS fine
+    assert not p.compute_button.isEnabled() and p.sfs_button.isEnabled()
+    qtbot.mouseClick(p.sfs_button, Qt.LeftButton)
+    assert p.job.wait(60)
+    qtbot.waitUntil(lambda: p.result is not None, timeout=5000)
+    assert p.result.method == "sfs" and p.result.light_indices == [9]
+    assert "shape from shading" in p.summary_label.text()
+    assert p.canvases["height"].image_shape == (32, 32)
+
+
 def test_stored_range_map_shown_on_open(qtbot, ctx, tmp_path):
     from btfstudio.app.panels.rangemap import RangeMapPanel
     from btfstudio.core.rangemap import range_map_from_dataset

@@ -8,6 +8,8 @@
 * The results are shown as pictures: normal map, albedo, range map, a 3-D rendering of the range map
   (the virtual-material renderer at an oblique view: no OpenGL needed) and a shaded relief; with
   ground truth, the angular-error map and the errors.
+* **Shape from shading** runs the thesis's Alg. 2 on the single image of the first checked light
+  (with its λ) and stores the result as a ``range_map`` version too.
 * **Compare methods** integrates the current normal map by all three methods and tabulates their
   height error against ground truth (and their times); picking a row shows that method's range map.
 
@@ -41,6 +43,19 @@ def compute_range_map(path, view: int, lights, method: str, robust: bool, fc_ker
         spacing, units = R.height_spacing(ds)
     if progress is not None:
         progress.update(0.85, 1.0, "3-D rendering")
+    pics = _pictures(res.normals, res.albedo, res.height, spacing, truth, relief_exaggeration)
+    return {"result": res, "truth": truth, "spacing": spacing, "units": units, "pictures": pics}
+
+
+def compute_sfs(path, view: int, light: int, lam: float = 0.5, relief_exaggeration: float = 3.0,
+                progress=None) -> dict:
+    """Job body: shape from shading of one image (stored in the dataset) and its display pictures."""
+    from ...core.store import open_dataset
+    res = R.sfs_from_dataset(path, view=int(view), light=int(light), lam=lam,
+                             progress=progress.sub(0.0, 0.8) if progress else None)
+    with open_dataset(path) as ds:
+        truth = R.load_ground_truth(ds)
+        spacing, units = R.height_spacing(ds)
     pics = _pictures(res.normals, res.albedo, res.height, spacing, truth, relief_exaggeration)
     return {"result": res, "truth": truth, "spacing": spacing, "units": units, "pictures": pics}
 
@@ -141,6 +156,16 @@ class RangeMapPanel(Panel):
         self.compare_button = QPushButton("Compare methods")
         self.compare_button.clicked.connect(lambda: self.compare())
         og.addWidget(self.compare_button, 4, 0, 1, 2)
+        og.addWidget(QLabel("SFS λ"), 5, 0)
+        self.lam_spin = QDoubleSpinBox()
+        self.lam_spin.setRange(0.05, 1000.0)
+        self.lam_spin.setValue(0.5)
+        self.lam_spin.setToolTip("regularisation λ of shape from shading (eq. 5.6): larger = smaller steps")
+        og.addWidget(self.lam_spin, 5, 1)
+        self.sfs_button = QPushButton("Shape from shading (first checked light)")
+        self.sfs_button.setToolTip("Thesis Alg. 2 on the single image of the first checked light")
+        self.sfs_button.clicked.connect(lambda: self.compute_sfs())
+        og.addWidget(self.sfs_button, 6, 0, 1, 2)
         ll.addWidget(opts)
 
         grid = QWidget()
@@ -274,6 +299,7 @@ class RangeMapPanel(Panel):
     def _update_controls(self) -> None:
         ok = self.ds is not None and len(self.checked_lights()) >= 3 and self.job is None
         self.compute_button.setEnabled(ok)
+        self.sfs_button.setEnabled(self.ds is not None and len(self.checked_lights()) >= 1 and self.job is None)
         self.compare_button.setEnabled(self.job is None and (self.result is not None
                                                              or getattr(self, "stored_normals", None) is not None))
         if self.ds is not None:
@@ -288,6 +314,16 @@ class RangeMapPanel(Panel):
                                self.method_combo.currentData(), self.robust_check.isChecked(),
                                self.kernel_combo.currentData(), title="Range map",
                                on_done=self._on_done, on_error=self._on_failed)
+        self._update_controls()
+        return self.job
+
+    def compute_sfs(self):
+        """Start shape from shading on the image of the first checked light; returns the Job."""
+        lights = self.checked_lights()
+        if self.ds is None or not lights:
+            return None
+        self.job = self.submit(compute_sfs, str(self.ds.path), self.view, lights[0], self.lam_spin.value(),
+                               title="Shape from shading", on_done=self._on_done, on_error=self._on_failed)
         self._update_controls()
         return self.job
 
@@ -308,8 +344,9 @@ class RangeMapPanel(Panel):
         self.spacing, self.units = out["spacing"], out["units"]
         self._set_pictures(out["pictures"])
         r = self.result
+        how = "shape from shading" if r.method == "sfs" else ("robust" if r.robust else "least squares")
         txt = (f"View {r.view_index} (θ={r.view_deg[0]:g}°, φ={r.view_deg[1]:g}°), {len(r.light_indices)} lights, "
-               f"{r.method}, {'robust' if r.robust else 'least squares'}; heights in {r.units}, "
+               f"{r.method}, {how}; heights in {r.units}, "
                f"range {np.nanmin(r.height):.4g} … {np.nanmax(r.height):.4g}; valid {np.mean(r.valid) * 100:.1f}%; "
                f"saved {r.saved}.")
         if r.errors:
