@@ -15,8 +15,9 @@ Pieces
 * :func:`min_cut_dp`: the exact minimum of Σ E over 8-connected vertical paths (|c_j − c_{j−1}| ≤ 1),
   by dynamic programming (image quilting's minimum error boundary cut).
 * :func:`min_cut_oscillating`: the oscillating search of 8.3.1: starting from the straight path,
-  single control-point shifts (±1 … ±``max_shift``) are accepted while they lower eq. 8.23, sweeping
-  down and up alternately until no shift helps; it can be stopped at any sweep.
+  shifts (±1 … ±``max_shift``) of single control points and of blocks of them, the block size
+  oscillating up and down, are accepted while they lower eq. 8.23, until no move helps; it can be
+  stopped at any sweep with a valid path.
 * :func:`make_tiles`: a template tile made toroidally seamless by cutting its opposite borders
   into each other, and further tiles that copy the template and cover its inner area with a patch
   from another place of the source, stitched along four minimum-error cuts with **adaptive boundary
@@ -52,21 +53,23 @@ def error_map(a, b) -> np.ndarray:
     return np.sqrt(np.sum((np.asarray(a, np.float64) - np.asarray(b, np.float64)) ** 2, axis=-1))
 
 
+def _path_lo(c):
+    c = np.asarray(c, np.int64)
+    lo = c.copy()
+    if len(c) > 1:
+        lo[1:] = np.minimum(lo[1:], c[:-1] + 1)
+        lo[:-1] = np.minimum(lo[:-1], c[1:] + 1)
+    return np.clip(np.minimum(lo, c), 0, None)
+
+
 def path_cost(E, c) -> float:
     """Eq. 8.23 with the complementary points of eq. 8.22 for control points c (h,) of error map E (h, w)."""
     E = np.asarray(E, np.float64)
     c = np.asarray(c, np.int64)
-    h = len(c)
-    total = 0.0
-    for j in range(h):
-        lo = c[j]
-        if j > 0:
-            lo = min(lo, c[j - 1] + 1)
-        if j < h - 1:
-            lo = min(lo, c[j + 1] + 1)
-        lo = max(0, min(lo, c[j]))
-        total += E[j, lo:c[j] + 1].sum()
-    return float(total)
+    cs = np.concatenate([np.zeros((E.shape[0], 1)), np.cumsum(E, axis=1)], axis=1)
+    lo = _path_lo(c)
+    rows = np.arange(len(c))
+    return float(np.sum(cs[rows, c + 1] - cs[rows, lo]))
 
 
 def min_cut_dp(E) -> np.ndarray:
@@ -90,30 +93,37 @@ def min_cut_dp(E) -> np.ndarray:
     return c
 
 
-def min_cut_oscillating(E, *, max_shift: int = 2, max_sweeps: int = 50, start=None) -> np.ndarray:
-    """Oscillating search (8.3.1) for control points minimising eq. 8.23; returns c (h,)."""
+def min_cut_oscillating(E, *, max_shift: int = 2, max_sweeps: int = 20, start=None) -> np.ndarray:
+    """Oscillating search (8.3.1) for control points minimising eq. 8.23; returns c (h,).
+
+    Moves are shifts by ±1 … ±``max_shift`` columns of blocks of consecutive control points; the
+    block size oscillates 1, 2, 4, … up to the path length and back down, and a move is kept when
+    it lowers the criterion. Sweeps repeat until none helps (or ``max_sweeps``); every sweep leaves
+    a valid path, so the search can be stopped at any moment.
+    """
     E = np.asarray(E, np.float64)
     h, w = E.shape
     c = np.full(h, w // 2, np.int64) if start is None else np.clip(np.asarray(start, np.int64), 0, w - 1)
     best = path_cost(E, c)
-    for sweep in range(max_sweeps):
+    sizes = [1]
+    while sizes[-1] < h:
+        sizes.append(min(h, sizes[-1] * 2))
+    schedule = sizes + sizes[-2::-1]
+    for _ in range(max_sweeps):
         improved = False
-        order = range(h) if sweep % 2 == 0 else range(h - 1, -1, -1)
-        for j in order:
-            for d in range(1, max_shift + 1):
-                for s in (-d, d):
-                    v = c[j] + s
-                    if v < 0 or v >= w:
-                        continue
-                    old = c[j]
-                    c[j] = v
-                    val = path_cost(E[max(0, j - 1):j + 2], c[max(0, j - 1):j + 2]) - \
-                        path_cost(E[max(0, j - 1):j + 2], np.r_[c[max(0, j - 1):j], old, c[j + 1:j + 2]])
-                    if val < -1e-12:
-                        best += val
-                        improved = True
-                    else:
-                        c[j] = old
+        for size in schedule:
+            step = max(1, size // 2)
+            for j0 in range(0, h - size + 1, step):
+                for d in range(1, max_shift + 1):
+                    for sgn in (-d, d):
+                        block = c[j0:j0 + size] + sgn
+                        if block.min() < 0 or block.max() >= w:
+                            continue
+                        trial = c.copy()
+                        trial[j0:j0 + size] = block
+                        val = path_cost(E, trial)
+                        if val < best - 1e-12:
+                            c, best, improved = trial, val, True
         if not improved:
             break
     return c

@@ -122,6 +122,16 @@ class ReflectanceModel:
             self._lt = HemisphereTriangulation(sph_to_vec_deg(self.lights[:, 0], self.lights[:, 1]))
         return self._lt
 
+    def _view_weights(self, theta_v, phi_v):
+        """Barycentric weights of the three nearest views; with fewer than three views (or a
+        degenerate set) the nearest view alone."""
+        q = sph_to_vec_deg(theta_v, phi_v)[None]
+        try:
+            return self.view_triangulation.weights(q)
+        except InputError:
+            d = sph_to_vec_deg(self.views[:, 0], self.views[:, 1]) @ q[0]
+            return np.array([[int(np.argmax(d)), 0, 0]]), np.array([[1.0, 0.0, 0.0]])
+
     def render_view(self, v: int, theta_l: float, phi_l: float) -> np.ndarray:
         """View ``v`` at any light: LM at the light, mapping interpolated between the 3 nearest lights."""
         light = sph_to_vec_deg(theta_l, phi_l)
@@ -140,7 +150,7 @@ class ReflectanceModel:
         evaluated at the light (:meth:`render_view`) and blended with their weights (thesis 8.2.5,
         three-image interpolation). Directions outside the sampled caps are clamped (geometry.py).
         """
-        vi, vw = self.view_triangulation.weights(sph_to_vec_deg(theta_v, phi_v)[None])
+        vi, vw = self._view_weights(theta_v, phi_v)
         out = None
         for k in range(3):
             if vw[0, k] <= 0:

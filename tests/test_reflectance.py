@@ -1,0 +1,273 @@
+"""Reflectance models: LM fitter, PLM, PLM-C, PCA baseline, evaluation, storage, synthesis, CLI."""
+import json
+
+import numpy as np
+import pytest
+
+from btfstudio.core.errors import InputError
+from btfstudio.core.geometry import Sampling, bonn81
+from btfstudio.core.reflectance import lafortune as lf
+from btfstudio.core.reflectance import plm, plmc
+from btfstudio.core.reflectance.evaluate import codes8, compression_ratio, mae_image, mae_images, raw_bytes
+from btfstudio.core.reflectance.pca import components_for_bytes, pca_bytes, pca_field
+
+U = bonn81().vectors
+
+
+def _random_lobes(rng, n, n_lo=0.5, n_hi=20.0):
+    D = np.stack([rng.uniform(-0.5, 0.5, n), rng.uniform(-0.5, 0.5, n), rng.uniform(0.6, 1.4, n)], 1)
+    return np.concatenate([rng.uniform(0.05, 1.0, (n, 1)), D, rng.uniform(n_lo, n_hi, (n, 1))], 1)
+
+
+def test_fitter_recovers_known_lobes(rng):
+    P = _random_lobes(rng, 400)
+    Y = lf.lafortune_eval(P, U).T.astype(np.float64)
+    p, cost, it, _ = lf.fit_samples(Y, U)
+    assert np.isfinite(p).all() and np.isfinite(cost).all()
+    fit = lf.lafortune_eval(p, U).T
+    rms = np.sqrt(np.mean((fit - Y) ** 2, axis=1))
+    assert np.percentile(rms, 99) < 2e-3
+    # scale degeneracy removed: max over the lights of D·u is 1
+    s = p[:, 1:4] @ U.T
+    assert np.allclose(s.max(axis=1), 1.0, atol=1e-6)
+    # the exponent is identifiable once the scale is fixed
+    s_true = P[:, 1:4] @ U.T
+    P_norm_n = P[:, 4]
+    good = rms < 1e-4
+    assert np.median(np.abs(p[good, 4] - P_norm_n[good]) / P_norm_n[good]) < 1e-2
+    assert (s_true.max(axis=1) > 0).all()
+
+
+def test_fitter_noisy_matches_or_beats_scipy(rng):
+    from scipy.optimize import least_squares
+    P = _random_lobes(rng, 12)
+    Y = lf.lafortune_eval(P, U).T.astype(np.float64) + rng.normal(0, 0.01, (12, len(U)))
+    starts = np.stack([lf._peak_start_py(y, U) for y in Y])
+    p, cost, _ = lf.fit_lafortune(Y, U, start=starts)
+    for k in range(len(Y)):
+        def fun(q, y=Y[k]):
+            return lf.lafortune_eval(q, U) - y
+        r = least_squares(fun, p[k] * [1, 1, 1, 1, 1.01], method="lm")
+        assert cost[k] <= 2 * r.cost * (1 + 1e-3) + 1e-9  # we are at (or below) scipy's minimum nearby
+
+
+def test_black_constant_and_missing_abrdfs():
+    L = len(U)
+    Y = np.stack([np.zeros(L), np.full(L, 0.4), np.full(L, 1e-6), np.full(L, np.nan)])
+    Y2 = np.full(L, 0.3)
+    Y2[::3] = np.nan
+    Y = np.vstack([Y, Y2, np.where(np.arange(L) % 2, np.inf, 0.2)])
+    p, cost, _, _ = lf.fit_samples(Y, U)
+    assert np.isfinite(p).all() and np.isfinite(cost).all()
+    fit = lf.lafortune_eval(p, U).T
+    assert np.allclose(fit[0], 0) and p[0, 0] == 0
+    assert np.allclose(fit[1], 0.4, atol=2e-3)  # constant ABRDF: n -> small
+    assert np.allclose(fit[4], 0.3, atol=2e-3)  # missing samples ignored
+    assert np.allclose(fit[5], 0.2, atol=2e-3)  # inf treated as missing
+
+
+def test_saturated_samples_are_one_sided(rng):
+    P = np.array([[2.0, 0.2, 0.1, 1.0, 8.0]])
+    truth = lf.lafortune_eval(P, U).T[0].astype(np.float64)
+    clipped = np.minimum(truth, 1.0)
+    assert (truth > 1.0).sum() >= 3
+    p_naive, _, _, _ = lf.fit_samples(clipped[None], U)
+    p_sat, _, _, _ = lf.fit_samples(clipped[None], U, saturation=1.0)
+    err_naive = np.abs(lf.lafortune_eval(p_naive, U).T[0] - truth).max()
+    err_sat = np.abs(lf.lafortune_eval(p_sat, U).T[0] - truth).max()
+    assert err_sat < 0.05 < err_naive
+
+
+def test_grazing_lights_and_huge_exponents(rng):
+    grazing = Sampling.from_rings("grazing", ((0, 1), (45, 8), (80, 12), (89, 16), (89.9, 16)))
+    Ug = grazing.vectors
+    P = np.array([[0.8, 0.0, 0.0, 1.0, 500.0], [0.5, 0.3, 0.0, 1.0, 3000.0], [0.6, 0.9, 0.1, 0.05, 40.0],
+                  [1.0, -1.0, 0.0, 0.02, 2.0]])
+    Y = lf.lafortune_eval(P, Ug).T.astype(np.float64)
+    for mode in lf.START_MODES:
+        p, cost, _, _ = lf.fit_samples(Y, Ug, start_mode=mode, n_max=1e4)
+        assert np.isfinite(p).all() and np.isfinite(cost).all()
+        assert (p[:, 4] <= 1e4).all() and (p[:, 0] >= 0).all()
+    p, cost, _, _ = lf.fit_samples(Y, Ug)
+    fit = lf.lafortune_eval(p, Ug).T
+    assert np.abs(fit - Y).max() < 0.02
+    # exponents beyond n_max are clamped but stay finite
+    p2, c2, _, _ = lf.fit_samples(Y[:2], Ug, n_max=50.0)
+    assert np.isfinite(p2).all() and (p2[:, 4] <= 50.0).all()
+
+
+def test_fitter_bad_input():
+    with pytest.raises(InputError):
+        lf.fit_lafortune(np.zeros((3, 10)), U)
+    with pytest.raises(InputError):
+        lf.fit_samples(np.zeros((3, len(U))), U, start_mode="nope")
+
+
+def test_alg4_mapping_identity_and_tone_curve(rng):
+    a = rng.integers(0, 256, (40, 40))
+    m, h = plm.match_mapping(a, a)
+    occ = h > 0
+    assert np.abs(m[occ] - np.arange(256)[occ]).max() <= 1
+    # the original is a monotone tone curve of the LM estimate: PLM recovers it
+    lm = rng.uniform(0.01, 0.8, (1, 32, 32, 3)).astype(np.float32)
+    orig = (lm ** 1.6) * 1.1
+    coef = plm.fit_mappings_field(lm, orig, degree=5)
+    out = plm.apply_mappings_field(lm, coef)
+    assert mae_images(orig, out).max() < 2.5 / 255
+    assert mae_images(orig, lm).max() > 10 / 255
+
+
+def test_mae_definition():
+    a = np.zeros((4, 4, 3), np.float32)
+    b = np.zeros((4, 4, 3), np.float32)
+    b[0, 0, 0] = 1.0
+    assert mae_image(a, b) == pytest.approx(255 / 255 / 48)
+    assert codes8(np.array([1.0, 0.0, 2.0])).tolist() == [255, 0, 255]
+    assert raw_bytes(81, 81, 10, 10) == 81 * 81 * 300
+    assert compression_ratio(300, 1, 1, 10, 10) == 1.0
+
+
+def test_jeffrey_subset_and_kmeans(rng):
+    P = rng.random((3, 256))
+    P /= P.sum(1, keepdims=True)
+    assert plmc.jeffrey_divergence(P[0], P[0]) == pytest.approx(0.0, abs=1e-9)
+    assert plmc.jeffrey_divergence(P[0], P[1]) == pytest.approx(plmc.jeffrey_divergence(P[1], P[0]))
+    assert plmc.jeffrey_divergence(P[0], P[1]) > 0
+    S = Sampling.from_rings("s", ((0, 1), (30, 4), (60, 6)))
+    field = np.stack([np.full((8, 8, 3), 0.1 * (i % 4) + 0.05, np.float32) for i in range(len(S))])
+    field[0] = 0.9
+    sub = plmc.choose_subset(field, S.angles_deg, 4)
+    assert sub[0] == 0 and len(set(sub.tolist())) == len(sub)
+    X = np.concatenate([rng.normal(0, 0.01, (20, 2)), rng.normal(5, 0.01, (20, 2))]).astype(np.float32)
+    lab1, _ = plmc.kmeans(X, 2, seed=3)
+    lab2, _ = plmc.kmeans(X, 2, seed=3)
+    assert (lab1 == lab2).all() and len(set(lab1[:20])) == 1 and lab1[0] != lab1[-1]
+
+
+@pytest.mark.parametrize("features", ["subset", "pca"])
+def test_plmc_reproduces_few_distinct_abrdfs(rng, features):
+    lobes = _random_lobes(rng, 6, 1.0, 10.0)
+    lab = rng.integers(0, 6, (12, 12))
+    params = np.stack([lobes[lab]] * 3, axis=2)  # (H, W, 3, 5), all channels alike
+    params[..., 1, 0] *= 0.7
+    field = lf.lafortune_eval(params, U)
+    idx, table, coef, sub = plmc.fit_plmc_field(field, bonn81().angles_deg, clusters=8, features=features)
+    assert idx.dtype == np.uint8 and idx.shape == (12, 12) and table.shape[1:] == (3, 5)
+    t32 = table.astype(np.float32)
+    lm = lf.lafortune_eval(t32[idx.astype(int)], U)
+    out = plm.apply_mappings_field(lm, coef.astype(np.float32))
+    assert mae_images(field, out).mean() < 1.5 / 255
+
+
+def test_pca_baseline(rng):
+    F = rng.uniform(0, 1, (10, 6, 6, 3)).astype(np.float32)
+    assert mae_images(F, pca_field(F, 10)).max() < 1 / 255  # all components: exact
+    assert mae_images(F, pca_field(F, 2)).mean() > mae_images(F, pca_field(F, 8)).mean()
+    k = components_for_bytes(pca_bytes(3, 6, 6, 10), 6, 6, 10)
+    assert k == 3
+
+
+# ----------------------------------------------------------------------------- dataset level
+
+@pytest.fixture
+def lobe_dataset(tmp_path, rng):
+    """A tiny dataset whose every reflectance field is exactly a per-pixel Lafortune lobe."""
+    from btfstudio.core.store import create_dataset
+    views = Sampling.from_rings("v", ((0, 1), (45, 3)))
+    lights = bonn81()
+    H = W = 8
+    ds = create_dataset(tmp_path / "lobes.btfd", views, lights, H, W, material="lobes")
+    base = _random_lobes(rng, H * W, 1.0, 12.0).reshape(H, W, 5)
+    for v in range(len(views)):
+        P = np.stack([base, base, base], axis=2).copy()
+        P[..., 0] *= np.array([1.0, 0.8, 0.6])[None, None, :, None][..., 0] * (1 - 0.1 * v)
+        imgs = lf.lafortune_eval(P, lights.vectors)
+        for l in range(len(lights)):
+            ds.write_image(v, l, imgs[l])
+    ds.flush()
+    ds.close()
+    return tmp_path / "lobes.btfd"
+
+
+def test_fit_model_store_load_render(lobe_dataset):
+    from btfstudio.core.reflectance.fitting import fit_model
+    from btfstudio.core.reflectance.model import load_model
+    from btfstudio.core.store import open_dataset
+    with open_dataset(lobe_dataset, "a") as ds:
+        r_lm = fit_model(ds, "lm")
+        r = fit_model(ds, "plm")
+        rc = fit_model(ds, "plmc", clusters=64)
+        f0 = ds.read_reflectance_field(2)
+    assert r_lm["mae"] < 1 / 255 and r["mae"] < 1.5 / 255 and rc["mae"] < 3 / 255
+    assert rc["compression"] > r["compression"] > 1
+    assert len(r["mae_curve"]) == 4
+    m = load_model(lobe_dataset, "plm")
+    assert m.kind == "plm" and m.info()["views"] == 4
+    # render at a sampled direction equals the model image there
+    li = 30
+    tl, pl = bonn81().angles_deg[li]
+    img = m.render(tl, pl, 45.0, 120.0)
+    assert np.abs(img - m.image(2, li)).max() < 1e-4
+    assert mae_image(f0[li], img) < 2 / 255
+    # any direction: finite, between the neighbours
+    img2 = m.render(37.0, 11.0, 20.0, 200.0)
+    assert img2.shape == (8, 8, 3) and np.isfinite(img2).all()
+    mc = load_model(lobe_dataset)  # latest preferred kind: plmc
+    assert mc.kind == "plmc" and mc.view_params(1).shape == (8, 8, 3, 5)
+
+
+def test_fit_model_resumes_from_checkpoint(lobe_dataset, monkeypatch):
+    from btfstudio.core.errors import Cancelled
+    from btfstudio.core.jobs import Progress
+    from btfstudio.core.reflectance import fitting
+    from btfstudio.core.store import open_dataset
+    calls = []
+    real = fitting.fit_view
+
+    def counting(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+    monkeypatch.setattr(fitting, "fit_view", counting)
+
+    class StopAt(Progress):
+        def update(self, done, total, message=""):
+            if done >= 2:
+                raise Cancelled("test")
+    with open_dataset(lobe_dataset, "a") as ds:
+        with pytest.raises(Cancelled):
+            fitting.fit_model(ds, "lm", progress=StopAt())
+        assert len(calls) == 2
+        r = fitting.fit_model(ds, "lm")
+    assert len(calls) == 4  # views 0 and 1 came from the checkpoint
+    assert not (lobe_dataset / "derived" / ".partial-model-lm").exists()
+    assert r["mae"] < 1 / 255
+
+
+def test_cli_fit_and_synth(lobe_dataset, tmp_path, capsys):
+    from btfstudio.cli import main
+    assert main(["fit", "plm", str(lobe_dataset), "--json", "--quiet", "--views", "0,2"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["kind"] == "plm" and len(out["mae_curve"]) == 2 and out["bytes"] > 0
+    png = tmp_path / "s.png"
+    assert main(["synth", str(lobe_dataset), "--view", "10,20", "--light", "40,90", "--size", "20",
+                 "--out", str(png), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert png.exists() and res["width"] == 20 and res["kind"] == "plm"
+    assert main(["synth", str(lobe_dataset), "--view", "10", "--light", "40,90", "--out", str(png)]) == 2
+    assert main(["fit", "lm", str(tmp_path / "missing"), "--quiet"]) == 2
+
+
+def test_registry_is_extensible():
+    import argparse
+    from btfstudio.core import models_registry as reg
+    from btfstudio.commands import fit as fitcmd
+    reg.register_kind("dummy-test", help="a test kind", add_arguments=lambda p: p.add_argument("--x"),
+                      fit=lambda path, args, progress=None: {"x": args.x}, load=lambda d: None)
+    try:
+        p = argparse.ArgumentParser()
+        fitcmd.register(p.add_subparsers(dest="command"))
+        args = p.parse_args(["fit", "dummy-test", "DS", "--x", "7"])
+        assert args.func(args) == {"x": "7"}
+        assert reg.kind_of_meta({"attrs": {"kind": "dummy-test"}}).name == "dummy-test"
+    finally:
+        reg._KINDS.pop("dummy-test", None)
