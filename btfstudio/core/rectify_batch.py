@@ -32,7 +32,8 @@ from .raw import decode_frame, load_flat_field, normalise
 from .rectify import FLAG_NAMES, RectifyParams, rectify_frame
 from .store import create_dataset, is_dataset, open_dataset, provenance_step
 
-__all__ = ["rectify_session", "rectify_records", "samplings_from_records", "STATE_FILE"]
+__all__ = ["rectify_session", "rectify_records", "samplings_from_records", "session_records", "frame_overview",
+           "inspect_frame", "STATE_FILE"]
 
 STATE_FILE = "rectify_state.json"
 
@@ -374,3 +375,56 @@ def _session_samplings(root: Path):
         if out[0] is not None and out[1] is not None:
             return out[0], out[1]
     return None, None
+
+
+def session_records(session) -> tuple[Path, list[dict]]:
+    """(session folder, frame records) of a Session object or a session folder."""
+    from .rectify_sim import read_journal
+    if hasattr(session, "frames"):
+        return Path(session.path), [r for r in session.frames() if "file" in r]
+    root = Path(session)
+    if not root.is_dir():
+        raise InputError(root, "a capture session folder", "no such folder")
+    return root, read_journal(root)
+
+
+def frame_overview(records, out=None) -> list[dict]:
+    """One row per record: index, file, angles and, when ``out`` holds a rectification state, its result
+    (``status`` "ok" / "flagged" / "pending", flags, method, residual, predicted registration error)."""
+    state = {}
+    if out is not None and (Path(out) / STATE_FILE).exists():
+        try:
+            state = json.loads((Path(out) / STATE_FILE).read_text()).get("frames", {})
+        except ValueError:
+            state = {}
+    rows = []
+    for r in records:
+        e = state.get(str(r.get("index", r["file"])))
+        row = {"index": r.get("index"), "file": r["file"], "theta_v": r.get("theta_v"), "phi_v": r.get("phi_v"),
+               "theta_l": r.get("theta_l"), "phi_l": r.get("phi_l"), "status": "pending", "flags": []}
+        if e is not None:
+            row.update(status="ok" if e.get("ok") else "flagged", flags=e.get("flags") or [],
+                       method=e.get("method"), stats=e.get("stats", {}), error=e.get("error"))
+        rows.append(row)
+    return rows
+
+
+def inspect_frame(root, record, *, params: RectifyParams = RectifyParams(), spec: HolderSpec | None = None,
+                  demosaic: str = "bilinear", colour: str = "raw", hint_H=None, max_side: int = 960,
+                  progress=None) -> dict:
+    """Decode and rectify one frame for display: the raw picture with the detection drawn on it (uint8),
+    the rectified image (float, or None when flagged), flags and statistics."""
+    from .rectify import draw_detection
+    spec = spec or HolderSpec()
+    path = Path(root) / record["file"]
+    if progress is not None:
+        progress.update(0, 2, f"decoding {path.name}")
+    fr = decode_frame(path, demosaic=demosaic, colour=colour)
+    if progress is not None:
+        progress.update(1, 2, "rectifying")
+    if hint_H is None and record.get("nominal_homography") is not None:
+        hint_H = np.asarray(record["nominal_homography"], float)
+    res = rectify_frame(fr.image, spec=spec, params=params, saturated=fr.saturated, hint_H=hint_H)
+    return {"record": record, "ok": res.ok, "flags": res.flags, "method": res.method, "stats": res.stats,
+            "raw_picture": draw_detection(fr.image, res.detection, spec, max_side=max_side),
+            "rectified": res.image}

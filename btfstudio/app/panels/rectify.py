@@ -1,0 +1,327 @@
+"""The Rectify panel: raw capture frames -> head-on BTF dataset (thesis sec. 3.3, sub-pixel).
+
+* Choose a capture session and the output dataset, the rectified size and the detection method;
+  **Rectify session** runs :func:`btfstudio.core.rectify_batch.rectify_session` in a background job
+  (progress, ETA, cancel; a second run continues: only new or re-taken frames are processed).
+* The **frames** list shows every frame of the session with its status (ok / flagged / pending) and
+  flags; the **flagged** list only the frames kept out of the dataset.
+* Clicking a frame shows the raw frame with the detected markers (green, with ids) or Hough lines
+  (orange) and the sample outline (cyan), and the rectified result beside it, with its statistics
+  (:func:`btfstudio.core.rectify_batch.inspect_frame`).
+* The **statistics** line summarises the run: frames written and flagged, residual RMSE, predicted
+  registration error, blur, methods.
+
+All computation is in :mod:`btfstudio.core.rectify` and :mod:`btfstudio.core.rectify_batch`.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from PySide6.QtCore import Qt
+from PySide6.QtGui import QColor
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QGridLayout, QHBoxLayout, QLabel, QLineEdit,
+                               QListWidget, QListWidgetItem, QPushButton, QSpinBox, QSplitter, QVBoxLayout,
+                               QWidget)
+
+from ...core.colour import to_srgb8
+from ...core.errors import BTFStudioError, Cancelled
+from ...core.rectify import RectifyParams
+from ...core.rectify_batch import frame_overview, inspect_frame, rectify_session, session_records
+from ..widgets import ImageCanvas
+from .base import Panel
+
+
+def _open_session(path):
+    try:
+        from ...hardware.capture import open_session
+        return open_session(path)
+    except Exception:
+        return Path(path)
+
+
+class RectifyPanel(Panel):
+    """Rectify a capture session and inspect every frame's detection, result and flags."""
+
+    TITLE = "Rectify"
+    ORDER = 25
+    DESCRIPTION = "Find the holder in each raw frame, fit the homography, warp to head-on textures"
+
+    def __init__(self, ctx, parent=None):
+        super().__init__(ctx, parent)
+        self.root: Path | None = None
+        self.records: list[dict] = []
+        self.rows: list[dict] = []
+        self.summary: dict | None = None
+        self.job = None
+        self.inspect_job = None
+        self.inspected: dict | None = None
+        self._build()
+
+    # ------------------------------------------------------------------ layout
+    def _build(self) -> None:
+        form = QGridLayout()
+        form.addWidget(QLabel("Session"), 0, 0)
+        self.session_edit = QLineEdit(str(self.ctx.settings.value("rectify/session", "") or ""))
+        self.session_edit.setPlaceholderText("capture session folder (journal.jsonl + frames/)")
+        self.session_edit.editingFinished.connect(self.load_session)
+        form.addWidget(self.session_edit, 0, 1)
+        b = QPushButton("Browse…")
+        b.clicked.connect(self._browse_session)
+        form.addWidget(b, 0, 2)
+        form.addWidget(QLabel("Output dataset"), 1, 0)
+        self.out_edit = QLineEdit(str(self.ctx.settings.value("rectify/out", "") or ""))
+        self.out_edit.setPlaceholderText("dataset folder to create or continue (*.btfd)")
+        form.addWidget(self.out_edit, 1, 1)
+        b2 = QPushButton("Browse…")
+        b2.clicked.connect(self._browse_out)
+        form.addWidget(b2, 1, 2)
+
+        opts = QHBoxLayout()
+        opts.addWidget(QLabel("Size"))
+        self.size_spin = QSpinBox()
+        self.size_spin.setRange(16, 4096)
+        self.size_spin.setValue(256)
+        self.size_spin.setSuffix(" px")
+        opts.addWidget(self.size_spin)
+        opts.addWidget(QLabel("Method"))
+        self.method_combo = QComboBox()
+        for m, label in (("auto", "markers, else Hough lines"), ("markers", "ArUco markers"),
+                         ("hough", "Hough lines (thesis)")):
+            self.method_combo.addItem(label, m)
+        opts.addWidget(self.method_combo)
+        opts.addWidget(QLabel("Colour"))
+        self.colour_combo = QComboBox()
+        self.colour_combo.addItem("camera raw RGB", "raw")
+        self.colour_combo.addItem("white-balanced", "wb")
+        opts.addWidget(self.colour_combo)
+        self.open_check = QCheckBox("open the dataset when done")
+        self.open_check.setChecked(True)
+        opts.addWidget(self.open_check)
+        opts.addStretch(1)
+        self.run_button = QPushButton("Rectify session")
+        self.run_button.setObjectName("run_button")
+        self.run_button.clicked.connect(lambda: self.run_rectify())
+        opts.addWidget(self.run_button)
+
+        self.stats_label = QLabel("No session")
+        self.stats_label.setObjectName("stats_label")
+        self.stats_label.setWordWrap(True)
+        self.stats_label.setTextInteractionFlags(Qt.TextSelectableByMouse)
+
+        # images
+        self.raw_canvas = ImageCanvas(min_size=280)
+        self.raw_canvas.placeholder = "click a frame"
+        self.rect_canvas = ImageCanvas(min_size=220)
+        self.rect_canvas.placeholder = "rectified result"
+        self.frame_label = QLabel(" ")
+        self.frame_label.setWordWrap(True)
+        imgs = QWidget()
+        il = QGridLayout(imgs)
+        il.setContentsMargins(0, 0, 0, 0)
+        il.addWidget(QLabel("Raw frame with the detected holder"), 0, 0)
+        il.addWidget(QLabel("Rectified (head-on, +x right, +y up)"), 0, 1)
+        il.addWidget(self.raw_canvas, 1, 0)
+        il.addWidget(self.rect_canvas, 1, 1)
+        il.setColumnStretch(0, 3)
+        il.setColumnStretch(1, 2)
+        il.addWidget(self.frame_label, 2, 0, 1, 2)
+
+        # lists
+        lists = QWidget()
+        ll = QVBoxLayout(lists)
+        ll.setContentsMargins(0, 0, 0, 0)
+        ll.addWidget(QLabel("Frames"))
+        self.frame_list = QListWidget()
+        self.frame_list.setObjectName("frame_list")
+        self.frame_list.currentRowChanged.connect(self._on_frame_row)
+        ll.addWidget(self.frame_list, 3)
+        ll.addWidget(QLabel("Flagged frames (kept out of the dataset)"))
+        self.flag_list = QListWidget()
+        self.flag_list.setObjectName("flag_list")
+        self.flag_list.currentRowChanged.connect(self._on_flag_row)
+        ll.addWidget(self.flag_list, 2)
+        lists.setMinimumWidth(300)
+
+        split = QSplitter(Qt.Horizontal)
+        split.addWidget(imgs)
+        split.addWidget(lists)
+        split.setStretchFactor(0, 3)
+        split.setStretchFactor(1, 1)
+        lay = QVBoxLayout(self)
+        lay.addLayout(form)
+        lay.addLayout(opts)
+        lay.addWidget(self.stats_label)
+        lay.addWidget(split, 1)
+        if self.session_edit.text():
+            self.load_session()
+
+    def _browse_session(self) -> None:
+        d = QFileDialog.getExistingDirectory(self, "Capture session", self.session_edit.text())
+        if d:
+            self.session_edit.setText(d)
+            self.load_session()
+
+    def _browse_out(self) -> None:
+        d = QFileDialog.getSaveFileName(self, "Output dataset", self.out_edit.text() or "rectified.btfd")[0]
+        if d:
+            self.out_edit.setText(d)
+            self._refresh_rows()
+
+    # ------------------------------------------------------------------ session
+    def set_session(self, session, out=None) -> None:
+        """Point the panel at a session folder (and optionally the output dataset)."""
+        self.session_edit.setText(str(session))
+        if out is not None:
+            self.out_edit.setText(str(out))
+        self.load_session()
+
+    def load_session(self) -> None:
+        text = self.session_edit.text().strip()
+        if not text:
+            return
+        try:
+            self.root, self.records = session_records(_open_session(text))
+        except BTFStudioError as exc:
+            self.root, self.records = None, []
+            self.stats_label.setText(f"<b>Cannot read the session:</b> {exc}")
+            self.frame_list.clear()
+            self.flag_list.clear()
+            return
+        self.ctx.settings.setValue("rectify/session", text)
+        if not self.out_edit.text().strip():
+            self.out_edit.setText(str(Path(text).with_name(Path(text).name + "-rectified.btfd")))
+        self._refresh_rows()
+        if self.summary is None:
+            self.stats_label.setText(f"{len(self.records)} frames in {self.root.name}; "
+                                     f"{sum(r['status'] == 'ok' for r in self.rows)} already rectified")
+
+    def _refresh_rows(self) -> None:
+        out = self.out_edit.text().strip() or None
+        self.rows = frame_overview(self.records, out)
+        self.frame_list.blockSignals(True)
+        self.flag_list.blockSignals(True)
+        self.frame_list.clear()
+        self.flag_list.clear()
+        colours = {"ok": QColor(30, 140, 40), "flagged": QColor(200, 40, 40), "pending": QColor(110, 110, 110)}
+        for i, r in enumerate(self.rows):
+            tv, pv, tl, pl = (r.get(k) for k in ("theta_v", "phi_v", "theta_l", "phi_l"))
+            txt = (f"#{r['index']}  view θ {tv:.0f}° φ {pv:.0f}°, light θ {tl:.0f}° φ {pl:.0f}°  — {r['status']}"
+                   + (f": {', '.join(r['flags'])}" if r["flags"] else ""))
+            it = QListWidgetItem(txt)
+            it.setForeground(colours[r["status"]])
+            self.frame_list.addItem(it)
+            if r["status"] == "flagged":
+                fi = QListWidgetItem(f"#{r['index']} {Path(r['file']).name}: {', '.join(r['flags'])}")
+                fi.setData(Qt.UserRole, i)
+                fi.setToolTip(r.get("error") or "")
+                self.flag_list.addItem(fi)
+        self.frame_list.blockSignals(False)
+        self.flag_list.blockSignals(False)
+
+    # ------------------------------------------------------------------ run
+    def params(self) -> RectifyParams:
+        return RectifyParams(size=int(self.size_spin.value()), method=self.method_combo.currentData())
+
+    def run_rectify(self):
+        """Rectify the session into the output dataset in a background job; returns the Job."""
+        if self.root is None:
+            self.load_session()
+        if self.root is None:
+            return None
+        out = self.out_edit.text().strip()
+        if not out:
+            self.stats_label.setText("<b>Choose an output dataset folder.</b>")
+            return None
+        self.ctx.settings.setValue("rectify/out", out)
+        self.run_button.setEnabled(False)
+        self.stats_label.setText("Rectifying…")
+        self.job = self.submit(rectify_session, _open_session(str(self.root)), out, params=self.params(),
+                               colour=self.colour_combo.currentData(), title="Rectify session",
+                               on_done=self._on_done, on_error=self._on_error)
+        return self.job
+
+    def _on_done(self, summary: dict) -> None:
+        self.summary = summary
+        self.run_button.setEnabled(True)
+        st = summary["stats"]
+
+        def fmt(d, unit="px"):
+            return "–" if not d else f"mean {d['mean']:.3f} {unit}, max {d['max']:.3f} {unit}"
+        meth = ", ".join(f"{k} {v}" for k, v in st.get("methods", {}).items()) or "–"
+        self.stats_label.setText(
+            f"<b>{summary['written']}</b> of {summary['planned_slots']} images written, "
+            f"<b>{len(summary['flagged'])}</b> frames flagged ({summary['processed']} processed, "
+            f"{summary['skipped']} unchanged, {summary['seconds']:.1f} s). Reprojection residual: "
+            f"{fmt(st['residual_rmse_px'])}; predicted registration error: {fmt(st['registration_estimate_px'])}; "
+            f"edge blur σ: {fmt(st['blur_px'])}; methods: {meth}.")
+        self._refresh_rows()
+        self.ctx.log(f"rectified {summary['written']} images into {summary['dataset']}, "
+                     f"{len(summary['flagged'])} frames flagged")
+        if self.open_check.isChecked():
+            try:
+                self.ctx.open_dataset(summary["dataset"])
+            except BTFStudioError as exc:
+                self.ctx.log(f"could not open {summary['dataset']}: {exc}")
+
+    def _on_error(self, exc) -> None:
+        self.run_button.setEnabled(True)
+        if isinstance(exc, Cancelled):
+            self.stats_label.setText("Cancelled; run again to continue where it stopped.")
+        else:
+            self.stats_label.setText(f"<b>Rectification failed:</b> {exc}")
+        self._refresh_rows()
+
+    # ------------------------------------------------------------------ inspect one frame
+    def _on_flag_row(self, row: int) -> None:
+        if row < 0:
+            return
+        i = self.flag_list.item(row).data(Qt.UserRole)
+        if i is not None:
+            self.frame_list.setCurrentRow(int(i))
+
+    def _on_frame_row(self, row: int) -> None:
+        if 0 <= row < len(self.records):
+            self.inspect(row)
+
+    def inspect(self, row: int):
+        """Decode and rectify frame ``row`` in a background job and show it; returns the Job."""
+        rec = self.records[row]
+        self.frame_label.setText(f"frame #{rec.get('index')} {rec['file']}: working…")
+        self.inspect_job = self.submit(inspect_frame, self.root, rec, params=self.params(),
+                                       colour=self.colour_combo.currentData(), title=f"Inspect frame {rec.get('index')}",
+                                       on_done=self._show_inspected, on_error=self._inspect_error)
+        return self.inspect_job
+
+    def _show_inspected(self, res: dict) -> None:
+        self.inspected = res
+        self.raw_canvas.set_image(res["raw_picture"])
+        img = res["rectified"]
+        if img is not None:
+            hi = float(np.percentile(img, 99.5)) or 1.0
+            self.rect_canvas.set_image(np.ascontiguousarray(to_srgb8(img, 1.0 / hi)))
+        else:
+            self.rect_canvas.set_image(None)
+            self.rect_canvas.placeholder = "flagged: not rectified"
+            self.rect_canvas.update()
+        st = res["stats"]
+        rec = res["record"]
+        parts = [f"frame #{rec.get('index')} ({rec['file']}): <b>{'ok' if res['ok'] else 'FLAGGED'}</b>"]
+        if res["flags"]:
+            parts.append("flags: " + ", ".join(res["flags"]))
+        parts.append(f"method {res['method']}")
+        for k, label in (("markers_found", "markers"), ("residual_rmse_px", "residual RMSE px"),
+                         ("registration_estimate_px", "predicted registration px"), ("blur_px", "blur σ px"),
+                         ("saturated_fraction", "saturated"), ("signal", "signal")):
+            v = st.get(k)
+            if v is not None:
+                parts.append(f"{label} {v:.3f}" if isinstance(v, float) else f"{label} {v}")
+        self.frame_label.setText(" · ".join(parts))
+
+    def _inspect_error(self, exc) -> None:
+        self.raw_canvas.set_image(None)
+        self.rect_canvas.set_image(None)
+        self.frame_label.setText(f"<b>Cannot show this frame:</b> {exc}")
+
+
+PANEL = RectifyPanel
