@@ -216,3 +216,62 @@ def test_cli_rectify_json(tmp_path, capsys):
     assert res["stats"]["registration_estimate_px"]["max"] < 0.25
     code = main(["rectify", str(tmp_path / "nothere"), "--out", str(tmp_path / "d2"), "--json"])
     assert code == 2
+
+
+def test_residual_flag(textures):
+    tm, _, T = textures
+    img, _, _ = _frame(tm, T, 30, 0)
+    r = rectify_frame(img, spec=SPEC, params=RectifyParams(size=32, max_residual_px=1e-4))
+    assert not r.ok and r.flags == ["residual"] and r.image is None
+
+
+def test_simulator_dng_frame_rectifies_to_expected_linear_values(tmp_path):
+    cam = pytest.importorskip("btfstudio.hardware.sim.camera")
+    from btfstudio.core.geometry import sph_to_vec_deg
+    from btfstudio.core.raw import decode_frame
+    from btfstudio.hardware.kinematics import Pose
+    from btfstudio.hardware.sim.dng import write_dng
+
+    level = 0.4
+    sensor = cam.SensorSpec(width=640, height=480, vignetting=0.0)
+    scene = cam.Scene(renderer=lambda tl, pl, tv, pv: np.full((16, 16, 3), level, np.float32), sensor=sensor)
+    for tv, pv in ((0, 0), (60, 30)):
+        v = sph_to_vec_deg(tv, pv)
+        pose = Pose(np.eye(3), np.array([0.0, 0.0, 1.0]), v, scene.radius_mm * v)
+        mosaic, truth = cam.render_raw(scene, pose, (0, 0, tv, pv), exposure_s=0.25, frame_id=tv)
+        f = tmp_path / f"f{tv}.dng"
+        write_dng(f, mosaic, black_level=sensor.black_level, white_level=sensor.white_level,
+                  channel_gains=sensor.channel_gains, exposure_s=0.25)
+        fr = decode_frame(f)
+        r = rectify_frame(fr.image, spec=scene.holder, params=RectifyParams(size=64), saturated=fr.saturated)
+        assert r.ok and r.method == "markers", r.flags
+        assert _registration_rmse(r.H, np.array(truth["homography_mm_to_px"]), size=64) < 0.25
+        # camera raw RGB = radiance x filter gain x DN per unit radiance / (white - black)
+        expected = level * np.array(sensor.channel_gains) * truth["linear_scale_dn"] \
+            / (sensor.white_level - sensor.black_level)
+        np.testing.assert_allclose(r.image[8:-8, 8:-8].reshape(-1, 3).mean(axis=0), expected, rtol=0.02)
+
+
+def test_follow_rectifies_frames_arriving_during_a_capture(tmp_path):
+    import threading
+    import time as _time
+    from btfstudio.core.rectify_batch import rectify_session
+
+    src = write_session(tmp_path / "full", [(0, 0), (30, 60)], width=W, height=H, focal_px=F, px_per_mm=6.0)
+    recs = read_journal(src)
+    live = tmp_path / "live"
+    (live / "frames").mkdir(parents=True)
+    (live / "session.json").write_text((src / "session.json").read_text())
+
+    def add(rec):
+        (live / rec["file"]).write_bytes((src / rec["file"]).read_bytes())
+        with open(live / "journal.jsonl", "a") as fh:
+            fh.write(json.dumps(rec) + "\n")
+
+    add(recs[0])
+    t = threading.Timer(0.4, add, args=(recs[1],))
+    t.start()
+    t0 = _time.monotonic()
+    res = rectify_session(live, tmp_path / "ds", params=RectifyParams(size=32), follow=1.5, poll_s=0.1)
+    t.join()
+    assert res["written"] == 2 and res["processed"] == 2 and _time.monotonic() - t0 >= 1.5
