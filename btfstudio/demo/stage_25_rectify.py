@@ -10,7 +10,7 @@ def run(ctx, section):
 
     from ..core.holder import HolderSpec
     from ..core.rectify import RectifyParams, apply_h, draw_detection, sample_to_output
-    from ..core.rectify_batch import rectify_session
+    from ..core.rectify_batch import rectify_session, session_records
     from ..commands.rectify import open_session_any
 
     session = open_session_any(ctx.state["session"])
@@ -32,7 +32,7 @@ def run(ctx, section):
     grid = np.c_[X.ravel(), Y.ravel()]
     import json
     state = json.loads((out / "rectify_state.json").read_text())
-    recs = list(session.frames()) if hasattr(session, "frames") else []
+    recs = session_records(session)[1]
     errs, rows = [], []
     for r in recs:
         e = state["frames"].get(str(r.get("index")))
