@@ -623,7 +623,7 @@ def run_capture(out, *, plan="sparse", rig="bonn", sim: bool = True, resume: boo
                              reconnect_s=reconnect_s if reconnect_s is not None else max(1.0, 3 * t_out))
         try:
             eng = CaptureEngine(session, conn, progress=progress, max_retries=max_retries, retry_wait_s=retry_wait_s,
-                                time_scale=ts, on_event=on_event)
+                                time_scale=ts, poll_s=min(0.02, max(0.002, 0.5 * ts)), on_event=on_event)
             if engine_hook is not None:
                 engine_hook(eng)
             t0 = time.monotonic()

@@ -77,36 +77,48 @@ def _frames_in_journal(path):
 
 
 def test_sigkill_at_random_moments_then_resume(tmp_path):
+    """A sparse capture killed with SIGKILL at 5 random moments, resumed each time with
+    `btfstudio capture --resume`, ends with exactly the planned frames, each decodable, none twice."""
+    import multiprocessing as mp
+    from btfstudio.hardware.testing import run_cli_quietly
     out = tmp_path / "crash"
-    planned = 20
-    base = [sys.executable, "-m", "btfstudio", "capture", "--sim", "--plan", "sparse", "--subset", str(planned),
-            "--frame", "64x48", "--size", "16", "--time-scale", "0.002", "--order", "nn", "--json"]
+    planned = 16
+    base = ["capture", "--sim", "--plan", "sparse", "--subset", str(planned), "--frame", "64x48", "--size", "16",
+            "--time-scale", "0.002", "--order", "nn", "--json"]
     rng = np.random.default_rng(2024)
-    kills = 0
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    # a fork server with the package imported starts each capture process quickly (plain fork is unsafe
+    # once this process has used OpenMP); every capture process is still killed with SIGKILL
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["btfstudio.cli", "btfstudio.hardware.capture", "btfstudio.hardware.sim.server",
+                                "btfstudio.core.materials", "btfstudio.commands.capture"])
+    kills, moments = 0, []
     while kills < 5:
-        cmd = base + (["--resume", str(out)] if is_session(out) else ["--out", str(out)])
+        argv = base + (["--resume", str(out)] if is_session(out) else ["--out", str(out)])
         n0 = _frames_in_journal(out)
         target = n0 + int(rng.integers(0, 4))          # 0..3 more frames, then a random fraction of a frame
-        p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+        p = ctx.Process(target=run_cli_quietly, args=(argv,))
+        p.start()
         t_end = time.monotonic() + 60
-        while p.poll() is None and _frames_in_journal(out) < target and time.monotonic() < t_end:
-            time.sleep(0.002)
-        time.sleep(float(rng.uniform(0.0, 0.12)))
-        if p.poll() is None:
-            p.send_signal(signal.SIGKILL)
-            p.wait()
-            kills += 1
-        else:
-            pytest.fail(f"the capture finished before kill {kills + 1}; make the plan longer")
+        while p.exitcode is None and _frames_in_journal(out) < target and time.monotonic() < t_end:
+            time.sleep(0.001)
+        time.sleep(float(rng.uniform(0.0, 0.1)))
+        if p.exitcode is not None:
+            pytest.fail(f"the capture ended (exit {p.exitcode}) before kill {kills + 1}")
+        os.kill(p.pid, signal.SIGKILL)
+        p.join()
+        assert p.exitcode == -signal.SIGKILL
+        kills += 1
+        moments.append(_frames_in_journal(out))
     assert _frames_in_journal(out) < planned
-    p = subprocess.run(base + ["--resume", str(out)], capture_output=True, text=True, timeout=120)
+    # the last resume is a fresh `btfstudio` process, as an operator would run it
+    p = subprocess.run([sys.executable, "-m", "btfstudio", *base, "--resume", str(out)], capture_output=True,
+                       text=True, timeout=120)
     assert p.returncode == 0, p.stderr[-2000:]
     res = json.loads(p.stdout.strip().splitlines()[-1])
     assert res["state"] == "done" and res["duplicates"] == 0 and res["missing"] == 0
     s = _check_session(out, planned)
     starts = [r for r in s.records() if r["event"] == "start"]
-    assert len(starts) >= 5 and len(starts) <= 6
+    assert 5 <= len(starts) <= 6, moments
 
 
 @pytest.mark.parametrize("spec", ["drop=0.08,seed=1", "garble=0.08,seed=2", "delay=0.04/0.25,seed=3",
