@@ -173,11 +173,10 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
     for (v, l), rec in latest.items():
         k = _record_key(rec, root)
         prev = state["frames"].get(str(rec.get("index", rec["file"])))
-        if prev is not None and prev.get("key") == k and state["slots"].get(f"{v},{l}", {}).get("file") == rec["file"]:
+        if prev is not None and prev.get("key") == k:
             skipped += 1
             continue
         todo.append(((v, l), rec, k))
-    # marker frames first within each view, so that Hough frames of the same view get a hint
     previews = {"ok": [], "flagged": []}
     processed = 0
     t_start = time.perf_counter()
