@@ -86,9 +86,12 @@ def _pca_reduce(X, d: int, seed: int = 0, sample: int = 8192):
     d = int(min(d, X.shape[1]))
     rng = np.random.default_rng(seed)
     S = X if len(X) <= sample else X[np.sort(rng.choice(len(X), sample, replace=False))]
-    mu = S.mean(axis=0)
-    _, _, Vt = np.linalg.svd(S - mu, full_matrices=False)
-    return (X - mu) @ Vt[:d].T
+    mu = S.mean(axis=0, dtype=np.float64)
+    Sc = S - mu
+    G = Sc.T.astype(np.float64) @ Sc.astype(np.float64)  # (D, D) scatter: eigh is cheaper than an SVD
+    _, vec = np.linalg.eigh(G)
+    axes = vec[:, ::-1][:, :d].astype(np.float32)
+    return (X - mu.astype(np.float32)) @ axes
 
 
 def cluster_field(field, lights_deg, *, clusters: int = 256, n_subset: int = 10, index_mode: str = "rgb",
