@@ -438,12 +438,14 @@ def pca_dimensionality(samples, energy: float = 0.9, *, eigen_power: float = 1.0
 
 def cluster_means(features, labels, n_clusters: int) -> np.ndarray:
     """Mean feature vector of each cluster (zeros for an empty one)."""
-    X = np.asarray(features, np.float64)
+    from scipy.sparse import csr_matrix
+    X = np.asarray(features, np.float32)
     lab = np.asarray(labels).ravel()
     cnt = np.bincount(lab, minlength=n_clusters).astype(np.float64)
-    s = np.zeros((n_clusters, X.shape[1]))
-    np.add.at(s, lab, X)
-    return (s / np.maximum(cnt, 1)[:, None]).astype(np.float32)
+    onehot = csr_matrix((np.ones(len(lab), np.float64), (lab, np.arange(len(lab)))),
+                        shape=(n_clusters, len(lab)))
+    s = onehot @ X.astype(np.float64)
+    return (np.asarray(s) / np.maximum(cnt, 1)[:, None]).astype(np.float32)
 
 
 def inner_variance(features, labels, centres) -> np.ndarray:
