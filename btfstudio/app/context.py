@@ -56,8 +56,9 @@ class AppContext(QObject):
     jobs : JobRunner, optional
         Default: a new runner.
     capture_logging : bool
-        Attach a handler to the root logger so that Python logging (``btfstudio.*`` at INFO and above,
-        everything else at WARNING and above) reaches :attr:`message_logged` and the log dock.
+        Attach a handler to the root logger so that Python logging (``btfstudio.*`` at the level of the
+        ``btfstudio`` logger, INFO by default; everything else at WARNING and above) reaches
+        :attr:`message_logged` and the log dock.
     parent : QObject, optional
 
     Signals
@@ -94,10 +95,8 @@ class AppContext(QObject):
         lv = LEVELS.get(str(level).lower())
         if lv is None:
             raise ValueError(f"log level must be one of {sorted(LEVELS)}, not {level!r}")
-        if self._handler is not None and lv >= logging.INFO and log.isEnabledFor(lv):
-            log.log(lv, msg)   # the attached handler records it
-        else:
-            log.log(lv, msg)
+        log.log(lv, msg)   # with logging captured, the handler records it (if the level is enabled)
+        if self._handler is None:
             self._record(str(level).lower(), msg, time.time(), log.name)
 
     def _record(self, level: str, msg: str, created: float, source: str) -> None:
@@ -235,8 +234,10 @@ class AppContext(QObject):
 
 
 def _level_filter(record: logging.LogRecord) -> bool:
+    # btfstudio's own loggers are filtered by their level (the "Log level" setting); other libraries
+    # reach the dock from WARNING up
     if record.name == "btfstudio" or record.name.startswith("btfstudio."):
-        return record.levelno >= logging.INFO
+        return True
     return record.levelno >= logging.WARNING
 
 

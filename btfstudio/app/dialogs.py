@@ -7,7 +7,7 @@ from pathlib import Path
 
 from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDialog, QDialogButtonBox, QFileDialog, QFormLayout,
-                               QHBoxLayout, QLabel, QMessageBox, QPushButton, QSpinBox)
+                               QHBoxLayout, QLabel, QLineEdit, QMessageBox, QPushButton, QSpinBox)
 
 from ..core.errors import Cancelled
 from . import importers
@@ -79,7 +79,12 @@ def apply_settings_to_context(ctx: AppContext) -> None:
 
 
 class ImportDialog(QDialog):
-    """Choose a format, a source and an output dataset folder for an import job."""
+    """Choose a format, a source, the new dataset folder and the import options.
+
+    Picking a source detects its format (``btfstudio.core.formats.detect`` when present) and proposes
+    ``<source>.btfd`` beside it as the dataset folder. :attr:`options` holds the reader options
+    (``size``: keep or N / HxW pixels, with ``resize`` 'area' or 'crop'; ``dtype``: storage precision).
+    """
 
     def __init__(self, ctx: AppContext, formats: list[importers.ImportFormat], parent=None):
         super().__init__(parent)
@@ -99,12 +104,26 @@ class ImportDialog(QDialog):
         row.addWidget(src_btn)
         form.addRow("Source", row)
         self.out = QLabel("(none)")
-        out_btn = QPushButton("Choose output folder…")
+        out_btn = QPushButton("Choose dataset folder…")
         out_btn.clicked.connect(self._choose_out)
         row2 = QHBoxLayout()
         row2.addWidget(self.out, 1)
         row2.addWidget(out_btn)
-        form.addRow("Dataset folder", row2)
+        form.addRow("New dataset", row2)
+        self.size = QLineEdit()
+        self.size.setPlaceholderText("keep (or N, or HxW pixels)")
+        self.size.setToolTip("Bring every image to this size; empty keeps the source size")
+        self.resize_mode = QComboBox()
+        self.resize_mode.addItems(["area", "crop"])
+        self.resize_mode.setToolTip("area: resample the whole image; crop: keep the texel size, cut the centre")
+        row3 = QHBoxLayout()
+        row3.addWidget(self.size, 1)
+        row3.addWidget(self.resize_mode)
+        form.addRow("Image size", row3)
+        self.dtype = QComboBox()
+        self.dtype.addItems(["float32", "float16"])
+        self.dtype.setToolTip("Storage precision of the dataset (float16 halves the disk space)")
+        form.addRow("Precision", self.dtype)
         self.buttons = QDialogButtonBox(QDialogButtonBox.Ok | QDialogButtonBox.Cancel)
         self.buttons.accepted.connect(self.accept)
         self.buttons.rejected.connect(self.reject)
@@ -117,6 +136,32 @@ class ImportDialog(QDialog):
     def chosen(self) -> importers.ImportFormat:
         return self.formats[self.format.currentIndex()]
 
+    @property
+    def options(self) -> dict:
+        size = self.size.text().strip()
+        opts = {"dtype": self.dtype.currentText(), "resize": self.resize_mode.currentText()}
+        if size and size.lower() != "keep":
+            opts["size"] = size
+        return opts
+
+    def set_source(self, path) -> None:
+        """Use ``path`` as the source: detect its format and propose the dataset folder beside it."""
+        self.src_path = str(path)
+        self.src.setText(self.src_path)
+        kind = importers.detect_format(path)
+        names = [f.name for f in self.formats]
+        if kind in names:
+            self.format.setCurrentIndex(names.index(kind))
+        if self.out_path is None:
+            p = Path(path)
+            self.set_output(p.parent / (p.stem + ".btfd"))
+        self._update()
+
+    def set_output(self, path) -> None:
+        self.out_path = str(path)
+        self.out.setText(self.out_path)
+        self._update()
+
     def _choose_src(self):
         f = self.chosen
         start = self.ctx.setting("paths/import_dir", str(Path.home()), str)
@@ -125,21 +170,14 @@ class ImportDialog(QDialog):
         else:
             p, _ = QFileDialog.getOpenFileName(self, f"{f.label} file", start, f.file_filter)
         if p:
-            self.src_path = p
-            self.src.setText(p)
             self.ctx.settings.setValue("paths/import_dir", str(Path(p).parent))
-            if self.out_path is None:
-                self.out_path = str(Path(p).with_suffix("")) + ".btfds"
-                self.out.setText(self.out_path)
-        self._update()
+            self.set_source(p)
 
     def _choose_out(self):
         start = str(Path(self.src_path).parent) if self.src_path else str(Path.home())
         p, _ = QFileDialog.getSaveFileName(self, "New dataset folder", start)
         if p:
-            self.out_path = p
-            self.out.setText(p)
-        self._update()
+            self.set_output(p)
 
     def _update(self):
         self.buttons.button(QDialogButtonBox.Ok).setEnabled(bool(self.src_path and self.out_path))
@@ -163,8 +201,10 @@ def show_message(parent, title: str, text: str, level: str = "warning") -> QMess
 
 
 def start_import(ctx: AppContext, fmt: importers.ImportFormat, src, out, parent=None,
-                 open_when_done: bool = True, on_done=None):
+                 open_when_done: bool = True, on_done=None, options: dict | None = None):
     """Import ``src`` (format ``fmt``) into the new dataset folder ``out`` as a background job.
+
+    ``options`` go to the reader (those it accepts: ``size``, ``resize``, ``dtype``, ...).
 
     When the job succeeds the dataset is opened (``open_when_done``) and ``on_done(path)`` called; a
     failure is logged and shown in a message box over ``parent`` (when given).
@@ -190,4 +230,4 @@ def start_import(ctx: AppContext, fmt: importers.ImportFormat, src, out, parent=
                 show_message(parent, "Import", str(exc), "error")
 
     return ctx.jobs.submit(importers.run_import, fmt.name, str(src), str(out),
-                           title=f"Import {fmt.label}", on_done=done, on_error=failed)
+                           title=f"Import {fmt.label}", on_done=done, on_error=failed, **(options or {}))

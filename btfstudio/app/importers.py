@@ -58,6 +58,16 @@ def find_importer(name: str):
     return None
 
 
+def detect_format(src) -> str | None:
+    """The format name of ``src`` by its content (``btfstudio.core.formats.detect``), or None."""
+    try:
+        from ..core import formats
+        detect = getattr(formats, "detect", None)
+        return detect(src) if callable(detect) else None
+    except Exception:   # an unreadable source is reported by the import itself
+        return None
+
+
 def available_formats() -> list[ImportFormat]:
     """The known formats whose reader is installed."""
     return [f for f in KNOWN_FORMATS if find_importer(f.name) is not None]

@@ -257,11 +257,13 @@ class MainWindow(QMainWindow):
             return
         dlg = ImportDialog(self.ctx, self.import_formats, self)
         if dlg.exec() == QDialog.Accepted:
-            self.start_import(dlg.chosen, dlg.src_path, dlg.out_path)
+            self.start_import(dlg.chosen, dlg.src_path, dlg.out_path, options=dlg.options)
 
-    def start_import(self, fmt: importers.ImportFormat, src, out, open_when_done: bool = True):
+    def start_import(self, fmt: importers.ImportFormat, src, out, open_when_done: bool = True,
+                     options: dict | None = None):
         """Import ``src`` in format ``fmt`` into the dataset folder ``out`` as a background job."""
-        return start_import(self.ctx, fmt, src, out, parent=self, open_when_done=open_when_done)
+        return start_import(self.ctx, fmt, src, out, parent=self, open_when_done=open_when_done,
+                            options=options)
 
     @Slot()
     def settings_dialog(self) -> None:
@@ -331,4 +333,7 @@ def run_app(argv=None, dataset=None) -> int:
         last = win.ctx.setting("startup/last_dataset", None)
         if last and Path(last).exists():
             win.open_dataset(last)
-    return int(app.exec())
+    code = int(app.exec())
+    if win.isVisible():   # the loop was quit from elsewhere: still save settings and stop the jobs
+        win.close()
+    return code

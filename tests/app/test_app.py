@@ -378,3 +378,60 @@ def test_screenshot_main_window(qtbot, ctx, tmp_path):
     running.cancel()
     gate.release()
     assert running.wait(10) and running.state == CANCELLED
+
+
+def test_import_dialog_detects_format_and_collects_options(qtbot, ctx, tiny_dataset, tmp_path):
+    from btfstudio.app import importers
+    from btfstudio.app.dialogs import ImportDialog
+    formats = importers.available_formats()
+    if "utia" not in [f.name for f in formats]:
+        pytest.skip("the UTIA reader is not installed")
+    from btfstudio.core.formats.utia import export_utia
+    with open_dataset(tiny_dataset) as src:
+        export_utia(src, tmp_path / "folder", views=[0, 1], lights=[0, 1])
+    dlg = ImportDialog(ctx, formats)
+    qtbot.addWidget(dlg)
+    ok = dlg.buttons.button(dlg.buttons.StandardButton.Ok)
+    assert not ok.isEnabled()
+    dlg.format.setCurrentIndex(len(formats) - 1)
+    dlg.set_source(tmp_path / "folder")
+    assert dlg.chosen.name == "utia"                               # detected from the content
+    assert dlg.out_path == str(tmp_path / "folder.btfd") and ok.isEnabled()
+    assert dlg.options == {"dtype": "float32", "resize": "area"}
+    dlg.size.setText("4x5")
+    dlg.dtype.setCurrentText("float16")
+    assert dlg.options == {"dtype": "float16", "resize": "area", "size": "4x5"}
+    win = _window(qtbot, ctx)
+    job = win.start_import(dlg.chosen, dlg.src_path, dlg.out_path, options=dlg.options)
+    assert job.wait(20) and job.state == DONE, job.error
+    ds = ctx.dataset
+    assert (ds.height, ds.width, ds.meta["dtype"], ds.n_views, ds.n_lights) == (4, 5, "float16", 2, 2)
+
+
+def test_log_level_setting_filters_btfstudio_messages(qtbot, ctx):
+    from btfstudio.app.dialogs import apply_settings
+    win = _window(qtbot, ctx)
+    ctx.log("hidden detail", "debug")
+    apply_settings(ctx, log_level="debug")
+    ctx.log("shown detail", "debug")
+    apply_settings(ctx, log_level="info")
+    qtbot.waitUntil(lambda: "shown detail" in win.log_dock.text(), timeout=2000)
+    assert "hidden detail" not in win.log_dock.text()
+
+
+def test_run_app_opens_dataset_and_returns(qtbot, qapp, tiny_dataset):
+    from PySide6.QtCore import QTimer
+    from btfstudio.app.main import run_app
+    seen = {}
+
+    def look_and_quit():
+        wins = [w for w in QApplication.topLevelWidgets() if isinstance(w, MainWindow) and w.isVisible()]
+        seen["titles"] = [w.windowTitle() for w in wins]
+        seen["datasets"] = [w.ctx.dataset.path if w.ctx.dataset else None for w in wins]
+        qapp.quit()
+
+    QTimer.singleShot(300, look_and_quit)
+    assert run_app(["btfstudio"], dataset=str(tiny_dataset)) == 0
+    assert any("tiny.btfds" in t for t in seen["titles"])
+    assert Path(tiny_dataset) in [Path(p) for p in seen["datasets"] if p]
+    assert not any(isinstance(w, MainWindow) and w.isVisible() for w in QApplication.topLevelWidgets())

@@ -191,7 +191,7 @@ class DataPanel(Panel):
             return
         dlg = ImportDialog(self.ctx, formats, self)
         if dlg.exec() == QDialog.Accepted:
-            start_import(self.ctx, dlg.chosen, dlg.src_path, dlg.out_path, parent=self)
+            start_import(self.ctx, dlg.chosen, dlg.src_path, dlg.out_path, parent=self, options=dlg.options)
 
     @Slot()
     def _rebuild_recent(self, *_):
