@@ -117,6 +117,21 @@ def test_degenerate_light_sets_raise():
         PS.photometric_stereo(imgs, np.array([[30, 0], [30, 90], [120, 200]], float))
 
 
+def test_fewer_than_three_usable_images_raise():
+    _, n = _surface(8)
+    lights = np.array([[30, 0], [30, 120], [30, 240], [45, 60]], float)
+    imgs = PS.render_lambertian(n, np.full(n.shape[:2], 0.5), lights)
+    imgs[0] = np.nan                                         # a missing image
+    imgs[1] = np.nan
+    with pytest.raises(InputError, match="usable"):
+        PS.photometric_stereo(imgs, lights)
+    imgs = PS.render_lambertian(n, np.full(n.shape[:2], 0.5), lights)
+    imgs[3] = np.nan                                         # three usable images remain: fine, with a warning
+    with pytest.warns(NumericalWarning, match="without any usable reading"):
+        r = PS.photometric_stereo(imgs, lights)
+    assert np.nanmean(PS.angular_error_deg(r.normals, n)) < 1e-3
+
+
 def test_grazing_lights_warn_and_stay_finite():
     _, n = _surface(16)
     thetas = np.array([75, 78, 81, 84, 87, 89, 76, 86.0])

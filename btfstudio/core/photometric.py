@@ -428,6 +428,18 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
             usable &= ~sat
             warn(f"{int(sat.sum())} saturated reading(s) (≥ {sat_level:.4g}) in "
                  f"{int(sat.any(axis=1).sum())} pixel(s) left out")
+    # a light whose image holds no usable reading (missing, or saturated everywhere) does not count
+    light_ok = usable.any(axis=0) if usable.size else np.zeros(N, bool)
+    if int(light_ok.sum()) < N and pix.size:
+        Lu = L[light_ok]
+        if Lu.shape[0] < 3:
+            raise InputError(source, "at least 3 usable images (finite and not saturated) for photometric stereo",
+                             f"{int(light_ok.sum())} of {N}")
+        s_ = np.linalg.svd(Lu, compute_uv=False)
+        if s_[-1] < 1e-3 * s_[0]:
+            raise InputError(source, "usable images under non-coplanar light directions",
+                             f"the {Lu.shape[0]} usable lights are coplanar")
+        warn(f"{N - int(light_ok.sum())} image(s) without any usable reading (missing or saturated) left out")
     Hv = None
     if robust and view is not None:
         v = np.asarray(view, dtype=np.float64).reshape(-1)
