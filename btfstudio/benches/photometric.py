@@ -19,8 +19,10 @@ Figures
     heights in ``analytic_height_std``), ``--analytic-size`` square.
 ``dct_ms_512``
     Median wall time of one 512² DCT Poisson integration (slopes to heights, default float32
-    transforms; ``dct_ms_512_best`` the best run), with ``dct_float64_ms_512`` and the
-    Frankot-Chellappa baseline ``fc_ms_512`` timed interleaved in the same run.
+    transforms; ``dct_ms_512_best`` the best run; ``dct_cpu_ms_512`` the median CPU time of the calling
+    thread, which other processes on a loaded machine do not inflate), with ``dct_float64_ms_512`` and
+    the Frankot-Chellappa baseline ``fc_ms_512`` timed interleaved in the same run. ``load_average``
+    is the 1-minute load when the timing ran.
 ``lambertian_height_rmse_relative``
     Range maps of the Lambertian preset from the robust normals, per method, RMS error relative to the
     true heights' standard deviation (``fc_central`` uses the central-difference kernel, which is how
@@ -65,12 +67,16 @@ def _timeit(fns: dict, repeats: int) -> dict:
     for fn in fns.values():
         fn()
     ts = {k: [] for k in fns}
+    cpu = {k: [] for k in fns}
     for _ in range(max(1, repeats)):
         for k, fn in fns.items():
+            c0 = time.thread_time()
             t0 = time.perf_counter()
             fn()
             ts[k].append(time.perf_counter() - t0)
-    return {k: (float(np.median(v) * 1000.0), float(np.min(v) * 1000.0)) for k, v in ts.items()}
+            cpu[k].append(time.thread_time() - c0)
+    return {k: (float(np.median(v) * 1000.0), float(np.min(v) * 1000.0), float(np.median(cpu[k]) * 1000.0))
+            for k, v in ts.items()}
 
 
 def run(args) -> dict:
@@ -96,8 +102,12 @@ def run(args) -> dict:
                   "fc": lambda: I.frankot_chellappa(a, b)}, args.repeats)
     out["dct_ms_512"] = tm["dct"][0]
     out["dct_ms_512_best"] = tm["dct"][1]
+    out["dct_cpu_ms_512"] = tm["dct"][2]
     out["dct_float64_ms_512"] = tm["dct_float64"][0]
     out["fc_ms_512"] = tm["fc"][0]
+    import os
+    out["load_average"] = round(os.getloadavg()[0], 2)
+    out["cpu_count"] = os.cpu_count()
 
     # ---------------------------------------------------------------- photometric stereo, materials
     S = bonn81()
