@@ -60,6 +60,19 @@ def expand(img: np.ndarray, shape: tuple[int, int], alpha: float = 0.4) -> np.nd
 
 
 @numba.njit(cache=True, nogil=True)
+def _kl_inverse(x, T, mean):
+    n, C = x.shape
+    out = np.empty((n, C))
+    for p in range(n):
+        for j in range(C):
+            acc = mean[j]
+            for i in range(C):
+                acc += T[i, j] * x[p, i]
+            out[p, j] = acc
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
 def _expand2d(x, H, W, w):
     h, wd = x.shape
     tmp = np.zeros((H, wd))
@@ -144,15 +157,10 @@ class KLTransform:
         return ((img.reshape(-1, C) - self.mean) @ self.T.T).reshape(img.shape)
 
     def inverse(self, planes) -> np.ndarray:
-        planes = np.asarray(planes, np.float64)
+        planes = np.ascontiguousarray(planes, np.float64)
         C = planes.shape[-1]
-        out = np.empty(planes.shape)
-        for j in range(C):  # explicit 3x3 product: much faster than a BLAS call on (N, 3) arrays
-            acc = np.full(planes.shape[:-1], self.mean[j])
-            for i in range(C):
-                acc += self.T[i, j] * planes[..., i]
-            out[..., j] = acc
-        return out
+        flat = _kl_inverse(planes.reshape(-1, C), np.ascontiguousarray(self.T), np.ascontiguousarray(self.mean))
+        return flat.reshape(planes.shape)
 
 
 def kl_fit(img) -> KLTransform:

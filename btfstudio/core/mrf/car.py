@@ -230,6 +230,38 @@ def _synth2d_kernel(gamma, dy, dx, Y):
 
 
 @numba.njit(cache=True, nogil=True)
+def _synth2d_fused(gamma, dy, dx, noise, scale, mean, margin, H, W):
+    """The 2D recursion driven by float32 unit noise; returns the (H, W) crop plus the mean."""
+    Ht, Wt = noise.shape
+    Y = np.empty((Ht, Wt))
+    eta = dy.shape[0]
+    my = 0
+    mx = 0
+    for k in range(eta):
+        my = max(my, -dy[k])
+        mx = max(mx, abs(dx[k]))
+    for i in range(Ht):
+        inner = i >= my
+        for j in range(Wt):
+            acc = scale * noise[i, j]
+            if inner and j >= mx and j < Wt - mx:
+                for k in range(eta):
+                    acc += gamma[k] * Y[i + dy[k], j + dx[k]]
+            else:
+                for k in range(eta):
+                    ii = i + dy[k]
+                    jj = j + dx[k]
+                    if ii >= 0 and jj >= 0 and jj < Wt:
+                        acc += gamma[k] * Y[ii, jj]
+            Y[i, j] = acc
+    out = np.empty((H, W))
+    for i in range(H):
+        for j in range(W):
+            out[i, j] = Y[i + margin, j + margin] + mean
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
 def _synth3d_kernel(theta, dy, dx, Y):
     """In place, vector version: Y[i, j, :] += Σ_k A_k Y[i+dy_k, j+dx_k, :]."""
     Ht, Wt, d = Y.shape
@@ -268,11 +300,9 @@ def synthesize_car(model: CARModel, shape, seed: int = 0, margin: int | None = N
     dy = np.ascontiguousarray(model.offsets[:, 0])
     dx = np.ascontiguousarray(model.offsets[:, 1])
     if d == 1:
-        Y = rng.standard_normal((Ht, Wt), dtype=np.float32).astype(np.float64)
-        Y *= float(chol[0, 0])
-        _synth2d_kernel(np.ascontiguousarray(model.theta[0]), dy, dx, Y)
-        out = Y[margin:, margin:margin + W] + model.mean[0]
-        return out
+        noise = rng.standard_normal((Ht, Wt), dtype=np.float32)
+        return _synth2d_fused(np.ascontiguousarray(model.theta[0]), dy, dx, noise, float(chol[0, 0]),
+                              float(model.mean[0]), margin, H, W)
     Y = rng.standard_normal((Ht, Wt, d)) @ chol.T
     Y = np.ascontiguousarray(Y)
     _synth3d_kernel(np.ascontiguousarray(model.theta), dy, dx, Y)
