@@ -1,7 +1,7 @@
-"""Which dataset importers of :mod:`btfstudio.core.formats` are installed, and running one.
+"""Which dataset importers and exporters of :mod:`btfstudio.core.formats` are installed, and running one.
 
-The File ▸ Import dialog lists the formats whose reader module imports and provides an import
-function; :func:`run_import` is the job body (it only dispatches to the core reader).
+The File ▸ Import and Export dialogs list the formats whose module imports and provides the
+function; :func:`run_import` and :func:`run_export` are the job bodies (they only dispatch to core).
 """
 from __future__ import annotations
 
@@ -104,3 +104,55 @@ def run_import(name: str, src, out, progress=None, **options):
     if callable(close):
         close()
     return str(getattr(result, "path", None) or out)
+
+
+@dataclass(frozen=True)
+class ExportFormat:
+    """A format a dataset can be exported to: ``target_kind`` 'folder' or 'file' (with ``suffix``)."""
+
+    name: str
+    label: str
+    target_kind: str
+    suffix: str = ""
+
+
+KNOWN_EXPORTS = (
+    ExportFormat("utia", "UTIA folder (PNG / EXR)", "folder"),
+    ExportFormat("ubo2003", "UBO2003 zip (JPEG)", "file", ".zip"),
+    ExportFormat("ubo2014", "UBO2014 .btf (DFMF)", "file", ".btf"),
+)
+
+
+def find_exporter(name: str):
+    """The export function ``export_<name>(dataset, dst, ...)`` of the format module, or None."""
+    try:
+        mod = importlib.import_module(f"btfstudio.core.formats.{name}")
+    except ImportError:
+        return None
+    fn = getattr(mod, f"export_{name}", None)
+    return fn if callable(fn) else None
+
+
+def available_exports() -> list[ExportFormat]:
+    return [f for f in KNOWN_EXPORTS if find_exporter(f.name) is not None]
+
+
+def run_export(name: str, dataset_path, dst, progress=None, **options):
+    """Export the dataset folder ``dataset_path`` as format ``name`` to ``dst``; returns ``dst``.
+
+    The dataset is opened read-only by the job itself (its own file handles, safe beside the GUI's).
+    Options the writer does not accept are ignored.
+    """
+    fn = find_exporter(name)
+    if fn is None:
+        raise InputError(f"btfstudio.core.formats.{name}", "an installed writer for this format",
+                         "no such writer")
+    try:
+        params = inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        params = {}
+    kwargs = {k: v for k, v in options.items() if k in params}
+    if "progress" in params:
+        kwargs["progress"] = progress
+    fn(str(dataset_path), dst, **kwargs)
+    return str(dst)

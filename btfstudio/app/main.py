@@ -190,6 +190,12 @@ class MainWindow(QMainWindow):
         if not self.import_formats:
             self.act_import.setToolTip("No format readers are installed (btfstudio.core.formats)")
         fm.addAction(self.act_import)
+        self.export_formats = importers.available_exports()
+        self.act_export = QAction("&Export…", self)
+        self.act_export.setShortcut(QKeySequence("Ctrl+E"))
+        self.act_export.triggered.connect(self.export_dialog)
+        self.act_export.setEnabled(False)   # enabled while a dataset is open
+        fm.addAction(self.act_export)
         self.recent_menu = fm.addMenu("Recent files")
         self._rebuild_recent_menu()
         self.act_close = QAction("&Close dataset", self)
@@ -266,6 +272,42 @@ class MainWindow(QMainWindow):
                             options=options)
 
     @Slot()
+    def export_dialog(self) -> None:
+        ds = self.ctx.dataset
+        if ds is None or not self.export_formats:
+            return
+        from PySide6.QtWidgets import QInputDialog
+        labels = [f.label for f in self.export_formats]
+        label, ok = QInputDialog.getItem(self, "Export dataset", "Format", labels, 0, False)
+        if not ok:
+            return
+        fmt = self.export_formats[labels.index(label)]
+        start = str(Path(ds.path).with_suffix(fmt.suffix)) if fmt.suffix else str(Path(ds.path).parent)
+        if fmt.target_kind == "folder":
+            dst = QFileDialog.getExistingDirectory(self, f"Export to a new {fmt.label} (choose the parent)",
+                                                   start)
+            dst = str(Path(dst) / (Path(ds.path).stem + "_utia")) if dst else ""
+        else:
+            dst, _ = QFileDialog.getSaveFileName(self, f"Export as {fmt.label}", start)
+        if dst:
+            self.start_export(fmt, dst)
+
+    def start_export(self, fmt: importers.ExportFormat, dst, options: dict | None = None):
+        """Export the current dataset to ``dst`` in format ``fmt`` as a background job."""
+        ds = self.ctx.dataset
+        if ds is None:
+            raise RuntimeError("no dataset is open")
+
+        def failed(exc):
+            self.ctx.log(f"export to {dst} failed: {exc}", "error")
+            show_message(self, "Export", str(exc), "error")
+
+        return self.ctx.jobs.submit(importers.run_export, fmt.name, str(ds.path), str(dst),
+                                    title=f"Export {fmt.label}", on_error=failed,
+                                    on_done=lambda p: self.ctx.log(f"exported {ds.path} → {p}"),
+                                    **(options or {}))
+
+    @Slot()
     def settings_dialog(self) -> None:
         SettingsDialog(self.ctx, self).exec()
 
@@ -279,6 +321,7 @@ class MainWindow(QMainWindow):
 
     @Slot(object)
     def _on_dataset_changed(self, ds) -> None:
+        self.act_export.setEnabled(ds is not None and bool(self.export_formats))
         if ds is None:
             self.dataset_label.setText("No dataset")
             self.setWindowTitle(f"BTF Studio {__version__}")

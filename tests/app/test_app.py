@@ -103,7 +103,7 @@ def test_main_window_menus(qtbot, ctx):
     menus = {a.text().replace("&", ""): a.menu() for a in win.menuBar().actions()}
     assert {"File", "Help"} <= set(menus)
     file_items = [a.text().replace("&", "") for a in menus["File"].actions() if a.text()]
-    for needed in ("Open dataset…", "Import…", "Recent files", "Settings…", "Quit"):
+    for needed in ("Open dataset…", "Import…", "Export…", "Recent files", "Settings…", "Quit"):
         assert needed in file_items
     assert win.act_import.isEnabled() == bool(win.import_formats)
     assert win.job_status.isHidden()            # no job yet
@@ -435,3 +435,21 @@ def test_run_app_opens_dataset_and_returns(qtbot, qapp, tiny_dataset):
     assert any("tiny.btfds" in t for t in seen["titles"])
     assert Path(tiny_dataset) in [Path(p) for p in seen["datasets"] if p]
     assert not any(isinstance(w, MainWindow) and w.isVisible() for w in QApplication.topLevelWidgets())
+
+
+def test_export_job_writes_the_current_dataset(qtbot, ctx, tiny_dataset, tmp_path):
+    from btfstudio.app import importers
+    fmts = {f.name: f for f in importers.available_exports()}
+    if "utia" not in fmts:
+        pytest.skip("the UTIA writer is not installed")
+    win = _window(qtbot, ctx)
+    assert not win.act_export.isEnabled()
+    ctx.open_dataset(tiny_dataset)
+    assert win.act_export.isEnabled()
+    job = win.start_export(fmts["utia"], tmp_path / "out_utia", options={"encoding": "exr", "bogus": 1})
+    assert job.wait(20) and job.state == DONE, job.error
+    from btfstudio.core.formats.utia import import_utia
+    import_utia(tmp_path / "out_utia", tmp_path / "back.btfd")
+    with open_dataset(tmp_path / "back.btfd") as back, open_dataset(tiny_dataset) as src:
+        assert (back.n_views, back.n_lights) == (src.n_views, src.n_lights)
+        np.testing.assert_allclose(back.read_image(4, 7), src.read_image(4, 7), rtol=1e-3, atol=1e-4)
