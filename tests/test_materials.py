@@ -56,6 +56,19 @@ def test_rendered_image_reciprocity_without_shadowing():
     assert ok.mean() > 0.9
     fa, fb = (a / cl)[ok], (b / cv)[ok]
     assert np.max(np.abs(fa - fb) / np.maximum(fa, 1e-9)) < 1e-4  # float32 images
+    # with shadowing and masking the apparent BRDF is no longer reciprocal (thesis sec. 2.3.2)
+    rough = make_material("wool", 32, seed=3)
+    n = rough.normals.astype(np.float64)
+    cl = np.clip(n @ sph_to_vec_deg(70, 20), 0, None)[..., None]
+    cv = np.clip(n @ sph_to_vec_deg(35, 200), 0, None)[..., None]
+    sh = dict(masking=False, subsurface=False, interreflection=0.0)
+    a = render_image(rough, 70, 20, 35, 200, **sh).astype(np.float64) * cv
+    b = render_image(rough, 35, 200, 70, 20, **sh).astype(np.float64) * cl
+    a0 = render_image(rough, 70, 20, 35, 200, shadows=False, **sh).astype(np.float64) * cv
+    b0 = render_image(rough, 35, 200, 70, 20, shadows=False, **sh).astype(np.float64) * cl
+    assert np.max(np.abs(a0 - b0)) < 1e-4 * np.max(a0)
+    differ = np.abs(a - b)[..., 1] > 0.1 * np.maximum(a, b)[..., 1]
+    assert differ.mean() > 0.03
 
 
 def test_quadrature_is_accurate():

@@ -53,6 +53,17 @@ def run(ctx, section):
     strip = np.concatenate(sum(([t, gap] for t in tiles), [])[:-1], axis=1)
     section.image("ground truth", np.round(np.clip(strip, 0, 1) * 255).astype(np.uint8),
                   caption="ground truth: height, normals, albedo, specular albedo, roughness (each normalised)")
+    # ABRDFs of two pixels (thesis fig. 2.5): views down, lights across; a grain top and a crease
+    iy, ix = np.unravel_index(np.argmax(h), h.shape)
+    jy, jx = np.unravel_index(np.argmin(h), h.shape)
+    a1, a2 = ds.read_abrdf(int(iy), int(ix)), ds.read_abrdf(int(jy), int(jx))
+    scale = max(1, 240 // max(a1.shape[:2]))
+    up = [np.kron(a, np.ones((scale, scale, 1))) for a in (a1, a2)]
+    sep = np.ones((up[0].shape[0], 4, 3))
+    section.image("abrdf", np.concatenate([up[0], sep, up[1]], axis=1),
+                  caption=f"ABRDF (rows: {ds.n_views} views, columns: {ds.n_lights} lights) of the highest "
+                          f"pixel {int(iy), int(ix)} and the lowest {int(jy), int(jx)}: shadowing and "
+                          f"masking make them differ and break reciprocity (thesis fig. 2.5)")
     section.figure("preset", PRESET)
     section.figure("size", size)
     section.figure("images", n)

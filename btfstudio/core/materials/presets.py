@@ -36,7 +36,7 @@ def _mix(a, b, t):
 def _leather(N, seed):
     s = _ss(N)
     M = N * s
-    n_cells = 600
+    n_cells = 260
     cell = 1.0 / math.sqrt(n_cells)
     f1, f2, idx, vals = voronoi(N, seed, 11, n_cells, supersample=s, jitter=1.0)
     edge = f2 - f1
@@ -44,12 +44,12 @@ def _leather(N, seed):
     dome = np.sqrt(np.clip(1.0 - (f1 / (1.1 * cell)) ** 2, 0.0, 1.0))
     # coarse crease network (the large-scale grain of hides), meandering
     wig = spectral_noise(M, seed, 16, beta=2.0, f_min=4, f_max=30)
-    g1, g2, _, _ = voronoi(N, seed, 14, 40, supersample=s)
-    crease = 1.0 - smoothstep(0.0, 0.02, g2 - g1 + 0.006 * wig)
+    g1, g2, _, _ = voronoi(N, seed, 14, 30, supersample=s)
+    crease = 1.0 - smoothstep(0.0, 0.025, g2 - g1 + 0.006 * wig)
     wrinkle = spectral_noise(M, seed, 12, beta=3.0, f_min=2, f_max=20)
     fine = spectral_noise(M, seed, 13, beta=1.0, f_min=40, f_max=200)
-    h = (0.0035 * plateau * (0.8 + 0.2 * vals[idx]) + 0.0008 * dome * plateau
-         - 0.0030 * crease + 0.0010 * wrinkle + 0.00012 * fine)
+    h = (0.0060 * plateau * (0.8 + 0.2 * vals[idx]) + 0.0016 * dome * plateau
+         - 0.0045 * crease + 0.0014 * wrinkle + 0.00012 * fine)
     mottle = spectral_noise(M, seed, 15, beta=2.5, f_min=1, f_max=30)
     base = np.array([0.155, 0.068, 0.030])  # tan-brown aniline leather
     shade = ((0.72 + 0.28 * plateau) * (1.0 - 0.3 * crease) * (1 + 0.10 * mottle)

@@ -24,7 +24,8 @@ Units: reflectance-factor radiance, value = π · L / E (L the radiance, E the i
 collimated light on a plane facing it), so a white Lambertian lit head-on reads 1 and in general
 a flat Lambertian reads ρd · cos θi. Output is linear float32 RGB (H, W, 3), row 0 at the top.
 
-Implementation: numba (``parallel=True`` over image rows, ``cache=True``); per view the ray march
+Implementation: numba (``parallel=True`` over image rows, ``cache=True``; images below 256² run on
+one thread, see :func:`set_threads`); per view the ray march
 and attribute look-ups are done once and reused for all lights (:func:`render_images` groups by
 view). One 256² image at a grazing view (θv = 75°) takes about 0.1-0.2 s on the shared 2-core
 development machine (load ≈ 5), a 128² image of a bonn81 dataset about 7 ms on average
@@ -33,7 +34,9 @@ development machine (load ≈ 5), a 128² image of a bonn81 dataset about 7 ms o
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 
+import numba
 import numpy as np
 from numba import njit, prange
 from scipy.ndimage import gaussian_filter
@@ -43,7 +46,7 @@ from ..geometry import sph_to_vec_deg
 from .brdf import MIN_ROUGHNESS, ggx_lobe
 from .material import Material
 
-__all__ = ["render_image", "render_images", "ViewCache", "prepare_view", "openness_map"]
+__all__ = ["render_image", "render_images", "ViewCache", "prepare_view", "openness_map", "set_threads"]
 
 # packed attribute channels
 _DIFF = 0      # 0..2 effective diffuse colour (1-ρs)(1-m)ρd
@@ -55,6 +58,38 @@ _OPEN = 13
 _NCH = 14
 
 _MAX_THETA_DEG = 89.0
+#: smallest cos(normal, view) of a visible point (see _shade)
+_MIN_NDV = 0.05
+
+#: thread policy: None = automatic (one thread below PARALLEL_MIN_PIXELS, all numba threads above)
+_THREADS = None
+#: images with fewer pixels render on one thread: the parallel launch and barrier cost more than
+#: they save on small images, badly so on a loaded machine (measured: 128², load 8: 1.4 ms on one
+#: thread vs 5.5 ms on two)
+PARALLEL_MIN_PIXELS = 256 * 256
+
+
+def set_threads(n: int | None = None) -> None:
+    """Threads the renderer's numba kernels use: None (automatic, see PARALLEL_MIN_PIXELS) or n ≥ 1."""
+    global _THREADS
+    _THREADS = None if n is None else max(1, int(n))
+
+
+@contextmanager
+def _threads_for(n_pixels: int):
+    old = numba.get_num_threads()
+    if _THREADS is not None:
+        want = min(_THREADS, numba.config.NUMBA_NUM_THREADS)
+    else:
+        want = old if n_pixels >= PARALLEL_MIN_PIXELS else 1
+    if want == old:
+        yield
+        return
+    numba.set_num_threads(want)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(old)
 
 
 # --------------------------------------------------------------------------- numba kernels
@@ -148,7 +183,7 @@ def _gather(attrs, cc, rr, out):
 
 @njit(cache=True, parallel=True)
 def _shade(h, hmax, cc, rr, zz, g, lx, ly, lz, vx, vy, vz, dlc, dlr, tan_l, step, shadows, softness,
-           kir, out_irr, out):
+           kir, bend, out_irr, out):
     """Per pixel: shadow march toward the light, then the BRDF on the local frame.
 
     out_irr: cos θi · visibility (local, ≥ 0);
@@ -162,8 +197,21 @@ def _shade(h, hmax, cc, rr, zz, g, lx, ly, lz, vx, vy, vz, dlc, dlr, tan_l, step
             nx = g[i, j, _NX]
             ny = g[i, j, _NY]
             nz = g[i, j, _NZ]
-            ndl = nx * lx + ny * ly + nz * lz
             ndv = nx * vx + ny * vy + nz * vz
+            if bend and ndv < _MIN_NDV:
+                # a visible point must face the camera; the pixel normals (central differences)
+                # can disagree with the interpolated surface the view ray hit: bend them just enough
+                # (only with masking: without it, back-facing points are self-masked and black)
+                b = _MIN_NDV - ndv
+                nx += b * vx
+                ny += b * vy
+                nz += b * vz
+                nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+                nx /= nn
+                ny /= nn
+                nz /= nn
+                ndv = nx * vx + ny * vy + nz * vz
+            ndl = nx * lx + ny * ly + nz * lz
             cav = kir * (1.0 - g[i, j, _OPEN])
             if ndl <= 0.0 or ndv <= 0.0:
                 out_irr[i, j] = 0.0
@@ -271,7 +319,8 @@ def openness_map(material: Material, *, radius: float = 0.06, n_directions: int 
     def make():
         hp = _height_px(material)
         max_px = max(2.0, radius * hp.shape[1])
-        return _openness(hp, int(n_directions), float(max_px), max(1.0, max_px / 24.0))
+        with _threads_for(hp.size):
+            return _openness(hp, int(n_directions), float(max_px), max(1.0, max_px / 24.0))
     return material.cached(("openness", radius, n_directions), make)
 
 
@@ -302,9 +351,10 @@ def _packed(material: Material) -> np.ndarray:
 class ViewCache:
     """The light-independent part of one view: visible points and their attributes."""
 
-    def __init__(self, theta_v: float, phi_v: float, v: np.ndarray, cc, rr, zz, g):
+    def __init__(self, theta_v: float, phi_v: float, v: np.ndarray, cc, rr, zz, g, masking: bool = True):
         self.theta_v, self.phi_v, self.v = theta_v, phi_v, v
         self.cc, self.rr, self.zz, self.g = cc, rr, zz, g
+        self.masking = bool(masking)
 
 
 def _check_angle(name, theta):
@@ -334,11 +384,12 @@ def prepare_view(material: Material, theta_v: float, phi_v: float, *, masking: b
     rxy = math.hypot(v[0], v[1])
     dc, dr = (v[0] / rxy, -v[1] / rxy) if rxy > 1e-12 else (1.0, 0.0)
     tan_t = math.tan(math.radians(tv))
-    _view_march(hp, dc, dr, tan_t, float(hp.min()), float(hp.max()), float(step_px), bool(masking), cc, rr, zz)
     attrs = _packed(material)
     g = np.empty((H, W, _NCH), np.float32)
-    _gather(attrs, cc, rr, g)
-    return ViewCache(float(theta_v), float(phi_v), v, cc, rr, zz, g)
+    with _threads_for(H * W):
+        _view_march(hp, dc, dr, tan_t, float(hp.min()), float(hp.max()), float(step_px), bool(masking), cc, rr, zz)
+        _gather(attrs, cc, rr, g)
+    return ViewCache(float(theta_v), float(phi_v), v, cc, rr, zz, g, masking)
 
 
 def _shade_view(material: Material, vc: ViewCache, theta_l: float, phi_l: float, *, shadows: bool,
@@ -355,9 +406,10 @@ def _shade_view(material: Material, vc: ViewCache, theta_l: float, phi_l: float,
     v = vc.v
     k = material.interreflection if interreflection is None else float(interreflection)
     kir = k * float(l[2]) if (k > 0 and l[2] > 0) else 0.0
-    _shade(hp, float(hp.max()), vc.cc, vc.rr, vc.zz, vc.g, float(l[0]), float(l[1]), float(l[2]),
-           float(v[0]), float(v[1]), float(v[2]), dlc, dlr, tan_l, float(step_px), bool(shadows),
-           float(max(shadow_softness_px, 1e-3)), kir, irr, out)
+    with _threads_for(H * W):
+        _shade(hp, float(hp.max()), vc.cc, vc.rr, vc.zz, vc.g, float(l[0]), float(l[1]), float(l[2]),
+               float(v[0]), float(v[1]), float(v[2]), dlc, dlr, tan_l, float(step_px), bool(shadows),
+               float(max(shadow_softness_px, 1e-3)), kir, bool(vc.masking), irr, out)
     use_sss = material.translucent if subsurface is None else bool(subsurface)
     if use_sss and material.translucency > 0 and max(material.subsurface_radius) > 0:
         # light entering the surface re-emerges blurred: replace the direct irradiance by its mix
