@@ -10,7 +10,8 @@ import pytest
 from btfstudio.core.errors import DatasetError, InputError
 from btfstudio.core.geometry import sampling, sph_to_vec_deg
 from btfstudio.core.materials import (PRESETS, Material, directional_albedo, eval_brdf, ground_truth,
-                                      make_material, render_image, render_images, simulate_dataset)
+                                      make_material, material_from_dataset, render_image, render_images,
+                                      simulate_dataset)
 from btfstudio.core.store import open_dataset
 
 
@@ -244,6 +245,9 @@ def test_simulate_dataset_ground_truth_and_resume(tmp_path):
         np.testing.assert_array_equal(gt[k], v)
     assert {"height", "normals", "albedo", "specular", "roughness_x", "tangent_deg"} <= set(gt.array_names)
     np.testing.assert_allclose(ds.read_image(1, 2), render_image(mat, 60, 120, 45, 0), rtol=1e-6, atol=1e-7)
+    again = material_from_dataset(ds)
+    assert again.preset == "leather" and again.interreflection == mat.interreflection
+    np.testing.assert_allclose(render_image(again, 60, 120, 45, 0), ds.read_image(1, 2), rtol=1e-5, atol=1e-6)
     # resume: forget two images and run again; only those are rendered back, bit-identical
     before = ds.read_image(2, 3)
     ds.close()

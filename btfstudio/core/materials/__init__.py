@@ -16,8 +16,10 @@ from .brdf import directional_albedo, eval_brdf
 from .material import PARAM_NAMES, Material, normals_from_height
 from .presets import DESCRIPTIONS, PRESETS, make_material
 from .render import openness_map, prepare_view, render_image, render_images
-from .simulate import DEFAULT_SHEET_PAIRS, contact_sheet, ground_truth, simulate_dataset
+from .simulate import (DEFAULT_SHEET_PAIRS, contact_sheet, ground_truth, material_from_dataset,
+                       simulate_dataset, tone_map)
 
 __all__ = ["PRESETS", "DESCRIPTIONS", "PARAM_NAMES", "Material", "make_material", "normals_from_height",
            "render_image", "render_images", "prepare_view", "openness_map", "simulate_dataset",
-           "ground_truth", "contact_sheet", "DEFAULT_SHEET_PAIRS", "eval_brdf", "directional_albedo"]
+           "ground_truth", "material_from_dataset", "contact_sheet", "tone_map", "DEFAULT_SHEET_PAIRS",
+           "eval_brdf", "directional_albedo"]

@@ -12,7 +12,8 @@ from .material import Material
 from .presets import make_material
 from .render import _shade_view, prepare_view
 
-__all__ = ["ground_truth", "simulate_dataset", "contact_sheet", "tone_map", "write_sheet_png",
+__all__ = ["ground_truth", "simulate_dataset", "material_from_dataset", "contact_sheet", "tone_map",
+           "write_sheet_png",
            "DEFAULT_SHEET_PAIRS"]
 
 _RENDER_KEYS = ("shadows", "masking", "subsurface", "interreflection", "step_px", "shadow_softness_px")
@@ -26,6 +27,30 @@ def ground_truth(material: Material) -> dict:
     for k, v in material.params.items():
         gt[k] = np.asarray(v, np.float32)
     return gt
+
+
+def material_from_dataset(dataset) -> Material:
+    """Rebuild the :class:`Material` of a simulated dataset from its ``ground_truth`` product.
+
+    ``dataset`` is a :class:`~btfstudio.core.store.BTFDataset` or a path. Rendering the result
+    reproduces the dataset's images (the maps are stored exactly, the normals are re-derived
+    from the height in the same way).
+    """
+    ds = dataset if isinstance(dataset, BTFDataset) else open_dataset(dataset)
+    gt = ds.load_derived("ground_truth")
+    a = gt.attrs
+    missing = [k for k in ("height", "albedo", "specular", "roughness_x", "roughness_y", "tangent_deg",
+                           "metallic") if k not in gt.array_names]
+    if missing:
+        raise DatasetError(gt.path, "ground-truth maps of a simulated material", f"no {', '.join(missing)}")
+    return Material.from_maps(gt["height"], gt["albedo"], specular=gt["specular"], roughness=gt["roughness_x"],
+                              roughness_y=gt["roughness_y"], tangent_deg=gt["tangent_deg"],
+                              metallic=gt["metallic"], preset=a.get("preset", "custom"),
+                              seed=int(a.get("seed", 0)), translucent=bool(a.get("translucent", False)),
+                              subsurface_radius=tuple(a.get("subsurface_radius", (0.0, 0.0, 0.0))),
+                              translucency=float(a.get("translucency", 0.0)),
+                              interreflection=float(a.get("interreflection", 1.0)),
+                              description=a.get("description", ""))
 
 
 def _as_sampling(s, what: str) -> Sampling:
@@ -100,6 +125,8 @@ def simulate_dataset(preset, size: int, views, lights, out, seed: int = 0, progr
                             attrs={"preset": mat.preset, "seed": mat.seed, "size": mat.size,
                                    "units": {"height": "sample widths", "tangent_deg": "degrees"},
                                    "translucent": mat.translucent, "description": mat.description,
+                                   "subsurface_radius": list(mat.subsurface_radius),
+                                   "translucency": mat.translucency, "interreflection": mat.interreflection,
                                    "brdf": "Lambertian + anisotropic GGX (height-correlated Smith); "
                                            "see btfstudio.core.materials.brdf"},
                             provenance=provenance_step("simulate.ground_truth", params), ground_truth=True)
