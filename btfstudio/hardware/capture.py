@@ -21,7 +21,9 @@ A ``frame`` record holds: ``index`` (plan position), ``view``, ``light`` (indice
 light samplings, -1 for custom lists), planned ``theta_l, phi_l, theta_v, phi_v`` (degrees), ``file``
 (relative path), ``sha256``, ``bytes``, ``exposure_s``, ``commanded`` and ``reported`` device positions
 ({device: {axis: degrees}}), ``reported_angles`` (forward kinematics of the reported positions), ``t_start``,
-``t_trigger``, ``t_done`` (unix seconds), ``attempts``, ``frame_id`` (camera trigger id) and ``truth``: the
+``t_trigger``, ``t_done`` (unix seconds), ``attempts``, ``frame_id`` (camera trigger id),
+``nominal_homography`` (holder mm -> raw px predicted from the *commanded* positions, the rig geometry and the
+camera model ``camera.K`` of session.json; None without a model) and ``truth``: the
 simulator's ground truth (``homography_mm_to_px`` 3x3 holder mm -> raw px, ``pose``, true angles, ``K``,
 lamp level ...) or None for a real camera.
 
@@ -204,7 +206,7 @@ def open_session(path) -> Session:
 
 def create_session(path, plan: Plan, rig: Rig, *, material: str | None = None, exposure_s: float | None = None,
                    camera: dict | None = None, sim: dict | None = None, time_scale: float = 1.0,
-                   notes: str = "") -> Session:
+                   holder: dict | None = None, notes: str = "") -> Session:
     """Create a new session folder for ``plan`` on ``rig`` (the folder must not hold a session yet)."""
     path = Path(path)
     if is_session(path):
@@ -219,7 +221,8 @@ def create_session(path, plan: Plan, rig: Rig, *, material: str | None = None, e
             "rig": {"name": rig.name, "source": rig.source, "config": rig.config, "toml": toml_text},
             "material": material, "exposure_s": float(exposure_s if exposure_s is not None
                                                       else rig.timing["exposure_s"]),
-            "camera": camera or {}, "sim": sim, "time_scale": float(time_scale), "notes": notes}
+            "camera": camera or {}, "sim": sim, "time_scale": float(time_scale), "holder": holder,
+            "notes": notes}
     # built in a temporary folder and renamed: a crash leaves either no session or a complete one
     with atomic_dir(path) as tmp:
         (tmp / "frames").mkdir()
@@ -414,6 +417,17 @@ class CaptureEngine:
             self.rig.lamp.wait_ready(timeout=3 * t + 2.0, poll=self.poll_s)
         self.rig.camera.set_exposure(self.exposure_s)
 
+    def _nominal_homography(self, positions: dict):
+        """Holder mm -> raw px predicted from the rig geometry and the camera model in session.json
+        (``camera.K``) for ``positions``, or None without a camera model."""
+        cam = self.session.meta.get("camera") or {}
+        if "K" not in cam:
+            return None
+        from .sim.camera import holder_homography, look_at
+        pose = self.kin.pose(positions)
+        Rwc, C = look_at(pose.camera_pos_mm, cam.get("up", (0.0, 0.0, 1.0)))
+        return holder_homography(np.asarray(cam["K"], float), Rwc, C, pose.R).tolist()
+
     def _take(self, k: int, attempt: int) -> dict:
         plan = self.session.plan
         t_start = time.time()
@@ -453,13 +467,14 @@ class CaptureEngine:
             ang = self.kin.angles(reported)
         except InputError:
             ang = None
+        rec_nominal = self._nominal_homography(cmd)
         rec = {"event": "frame", "index": int(k), "view": int(plan.view_index[k]), "light": int(plan.light_index[k]),
                "theta_l": float(plan.angles[k, 0]), "phi_l": float(plan.angles[k, 1]),
                "theta_v": float(plan.angles[k, 2]), "phi_v": float(plan.angles[k, 3]),
                "file": rel, "sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data),
                "exposure_s": self.exposure_s, "commanded": cmd, "reported": reported,
                "reported_angles": ang, "t_start": t_start, "t_trigger": t_trig, "t_done": time.time(),
-               "attempts": attempt + 1, "frame_id": fid, "truth": truth}
+               "attempts": attempt + 1, "frame_id": fid, "nominal_homography": rec_nominal, "truth": truth}
         with contextlib.suppress(DeviceError):
             cam.delete(fid)
         return rec
@@ -570,6 +585,15 @@ class _SessionLock:
 
 # ---------------------------------------------------------------------- one call
 
+def _sim_camera_model(kin: Rig, frame) -> dict:
+    """The simulated camera's nominal model: frame size, intrinsics K and the image up direction."""
+    from ..core.holder import HolderSpec
+    from .sim.camera import SensorSpec, intrinsics
+    sensor = SensorSpec(width=int(frame[0]), height=int(frame[1]))
+    return {"frame": [sensor.width, sensor.height], "K": intrinsics(sensor, HolderSpec(), kin.radius).tolist(),
+            "up": [0.0, 0.0, 1.0]}
+
+
 def run_capture(out, *, plan="sparse", rig="bonn", sim: bool = True, resume: bool = False, urls: dict | None = None,
                 material: str = "leather", size: int = 64, seed: int = 0, frame=(480, 360), time_scale: float = 0.01,
                 faults: str | None = None, renderer: str | None = None, exposure_s: float | None = None,
@@ -582,6 +606,7 @@ def run_capture(out, *, plan="sparse", rig="bonn", sim: bool = True, resume: boo
     changed). ``engine_hook(engine)`` is called once the engine exists (the GUI keeps it to pause/abort).
     Returns the engine summary plus ``describe_session`` figures and driver statistics.
     """
+    from ..core.holder import HolderSpec
     from .sim.camera import SensorSpec
     from .sim.server import RigSimulator
     out = Path(out)
@@ -599,7 +624,8 @@ def run_capture(out, *, plan="sparse", rig="bonn", sim: bool = True, resume: boo
         simcfg = {"material": material, "size": int(size), "seed": int(seed), "frame": [int(frame[0]), int(frame[1])],
                   "time_scale": float(time_scale), "faults": faults, "renderer": renderer} if sim else None
         session = create_session(out, p, kin, material=material if sim else None, exposure_s=exposure_s,
-                                 camera={"frame": list(frame)} if sim else {}, sim=simcfg, time_scale=time_scale)
+                                 camera=_sim_camera_model(kin, frame) if sim else {}, sim=simcfg, time_scale=time_scale,
+                                 holder=HolderSpec().to_dict() if sim else None)
     simulator = None
     try:
         if sim and urls is None:

@@ -27,7 +27,7 @@ import numpy as np
 from ...core.holder import HolderSpec, render_holder
 from ..kinematics import Pose
 
-__all__ = ["SensorSpec", "Scene", "camera_matrices", "holder_homography", "render_raw"]
+__all__ = ["SensorSpec", "Scene", "intrinsics", "look_at", "camera_matrices", "holder_homography", "render_raw"]
 
 
 @dataclass
@@ -85,19 +85,30 @@ class SensorSpec:
         return d
 
 
-def camera_matrices(sensor: SensorSpec, pose: Pose, holder: HolderSpec, radius_mm: float, up=(0.0, 0.0, 1.0)):
-    """Intrinsics K (3x3) and world->camera rotation (3x3) and centre (3,) mm (OpenCV: x right, y down)."""
+def intrinsics(sensor: SensorSpec, holder: HolderSpec, radius_mm: float) -> np.ndarray:
+    """Pinhole intrinsics K (3x3): the holder spans ``sensor.fill`` of the shorter side head-on."""
     f = sensor.fill * min(sensor.width, sensor.height) * radius_mm / (2.0 * holder.half_mm)
-    K = np.array([[f, 0.0, (sensor.width - 1) / 2.0], [0.0, f, (sensor.height - 1) / 2.0], [0.0, 0.0, 1.0]])
-    C = pose.camera_pos_mm
+    return np.array([[f, 0.0, (sensor.width - 1) / 2.0], [0.0, f, (sensor.height - 1) / 2.0], [0.0, 0.0, 1.0]])
+
+
+def look_at(camera_pos_mm, up=(0.0, 0.0, 1.0)):
+    """World->camera rotation (rows: right, down, forward; OpenCV) and centre of a camera at
+    ``camera_pos_mm`` looking at the origin with world ``up`` up in the image."""
+    C = np.asarray(camera_pos_mm, float)
     fwd = -C / np.linalg.norm(C)
     up = np.asarray(up, float)
     right = np.cross(fwd, up)
-    if np.linalg.norm(right) < 1e-9:          # looking straight down/up: use world +y as up
+    if np.linalg.norm(right) < 1e-9:          # looking along the up direction: use world +y as up
         right = np.cross(fwd, np.array([0.0, 1.0, 0.0]))
     right /= np.linalg.norm(right)
     down = np.cross(fwd, right)
-    Rwc = np.stack([right, down, fwd])
+    return np.stack([right, down, fwd]), C
+
+
+def camera_matrices(sensor: SensorSpec, pose: Pose, holder: HolderSpec, radius_mm: float, up=(0.0, 0.0, 1.0)):
+    """Intrinsics K (3x3), world->camera rotation (3x3) and centre (3,) mm (OpenCV: x right, y down)."""
+    K = intrinsics(sensor, holder, radius_mm)
+    Rwc, C = look_at(pose.camera_pos_mm, up)
     return K, Rwc, C
 
 
