@@ -142,6 +142,7 @@ class Detection:
     blur_px: float = float("nan")
     markers_found: int = 0
     notes: list = field(default_factory=list)
+    line_points: np.ndarray | None = None   # Hough: edge points used per line
 
     @property
     def n_points(self) -> int:
@@ -301,6 +302,8 @@ def fit_edges(gray: np.ndarray, p0: np.ndarray, p1: np.ndarray, normal: np.ndarr
     sig = np.where(w > 0, sigma, np.nan)
     with np.errstate(all="ignore"):
         sig_med = np.nanmedian(np.where(n_used[:, None] > 0, sig, 0.0), axis=1)
+        r = pts[..., 0] * lines[:, 0:1] + pts[..., 1] * lines[:, 1:2] + lines[:, 2:3]
+        fit_edges.last_rms = np.sqrt((w * r ** 2).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-12))
     return lines, sig_med, n_used
 
 
@@ -591,6 +594,7 @@ def detect_hough(gray: np.ndarray, spec: HolderSpec = HolderSpec(), params: Rect
             hr = np.maximum(hr, np.minimum(2.5 / f, 0.8 * room * px_per_mm))
         lines, sig, nu = fit_edges(g, p0, p1, nrm, hr, n_along=int(np.clip(L.max() / 3, 32, 256)), n_across=21,
                                    t_lo=0.05, t_hi=0.95)
+        line_rms, line_n = fit_edges.last_rms.copy(), nu.copy()
         new = _intersect_quads(lines)[0]
         if not np.all(np.isfinite(new)):
             return None
@@ -609,9 +613,11 @@ def detect_hough(gray: np.ndarray, spec: HolderSpec = HolderSpec(), params: Rect
         k = 0       # upright: the top-left-most image corner is the holder's TL
     img = cands[k]
     H = cv2.getPerspectiveTransform(model.astype(np.float32), img.astype(np.float32)).astype(np.float64)
+    if not params.hough_refine:
+        line_rms, line_n = np.full(4, np.nan), np.zeros(4, int)
     det = Detection(method="hough", image_points=img, model_points=model, ids=-np.ones(4, int), H=H,
-                    inliers=np.ones(4, bool), residuals=np.zeros(4), lines=np.asarray(lines),
-                    blur_px=blur, markers_found=0)
+                    inliers=np.ones(4, bool), residuals=np.asarray(line_rms, float), lines=np.asarray(lines),
+                    blur_px=blur, markers_found=0, line_points=np.asarray(line_n))
     return det
 
 
@@ -713,6 +719,27 @@ def warp_sample(image: np.ndarray, H: np.ndarray, size: int, spec: HolderSpec = 
     return out
 
 
+def _print_check(gray: np.ndarray, H: np.ndarray, spec: HolderSpec, n: int = 24) -> float:
+    """Relative contrast between the white board just outside the frame edge and the dark frame band,
+    sampled where the homography says they are: (white - dark) / white, about 1 - black/white (0.96)
+    for a correct fit and near 0 (or negative) for a wrong one."""
+    a_dark = spec.sample_mm / 2 + 0.5 * spec.frame_mm
+    a_white = spec.frame_outer_mm + 0.5 * spec.quiet_mm
+    t = np.linspace(-0.8, 0.8, n)
+
+    def ring(a):
+        return np.concatenate([np.c_[t * a, np.full(n, a)], np.c_[t * a, np.full(n, -a)],
+                               np.c_[np.full(n, a), t * a], np.c_[np.full(n, -a), t * a]])
+    vals = []
+    for a in (a_dark, a_white):
+        p = apply_h(H, ring(a)).astype(np.float32)
+        v = cv2.remap(gray, p[:, 0].reshape(1, -1), p[:, 1].reshape(1, -1), cv2.INTER_LINEAR,
+                      borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        vals.append(float(np.median(v)))
+    dark, white = vals
+    return (white - dark) / white if white > 1e-9 else 0.0
+
+
 # ----------------------------------------------------------------------------- one frame
 
 def rectify_frame(image: np.ndarray, *, spec: HolderSpec = HolderSpec(), params: RectifyParams = RectifyParams(),
@@ -797,9 +824,20 @@ def rectify_frame(image: np.ndarray, *, spec: HolderSpec = HolderSpec(), params:
         sigma = rms * math.sqrt(2 * len(rr) / dof)
         stats["registration_estimate_px"] = float(sigma * math.sqrt(8.0 / (2 * len(rr))))
     else:
-        # Hough: residual of the refined edge points about their lines, propagated to the corners
+        # Hough: RMS of the sub-pixel edge points about their fitted lines (raw px); a line's offset is
+        # known to rms / sqrt(n); the corners (and so the registration) inherit about sqrt(2) of that,
+        # scaled to rectified px by the output / raw resolution at the sample
+        rms = det.residuals
+        n_pts = det.line_points if det.line_points is not None else np.zeros(4)
+        if np.all(np.isfinite(rms)) and np.all(n_pts > 0):
+            stats["residual_rmse_px"] = float(np.sqrt(np.mean(rms ** 2)))
+            corner_sigma = float(np.sqrt(2.0 * np.mean(rms ** 2 / n_pts)))
+            M = H @ np.linalg.inv(R)
+            raw_per_out = float(np.mean(_jacobian_at(M, np.array([[params.size / 2, params.size / 2]]))))
+            stats["registration_estimate_px"] = corner_sigma / max(raw_per_out, 1e-9)
+        else:
+            stats["registration_estimate_px"] = float("nan")
         stats["residual_rmse_rect_px"] = float("nan")
-        stats["registration_estimate_px"] = float("nan")
     stats["blur_px"] = float(det.blur_px)
 
     # geometry sanity: the sample must project inside the frame, with positive orientation
@@ -810,8 +848,15 @@ def rectify_frame(image: np.ndarray, *, spec: HolderSpec = HolderSpec(), params:
         flags.append("no_holder")
         stats["note"] = "the sample square does not lie inside the frame"
 
-    if method == "markers" and np.isfinite(stats["residual_rmse_px"]) and stats["residual_rmse_px"] > params.max_residual_px:
+    if np.isfinite(stats["residual_rmse_px"]) and stats["residual_rmse_px"] > params.max_residual_px:
         flags.append("residual")
+    if inside and "no_holder" not in flags:
+        contrast = _print_check(gray, H, spec)
+        stats["print_contrast"] = contrast
+        if not contrast > 0.25:
+            # the dark frame band and the white board are not where the homography puts them
+            flags.append("residual")
+            stats["note"] = "holder print check failed: frame band / board contrast " + f"{contrast:.2f}"
     if np.isfinite(det.blur_px) and det.blur_px > params.max_blur_px:
         flags.append("blur")
 
