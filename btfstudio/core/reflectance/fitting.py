@@ -25,7 +25,7 @@ from .lafortune import fit_reflectance_field, lafortune_eval
 from .plm import apply_mappings_field, fit_mappings_field
 from .plmc import fit_plmc_field
 
-__all__ = ["KINDS", "DEFAULTS", "fit_view", "fit_model"]
+__all__ = ["KINDS", "DEFAULTS", "fit_view", "fit_model", "fit_model_path", "stored_curves", "settings_for"]
 
 KINDS = ("lm", "plm", "plmc")
 
@@ -189,3 +189,28 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
         shutil.rmtree(work, ignore_errors=True)
     result["model"] = model
     return result
+
+
+def fit_model_path(path, kind: str = "plm", *, progress=None, **options) -> dict:
+    """Open the dataset at ``path`` for writing and :func:`fit_model` it (for background jobs)."""
+    from ..store import open_dataset
+    with open_dataset(path, "a") as ds:
+        return fit_model(ds, kind, progress=progress, **options)
+
+
+def stored_curves(ds) -> dict:
+    """MAE curves over the reflectance fields of the stored models of a dataset (thesis fig. 8.5).
+
+    Returns ``{"LM": [...], "PLM": [...], "PLM-C": [...]}`` for the kinds present (the LM curve from
+    model-lm, else the LM stage of model-plm), each with the view indices under ``"<name>_views"``.
+    """
+    out = {}
+    for kind, name in (("lm", "LM"), ("plm", "PLM"), ("plmc", "PLM-C")):
+        if ds.has_derived(f"model-{kind}"):
+            a = ds.load_derived(f"model-{kind}").attrs
+            out[name] = list(a.get("mae_curve", []))
+            out[name + "_views"] = list(a.get("view_indices", range(len(out[name]))))
+            if kind == "plm" and "LM" not in out:
+                out["LM"] = list(a.get("mae_lm_curve", []))
+                out["LM_views"] = out[name + "_views"]
+    return out

@@ -1,0 +1,288 @@
+"""The Models panel, reflectance part: fit LM / PLM / PLM-C and compare them with the original (thesis ch. 8).
+
+* **Fit** runs :func:`btfstudio.core.reflectance.fitting.fit_model_path` in a background job (progress,
+  ETA, cancel; an interrupted fit resumes) with the chosen kind, clusters, iteration budget and seed.
+* The **MAE curve** over the reflectance fields (thesis fig. 8.5) of every stored model: LM blue,
+  PLM red, PLM-C orange (:func:`~btfstudio.core.reflectance.fitting.stored_curves`).
+* **Original and models side by side** for the chosen view and light (or the worst image of the
+  chosen view), with the per-image MAE of each model.
+
+All computation is in :mod:`btfstudio.core.reflectance`.
+"""
+from __future__ import annotations
+
+import numpy as np
+from PySide6.QtCore import QPointF, QSize, Qt
+from PySide6.QtGui import QColor, QPainter, QPen
+from PySide6.QtWidgets import (QComboBox, QGridLayout, QGroupBox, QHBoxLayout, QLabel, QPushButton, QSpinBox,
+                               QVBoxLayout, QWidget)
+
+from ...core.colour import to_srgb8
+from ...core.errors import BTFStudioError, Cancelled
+from ..widgets import ImageCanvas
+from .base import Panel
+
+COLOURS = {"LM": QColor(40, 90, 220), "PLM": QColor(220, 40, 40), "PLM-C": QColor(230, 150, 20)}
+KINDS = (("plm", "PLM (LM + mappings)"), ("plmc", "PLM-C (clustered)"), ("lm", "LM (one lobe)"))
+
+
+class CurvePlot(QWidget):
+    """MAE curves over the reflectance fields (x: view index, y: MAE), drawn with QPainter."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.curves: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self.setMinimumSize(360, 180)
+
+    def sizeHint(self) -> QSize:
+        return QSize(640, 240)
+
+    def set_curves(self, curves: dict) -> None:
+        self.curves = {k: (np.asarray(curves.get(k + "_views", range(len(v))), float), np.asarray(v, float))
+                       for k, v in curves.items() if not k.endswith("_views") and len(v)}
+        self.update()
+
+    def paintEvent(self, ev) -> None:
+        p = QPainter(self)
+        p.setRenderHint(QPainter.Antialiasing)
+        p.fillRect(self.rect(), QColor(255, 255, 255))
+        m_l, m_r, m_t, m_b = 48, 10, 10, 28
+        w = self.width() - m_l - m_r
+        h = self.height() - m_t - m_b
+        p.setPen(QPen(QColor(0, 0, 0), 1))
+        p.drawLine(m_l, m_t + h, m_l + w, m_t + h)
+        p.drawLine(m_l, m_t, m_l, m_t + h)
+        if not self.curves:
+            p.drawText(self.rect(), Qt.AlignCenter, "no fitted model: press Fit")
+            return
+        xmax = max(float(x.max()) for x, _ in self.curves.values())
+        ymax = max(float(y.max()) for _, y in self.curves.values()) * 1.1 or 1.0
+        p.drawText(4, m_t + 10, f"{ymax:.3f}")
+        p.drawText(4, m_t + h, "0")
+        p.drawText(m_l + w // 2 - 60, self.height() - 8, "reflectance field (view index)")
+        lx = m_l + 8
+        for name, (x, y) in self.curves.items():
+            col = COLOURS.get(name, QColor(0, 0, 0))
+            p.setPen(QPen(col, 2))
+            pts = [QPointF(m_l + (xi / max(xmax, 1)) * w, m_t + h - (yi / ymax) * h) for xi, yi in zip(x, y)]
+            for a, b in zip(pts[:-1], pts[1:]):
+                p.drawLine(a, b)
+            for a in pts:
+                p.drawEllipse(a, 2, 2)
+            p.drawText(lx, m_t + 14, f"{name} {np.mean(y):.4f}")
+            lx += 110
+
+
+class ModelsReflectancePanel(Panel):
+    """Fit reflectance models and compare them with the original images."""
+
+    TITLE = "Models: reflectance"
+    ORDER = 50
+    DESCRIPTION = "One-lobe Lafortune (LM), polynomial (PLM) and clustered (PLM-C) models: fit, MAE, compare"
+
+    def __init__(self, ctx, parent=None):
+        super().__init__(ctx, parent)
+        self.ds = None
+        self.job = None
+        self.models: dict = {}
+        self.last_result: dict | None = None
+        self._build()
+        ctx.dataset_changed.connect(self.on_dataset)
+        if ctx.dataset is not None:
+            self.on_dataset(ctx.dataset)
+
+    # ------------------------------------------------------------------ layout
+    def _build(self) -> None:
+        top = QHBoxLayout()
+        top.addWidget(QLabel("Model"))
+        self.kind_combo = QComboBox()
+        for k, label in KINDS:
+            self.kind_combo.addItem(label, k)
+        top.addWidget(self.kind_combo)
+        top.addWidget(QLabel("Clusters"))
+        self.clusters_spin = QSpinBox()
+        self.clusters_spin.setRange(2, 4096)
+        self.clusters_spin.setValue(256)
+        self.clusters_spin.setToolTip("PLM-C clusters per reflectance field (thesis: 256)")
+        top.addWidget(self.clusters_spin)
+        top.addWidget(QLabel("LM iterations"))
+        self.iter_spin = QSpinBox()
+        self.iter_spin.setRange(1, 500)
+        self.iter_spin.setValue(40)
+        top.addWidget(self.iter_spin)
+        top.addWidget(QLabel("Seed"))
+        self.seed_spin = QSpinBox()
+        self.seed_spin.setRange(0, 2 ** 31 - 1)
+        top.addWidget(self.seed_spin)
+        self.fit_button = QPushButton("Fit")
+        self.fit_button.clicked.connect(lambda: self.run_fit())
+        top.addWidget(self.fit_button)
+        self.cancel_button = QPushButton("Cancel")
+        self.cancel_button.setEnabled(False)
+        self.cancel_button.clicked.connect(self.cancel)
+        top.addWidget(self.cancel_button)
+        top.addStretch(1)
+
+        self.status_label = QLabel("open a dataset")
+        self.status_label.setTextInteractionFlags(Qt.TextSelectableByMouse)
+        self.plot = CurvePlot()
+        self.plot.setObjectName("mae_plot")
+
+        cmp_box = QGroupBox("Original and models")
+        cl = QVBoxLayout(cmp_box)
+        sel = QHBoxLayout()
+        sel.addWidget(QLabel("View"))
+        self.view_combo = QComboBox()
+        self.view_combo.currentIndexChanged.connect(lambda _i: self.update_comparison())
+        sel.addWidget(self.view_combo, 1)
+        sel.addWidget(QLabel("Light"))
+        self.light_combo = QComboBox()
+        self.light_combo.currentIndexChanged.connect(lambda _i: self.update_comparison())
+        sel.addWidget(self.light_combo, 1)
+        cl.addLayout(sel)
+        grid = QGridLayout()
+        self.canvases = {}
+        self.captions = {}
+        for col, name in enumerate(("original", "LM", "PLM", "PLM-C")):
+            cap = QLabel(name)
+            cap.setAlignment(Qt.AlignCenter)
+            cv = ImageCanvas(min_size=140)
+            cv.placeholder = "not fitted" if name != "original" else "no dataset"
+            grid.addWidget(cap, 0, col)
+            grid.addWidget(cv, 1, col)
+            self.canvases[name] = cv
+            self.captions[name] = cap
+        cl.addLayout(grid, 1)
+
+        lay = QVBoxLayout(self)
+        lay.addLayout(top)
+        lay.addWidget(self.status_label)
+        lay.addWidget(QLabel("MAE per reflectance field (eq. 8.15 on 8-bit sRGB; thesis fig. 8.5)"))
+        lay.addWidget(self.plot, 1)
+        lay.addWidget(cmp_box, 2)
+
+    # ------------------------------------------------------------------ dataset
+    def on_dataset(self, ds) -> None:
+        self.ds = ds
+        self.view_combo.blockSignals(True)
+        self.light_combo.blockSignals(True)
+        self.view_combo.clear()
+        self.light_combo.clear()
+        if ds is not None:
+            for v, (t, p) in enumerate(ds.views.angles_deg):
+                self.view_combo.addItem(f"{v}: θ {t:.0f}°, φ {p:.0f}°", v)
+            for l, (t, p) in enumerate(ds.lights.angles_deg):
+                self.light_combo.addItem(f"{l}: θ {t:.0f}°, φ {p:.0f}°", l)
+            self.light_combo.setCurrentIndex(int(np.argmin(np.abs(ds.lights.angles_deg[:, 0] - 45))))
+        self.view_combo.blockSignals(False)
+        self.light_combo.blockSignals(False)
+        self.reload_models()
+
+    def reload_models(self) -> None:
+        from ...core.reflectance.fitting import stored_curves
+        from ...core.reflectance.model import load_model
+        self.models = {}
+        if self.ds is None:
+            self.plot.set_curves({})
+            self.status_label.setText("open a dataset")
+            self.update_comparison()
+            return
+        for kind in ("lm", "plm", "plmc"):
+            if self.ds.has_derived(f"model-{kind}"):
+                try:
+                    self.models[kind] = load_model(self.ds.path, kind)
+                except BTFStudioError as exc:
+                    self.ctx.log(f"model-{kind}: {exc}")
+        curves = stored_curves(self.ds)
+        self.plot.set_curves(curves)
+        parts = []
+        for k, m in self.models.items():
+            a = m.attrs
+            parts.append(f"{k.upper()}: MAE {a.get('mae', float('nan')):.4f}, "
+                         f"{len(a.get('view_indices', []))} views")
+        self.status_label.setText("; ".join(parts) if parts else "no fitted model")
+        self.update_comparison()
+
+    # ------------------------------------------------------------------ fitting
+    def run_fit(self, kind: str | None = None, **options):
+        """Start a fit of ``kind`` (default: the combo's) as a background job; returns the job."""
+        from ...core.reflectance.fitting import fit_model_path
+        if self.ds is None:
+            self.status_label.setText("open a dataset first")
+            return None
+        kind = kind or self.kind_combo.currentData()
+        opts = {"seed": self.seed_spin.value(), "max_iter": self.iter_spin.value()}
+        if kind == "plmc":
+            opts["clusters"] = self.clusters_spin.value()
+        opts.update(options)
+        self.fit_button.setEnabled(False)
+        self.cancel_button.setEnabled(True)
+        self.status_label.setText(f"fitting {kind}…")
+        self.job = self.submit(fit_model_path, self.ds.path, kind, title=f"fit {kind}", on_done=self._on_done,
+                               on_error=self._on_error, **opts)
+        return self.job
+
+    def cancel(self) -> None:
+        if self.job is not None:
+            self.job.cancel()
+
+    def _on_done(self, result) -> None:
+        self.fit_button.setEnabled(True)
+        self.cancel_button.setEnabled(False)
+        self.job = None
+        result = dict(result)
+        result.pop("model", None)
+        self.last_result = result
+        self.ctx.log(f"fit {result['kind']}: MAE {result['mae']:.4f}, compression {result.get('compression', 0):.1f}")
+        self.reload_models()
+
+    def _on_error(self, exc) -> None:
+        self.fit_button.setEnabled(True)
+        self.cancel_button.setEnabled(False)
+        self.job = None
+        if isinstance(exc, Cancelled):
+            self.status_label.setText("fit cancelled (run Fit again to resume)")
+        else:
+            self.status_label.setText(f"fit failed: {exc}")
+            self.ctx.log(f"fit failed: {exc}")
+
+    # ------------------------------------------------------------------ comparison
+    def update_comparison(self) -> None:
+        from ...core.reflectance.evaluate import mae_image
+        if self.ds is None or self.view_combo.count() == 0:
+            for cv in self.canvases.values():
+                cv.set_image(None)
+            return
+        v = int(self.view_combo.currentData())
+        l = int(self.light_combo.currentData())
+        orig = self.ds.read_image(v, l, allow_missing=True)
+        self.canvases["original"].set_image(to_srgb8(np.nan_to_num(orig)))
+        images = {}
+        if "lm" in self.models:
+            images["LM"] = self.models["lm"]
+        elif "plm" in self.models:
+            images["LM"] = ("lm-of", self.models["plm"])
+        if "plm" in self.models:
+            images["PLM"] = self.models["plm"]
+        if "plmc" in self.models:
+            images["PLM-C"] = self.models["plmc"]
+        for name in ("LM", "PLM", "PLM-C"):
+            src = images.get(name)
+            if src is None:
+                self.canvases[name].set_image(None)
+                self.captions[name].setText(name)
+                continue
+            lm_only = isinstance(src, tuple)
+            m = src[1] if lm_only else src
+            vi = m.attrs.get("view_indices", list(range(m.n_views)))
+            if v not in vi:
+                self.canvases[name].set_image(None)
+                self.captions[name].setText(f"{name} (view not modelled)")
+                continue
+            k = vi.index(v)
+            img = m.lm_images(k, [l])[0] if lm_only else m.image(k, l)
+            self.canvases[name].set_image(to_srgb8(img))
+            self.captions[name].setText(f"{name}  MAE {mae_image(orig, img):.4f}")
+
+
+PANEL = ModelsReflectancePanel
