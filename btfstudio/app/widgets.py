@@ -45,6 +45,8 @@ class ImageCanvas(QWidget):
         self._image: QImage | None = None
         self._shape = (0, 0)
         self.marker: tuple[int, int] | None = None
+        self.row_separators: list[int] = []
+        self.col_separators: list[int] = []
         self.x_label, self.y_label = x_label, y_label
         self.placeholder = "no image"
         self.setMinimumSize(min_size, min_size)
@@ -67,6 +69,12 @@ class ImageCanvas(QWidget):
     @property
     def image_shape(self) -> tuple[int, int]:
         return self._shape
+
+    def set_separators(self, rows=(), cols=()) -> None:
+        """Draw thin lines before these picture rows and columns (for example the θ rings of an ABRDF)."""
+        self.row_separators = [int(r) for r in rows]
+        self.col_separators = [int(c) for c in cols]
+        self.update()
 
     def set_marker(self, row: int | None, col: int | None = None) -> None:
         """Outline the pixel (row, col); None removes the marker."""
@@ -131,6 +139,15 @@ class ImageCanvas(QWidget):
         else:
             p.setRenderHint(QPainter.SmoothPixmapTransform, False)
             p.drawImage(r, self._image)
+            if self.row_separators or self.col_separators:
+                h, w = self._shape
+                p.setPen(QPen(QColor(30, 30, 30, 160), 1))
+                for row in self.row_separators:
+                    yy = r.top() + row * r.height() / h
+                    p.drawLine(QPointF(r.left(), yy), QPointF(r.right(), yy))
+                for col in self.col_separators:
+                    xx = r.left() + col * r.width() / w
+                    p.drawLine(QPointF(xx, r.top()), QPointF(xx, r.bottom()))
             if self.marker is not None:
                 h, w = self._shape
                 row, col = self.marker

@@ -289,6 +289,7 @@ def test_data_panel_browses_image_and_abrdf(qtbot, ctx, tiny_dataset):
     for c in range(3):
         np.testing.assert_allclose(a[..., c], pixel_value(vv, ll, y, x, c), rtol=1e-6)
     assert panel.abrdf_canvas.image_shape == (nl, nv)
+    assert panel.abrdf_canvas.row_separators == [1, 7] == panel.abrdf_canvas.col_separators  # sparse rings
 
     # a click on the ABRDF picks that (view, light) pair: column = view, row = light
     pos = panel.abrdf_canvas.pixel_to_widget(2, 6)

@@ -227,6 +227,8 @@ class DataPanel(Panel):
             self.polar.set_directions("view", ds.views.angles_deg)
             self.polar.set_directions("light", ds.lights.angles_deg)
             self.title_label.setText(f"<b>{ds.material or Path(ds.path).name}</b> — {ds.path}")
+            # ABRDF image: rows are lights, columns views; lines mark where a new θ ring starts
+            self.abrdf_canvas.set_separators(browse.ring_boundaries(ds.lights), browse.ring_boundaries(ds.views))
             self._fill_info(ds)
         finally:
             self._updating = False
