@@ -145,12 +145,12 @@ def test_each_fault_kind_is_survived(tmp_path, spec):
 
 def test_device_lost_for_good_pauses_clearly_and_resumes(tmp_path):
     out = tmp_path / "down"
-    res = run_capture(out, plan="rings:0/1,40/3", subset=10, faults="down@camera=#30", timeout=0.1,
+    res = run_capture(out, plan="rings:0/1,40/3", subset=10, faults="down@camera:TRIG=#4", timeout=0.1,
                       max_retries=2, reconnect_s=0.3, **FAST)
     assert res["state"] == "paused"
     assert "camera" in res["reason"] and "after 3 tries" in res["reason"]
     n = res["captured"]
-    assert 0 < n < 10
+    assert n == 3                  # the camera went away at its 4th trigger
     d = describe(out)
     assert (d["captured"], d["missing"], d["duplicates"], d["state"]) == (n, 10 - n, 0, "paused")
     res = run_capture(out, resume=True, faults="", **FAST)      # the camera is back

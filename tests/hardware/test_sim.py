@@ -178,9 +178,9 @@ def test_pty_transport():
 
 
 def test_fault_spec_parsing():
-    faults, seed = parse_faults("drop=0.1,garble@camera=#3,disconnect@robot=#5/0.5,seed=4")
-    assert seed == 4 and [(f.kind, f.device, f.prob, f.at) for f in faults] == [
-        ("drop", None, 0.1, None), ("garble", "camera", None, 3), ("disconnect", "robot", None, 5)]
+    faults, seed = parse_faults("drop=0.1,garble@camera=#3,disconnect@robot:MOVE=#5/0.5,seed=4")
+    assert seed == 4 and [(f.kind, f.device, f.prob, f.at, f.word) for f in faults] == [
+        ("drop", None, 0.1, None, None), ("garble", "camera", None, 3, None), ("disconnect", "robot", None, 5, "MOVE")]
     assert faults[2].duration == 0.5
     for bad in ("explode=0.1", "drop=2", "drop", "down=0.5", "seed=x"):
         with pytest.raises(InputError, match="--faults"):

@@ -1,8 +1,9 @@
 """Fault injection for the simulated rig.
 
-Spec: comma-separated items ``kind[@device]=value``, plus ``seed=N``. ``value`` is a probability per
-command (``0.05``) or ``#N`` (exactly once, at the device's N-th command), optionally followed by
-``/SECONDS`` (a duration for ``delay`` and ``disconnect``, wall-clock seconds).
+Spec: comma-separated items ``kind[@device[:WORD]]=value``, plus ``seed=N``. ``value`` is a probability per
+command (``0.05``) or ``#N`` (exactly once, at the device's N-th command, or its N-th ``WORD`` command such
+as ``TRIG`` or ``MOVE``), optionally followed by ``/SECONDS`` (a duration for ``delay`` and ``disconnect``,
+wall-clock seconds).
 
 =============  ============================================================================================
 kind           effect
@@ -15,7 +16,7 @@ kind           effect
 ``down``       the device goes away and does not come back within the run (``#N`` only; for pause tests)
 =============  ============================================================================================
 
-Examples: ``drop=0.05,garble=0.05``; ``disconnect@robot=#12/0.8,stall@rail=#5``; ``down@camera=#30``.
+Examples: ``drop=0.05,garble=0.05``; ``disconnect@robot=#12/0.8,stall@rail=#5``; ``down@camera:TRIG=#4``.
 """
 from __future__ import annotations
 
@@ -39,6 +40,7 @@ class FaultSpec:
     prob: float | None
     at: int | None
     duration: float
+    word: str | None = None
 
 
 def parse_faults(spec: str | None) -> tuple[list[FaultSpec], int]:
@@ -60,6 +62,7 @@ def parse_faults(spec: str | None) -> tuple[list[FaultSpec], int]:
                 raise InputError("--faults", "seed=<integer>", repr(item)) from None
             continue
         kind, _, dev = key.partition("@")
+        dev, _, word = dev.partition(":")
         if kind not in KINDS:
             raise InputError("--faults", f"a fault kind among {KINDS}", repr(kind))
         val, _, dur = val.partition("/")
@@ -75,7 +78,7 @@ def parse_faults(spec: str | None) -> tuple[list[FaultSpec], int]:
             raise InputError("--faults", "a probability in [0, 1] or #N, optionally /SECONDS", repr(item)) from None
         if kind == "down" and at is None:
             raise InputError("--faults", "down@device=#N (a device lost for good at its N-th command)", repr(item))
-        faults.append(FaultSpec(kind, dev or None, prob, at, duration))
+        faults.append(FaultSpec(kind, dev or None, prob, at, duration, word or None))
     return faults, seed
 
 
@@ -96,18 +99,20 @@ class FaultInjector:
             self._rng[device] = np.random.default_rng([self.seed, h])
         return self._rng[device]
 
-    def on_command(self, device: str) -> list[FaultSpec]:
-        """The faults that strike this command of ``device`` (counts the command)."""
+    def on_command(self, device: str, word: str = "") -> list[FaultSpec]:
+        """The faults that strike this ``word`` command of ``device`` (counts the command)."""
         with self._lock:
             n = self._count.get(device, 0) + 1
             self._count[device] = n
+            nw = self._count.get((device, word), 0) + 1
+            self._count[(device, word)] = nw
             rng = self._rng_for(device)
             hits = []
             for f in self.faults:
-                if f.kind == "stall" or (f.device and f.device != device):
+                if f.kind == "stall" or (f.device and f.device != device) or (f.word and f.word != word):
                     continue
                 if f.at is not None:
-                    if f.at == n:
+                    if f.at == (nw if f.word else n):
                         hits.append(f)
                 elif f.prob and rng.random() < f.prob:
                     hits.append(f)
@@ -123,6 +128,8 @@ class FaultInjector:
             for f in self.faults:
                 if f.kind != "stall" or (f.device and f.device != device):
                     continue
+                if f.word:
+                    n = self._count.get((device, f.word), 0)
                 if (f.at is not None and f.at == n) or (f.at is None and f.prob and rng.random() < f.prob):
                     self.log.append((device, "stall", n))
                     return float(rng.uniform(0.2, 0.8))

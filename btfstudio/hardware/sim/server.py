@@ -223,7 +223,7 @@ class _Endpoint:
                 pass
             send(frame(tag if code == "CHECKSUM" else 0, "ERR", code))
             return False
-        hits = {f.kind: f for f in self.faults.on_command(self.device.name)}
+        hits = {f.kind: f for f in self.faults.on_command(self.device.name, msg.word)}
         if "down" in hits:
             if pty:
                 self.dead = True
