@@ -788,6 +788,9 @@ def rectify_frame(image: np.ndarray, *, spec: HolderSpec = HolderSpec(), params:
         if det is not None and det.markers_found >= params.min_markers:
             det = fit_homography(det, params)
             method = "markers"
+            if det.H is None:
+                stats["markers_found"] = det.markers_found
+                det, method = None, "none"
         else:
             stats["markers_found"] = 0 if det is None else det.markers_found
             det = None
