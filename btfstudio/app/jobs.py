@@ -260,8 +260,9 @@ class JobRunner(QObject):
         if max_threads is not None:
             self.pool.setMaxThreadCount(max(1, int(max_threads)))
         self.jobs: list[Job] = []     # active jobs, oldest first
-        self.history: list[Job] = []  # ended jobs, oldest first (capped)
-        self.history_limit = 200
+        self.history: list[Job] = []  # ended jobs, oldest first (capped; see history_limit)
+        self.history_limit = 100      # ended jobs remembered (state, timing, error)
+        self.keep_results = 5         # of which the newest keep their result object
         self.log_min_seconds = 0.5   # successful jobs shorter than this are logged at debug level
 
     def submit(self, fn: Callable, *args, title: str = "", on_done: Callable | None = None,
@@ -324,8 +325,13 @@ class JobRunner(QObject):
     def _on_job_ended(self, job: Job) -> None:
         if job in self.jobs:
             self.jobs.remove(job)
+        job.fn = job.args = job.kwargs = None      # inputs may be large arrays: let them go
         self.history.append(job)
+        for old in self.history[:-self.history_limit]:
+            old.deleteLater()
         del self.history[:-self.history_limit]
+        for old in self.history[:-self.keep_results]:
+            old.result = None                      # results are for the callbacks; keep only recent ones
         if job.state == DONE:   # quick jobs (browsing) would flood the log at info level
             log.log(logging.INFO if job.elapsed >= self.log_min_seconds else logging.DEBUG,
                     "job done: %s (%.1f s)", job.title, job.elapsed)

@@ -454,3 +454,14 @@ def test_export_job_writes_the_current_dataset(qtbot, ctx, tiny_dataset, tmp_pat
     with open_dataset(tmp_path / "back.btfd") as back, open_dataset(tiny_dataset) as src:
         assert (back.n_views, back.n_lights) == (src.n_views, src.n_lights)
         np.testing.assert_allclose(back.read_image(4, 7), src.read_image(4, 7), rtol=1e-3, atol=1e-4)
+
+
+def test_ended_jobs_release_inputs_and_old_results(qtbot, qapp):
+    runner = JobRunner(max_threads=1)
+    big = np.ones(1000)
+    jobs = [runner.submit(lambda a, i: a * i, big, i) for i in range(runner.keep_results + 3)]
+    assert runner.wait_all(10)
+    assert all(j.state == DONE and j.args is None and j.fn is None for j in jobs)
+    assert all(j.result is None for j in jobs[:3])
+    np.testing.assert_array_equal(jobs[-1].result, big * (len(jobs) - 1))
+    assert runner.shutdown()
