@@ -181,7 +181,8 @@ def test_missing_readings_and_mask():
     imgs[5] = np.nan                                         # one image missing
     m = np.zeros((16, 16), bool)
     m[4:12, 4:12] = True
-    r = PS.photometric_stereo(imgs, S, robust=True, mask=m)
+    with pytest.warns(NumericalWarning, match="without any usable reading"):
+        r = PS.photometric_stereo(imgs, S, robust=True, mask=m)
     assert not r.valid[~m].any() and r.valid[m].all()
     assert np.mean(PS.angular_error_deg(r.normals, n, m)[m]) < 0.1
 

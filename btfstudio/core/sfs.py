@@ -101,6 +101,8 @@ def shape_from_shading(image, light_deg, *, albedo: float | None = None, lam: fl
     if img.ndim != 2 or min(img.shape) < 3:
         raise InputError("shape from shading image", "an image (H, W) or (H, W, C) of at least 3×3",
                          f"shape {np.shape(image)}")
+    if not lam > 0:
+        raise InputError("shape from shading λ", "a positive regularisation λ", repr(lam))
     theta, phi = float(light_deg[0]), float(light_deg[1])
     if not 0.0 <= theta < 90.0:
         raise InputError("shape from shading light", "a polar angle θ in [0°, 90°)", f"θ = {theta}°")
@@ -114,16 +116,15 @@ def shape_from_shading(image, light_deg, *, albedo: float | None = None, lam: fl
         img = np.where(bad, np.nanmedian(img) if (~bad).any() else 0.0, img)
     if albedo is None:
         albedo = float(np.percentile(img, albedo_percentile))
-    if not albedo > 0:
+    black = not albedo > 0
+    if black:
         warnings.warn("shape from shading: black image (albedo 0): flat surface returned",
                       NumericalWarning, stacklevel=2)
         albedo = 1.0
     E = np.clip(img / albedo, 0.0, 1.0)
-    if float(E.max() - E.min()) < 1e-6:
+    if not black and float(E.max() - E.min()) < 1e-6:
         warnings.warn("shape from shading: constant image: no shading to invert, flat surface returned",
                       NumericalWarning, stacklevel=2)
-    if lam <= 0:
-        raise InputError("shape from shading λ", "a positive regularisation λ", repr(lam))
     light = sph_to_vec_deg(theta, phi)
     h, w = E.shape
     pt = np.zeros((h, w)); qt = np.zeros((h, w)); z = np.zeros((h, w))
