@@ -83,13 +83,25 @@ def test_masked_domain_dct_and_local():
     assert I.height_rmse(zl, z, m) < 0.05 * z.std()
 
 
-def test_masked_two_components_each_zero_mean():
+@pytest.mark.parametrize("solver", ["cg", "direct"])
+def test_masked_two_components_each_zero_mean(solver):
     z, p, q = _periodic()
     m = np.zeros(z.shape, bool)
     m[:, :20] = True
     m[:, 30:] = True
-    zd = I.poisson_masked(p, q, m)
+    zd = I.poisson_masked(p, q, m, solver=solver)
     assert abs(np.nanmean(zd[:, :20])) < 1e-9 and abs(np.nanmean(zd[:, 30:])) < 1e-9
+    assert I.height_rmse(zd[:, :20], z[:, :20]) < 0.02 * z.std()      # discretisation error only
+    assert I.height_rmse(zd[:, 30:], z[:, 30:]) < 0.02 * z.std()
+
+
+def test_masked_cg_matches_direct():
+    z, p, q = _nonperiodic()
+    m = np.ones(z.shape, bool)
+    m[5:25, 10:30] = False
+    a = I.poisson_masked(p, q, m, solver="cg", tol=1e-12)
+    b = I.poisson_masked(p, q, m, solver="direct")
+    assert np.nanmax(np.abs(a - b)) < 1e-6 * z.std()
 
 
 def test_bad_input_errors_and_warnings():

@@ -277,13 +277,23 @@ def dct_poisson(p, q, *, mask=None, spacing: float = 1.0, precision: str = "floa
     return _finish(z, m)
 
 
-def poisson_masked(p, q, mask, *, spacing: float = 1.0) -> np.ndarray:
+def poisson_masked(p, q, mask, *, spacing: float = 1.0, solver: str = "cg", tol: float = 1e-8,
+                   maxiter: int = 1000) -> np.ndarray:
     """Least-squares integration on an arbitrary domain (the grid graph restricted to ``mask``).
 
     Each edge between two 4-neighbours inside the mask contributes one equation
     ``z_b - z_a = mean slope along the edge``; the normal equations (a graph Laplacian with natural
-    boundaries along the mask's border) are solved with a sparse direct solver, each connected
-    component fixed to zero mean.
+    boundaries along the mask's border) are solved, and each connected component is set to zero mean.
+
+    Parameters
+    ----------
+    solver : {"cg", "direct"}, default "cg"
+        ``cg``: conjugate gradients preconditioned by the whole-image DCT Poisson solver (a few tens
+        of iterations; 512² with holes in about 3 s); falls back to ``direct`` (sparse LU, exact but
+        about 4× slower and memory hungry) if it does not converge.
+    tol : float, default 1e-8
+        Relative residual of ``cg``.
+    maxiter : int, default 1000
     """
     p, q, m = _check_pq(p, q, mask)
     h, w = p.shape
@@ -307,13 +317,35 @@ def poisson_masked(p, q, mask, *, spacing: float = 1.0) -> np.ndarray:
     ne = a.size
     D = sp.csr_matrix((np.concatenate([-np.ones(ne), np.ones(ne)]),
                        (np.concatenate([np.arange(ne)] * 2), np.concatenate([a, b]))), shape=(ne, n))
-    L = (D.T @ D).tocsc()
-    rhs = D.T @ g
-    # fix the free constant of every connected component: one anchored node each
+    L = (D.T @ D).tocsr()
+    rhs = D.T @ g                                        # sums to 0 on every component: consistent
     ncomp, labels = sp.csgraph.connected_components(L, directed=False)
-    first = np.unique(labels, return_index=True)[1]
-    anchor = sp.csc_matrix((np.ones(first.size), (first, first)), shape=(n, n))
-    sol = spla.spsolve((L + anchor).tocsc(), rhs)
+    sol = None
+    if solver == "cg":
+        den = _dct_den(h, w, "float64")
+
+        def precondition(r):
+            full = np.zeros((h, w))
+            full[m] = r
+            F = sfft.dctn(full, type=2, norm="ortho")
+            F /= den
+            F[0, 0] = 0.0
+            return sfft.idctn(F, type=2, norm="ortho")[m]
+
+        M = spla.LinearOperator((n, n), matvec=precondition, dtype=np.float64)
+        x, info = spla.cg(L, rhs, M=M, rtol=tol, atol=0.0, maxiter=int(maxiter))
+        if info == 0 and np.all(np.isfinite(x)):
+            sol = x
+        else:
+            warnings.warn(f"masked integration: conjugate gradients did not converge in {maxiter} "
+                          f"iterations; using the direct solver", NumericalWarning, stacklevel=2)
+    elif solver != "direct":
+        raise InputError("masked integration solver", "'cg' or 'direct'", repr(solver))
+    if sol is None:
+        # fix the free constant of every connected component: one anchored node each
+        first = np.unique(labels, return_index=True)[1]
+        anchor = sp.csc_matrix((np.ones(first.size), (first, first)), shape=(n, n))
+        sol = spla.spsolve((L + anchor).tocsc(), rhs)
     for c in range(ncomp):
         sel = labels == c
         sol[sel] -= sol[sel].mean()
