@@ -365,8 +365,20 @@ def features_from_fields(fields, shape, *, bins: int = 256, ranges=DEFAULT_RANGE
     return DatasetFeatures(feats, mean_lab, patches, (V, L), spec, time.perf_counter() - t0)
 
 
+def _prefetched(read, n):
+    """Yield read(0..n-1), reading the next item in a helper thread while the caller works."""
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(1, thread_name_prefix="segment-read") as ex:
+        fut = ex.submit(read, 0) if n else None
+        for i in range(n):
+            item = fut.result()
+            if i + 1 < n:
+                fut = ex.submit(read, i + 1)
+            yield item
+
+
 def dataset_features(ds, *, bins: int = 256, ranges=DEFAULT_RANGES, window=None, step: int = 1,
-                     scale="auto", pca_window: int | None = 20,
+                     scale="auto", pca_window: int | None = 20, prefetch: bool = True,
                      progress: Progress | None = None) -> DatasetFeatures:
     """Features of every image of a dataset, read one reflectance field at a time (constant memory).
 
@@ -380,6 +392,8 @@ def dataset_features(ds, *, bins: int = 256, ranges=DEFAULT_RANGES, window=None,
         Exposure factor; 'auto' uses :func:`estimate_scale`.
     pca_window : int or None
         Side of the centred window of raw pixels kept for the PCA dimensionality (eq. 6.4).
+    prefetch : bool
+        Read the next reflectance field in a helper thread while the current one is processed.
     progress : Progress, optional
         Reports per view; cancellable.
     """
@@ -388,7 +402,8 @@ def dataset_features(ds, *, bins: int = 256, ranges=DEFAULT_RANGES, window=None,
         raise DatasetError(ds.path, "a complete dataset to segment", f"{missing} image(s) not written")
     if scale == "auto":
         scale = estimate_scale(ds)
-    fields = (ds.read_reflectance_field(v) for v in range(ds.n_views))
+    fields = _prefetched(ds.read_reflectance_field, ds.n_views) if prefetch else \
+        (ds.read_reflectance_field(v) for v in range(ds.n_views))
     return features_from_fields(fields, (ds.n_views, ds.n_lights), bins=bins, ranges=ranges, window=window,
                                 step=step, scale=float(scale), pca_window=pca_window, progress=progress,
                                 source=str(ds.path))
