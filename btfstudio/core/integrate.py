@@ -249,7 +249,8 @@ def dct_poisson(p, q, *, mask=None, spacing: float = 1.0, precision: str = "floa
         Slopes ``∂z/∂x`` and ``∂z/∂y`` (y up), per pixel pitch.
     mask : bool array (H, W), optional
         The domain. When it is not the whole image the problem is solved on the masked grid graph by
-        :func:`poisson_masked` (sparse direct solver), still least squares with natural boundaries.
+        :func:`poisson_masked` (DCT-preconditioned conjugate gradients), still least squares with natural
+        boundaries.
     spacing : float, default 1.0
         Pixel pitch in height units.
     precision : {"float32", "float64"}, default "float32"
