@@ -152,15 +152,15 @@ def _wool(N, seed):
     halo = spectral_noise(M, seed, 33, beta=2.0, f_min=8, f_max=60)
     h = h + 0.0012 * fuzz + 0.0006 * halo
     mottle = spectral_noise(M, seed, 34, beta=2.5, f_min=1, f_max=12)
-    base = np.array([0.46, 0.055, 0.045])  # madder red
+    base = np.array([0.30, 0.026, 0.022])  # madder red
     yarn = (0.85 + 0.15 * np.clip(hmax, 0, None) / 0.024) * (1 + 0.08 * mottle) * (1 + 0.05 * fuzz)
     albedo = np.clip(base * yarn[..., None], 0, 1)
     albedo = np.where(core[..., None], albedo, base * 0.35)
     tdeg = np.degrees(ang_best)
     t2c = box_down(np.cos(np.radians(2 * tdeg)), s)
     t2s = box_down(np.sin(np.radians(2 * tdeg)), s)
-    return dict(height=box_down(h, s), albedo=box_down(albedo, s), specular=0.035, roughness=0.35,
-                roughness_y=0.75, tangent_deg=np.degrees(0.5 * np.arctan2(t2s, t2c)),
+    return dict(height=box_down(h, s), albedo=box_down(albedo, s), specular=0.02, roughness=0.45,
+                roughness_y=0.85, tangent_deg=np.degrees(0.5 * np.arctan2(t2s, t2c)),
                 translucent=True, subsurface_radius=(0.012, 0.007, 0.005), translucency=0.55,
                 description="hand-knitted wool, stockinette stitch: V-shaped loops of fuzzy, translucent yarn")
 
