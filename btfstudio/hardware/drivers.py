@@ -18,6 +18,7 @@ Robustness (what :meth:`Instrument.ask` does about a bad link):
 from __future__ import annotations
 
 import hashlib
+import threading
 import time
 
 import serial
@@ -67,6 +68,7 @@ class Instrument:
         self.reconnect_s = float(reconnect_s)
         self._port = open_port(port, self.timeout) if isinstance(port, str) else port
         self._tag = 0
+        self._lock = threading.RLock()
         self.stats = {"commands": 0, "retries": 0, "timeouts": 0, "garbled": 0, "stale": 0, "junk": 0,
                       "reconnects": 0}
 
@@ -163,6 +165,8 @@ class Instrument:
     def ask(self, word: str, *args, _payload: bool = False, **fields) -> Message | tuple[Message, bytes]:
         """Send a command and return its reply (and the binary payload when ``_payload``).
 
+        Thread-safe: one exchange at a time per device (a status monitor and a capture can share a driver).
+
         Raises
         ------
         DeviceRefused
@@ -170,6 +174,10 @@ class Instrument:
         DeviceError
             When no valid reply came after all retries.
         """
+        with self._lock:
+            return self._ask(word, args, _payload, fields)
+
+    def _ask(self, word, args, _payload, fields):
         self.stats["commands"] += 1
         command = " ".join([word, *map(str, args), *(f"{k}={v}" for k, v in fields.items())])
         problems = []
