@@ -102,8 +102,6 @@ def test_car3d_recovers_known_parameters_and_order():
     assert np.abs(m.sigma - S).max() < 0.05
 
 
-@pytest.mark.xfail(strict=True, reason="with psis=(0.99, 1.0) on a stationary field fit_car picks psi=0.99: D_j per "
-                   "effective observation favours the ~100-pixel window (theta 0.44/0.35 for true 0.5/0.3)")
 def test_forgetting_factor_candidates_are_ranked():
     # a stationary field: the plain sums (ψ = 1) see the most history and win over strong forgetting
     offs = causal_neighbourhood(1)
@@ -113,6 +111,15 @@ def test_forgetting_factor_candidates_are_ranked():
     assert m.psi == 1.0 and m.eta == 2
     with pytest.raises(Exception):
         fit_car(y, orders=(1,), psis=(1.5,))
+
+
+def test_forgetting_factor_wins_on_a_nonstationary_field():
+    # the texture changes half way down: adaptive estimates (ψ < 1) predict the second half better
+    offs = causal_neighbourhood(1)
+    a = synthesize_car(CARModel(offs, np.array([[0.7, 0.2]]), np.eye(1), np.zeros(1)), (64, 128), seed=1)
+    b = synthesize_car(CARModel(offs, np.array([[-0.3, 0.6]]), np.eye(1), np.zeros(1)), (64, 128), seed=2)
+    m = fit_car(np.concatenate([a, b]), orders=(1,), psis=(0.995, 1.0))
+    assert m.psi == 0.995
 
 
 def test_gmrf_recovers_known_parameters_on_torus():
@@ -278,13 +285,8 @@ def test_similarity_ranks_right_model_first_on_leather(preset_syntheses):
 
 # --------------------------------------------------------------------------- stability
 
-BRICK_CAR2D_DIVERGES = pytest.mark.xfail(strict=True, reason=(
-    "brick car2d (4 levels, orders 1-5): levels 1 and 2 diverge slowly (row variance 0.44 -> 3.6e10 over 1024 "
-    "rows) and the 96² stability probe does not see it"))
-
-
 @pytest.mark.parametrize("kind,name", [("car2d", "grass"), ("car2d", "gravel"),
-                                       pytest.param("car2d", "brick", marks=BRICK_CAR2D_DIVERGES),
+                                       ("car2d", "brick"),
                                        ("car3d", "brick"), ("gmrf", "brick")])
 def test_2048_synthesis_stays_bounded(ski, kind, name):
     img = ski[name] if kind != "car3d" else np.stack([ski["brick"], ski["gravel"], ski["grass"]], -1)
@@ -352,8 +354,6 @@ def test_constant_image_gives_a_clear_result(kind):
     assert np.all(np.isfinite(y)) and np.abs(y - 0.3).max() < 1e-4
 
 
-@pytest.mark.xfail(strict=True, reason="expand() at odd level sizes is not a partition of unity across the wrap: "
-                   "a constant car3d synthesis at 40x50 reaches 0.42 for 0.3 (the seam of the periodic pyramid)")
 def test_constant_image_at_odd_output_size_car3d():
     m = fit_subspace(np.full((32, 32, 3), 0.3), "car3d", 3)
     y = m.synthesize((40, 50), seed=0)
@@ -424,8 +424,6 @@ def test_subspace_pack_and_arrays_round_trip(kind):
     assert np.array_equal(a.synthesize((40, 40), seed=2), b.synthesize((40, 40), seed=2))
     y0, y1 = m.synthesize((40, 40), seed=2), a.synthesize((40, 40), seed=2)
     assert np.abs(y0 - y1).max() < 1e-4 * max(1.0, np.abs(y0).max())
-    c = SubspaceModel.from_arrays(m.to_arrays("s0_"), "s0_")
-    assert np.abs(c.synthesize((40, 40), seed=2) - y0).max() < 1e-4 * max(1.0, np.abs(y0).max())
 
 
 # --------------------------------------------------------------------------- BTF model
@@ -465,10 +463,10 @@ def test_fit_btf_model_attrs_and_storage(tiny_btf, tiny_model):
     # model_bytes is measured before meta.json receives model_bytes itself: a few bytes short
     assert 0 <= on_disk - a["model_bytes"] < 200, (on_disk, a["model_bytes"])
     assert a["compression"] == pytest.approx(a["raw_bytes_8bit"] / a["model_bytes"])
-    assert a["range_map_version"] is not None and m.range_tile is not None
+    assert a["range_map_version"] is not None and m.range_tiles is not None
     # only parameters (and the range tile) are stored, no image
     meta = json.loads((m.path / "meta.json").read_text())
-    assert set(meta["arrays"]) <= {"params", "params_offsets", "index", "views", "lights", "range_tile"}
+    assert set(meta["arrays"]) <= {"params", "params_offsets", "index", "views", "lights", "range_tiles"}
     assert m.path.parent.name == "model-mrf"
     info = m.info()
     assert info["model_bytes"] == a["model_bytes"] and info["subspaces"] == 3
@@ -540,8 +538,6 @@ def test_fit_cli_for_mrf_kind(tiny_btf, capsys):
     assert out["kind"] == "car2d" and out["subspaces"] == 3 and out["model_bytes"] > 0
 
 
-@pytest.mark.xfail(strict=True, reason="commands/synth.py passes tiles= to render(); ProbabilisticBTFModel.render "
-                   "has no tiles parameter (TypeError)")
 def test_synth_cli_for_mrf_kind(tiny_btf, tiny_model, tmp_path, capsys):
     from btfstudio.cli import main
     out_png = tmp_path / "s.png"

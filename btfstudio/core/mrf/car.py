@@ -7,8 +7,11 @@ Estimation is the Bayesian one with a normal-Wishart (normal-gamma in 2D) prior 
 7.27–7.31):  Θ̂ᵀ = V_XX⁻¹ V_XY,  Σ̂ = λ/β,  λ = V_YY − V_XYᵀ V_XX⁻¹ V_XY,  V = Ṽ + V(0),
 β(r) = β(0) + r − 1, with the exponential forgetting factor ψ of eq. 7.11 (weights ψ^(n−k) in scan
 order; ψ = 1 gives the plain sums of eq. 7.10). The contextual neighbourhood and ψ are chosen among
-candidates by the posterior statistic D_j of eq. 7.16 (the maximum a-posteriori model; across different ψ
-per effective observation, since ψ changes the amount of history the statistic sees).
+candidates by the posterior statistic D_j of eq. 7.16 (the maximum a-posteriori model). When candidates
+differ in ψ, D_j (a log evidence of differently weighted histories) is not comparable between them, and
+all candidates are ranked by their prequential log-likelihood (the product of one-step-ahead predictive
+densities in scan order, computed recursively with the forgetting factor), which equals the evidence
+for ψ = 1.
 
 Synthesis generates the field in scan order from the model equation (numba, ``nogil`` so several fields
 run on threads) driven by seeded ziggurat white noise, after a burn-in margin on the top, left and right
@@ -92,6 +95,7 @@ class CARModel:
     candidates: list = field(default_factory=list)   # (order, ψ, D_j) of all candidates tried
     regularised: bool = False
     shrink: float = 1.0
+    train_var: np.ndarray | None = None  # (d,) variance of the training plane (divergence monitor)
 
     @property
     def d(self) -> int:
@@ -100,19 +104,6 @@ class CARModel:
     @property
     def eta(self) -> int:
         return len(self.offsets)
-
-    def to_arrays(self, prefix: str) -> dict:
-        return {f"{prefix}offsets": self.offsets.astype(np.int8), f"{prefix}theta": self.theta.astype(np.float32),
-                f"{prefix}sigma": self.sigma.astype(np.float32), f"{prefix}mean": self.mean.astype(np.float32),
-                f"{prefix}info": np.array([self.psi, self.statistic, float(self.regularised), self.shrink],
-                                          np.float32)}
-
-    @classmethod
-    def from_arrays(cls, a: dict, prefix: str) -> "CARModel":
-        info = a[f"{prefix}info"]
-        return cls(a[f"{prefix}offsets"].astype(np.int64), a[f"{prefix}theta"].astype(np.float64),
-                   a[f"{prefix}sigma"].astype(np.float64), a[f"{prefix}mean"].astype(np.float64),
-                   psi=float(info[0]), statistic=float(info[1]), regularised=bool(info[2]), shrink=float(info[3]))
 
 
 def _statistics(Y, X, psi, prior):
@@ -143,6 +134,64 @@ def decision_statistic(Vxx, lam, beta, beta0, d, eta) -> float:
     for i in range(1, d + 1):
         D += gammaln((beta - d * eta + d + 2 - i) / 2) - gammaln((beta0 - d * eta + d + 2 - i) / 2)
     return float(D)
+
+
+@numba.njit(cache=True, nogil=True)
+def _prequential(Y, X, psi, prior_scale):
+    n, d = Y.shape
+    m = X.shape[1]
+    P = np.eye(m) / prior_scale          # V_XX^-1 with the prior
+    B = np.zeros((m, d))                  # Θ^T = V_XX^-1 V_XY
+    lam = np.eye(d) * prior_scale         # λ
+    beta = 1.0 * (m + 1)
+    total = 0.0
+    Px = np.empty(m)
+    for t in range(n):
+        x = X[t]
+        for a in range(m):
+            acc = 0.0
+            for b in range(m):
+                acc += P[a, b] * x[b]
+            Px[a] = acc
+        q = 0.0
+        for a in range(m):
+            q += x[a] * Px[a]
+        # prediction error and its variance (λ/β)(1 + q/ψ) under the forgetting-weighted history
+        s = 1.0 + q / psi
+        ll = 0.0
+        e = np.empty(d)
+        for c in range(d):
+            pred = 0.0
+            for a in range(m):
+                pred += B[a, c] * x[a]
+            e[c] = Y[t, c] - pred
+        if t > 2 * m:
+            for c in range(d):
+                var = lam[c, c] / beta * s
+                ll += -0.5 * (np.log(2 * np.pi * var) + e[c] * e[c] / var)
+            total += ll
+        # recursive least squares with forgetting: V ← ψ V + x xᵀ
+        denom = psi + q
+        for a in range(m):
+            for b in range(m):
+                P[a, b] = (P[a, b] - Px[a] * Px[b] / denom) / psi
+        for a in range(m):
+            k = Px[a] / denom
+            for c in range(d):
+                B[a, c] += k * e[c]
+        for c in range(d):
+            for c2 in range(d):
+                lam[c, c2] = psi * lam[c, c2] + e[c] * e[c2] * psi / denom
+        beta = psi * beta + 1.0
+    return total
+
+
+def prequential_loglik(Y, X, psi: float = 1.0, prior: float = 1e-6) -> float:
+    """Sum of one-step-ahead Gaussian predictive log-densities of the rows of Y (scan order) given X,
+    with parameters re-estimated recursively (RLS) under forgetting factor ψ. Diagonal of Σ only."""
+    scale = max(float(np.mean(np.sum(X * X, axis=0))), 1e-300) * prior + 1e-300
+    return float(_prequential(np.ascontiguousarray(Y, np.float64), np.ascontiguousarray(X, np.float64),
+                              float(psi), scale))
 
 
 def fit_car(planes, orders=(1, 2, 3), psis=(1.0,), prior: float = 1e-6, check_stability: bool = True,
@@ -184,10 +233,12 @@ def fit_car(planes, orders=(1, 2, 3), psis=(1.0,), prior: float = 1e-6, check_st
             beta = beta0 + count - 1
             D = decision_statistic(Vxx, lam, beta, beta0, d, eta)
             sigma = lam / beta
-            # D_j is a log evidence of the (weighted) history; candidates with another ψ see another
-            # effective amount of data, so models are ranked by D_j per effective observation (for
-            # equal ψ this is the plain argmax of D_j).
-            score = D / count
+            # With one ψ the candidates are ranked by D_j (eq. 7.16). Candidates with another ψ see
+            # another amount of history, so D_j is not comparable; then every candidate is ranked by its
+            # prequential log-likelihood: the sum of one-step-ahead predictive log-densities of all
+            # pixels in scan order, each predicted from the forgetting-weighted history before it.
+            # For ψ = 1 that is the log evidence D_j estimates; for ψ < 1 it is its adaptive analogue.
+            score = D if len(psis) == 1 else prequential_loglik(Y, X, psi, prior)
             cands.append((int(order), float(psi), D))
             if best is None or score > best[0]:
                 best = (score, offs, thetaT.T.copy(), sigma, psi, D)
@@ -195,10 +246,30 @@ def fit_car(planes, orders=(1, 2, 3), psis=(1.0,), prior: float = 1e-6, check_st
     # constant or near-constant planes: a tiny noise floor keeps the synthesis well defined
     floor = 1e-12 * max(1.0, float(np.abs(mean).max()) ** 2)
     sigma = sigma + floor * np.eye(d)
-    model = CARModel(offs, theta, sigma, mean, psi=psi, statistic=D, candidates=cands)
+    tv = np.maximum(c.reshape(-1, d).var(axis=0), floor)
+    model = CARModel(offs, theta, sigma, mean, psi=psi, statistic=D, candidates=cands, train_var=tv)
     if check_stability:
-        stabilise(model, reference_var=np.maximum(c.reshape(-1, d).var(axis=0), floor), seed=seed)
+        stabilise(model, reference_var=tv, seed=seed)
     return model
+
+
+def synthesize_car_checked(model: CARModel, shape, seed: int = 0) -> np.ndarray:
+    """:func:`synthesize_car` with a divergence monitor: a field that blows up at this size (which the
+    probe of :func:`stabilise` may miss for very slow divergence) is regularised further (Θ shrunk)
+    and synthesised again; this is reported by a NumericalWarning and the model's ``regularised``."""
+    y = synthesize_car(model, shape, seed=seed)
+    ref = model.train_var if model.train_var is not None else np.diag(model.sigma) * 10.0
+    tries = 0
+    while diverged(y - model.mean if model.d > 1 else y - model.mean[0], ref) and tries < 40:
+        model.theta = model.theta * 0.95
+        model.shrink *= 0.95
+        model.regularised = True
+        tries += 1
+        y = synthesize_car(model, shape, seed=seed)
+    if tries:
+        warnings.warn(f"CAR synthesis at {tuple(shape)} diverged; parameters shrunk to {model.shrink:.3f} of the "
+                      f"estimate to keep it bounded", NumericalWarning, stacklevel=2)
+    return y
 
 
 # --------------------------------------------------------------------------- synthesis
@@ -309,7 +380,7 @@ def synthesize_car(model: CARModel, shape, seed: int = 0, margin: int | None = N
     return Y[margin:, margin:margin + W, :] + model.mean
 
 
-def stabilise(model: CARModel, reference_var, seed: int = 0, probe: int = 96, max_steps: int = 60) -> CARModel:
+def stabilise(model: CARModel, reference_var, seed: int = 0, probe=(320, 320), max_steps: int = 80) -> CARModel:
     """Detect a diverging CAR synthesis and regularise it by shrinking Θ; report what was done."""
     ref = np.asarray(reference_var, np.float64)
     ok = _probe_ok(model, ref, seed, probe)
@@ -330,18 +401,36 @@ def stabilise(model: CARModel, reference_var, seed: int = 0, probe: int = 96, ma
 
 
 def _probe_ok(model, ref_var, seed, probe):
+    """Synthesise a probe field; a stable model's variance levels off after the burn-in, a diverging
+    one keeps growing (geometrically) from one block of rows (or columns) to the next."""
+    rows, cols = (probe, probe) if np.isscalar(probe) else probe
     mean = model.mean
     model.mean = np.zeros_like(mean)
     try:
-        y = synthesize_car(model, (probe, probe), seed=seed, margin=16)
+        y = synthesize_car(model, (rows, cols), seed=seed, margin=32)
     finally:
         model.mean = mean
     if not np.all(np.isfinite(y)):
         return False
-    y = y.reshape(probe, probe, -1)
-    top = y[: probe // 3].reshape(-1, y.shape[2]).var(axis=0)
-    bottom = y[-probe // 3:].reshape(-1, y.shape[2]).var(axis=0)
-    v = y.reshape(-1, y.shape[2]).var(axis=0)
-    growing = np.any(bottom > 4.0 * np.maximum(top, 1e-300))
-    exploded = np.any(v > 25.0 * np.maximum(ref_var, 1e-300))
+    y = y.reshape(rows, cols, -1)
+    growing = exploded = False
+    for f in (y, y.transpose(1, 0, 2)):
+        q = f.shape[0] // 4
+        b2 = f[2 * q:3 * q].reshape(-1, f.shape[2]).var(axis=0)
+        b3 = f[3 * q:].reshape(-1, f.shape[2]).var(axis=0)
+        growing |= bool(np.any(b3 > 1.5 * np.maximum(b2, 1e-300)))
+        exploded |= bool(np.any(b3 > 25.0 * np.maximum(ref_var, 1e-300)))
     return not (growing or exploded)
+
+
+def diverged(field, reference_var) -> bool:
+    """Whether a synthesised field has blown up (non-finite, or far above the model's variance)."""
+    f = np.asarray(field)
+    if not np.all(np.isfinite(f)):
+        return True
+    f = f.reshape(f.shape[0], f.shape[1], -1)
+    q = max(1, f.shape[0] // 4)
+    top = f[:q].reshape(-1, f.shape[2]).var(axis=0)
+    bottom = f[-q:].reshape(-1, f.shape[2]).var(axis=0)
+    ref = np.maximum(np.asarray(reference_var, np.float64), 1e-300)
+    return bool(np.any(bottom > 25.0 * ref) or np.any(bottom > 8.0 * np.maximum(top, 1e-300)))

@@ -40,17 +40,6 @@ class GMRFModel:
     regularised: bool = False
     shrink: float = 1.0
 
-    def to_arrays(self, prefix: str) -> dict:
-        return {f"{prefix}lags": self.lags.astype(np.int8), f"{prefix}a": self.a.astype(np.float32),
-                f"{prefix}info": np.array([self.sigma2, self.mean, float(self.regularised), self.shrink],
-                                          np.float64)}
-
-    @classmethod
-    def from_arrays(cls, d: dict, prefix: str) -> "GMRFModel":
-        info = d[f"{prefix}info"]
-        return cls(d[f"{prefix}lags"].astype(np.int64), d[f"{prefix}a"].astype(np.float64), float(info[0]),
-                   float(info[1]), bool(info[2]), float(info[3]))
-
     def denominator(self, shape) -> np.ndarray:
         """1 − 2 Σ a_s cos(ω·s) on the rfft2 frequency grid of ``shape``."""
         H, W = shape

@@ -8,8 +8,9 @@ Fitting
    image. When the dataset has none, one is computed with the default settings and stored.
 2. The range map is the dataset's latest ``range_map`` derived product (thesis 5.2.3, 7.2); when there
    is none it is estimated by photometric stereo of the head-on view and stored. Ground truth is never
-   used. The model keeps a tile of it (``range_tile`` pixels, float16) and enlarges it by periodic
-   tiling at synthesis time.
+   used. The model keeps only a few mutually seamless tiles of it (``range_tiles`` tiles of
+   ``range_tile`` pixels, float16), cut with minimum-error boundaries (:mod:`btfstudio.core.tiling`,
+   thesis 8.3.1 / 7.4.3), and lays them out (seeded) to any size at synthesis time.
 3. Each subspace image gets its own model: ``car2d``, ``car3d`` or ``gmrf`` (the choice is per subspace,
    since the thesis chooses by visual inspection; :func:`fit_btf_model` takes one kind or a list).
 
@@ -18,7 +19,7 @@ Model file
 A derived product ``model-<kind>`` of the dataset (``model-mrf`` for mixed kinds) whose arrays are only
 parameters: ``params`` (all subspace models packed into one float32 vector, see
 :meth:`SubspaceModel.pack`) with ``params_offsets``, ``index`` (the cluster
-index, uint8), ``views``/``lights`` (float32 directions) and ``range_tile`` (float16). ``model_bytes``
+index, uint8), ``views``/``lights`` (float32 directions) and ``range_tiles`` (T, t, t float16). ``model_bytes``
 is the size of the version folder on disk.
 
 Synthesis
@@ -52,7 +53,7 @@ class ProbabilisticBTFModel:
     index: np.ndarray           # (V, L) cluster index
     views: np.ndarray           # (V, 2) degrees
     lights: np.ndarray          # (L, 2) degrees
-    range_tile: np.ndarray | None
+    range_tiles: np.ndarray | None    # (T, t, t) seamless range-map tiles, pixel units
     attrs: dict = field(default_factory=dict)
     path: Path | None = None
     _cache: dict = field(default_factory=dict, repr=False)
@@ -86,9 +87,24 @@ class ProbabilisticBTFModel:
                 out[c] = out.get(c, 0.0) + float(ww)
         return out
 
+    def range_map(self, size, seed: int = 0, tiles: int | None = None) -> np.ndarray | None:
+        """The range map at ``size`` (H, W): a seeded arrangement of the stored tiles (at most ``tiles``)."""
+        if self.range_tiles is None:
+            return None
+        T = self.range_tiles.astype(np.float64)
+        if tiles is not None:
+            T = T[: max(1, min(int(tiles), len(T)))]
+        H, W = _size(size)
+        t = T.shape[1]
+        lay = np.random.default_rng(seed).integers(0, len(T), size=(-(-H // t), -(-W // t)))
+        return np.concatenate([np.concatenate([T[k] for k in row], axis=1) for row in lay], axis=0)[:H, :W]
+
     def render(self, theta_l, phi_l, theta_v, phi_v, size=None, *, seed: int = 0, relight: str | None = None,
-               strength: float | None = None) -> np.ndarray:
-        """Synthesised BTF image (H, W, 3), linear, for the light and view directions in degrees."""
+               strength: float | None = None, tiles: int | None = None) -> np.ndarray:
+        """Synthesised BTF image (H, W, 3), linear, for the light and view directions in degrees.
+
+        ``relight`` is 'bump', 'displacement' or 'none' (default: the model's); ``tiles`` limits the
+        range-map tiles used for the enlargement (1–10)."""
         size = _size(size or self.attrs.get("train_size", 128))
         relight = relight or self.attrs.get("relight", "bump")
         strength = self.attrs.get("relight_strength", 1.0) if strength is None else strength
@@ -96,8 +112,8 @@ class ProbabilisticBTFModel:
         for k, w in self.subspace_weights((theta_v, phi_v), (theta_l, phi_l)).items():
             s = self.subspace_image(k, size, seed)
             img += w * (s if s.shape[2] == 3 else np.repeat(s, 3, axis=2))
-        if self.range_tile is not None and relight != "none":
-            h = self.range_tile.astype(np.float64)
+        if self.range_tiles is not None and relight != "none":
+            h = self.range_map(size, seed, tiles)
             if relight == "displacement":
                 img = displacement_filter(img, h, (theta_l, phi_l), (theta_v, phi_v), strength)
             else:
@@ -117,8 +133,8 @@ class ProbabilisticBTFModel:
                   "params_offsets": np.cumsum([0] + [len(p) for p in packs]).astype(np.int32),
                   "index": self.index.astype(np.uint8 if self.n_subspaces <= 255 else np.uint16),
                   "views": self.views.astype(np.float32), "lights": self.lights.astype(np.float32)}
-        if self.range_tile is not None:
-            arrays["range_tile"] = self.range_tile.astype(np.float16)
+        if self.range_tiles is not None:
+            arrays["range_tiles"] = self.range_tiles.astype(np.float16)
         return arrays
 
     @classmethod
@@ -126,7 +142,7 @@ class ProbabilisticBTFModel:
         params = np.asarray(arrays["params"])
         offs = np.asarray(arrays["params_offsets"])
         subs = [SubspaceModel.unpack(params[offs[k]:offs[k + 1]]) for k in range(len(offs) - 1)]
-        rt = arrays.get("range_tile")
+        rt = arrays.get("range_tiles")
         return cls(list(attrs["kinds"]), subs, np.asarray(arrays["index"]).astype(np.int64),
                    np.asarray(arrays["views"], np.float64), np.asarray(arrays["lights"], np.float64),
                    None if rt is None else np.asarray(rt, np.float32), dict(attrs), path)
@@ -141,6 +157,16 @@ def _size(size):
 def raw_size_bytes(views: int, lights: int, height: int, width: int) -> int:
     """The 8-bit raw size Bonn distributes: views × lights × H × W × 3 bytes."""
     return int(views) * int(lights) * int(height) * int(width) * 3
+
+
+def range_map_tiles(height, n_tiles: int = 4, tile: int = 64, *, method: str = "dp", seed: int = 0) -> np.ndarray:
+    """``n_tiles`` mutually seamless (T, t, t) tiles of a range map, zero mean (thesis 8.3.1, 7.4.3)."""
+    from ..tiling import make_tiles
+    h = np.asarray(height, np.float64)
+    t = int(min(tile, (3 * min(h.shape)) // 4))
+    ts = make_tiles(h, n_tiles, tile_size=t, method=method, seed=seed)
+    tiles = np.asarray(ts.apply(h), np.float64)
+    return tiles - tiles.mean()
 
 
 def _range_map(ds, progress=None):
@@ -162,8 +188,9 @@ def _segmentation(ds, progress=None):
 
 
 def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3), psis=(1.0,),
-                  gmrf_radius: int = 3, range_tile: int = 64, relight: str = "bump", relight_strength: float = 1.0,
-                  seed: int = 0, save: bool = True, progress=None) -> ProbabilisticBTFModel:
+                  gmrf_radius: int = 3, range_tile: int = 64, range_tiles: int = 4, tiling_method: str = "dp",
+                  relight: str = "bump", relight_strength: float = 1.0, seed: int = 0, save: bool = True,
+                  progress=None) -> ProbabilisticBTFModel:
     """Fit the probabilistic BTF model to a dataset (a path or an open :class:`BTFDataset`).
 
     ``kind`` is one of ``car2d``, ``car3d``, ``gmrf`` or a list with one kind per subspace.
@@ -185,9 +212,9 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
         report(progress, 0.05, 1, "range map")
         try:
             height, rm_d = _range_map(ds)
-            tile = height[: min(range_tile, height.shape[0]), : min(range_tile, height.shape[1])]
-            tile = tile - tile.mean()
-            rm_ref = {"range_map_version": rm_d.version}
+            tile = range_map_tiles(height, range_tiles, range_tile, method=tiling_method, seed=seed)
+            rm_ref = {"range_map_version": rm_d.version, "range_tiles": int(len(tile)),
+                      "range_tile": int(tile.shape[1])}
         except (DatasetError, InputError) as exc:
             warnings.warn(f"{ds.path}: no range map ({exc}); the model will not relight", NumericalWarning)
             tile, rm_ref = None, {"range_map_version": None, "range_map_error": str(exc)}

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..errors import InputError, NumericalWarning
 from ..pyramid import KLTransform, Pyramid, collapse, kl_fit, laplacian_pyramid, level_shapes
-from .car import CARModel, fit_car, synthesize_car
+from .car import CARModel, fit_car, synthesize_car_checked
 from .gmrf import GMRFModel, fit_gmrf, synthesize_gmrf
 
 KINDS = ("car2d", "car3d", "gmrf")
@@ -54,12 +54,20 @@ class SubspaceModel:
         return n
 
     def synthesize(self, shape, seed: int = 0) -> np.ndarray:
-        """A field of ``shape`` (H, W) with this model's statistics: (H, W, C) float64."""
+        """A field of ``shape`` (H, W) with this model's statistics: (H, W, C) float64.
+
+        The pyramid is synthesised at the next size divisible by 2^(levels−1) (so every expand step
+        doubles exactly and the periodic pyramid has no seam) and cropped to ``shape``."""
+        H, W = int(shape[0]), int(shape[1])
+        f = 2 ** (self.n_levels - 1)
+        full = (-(-H // f) * f, -(-W // f) * f)
+        if full != (H, W):
+            return self.synthesize(full, seed)[:H, :W]
         shapes = level_shapes(shape, self.n_levels)
         ss = np.random.SeedSequence(int(seed))
         seeds = ss.generate_state(self.n_levels * max(1, self.channels))
         if self.kind == "car3d":
-            planes = [synthesize_car(lv[0], shapes[k], seed=int(seeds[k])) for k, lv in enumerate(self.levels)]
+            planes = [synthesize_car_checked(lv[0], shapes[k], seed=int(seeds[k])) for k, lv in enumerate(self.levels)]
             planes = [p if p.ndim == 3 else p[..., None] for p in planes]
             return collapse(Pyramid(planes, self.alpha))
         out = np.empty(tuple(shape[:2]) + (self.channels,))
@@ -68,7 +76,7 @@ class SubspaceModel:
             for k, lv in enumerate(self.levels):
                 m = lv[c]
                 sd = int(seeds[k * self.channels + c])
-                lv_planes.append(synthesize_car(m, shapes[k], seed=sd) if isinstance(m, CARModel)
+                lv_planes.append(synthesize_car_checked(m, shapes[k], seed=sd) if isinstance(m, CARModel)
                                  else synthesize_gmrf(m, shapes[k], seed=sd))
             out[..., c] = collapse(Pyramid(lv_planes, self.alpha))
         return self.kl.inverse(out) if self.kl is not None else out
@@ -109,36 +117,6 @@ class SubspaceModel:
             levels.append(lv)
         return cls(kind, n_levels, float(np.float32(alpha)), C, kl, levels, shape)
 
-    def to_arrays(self, prefix: str = "") -> dict:
-        a = {f"{prefix}header": np.array([KINDS.index(self.kind), self.n_levels, self.alpha, self.channels,
-                                          self.train_shape[0], self.train_shape[1]], np.float64)}
-        if self.kl is not None:
-            a[f"{prefix}kl_T"] = self.kl.T.astype(np.float32)
-            a[f"{prefix}kl_mean"] = self.kl.mean.astype(np.float32)
-        for k, lv in enumerate(self.levels):
-            for c, m in enumerate(lv):
-                a.update(m.to_arrays(f"{prefix}L{k}C{c}_"))
-        return a
-
-    @classmethod
-    def from_arrays(cls, a: dict, prefix: str = "") -> "SubspaceModel":
-        h = a[f"{prefix}header"]
-        kind = KINDS[int(h[0])]
-        n_levels, alpha, channels = int(h[1]), float(h[2]), int(h[3])
-        kl = None
-        if f"{prefix}kl_T" in a:
-            T = a[f"{prefix}kl_T"].astype(np.float64)
-            kl = KLTransform(a[f"{prefix}kl_mean"].astype(np.float64), T, np.zeros(len(T)))
-        levels = []
-        per = 1 if kind == "car3d" else channels
-        for k in range(n_levels):
-            lv = []
-            for c in range(per):
-                p = f"{prefix}L{k}C{c}_"
-                lv.append(CARModel.from_arrays(a, p) if kind != "gmrf" else GMRFModel.from_arrays(a, p))
-            levels.append(lv)
-        return cls(kind, n_levels, alpha, channels, kl, levels, (int(h[4]), int(h[5])))
-
 
 def fit_subspace(image, kind: str = "car2d", n_levels: int = 3, *, orders=(1, 2, 3), psis=(1.0,),
                  gmrf_radius: int = 3, alpha: float = 0.4, seed: int = 0) -> SubspaceModel:
@@ -150,6 +128,10 @@ def fit_subspace(image, kind: str = "car2d", n_levels: int = 3, *, orders=(1, 2,
         img = img[..., None]
     if img.ndim != 3 or not np.all(np.isfinite(img)):
         raise InputError("subspace model", "a finite image (H, W[, C])", f"shape {img.shape}")
+    f = 2 ** (n_levels - 1)
+    Hc, Wc = (img.shape[0] // f) * f, (img.shape[1] // f) * f
+    if (Hc, Wc) != img.shape[:2]:
+        img = img[:Hc, :Wc]   # whole pyramid steps: a periodic pyramid of odd sizes has a seam
     C = img.shape[2]
     notes = []
     if float(img.std()) < 1e-12:
@@ -178,7 +160,9 @@ def fit_subspace(image, kind: str = "car2d", n_levels: int = 3, *, orders=(1, 2,
 def _pack_component(m) -> np.ndarray:
     if isinstance(m, CARModel):
         head = [0, m.d, m.eta, m.psi, m.statistic, float(m.regularised), m.shrink]
-        return np.concatenate([head, m.offsets.ravel(), m.theta.ravel(), m.sigma.ravel(), m.mean.ravel()])
+        tv = m.train_var if m.train_var is not None else np.diag(m.sigma) * 10.0
+        return np.concatenate([head, m.offsets.ravel(), m.theta.ravel(), m.sigma.ravel(), m.mean.ravel(),
+                               np.ravel(tv)])
     head = [1, len(m.a), m.sigma2, m.mean, float(m.regularised), m.shrink]
     return np.concatenate([head, m.lags.ravel(), m.a.ravel()])
 
@@ -192,8 +176,9 @@ def _unpack_component(v, pos):
         theta = v[pos:pos + d * d * eta].reshape(d, d * eta).copy(); pos += d * d * eta
         sigma = v[pos:pos + d * d].reshape(d, d).copy(); pos += d * d
         mean = v[pos:pos + d].copy(); pos += d
+        tv = v[pos:pos + d].copy(); pos += d
         return CARModel(offs, theta, sigma, mean, psi=float(psi), statistic=float(stat), regularised=reg,
-                        shrink=float(shrink)), pos
+                        shrink=float(shrink), train_var=tv), pos
     k = int(v[pos + 1])
     sigma2, mean, reg, shrink = v[pos + 2], v[pos + 3], bool(v[pos + 4]), v[pos + 5]
     pos += 6
