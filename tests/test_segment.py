@@ -11,7 +11,7 @@ from btfstudio.core import segment as S
 from btfstudio.core.errors import DatasetError, InputError
 from btfstudio.core.geometry import sparse
 from btfstudio.core.segment_synth import GroupBTF
-from btfstudio.core.store import create_dataset, open_dataset
+from btfstudio.core.store import create_dataset
 
 
 @pytest.fixture(scope="module")
