@@ -103,6 +103,9 @@ def estimate_range_map(images, lights, *, method: str = "dct", robust: bool = Fa
     if progress is not None:
         progress.update(1.0, 1.0, "integrated")
     la = np.asarray(lights.angles_deg if hasattr(lights, "angles_deg") else lights, dtype=np.float64)
+    if la.ndim == 2 and la.shape[1] == 3:                 # vectors: store (θ, φ) in degrees
+        from .geometry import vec_to_sph_deg
+        la = np.stack(vec_to_sph_deg(la), axis=1)
     return RangeMapResult(ps.normals, ps.albedo, height.astype(np.float32), ps.valid, method, bool(robust),
                           la, ps=ps, spacing=float(spacing), warnings=msgs)
 
