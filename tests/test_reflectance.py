@@ -254,6 +254,10 @@ def test_cli_fit_and_synth(lobe_dataset, tmp_path, capsys):
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert png.exists() and res["width"] == 20 and res["kind"] == "plm"
     assert main(["synth", str(lobe_dataset), "--view", "10", "--light", "40,90", "--out", str(png)]) == 2
+    capsys.readouterr()
+    assert main(["info", res["model"], "--json"]) == 0
+    info = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert info["kind"] == "plm" and info["views"] == 2 and info["bytes"] > 0 and info["compression"] > 1
     assert main(["fit", "lm", str(tmp_path / "missing"), "--quiet"]) == 2
 
 

@@ -44,6 +44,9 @@ def add_arguments(p):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--work", default=None, help="folder for the datasets (default: a temporary folder)")
     p.add_argument("--keep", action="store_true", help="keep the rendered datasets")
+    p.add_argument("--speed-only", action="store_true",
+                   help="only the fitter speed: LM on the reflectance fields of the first preset vs scipy")
+    p.add_argument("--repeat", type=int, default=3, help="timing repeats in --speed-only (best is kept)")
 
 
 def _scipy_fit(Y, U, starts):
@@ -80,6 +83,48 @@ def _scipy_fit(Y, U, starts):
     return P, cost
 
 
+def _speed_only(args, preset, views, lights, root):
+    from ..core.materials import simulate_dataset
+    from ..core.reflectance.fitting import settings_for
+    from ..core.reflectance.lafortune import _peak_start_py, fit_lafortune, fit_reflectance_field, light_vectors
+    path = root / f"{preset}_{args.size}_speed.btfd"
+    ds = simulate_dataset(preset, args.size, views, lights, path, seed=args.seed)
+    fields = [ds.read_reflectance_field(v) for v in range(ds.n_views)]
+    ds.close()
+    s = settings_for("lm")
+    lmo = {k: s[k] for k in ("start_mode", "init_sample", "max_iter", "tol", "retry_rel", "n_max")}
+    fit_reflectance_field(fields[0][:, :4, :4], lights.angles_deg, **lmo)  # compile / load the cache
+    best = np.inf
+    load = []
+    for _ in range(max(1, args.repeat)):
+        load.append(os.getloadavg()[0])
+        t0 = time.perf_counter()
+        for v, f in enumerate(fields):
+            fit_reflectance_field(f, lights.angles_deg, seed=args.seed + v, **lmo)
+        best = min(best, time.perf_counter() - t0)
+    fits = sum(f.shape[1] * f.shape[2] * f.shape[3] for f in fields)
+    rng = np.random.default_rng(args.seed)
+    f = fields[-1]
+    L, H, W, C = f.shape
+    m = args.scipy_fits
+    Y = f[:, rng.integers(0, H, m), rng.integers(0, W, m), rng.integers(0, C, m)].T.astype(np.float64)
+    U = light_vectors(lights)
+    starts = np.stack([_peak_start_py(y, U) for y in Y])
+    _, cost_ours, _ = fit_lafortune(Y, U, start=starts, max_iter=s["max_iter"], tol=s["tol"])
+    t0 = time.perf_counter()
+    _, cost_sp = _scipy_fit(Y, U, starts)
+    t_sp = time.perf_counter() - t0
+    out = {"preset": preset, "size": args.size, "views": len(fields), "lights": L, "fits_measured": fits,
+           "fits_per_s": fits / best, "scipy_fits_per_s": m / t_sp}
+    out["speedup_vs_scipy"] = out["fits_per_s"] / out["scipy_fits_per_s"]
+    out["residual_ours"] = float(cost_ours.sum())
+    out["residual_scipy"] = float(cost_sp.sum())
+    out["residual_ours_le_scipy_fraction"] = float(np.mean(cost_ours <= cost_sp * (1 + 1e-6) + 1e-12))
+    out["load_avg"] = load + [os.getloadavg()[0]]
+    out["cpus"] = os.cpu_count()
+    return out
+
+
 def run(args):
     from ..core.geometry import sampling
     from ..core.materials import PRESETS, simulate_dataset
@@ -94,6 +139,12 @@ def run(args):
     lights = sampling(args.lights)
     root = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench-reflectance-"))
     root.mkdir(parents=True, exist_ok=True)
+    if args.speed_only:
+        try:
+            return _speed_only(args, presets[0], views, lights, root)
+        finally:
+            if not args.work and not args.keep:
+                shutil.rmtree(root, ignore_errors=True)
     out = {"size": args.size, "views": len(views), "plmc_features": args.plmc_features,
            "plmc_clusters": args.plmc_clusters, "lights": len(lights), "presets": presets,
            "load_avg_start": os.getloadavg()[0]}

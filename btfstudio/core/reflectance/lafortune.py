@@ -63,8 +63,9 @@ def _resid(f, y, sat):
 
 
 @nb.njit(cache=True)
-def _evaluate(p, y, U, sat, g, ls):
-    """Cost of parameters p; fills g = (D·u)^n and ls = ln(D·u) (0 where D·u ≤ 0). Returns (cost, max s)."""
+def _evaluate(p, y, U, sat, g, ls, sv):
+    """Cost of parameters p; fills g = (D·u)^n, ls = ln(D·u) and sv = D·u (0 where D·u ≤ 0).
+    Returns (cost, max s)."""
     L = y.shape[0]
     rho, dx, dy, dz, n = p[0], p[1], p[2], p[3], p[4]
     cost = 0.0
@@ -79,9 +80,11 @@ def _evaluate(p, y, U, sat, g, ls):
             if e > 80.0:
                 e = 80.0
             gl = np.exp(e)
+            sv[l] = s
         else:
             lg = 0.0
             gl = 0.0
+            sv[l] = 0.0
         g[l] = gl
         ls[l] = lg
         r = _resid(rho * gl, y[l], sat)
@@ -90,7 +93,7 @@ def _evaluate(p, y, U, sat, g, ls):
 
 
 @nb.njit(cache=True)
-def _normal_eq(p, y, U, sat, g, ls, A, b):
+def _normal_eq(p, y, U, sat, g, ls, sv, A, b):
     """JᵀJ (A, upper triangle filled symmetrically) and Jᵀr (b) at p, from g and ls of _evaluate."""
     L = y.shape[0]
     rho, n = p[0], p[4]
@@ -108,7 +111,7 @@ def _normal_eq(p, y, U, sat, g, ls, A, b):
         yl = y[l]
         if yl != yl or (yl >= sat and f >= sat):
             continue
-        s = np.exp(ls[l])
+        s = sv[l]
         if s < 1e-6:
             s = 1e-6
         c = rho * n * gl / s
@@ -167,7 +170,7 @@ def _solve5(A, lam, b, M, x):
 
 
 @nb.njit(cache=True)
-def _normalise(p, smax, g, ls):
+def _normalise(p, smax, g, ls, sv):
     """Rescale D so that max s = 1 and ρ by smax^n; update g and ls consistently."""
     if smax > _EPS_S and smax != 1.0:
         lm = np.log(smax)
@@ -181,6 +184,7 @@ def _normalise(p, smax, g, ls):
             if g[l] > 0.0:
                 g[l] = g[l] / fac
                 ls[l] = ls[l] - lm
+                sv[l] = sv[l] / smax
 
 
 @nb.njit(cache=True)
@@ -201,7 +205,7 @@ def _closed_form_rho(y, sat, g):
 
 
 @nb.njit(cache=True)
-def _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, A, b, M, x, pt, gt, lst):
+def _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, b, M, x, pt, gt, lst, svt):
     """Fit one ABRDF sample vector y (L,). Writes parameters to p; returns (cost, iterations)."""
     L = y.shape[0]
     ysum = 0.0
@@ -219,18 +223,18 @@ def _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, A, b, M
     if p[4] > n_max:
         p[4] = n_max
     if nvalid == 0 or ysum <= 0.0:  # black or empty ABRDF: the model is exactly 0
-        c, smax = _evaluate(p, y, U, sat, g, ls)
-        _normalise(p, smax, g, ls)
+        c, smax = _evaluate(p, y, U, sat, g, ls, sv)
+        _normalise(p, smax, g, ls, sv)
         p[0] = 0.0
         return 0.0, 0
-    c, smax = _evaluate(p, y, U, sat, g, ls)
+    c, smax = _evaluate(p, y, U, sat, g, ls, sv)
     if smax <= _EPS_S:  # start lobe sees no light: fall back to the normal lobe
         p[1] = 0.0; p[2] = 0.0; p[3] = 1.0
-        c, smax = _evaluate(p, y, U, sat, g, ls)
-    _normalise(p, smax, g, ls)
+        c, smax = _evaluate(p, y, U, sat, g, ls, sv)
+    _normalise(p, smax, g, ls, sv)
     p[0] = _closed_form_rho(y, sat, g)
-    c, smax = _evaluate(p, y, U, sat, g, ls)
-    _normal_eq(p, y, U, sat, g, ls, A, b)
+    c, smax = _evaluate(p, y, U, sat, g, ls, sv)
+    _normal_eq(p, y, U, sat, g, ls, sv, A, b)
     lam = lam0
     it = 0
     while it < max_iter:
@@ -248,7 +252,7 @@ def _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, A, b, M
             pt[4] = n_min
         if pt[4] > n_max:
             pt[4] = n_max
-        ct, smt = _evaluate(pt, y, U, sat, gt, lst)
+        ct, smt = _evaluate(pt, y, U, sat, gt, lst, svt)
         if ct < c and smt > _EPS_S and ct == ct:
             rel = (c - ct) / (c + 1e-300)
             for i in range(5):
@@ -256,11 +260,12 @@ def _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, A, b, M
             for l in range(L):
                 g[l] = gt[l]
                 ls[l] = lst[l]
-            _normalise(p, smt, g, ls)
+                sv[l] = svt[l]
+            _normalise(p, smt, g, ls, sv)
             c = ct
             if rel < tol:
                 break
-            _normal_eq(p, y, U, sat, g, ls, A, b)
+            _normal_eq(p, y, U, sat, g, ls, sv, A, b)
             lam *= 0.3
             if lam < 1e-9:
                 lam = 1e-9
@@ -313,6 +318,7 @@ def _fit_batch(Y, U, P0, use_peak, n_peak, retry_rel, max_iter, tol, sat, n_min,
         p = np.empty(5); pt = np.empty(5); x = np.empty(5); b = np.empty(5); q = np.empty(5)
         A = np.empty((5, 5)); M = np.empty((5, 5))
         g = np.empty(L); ls = np.empty(L); gt = np.empty(L); lst = np.empty(L)
+        sv = np.empty(L); svt = np.empty(L)
         y = np.empty(L)
         for k in range(lo, hi):
             yy = 0.0
@@ -323,12 +329,12 @@ def _fit_batch(Y, U, P0, use_peak, n_peak, retry_rel, max_iter, tol, sat, n_min,
             p0 = P0[k] if per_fit_start else P0[0]
             if use_peak:
                 _peak_start(y, U, n_peak, q)
-                c, it = _fit_one(y, U, q, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, A, b, M, x, pt, gt, lst)
+                c, it = _fit_one(y, U, q, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, b, M, x, pt, gt, lst, svt)
                 if retry_rel >= 0.0 and c > retry_rel * yy:
                     for i in range(5):
                         q[i] = p[i]
-                    c2, it2 = _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, A, b, M, x,
-                                       pt, gt, lst)
+                    c2, it2 = _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, b, M, x,
+                                       pt, gt, lst, svt)
                     it += it2
                     if c2 < c:
                         c = c2
@@ -336,7 +342,7 @@ def _fit_batch(Y, U, P0, use_peak, n_peak, retry_rel, max_iter, tol, sat, n_min,
                         for i in range(5):
                             p[i] = q[i]
             else:
-                c, it = _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, A, b, M, x, pt, gt, lst)
+                c, it = _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, b, M, x, pt, gt, lst, svt)
             for i in range(5):
                 out[k, i] = p[i]
             cost[k] = c
