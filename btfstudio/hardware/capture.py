@@ -21,7 +21,8 @@ A ``frame`` record holds: ``index`` (plan position), ``view``, ``light`` (indice
 light samplings, -1 for custom lists), planned ``theta_l, phi_l, theta_v, phi_v`` (degrees), ``file``
 (relative path), ``sha256``, ``bytes``, ``exposure_s``, ``commanded`` and ``reported`` device positions
 ({device: {axis: degrees}}), ``reported_angles`` (forward kinematics of the reported positions), ``t_start``,
-``t_trigger``, ``t_done`` (unix seconds), ``attempts``, ``frame_id`` (camera trigger id),
+``t_trigger``, ``t_done`` (unix seconds), ``attempts``, ``frame_id`` (camera trigger id), ``rig`` (name, file
+and SHA-256 of the rig file the frame was taken with),
 ``nominal_homography`` (holder mm -> raw px predicted from the *commanded* positions, the rig geometry and the
 camera model ``camera.K`` of session.json; None without a model) and ``truth``: the
 simulator's ground truth (``homography_mm_to_px`` 3x3 holder mm -> raw px, ``pose``, true angles, ``K``,
@@ -369,6 +370,9 @@ class CaptureEngine:
         self.state = "idle"
         self.reason = ""
         self.exposure_s = float(session.meta.get("exposure_s", self.kin.timing["exposure_s"]))
+        toml = session.meta.get("rig", {}).get("toml", "")
+        self._rig_ref = {"name": self.kin.name, "file": "rig.toml",
+                         "sha256": hashlib.sha256(toml.encode()).hexdigest()}
         self._ready = False
 
     # ---------------------------------------------------------------- operator requests
@@ -474,7 +478,8 @@ class CaptureEngine:
                "file": rel, "sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data),
                "exposure_s": self.exposure_s, "commanded": cmd, "reported": reported,
                "reported_angles": ang, "t_start": t_start, "t_trigger": t_trig, "t_done": time.time(),
-               "attempts": attempt + 1, "frame_id": fid, "nominal_homography": rec_nominal, "truth": truth}
+               "attempts": attempt + 1, "frame_id": fid, "rig": self._rig_ref, "nominal_homography": rec_nominal,
+               "truth": truth}
         with contextlib.suppress(DeviceError):
             cam.delete(fid)
         return rec

@@ -202,3 +202,29 @@ def test_plans_order_and_duration(tmp_path):
     assert len(p) == 2 and len(p.skipped) == 1 and "95" in p.skipped[0]["reason"]
     sub = make_plan(rig, "bonn81", subset=50, seed=3, order="nn")
     assert len(sub) == 50 and sub.views.name == "bonn81"
+
+
+def test_real_device_path_through_a_rig_file(tmp_path):
+    """A rig TOML with [devices] URLs (here: a separately started simulator) is captured without --sim."""
+    from btfstudio.hardware.kinematics import load_rig
+    from btfstudio.hardware.sim.camera import SensorSpec
+    from btfstudio.hardware.sim.server import RigSimulator
+    sim = RigSimulator("bonn", sensor=SensorSpec(width=64, height=48), time_scale=0.002, size=16)
+    urls = sim.start()
+    try:
+        cfg = dict(load_rig("bonn").config)
+        cfg["devices"] = urls
+        toml = tmp_path / "lab.toml"
+        toml.write_text(load_rig(cfg).to_toml_text())
+        assert load_rig(str(toml)).device_urls == urls
+        from btfstudio.cli import main
+        out = tmp_path / "real"
+        code = main(["capture", "--rig", str(toml), "--plan", "rings:0/1,40/2", "--subset", "4", "--out", str(out),
+                     "--time-scale", "0.002", "--order", "nn", "--json"])
+        assert code == 0
+        s = open_session(out)
+        assert s.meta["sim"] is None and s.meta["material"] is None
+        assert describe(out)["captured"] == 4
+        assert all(r["truth"] is not None for r in s.frames())   # the simulator still answers META?
+    finally:
+        sim.stop()
