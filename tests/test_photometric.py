@@ -229,3 +229,15 @@ def test_glossy_presets_robust_beats_least_squares(_rendered, preset):
         e_rob = np.mean(PS.angular_error_deg(PS.photometric_stereo(imgs, S, robust=True, view=(0, 0)).normals,
                                              m.normals))
     assert e_rob < e_ls
+
+
+def test_flat_sample_head_on_is_not_taken_for_saturation():
+    # a flat sample under a head-on light gives an image entirely at the maximum: not clipping
+    n = np.zeros((8, 8, 3))
+    n[..., 2] = 1
+    S = sparse()
+    imgs = PS.render_lambertian(n, np.full((8, 8), 0.5), S)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", NumericalWarning)
+        r = PS.photometric_stereo(imgs, S)
+    assert r.params["saturation"] is None and r.valid.all()

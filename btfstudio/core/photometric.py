@@ -334,8 +334,9 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
         Also fit one normal per colour channel (``PSResult.normals_channel``).
     saturation : float, None or "auto", default "auto"
         Readings at or above this value (in any channel) are clipped and not used. "auto" takes the
-        images' maximum when at least 1% of the readings sit exactly on it (a clipped sensor);
-        None disables the test.
+        images' maximum when at least 1% of the readings sit exactly on it in images that also hold
+        lower values (the plateaus of a clipped sensor; an image that is entirely at the maximum, such
+        as a flat sample under a head-on light, is not taken for clipping); None disables the test.
     black_level : float, default 1e-6
         A pixel whose brightest usable grey reading is at or below this is black: normal +z, albedo 0.
     shadow_fraction : float, default 0.05
@@ -416,9 +417,13 @@ def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_c
     sat_level = None
     if saturation == "auto":
         top = float(np.max(Yc)) if Yc.size else 0.0
-        frac_top = float(np.mean(Yc == top)) if top > 0 else 0.0
-        if 1e-2 <= frac_top < 0.99:                       # not when the images are constant
-            sat_level = top
+        if top > 0:
+            # clipping leaves plateaus at the top value *inside* images that also hold lower values;
+            # an image entirely at the top (a flat sample under a head-on light) is not clipped
+            cnt = (Yc == top).any(axis=2).sum(axis=0)                    # per light
+            partial = (cnt > 0) & (cnt < Yc.shape[0])
+            if cnt[partial].sum() >= 1e-2 * Yc.shape[0] * N:
+                sat_level = top
     elif saturation is not None:
         sat_level = float(saturation)
     usable = finite.copy()
