@@ -271,10 +271,10 @@ def dct_poisson(p, q, *, mask=None, spacing: float = 1.0, precision: str = "floa
         raise InputError("DCT precision", f"one of {PRECISIONS}", repr(precision))
     f = _divergence(p, q, spacing).astype(precision, copy=False)
     # The graph Laplacian of the path graph is diagonalised by DCT-II: eigenvalues 2cos(πk/N) - 2.
-    F = sfft.dctn(f, type=2, norm="ortho", workers=workers)
+    F = sfft.dctn(f, type=2, norm="ortho", workers=workers, overwrite_x=True)   # f, F are temporaries
     F /= _dct_den(p.shape[0], p.shape[1], precision)
     F[0, 0] = 0.0
-    z = sfft.idctn(F, type=2, norm="ortho", workers=workers)
+    z = sfft.idctn(F, type=2, norm="ortho", workers=workers, overwrite_x=True)
     return _finish(z, m)
 
 
