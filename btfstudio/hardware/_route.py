@@ -1,4 +1,5 @@
 """2-opt route improvement kernel (numba; imported lazily by :mod:`btfstudio.hardware.plans`)."""
+import numpy as np
 from numba import njit
 
 
@@ -47,3 +48,34 @@ def two_opt_pass(route, idx):
                 b -= 1
             improved = True
     return improved, route, idx
+
+
+@njit(cache=True)
+def nearest_neighbour(Ps, start):
+    """Greedy nearest-neighbour order of the rows of ``Ps`` (N, K) (speed-scaled) from ``start`` (K,),
+    with the Chebyshev (slowest axis) distance."""
+    n, k = Ps.shape
+    left = np.ones(n, np.bool_)
+    order = np.empty(n, np.int64)
+    cur = start.copy()
+    for i in range(n):
+        best = np.inf
+        bj = -1
+        for j in range(n):
+            if not left[j]:
+                continue
+            m = 0.0
+            for q in range(k):
+                x = abs(Ps[j, q] - cur[q])
+                if x > m:
+                    m = x
+                    if m >= best:
+                        break
+            if m < best:
+                best = m
+                bj = j
+        order[i] = bj
+        left[bj] = False
+        for q in range(k):
+            cur[q] = Ps[bj, q]
+    return order

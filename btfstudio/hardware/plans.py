@@ -115,20 +115,8 @@ def route_time(rig: Rig, positions: np.ndarray, home=None) -> float:
 
 
 def _nn_order(P: np.ndarray, inv_speed: np.ndarray, start: np.ndarray) -> np.ndarray:
-    n = len(P)
-    left = np.ones(n, bool)
-    order = np.empty(n, int)
-    cur = start
-    Ps = P * inv_speed
-    cs = cur * inv_speed
-    for i in range(n):
-        d = np.max(np.abs(Ps - cs), axis=1)
-        d[~left] = np.inf
-        j = int(np.argmin(d))
-        order[i] = j
-        left[j] = False
-        cs = Ps[j]
-    return order
+    from ._route import nearest_neighbour
+    return nearest_neighbour(np.ascontiguousarray(P * inv_speed), np.ascontiguousarray(start * inv_speed))
 
 
 def _two_opt(Ps: np.ndarray, order: np.ndarray, time_limit_s: float) -> np.ndarray:
