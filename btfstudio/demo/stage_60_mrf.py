@@ -19,6 +19,15 @@ REQUIRES = ("dataset",)
 PAIRS_DEG = [((0.0, 0.0), (45.0, 0.0)), ((30.0, 90.0), (60.0, 180.0)), ((60.0, 0.0), (30.0, 270.0))]
 
 
+def _tiles_text(model) -> str:
+    """'T seamless range-map tiles of t²' (the model keeps only tiles of its range map)."""
+    tiles = getattr(model, "range_tiles", None)
+    if tiles is None:
+        return "no range map (no relighting)"
+    tiles = tiles if tiles.ndim == 3 else tiles[None]
+    return f"{len(tiles)} seamless range-map tile(s) of {tiles.shape[1]}²"
+
+
 def _nearest(sampling, theta, phi):
     import numpy as np
     from ..core.geometry import sph_to_vec_deg
@@ -51,7 +60,7 @@ def run(ctx, section):
                  f"Gaussian–Laplacian pyramid, one 2D CAR per decorrelated plane and level with the causal "
                  f"neighbourhood chosen among orders {list(orders)} by the posterior statistic D_j. "
                  f"Stored as {model.path.parent.name} v{int(model.path.name)}: only parameters, the cluster "
-                 f"index and a {0 if model.range_tile is None else model.range_tile.shape[0]}² range-map tile.")
+                 f"index and {_tiles_text(model)}.")
     notes = [str(w.message) for w in caught]
     if notes:
         section.text("Numerical notes (reported by the fit, never silent): " + "; ".join(sorted(set(notes))))
