@@ -122,6 +122,7 @@ class MainWindow(QMainWindow):
             self.stack.addWidget(empty)
 
         self._build_menus()
+        self.setAcceptDrops(True)
         self.ctx.dataset_changed.connect(self._on_dataset_changed)
         self.ctx.recent_files_changed.connect(self._rebuild_recent_menu)
         geom = self.ctx.settings.value("window/geometry")
@@ -330,6 +331,41 @@ class MainWindow(QMainWindow):
                                        f"images of {ds.height}×{ds.width}")
             self.setWindowTitle(f"BTF Studio {__version__} — {Path(ds.path).name}")
             self.ctx.settings.setValue("startup/last_dataset", str(ds.path))
+
+    # ------------------------------------------------------------ drag and drop
+    def dragEnterEvent(self, event) -> None:
+        if event.mimeData().hasUrls() and any(u.isLocalFile() for u in event.mimeData().urls()):
+            event.acceptProposedAction()
+
+    def dropEvent(self, event) -> None:
+        paths = [u.toLocalFile() for u in event.mimeData().urls() if u.isLocalFile()]
+        if paths:
+            event.acceptProposedAction()
+            self.open_paths(paths)
+
+    def open_paths(self, paths) -> list:
+        """Open dropped paths: a dataset folder opens; a UTIA folder, UBO2003 zip or UBO2014 file is
+        imported into ``<name>.btfd`` beside it (not overwriting anything). Returns what was started:
+        'opened' or an import :class:`~btfstudio.app.jobs.Job` per path (None when not recognised)."""
+        from ..core.store import is_dataset
+        started = []
+        fmts = {f.name: f for f in self.import_formats}
+        for p in map(Path, paths):
+            if is_dataset(p):
+                started.append("opened" if self.open_dataset(p) else None)
+                continue
+            kind = importers.detect_format(p)
+            if kind in fmts:
+                out = p.parent / (p.stem + ".btfd")
+                n = 1
+                while out.exists():
+                    n += 1
+                    out = p.parent / f"{p.stem}-{n}.btfd"
+                started.append(self.start_import(fmts[kind], p, out))
+            else:
+                self.ctx.log(f"{p}: neither a dataset folder nor a file of a known format", "warning")
+                started.append(None)
+        return started
 
     def closeEvent(self, event) -> None:
         self.ctx.settings.setValue("window/geometry", self.saveGeometry())

@@ -39,6 +39,7 @@ class ImageCanvas(QWidget):
 
     pixel_clicked = Signal(int, int)
     pixel_hovered = Signal(int, int)
+    save_requested = Signal()
 
     def __init__(self, parent=None, x_label: str = "", y_label: str = "", min_size: int = 160):
         super().__init__(parent)
@@ -53,6 +54,8 @@ class ImageCanvas(QWidget):
         self.setSizePolicy(QSizePolicy.Expanding, QSizePolicy.Expanding)
         self.setMouseTracking(True)
         self.setCursor(Qt.CrossCursor)
+        self.setContextMenuPolicy(Qt.CustomContextMenu)
+        self.customContextMenuRequested.connect(self._context_menu)
 
     def sizeHint(self) -> QSize:
         return QSize(512, 512)
@@ -69,6 +72,20 @@ class ImageCanvas(QWidget):
     @property
     def image_shape(self) -> tuple[int, int]:
         return self._shape
+
+    def _context_menu(self, pos) -> None:
+        if self._image is None:
+            return
+        from PySide6.QtWidgets import QMenu
+        menu = QMenu(self)
+        menu.addAction("Save picture as PNG…", self.save_requested.emit)
+        menu.addAction("Copy picture", self.copy_to_clipboard)
+        menu.exec(self.mapToGlobal(pos))
+
+    def copy_to_clipboard(self) -> None:
+        if self._image is not None:
+            from PySide6.QtWidgets import QApplication
+            QApplication.clipboard().setImage(self._image)
 
     def set_separators(self, rows=(), cols=()) -> None:
         """Draw thin lines before these picture rows and columns (for example the θ rings of an ABRDF)."""

@@ -15,6 +15,7 @@ from btfstudio.app import panels as panels_pkg
 from btfstudio.app.jobs import CANCELLED, DONE, FAILED, JobRunner, format_eta
 from btfstudio.app.main import MainWindow
 from btfstudio.app.panels.base import Panel
+from btfstudio.app.panels.data import DataPanel
 from btfstudio.core.errors import Cancelled, DatasetError
 from btfstudio.core.store import open_dataset
 
@@ -46,8 +47,11 @@ def _gated_job(n, gate, progress=None):
     return n
 
 
-def _window(qtbot, ctx, **kw):
-    win = MainWindow(ctx, **kw)
+def _window(qtbot, ctx, panels=(DataPanel,)):
+    """A main window; by default with the Data panel only, so that other panels' jobs cannot interfere.
+
+    ``panels=None`` discovers every available panel, as the application does."""
+    win = MainWindow(ctx, panels=None if panels is None else list(panels))
     qtbot.addWidget(win)
     win.show()
     qtbot.waitExposed(win)
@@ -87,7 +91,7 @@ def test_sidebar_lists_only_available_panels(qtbot, ctx, monkeypatch):
     real = panels_pkg.discover_panels()
     monkeypatch.setattr(panels_pkg, "discover_panels", lambda: sorted(real + [NeedsRig, Works, Broken],
                                                                       key=lambda c: c.ORDER))
-    win = _window(qtbot, ctx)
+    win = _window(qtbot, ctx, panels=None)
     titles = win.panel_titles()
     assert titles[0] == "Works"                 # ORDER 5 sorts before Data (10)
     assert "Data" in titles
@@ -354,7 +358,7 @@ def test_gui_command_checks_its_argument(tmp_path):
 
 def test_screenshot_main_window(qtbot, ctx, tmp_path):
     path = bumpy_dataset(tmp_path / "bumpy.btfds")
-    win = _window(qtbot, ctx)
+    win = _window(qtbot, ctx, panels=None)      # the real sidebar
     win.resize(1400, 900)
     panel = win.show_panel("Data")
     ctx.open_dataset(path)
@@ -465,3 +469,37 @@ def test_ended_jobs_release_inputs_and_old_results(qtbot, qapp):
     assert all(j.result is None for j in jobs[:3])
     np.testing.assert_array_equal(jobs[-1].result, big * (len(jobs) - 1))
     assert runner.shutdown()
+
+
+def test_dropped_paths_open_or_import(qtbot, ctx, tiny_dataset, tmp_path):
+    win = _window(qtbot, ctx)
+    junk = tmp_path / "notes.txt"
+    junk.write_text("hello")
+    started = win.open_paths([tiny_dataset, junk])
+    assert started == ["opened", None] and Path(ctx.dataset.path) == tiny_dataset
+    if "utia" in [f.name for f in win.import_formats]:
+        from btfstudio.core.formats.utia import export_utia
+        with open_dataset(tiny_dataset) as src:
+            export_utia(src, tmp_path / "drop", views=[0], lights=[0, 1])
+        (tmp_path / "drop.btfd").mkdir()                          # taken: the import picks another name
+        job, = win.open_paths([tmp_path / "drop"])
+        assert job.wait(20) and job.state == DONE, job.error
+        assert Path(ctx.dataset.path) == tmp_path / "drop-2.btfd"
+
+
+def test_data_panel_saves_pictures(qtbot, ctx, tiny_dataset, tmp_path):
+    from btfstudio.core.imageio import read_image_linear
+    from btfstudio.core.colour import to_srgb8
+    win = _window(qtbot, ctx)
+    panel = win.panel("Data")
+    ctx.open_dataset(tiny_dataset)
+    panel.show_pair(2, 4)
+    panel.set_exposure(3.0)
+    assert panel.abrdf_job.wait(10)
+    p = panel.save_picture("image", tmp_path / "img.png")
+    np.testing.assert_array_equal(np.round(read_image_linear(p) * 0), 0)
+    import cv2
+    got = cv2.cvtColor(cv2.imread(str(p)), cv2.COLOR_BGR2RGB)
+    np.testing.assert_array_equal(got, to_srgb8(open_dataset(tiny_dataset).read_image(2, 4), 2.0 ** 3))
+    q = panel.save_picture("abrdf", tmp_path / "abrdf.png", cell=4)
+    assert cv2.imread(str(q)).shape == (15 * 4, 15 * 4, 3)

@@ -113,6 +113,7 @@ class DataPanel(Panel):
         self.image_canvas.placeholder = "Open or import a dataset"
         self.image_canvas.pixel_clicked.connect(self.set_pixel)
         self.image_canvas.pixel_hovered.connect(self._on_hover)
+        self.image_canvas.save_requested.connect(lambda: self.save_picture_dialog("image"))
         cl.addWidget(self.image_canvas, 1)
         er = QHBoxLayout()
         er.addWidget(QLabel("Exposure"))
@@ -143,6 +144,7 @@ class DataPanel(Panel):
         self.abrdf_canvas.setObjectName("abrdf_canvas")
         self.abrdf_canvas.placeholder = "ABRDF (view × light) of a pixel"
         self.abrdf_canvas.pixel_clicked.connect(self._on_abrdf_click)
+        self.abrdf_canvas.save_requested.connect(lambda: self.save_picture_dialog("abrdf"))
         rl.addWidget(self.abrdf_canvas, 3)
         self.info_table = QTableWidget(0, 2)
         self.info_table.setObjectName("info_table")
@@ -376,6 +378,37 @@ class DataPanel(Panel):
             return
         self.abrdf_canvas.set_image(display.to_display(self.abrdf, self.stops))
         self.abrdf_canvas.set_marker(self.light, self.view)
+
+    def save_picture(self, which: str, path, cell: int = 1) -> Path:
+        """Write the shown image (``which='image'``) or ABRDF (``'abrdf'``) as an 8-bit sRGB PNG at
+        the current exposure; ``cell`` enlarges each pixel to a cell × cell block."""
+        from ...core.imageio import write_png8
+        a = self.image if which == "image" else self.abrdf
+        if a is None:
+            raise ValueError(f"no {which} is shown")
+        pic = display.to_display(a, self.stops)
+        if cell > 1:
+            pic = np.repeat(np.repeat(pic, int(cell), axis=0), int(cell), axis=1)
+        return write_png8(path, pic)
+
+    def save_picture_dialog(self, which: str) -> None:
+        if self.ds is None:
+            return
+        if which == "image":
+            name = f"{Path(self.ds.path).stem}_v{self.view:02d}_l{self.light:02d}.png"
+        elif self.abrdf_pixel is not None:
+            name = f"{Path(self.ds.path).stem}_abrdf_y{self.abrdf_pixel[0]}_x{self.abrdf_pixel[1]}.png"
+        else:
+            return
+        start = str(Path(self.ctx.setting("paths/save_dir", str(Path.home()), str)) / name)
+        p, _ = QFileDialog.getSaveFileName(self, "Save picture", start, "PNG images (*.png)")
+        if p:
+            self.ctx.settings.setValue("paths/save_dir", str(Path(p).parent))
+            try:
+                self.save_picture(which, p, cell=1 if which == "image" else 8)
+                self.ctx.log(f"saved {p}")
+            except Exception as exc:
+                show_message(self, "Save picture", str(exc), "error")
 
     @Slot(int, int)
     def _on_abrdf_click(self, row: int, col: int) -> None:
