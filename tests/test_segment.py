@@ -229,8 +229,14 @@ def test_review_empty_cluster_is_removed(feats4):
     r.undo()
     assert r.n_clusters == 4
     members = np.argwhere(r.index == 0)
+    before = r.index
     cid = r.reassign(members, 2)
-    assert r.n_clusters == 3 and cid == 1  # 0 emptied: 2 became 1
+    assert r.n_clusters == 3 and cid == 2  # 0 emptied: the last cluster (3) takes id 0
+    assert np.array_equal(r.index == 0, before == 3) and np.array_equal(r.index == 1, before == 1)
+    r.undo()
+    cid = r.merge(3, 1)  # the last cluster absorbs 1 and takes its id
+    assert cid == 1 and r.n_clusters == 3
+    assert np.array_equal(r.index == 1, (before == 1) | (before == 3))
 
 
 def test_review_save_keeps_history(ds4):

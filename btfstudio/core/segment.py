@@ -845,7 +845,7 @@ class SegmentationReview:
     """Interactive correction of a segmentation, without Qt (the GUI panel is a view over it).
 
     Every edit (:meth:`reassign`, :meth:`merge`, :meth:`split`, :meth:`set_representative`) can be
-    undone and redone. Clusters that become empty are removed and the ones above renumbered; a
+    undone and redone. A cluster that becomes empty is removed and the last cluster takes its id; a
     representative that stops being a member of its cluster is replaced by the member nearest the
     cluster's centre. :meth:`save` stores a new reviewed version; earlier versions stay.
 
@@ -973,16 +973,31 @@ class SegmentationReview:
         return np.array(divmod(int(j), self.shape[1]), np.int32)
 
     def _tidy(self, recompute=()):
-        """Remove empty clusters (renumbering) and fix representatives."""
+        """Remove empty clusters and fix representatives.
+
+        An emptied cluster's id is taken by the highest-numbered cluster (swap-remove), so that only
+        that one cluster changes its id (and its colour in the pictures), not every cluster above.
+        """
         D = len(self._reps)
         sizes = np.bincount(self._index.ravel(), minlength=D)
-        keep = np.flatnonzero(sizes > 0)
         recompute = set(int(c) for c in recompute)
-        if len(keep) < D:
-            remap = np.full(D, -1, np.int32)
-            remap[keep] = np.arange(len(keep), dtype=np.int32)
+        if np.any(sizes == 0):
+            remap = np.arange(D, dtype=np.int32)
+            alive = list(np.flatnonzero(sizes > 0))
+            n = len(alive)
+            for c in np.flatnonzero(sizes == 0):
+                remap[c] = -1
+            # empty slots below n are filled by the alive clusters at or above n
+            holes = [c for c in range(n) if sizes[c] == 0]
+            movers = [c for c in alive if c >= n]
+            for h, m in zip(holes, movers):
+                remap[m] = h
+            reps = np.empty((n, 2), np.int32)
+            for c in range(D):
+                if remap[c] >= 0:
+                    reps[remap[c]] = self._reps[c]
             self._index = remap[self._index]
-            self._reps = self._reps[keep]
+            self._reps = reps
             recompute = {int(remap[c]) for c in recompute if c < D and remap[c] >= 0}
         for c in range(len(self._reps)):
             v, l = self._reps[c]
@@ -992,7 +1007,7 @@ class SegmentationReview:
     # ------------------------------------------------------------------ edits
     def reassign(self, cells, cluster: int) -> int:
         """Move cells to a cluster; ``cluster == n_clusters`` creates a new one. Returns its id
-        (after renumbering, if clusters emptied by the move were removed)."""
+        (which changes only if it was the last cluster and the move emptied another one)."""
         cells = self._cells(cells)
         cluster = self._check_cluster(cluster, allow_new=True)
         if len(cells) == 0:
@@ -1009,14 +1024,16 @@ class SegmentationReview:
         return cid
 
     def merge(self, a: int, b: int) -> int:
-        """Merge cluster ``b`` into ``a``; returns the merged cluster's id after renumbering."""
+        """Merge cluster ``b`` into ``a``; returns the merged cluster's id (``a``, unless ``a`` was the
+        last cluster: then it takes ``b``'s id)."""
         a, b = self._check_cluster(a), self._check_cluster(b)
         if a == b:
             raise InputError("merge", "two different clusters", f"{a} and {b}")
         self._push()
+        m = self._index == a
         self._index[self._index == b] = a
         self._tidy(recompute=[a])
-        cid = a - 1 if b < a else a
+        cid = int(self._index[m][0])
         self._edits.append({"op": "merge", "a": a, "b": b, "result": cid})
         self._changed()
         return cid

@@ -141,6 +141,18 @@ def test_screenshot_segmentation_panel(qtbot, ctx, tmp_path):
     job = p.run_segmentation()
     assert job.wait(120)
     assert p.review.n_clusters >= 4
+    # a review in progress: the grazing-light ring (θ = 75°) came out as two interleaved clusters
+    # (the group's gain spread); the analyst merges them and notes why
+    ring = np.flatnonzero(np.isclose(ctx.dataset.lights.angles_deg[:, 0], 75))
+    counts = np.bincount(p.review.index[:, ring].ravel(), minlength=p.review.n_clusters)
+    a, b = np.argsort(-counts)[:2]
+    n_before = p.review.n_clusters
+    p.cluster_list.setCurrentRow(int(min(a, b)))
+    p.other_combo.setCurrentIndex(p.other_combo.findData(int(max(a, b))))
+    qtbot.mouseClick(p.merge_button, Qt.LeftButton)
+    assert p.review.n_clusters == n_before - 1 and p.undo_button.isEnabled()
+    p.reviewer_edit.setText("A. Analyst")
+    p.note_edit.setPlainText("θl = 75° ring: two clusters of one appearance (gain spread) merged")
     _click(qtbot, p, 30, 50)
     _click(qtbot, p, 31, 50, Qt.ControlModifier)
     _click(qtbot, p, 32, 50, Qt.ControlModifier)
