@@ -488,7 +488,6 @@ def test_dropped_paths_open_or_import(qtbot, ctx, tiny_dataset, tmp_path):
 
 
 def test_data_panel_saves_pictures(qtbot, ctx, tiny_dataset, tmp_path):
-    from btfstudio.core.imageio import read_image_linear
     from btfstudio.core.colour import to_srgb8
     win = _window(qtbot, ctx)
     panel = win.panel("Data")
@@ -497,9 +496,9 @@ def test_data_panel_saves_pictures(qtbot, ctx, tiny_dataset, tmp_path):
     panel.set_exposure(3.0)
     assert panel.abrdf_job.wait(10)
     p = panel.save_picture("image", tmp_path / "img.png")
-    np.testing.assert_array_equal(np.round(read_image_linear(p) * 0), 0)
     import cv2
     got = cv2.cvtColor(cv2.imread(str(p)), cv2.COLOR_BGR2RGB)
-    np.testing.assert_array_equal(got, to_srgb8(open_dataset(tiny_dataset).read_image(2, 4), 2.0 ** 3))
+    with open_dataset(tiny_dataset) as ds:
+        np.testing.assert_array_equal(got, to_srgb8(ds.read_image(2, 4), 2.0 ** 3))
     q = panel.save_picture("abrdf", tmp_path / "abrdf.png", cell=4)
     assert cv2.imread(str(q)).shape == (15 * 4, 15 * 4, 3)
