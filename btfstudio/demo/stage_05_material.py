@@ -64,6 +64,15 @@ def run(ctx, section):
                   caption=f"ABRDF (rows: {ds.n_views} views, columns: {ds.n_lights} lights) of the highest "
                           f"pixel {int(iy), int(ix)} and the lowest {int(jy), int(jx)}: shadowing and "
                           f"masking make them differ and break reciprocity (thesis fig. 2.5)")
+    # thesis fig. 2.6: at a grazing view a rectified pixel shows another surface point, some hidden
+    from ..core.materials import prepare_view
+    vc = prepare_view(mat, 75.0, 0.0)
+    cols = np.arange(size)[None, :]
+    shift = np.abs(vc.cc - cols)
+    seen = np.zeros(mat.shape, bool)
+    seen[np.round(vc.rr).astype(int) % size, np.round(vc.cc).astype(int) % size] = True
+    section.figure("parallax_px_mean_at_75deg", round(float(shift.mean()), 3))
+    section.figure("surface_hidden_fraction_at_75deg", round(1.0 - float(seen.mean()), 3))
     section.figure("preset", PRESET)
     section.figure("size", size)
     section.figure("images", n)
