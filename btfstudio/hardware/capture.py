@@ -31,7 +31,8 @@ lamp level ...) or None for a real camera.
 Crash safety: a frame counts as captured when its journal record exists *and* its file has that checksum.
 A kill at any moment leaves either no file, a temporary file (ignored and removed), a renamed file without a
 record (taken again, overwriting it), or a file and its record; a partial last journal line is cut off on
-the next open. So ``btfstudio capture --resume SESSION`` loses no frame and takes none twice.
+the next open. So ``btfstudio capture --resume SESSION`` loses no frame and takes none twice. (A frame whose
+file was later lost or damaged is taken again; its new record carries ``"replaces": true``.)
 
 Faults: a :class:`~btfstudio.core.errors.DeviceError` (after the drivers' own retries) suspends the frame;
 the engine journals it, recovers (reconnect, clear a stall and re-home, re-light the lamp) and retries up to
@@ -165,30 +166,40 @@ class Session:
 
     def frames(self):
         """Yield the frame records (dicts with 'index', 'theta_l', 'phi_l', 'theta_v', 'phi_v', 'file',
-        'sha256', 'truth', ...) in capture order, one per captured plan position."""
-        seen = set()
+        'sha256', 'truth', ...), one per captured plan position (its latest record), by plan position."""
+        latest: dict[int, dict] = {}
         for r in self.frame_records():
-            if r["index"] in seen:
-                continue
-            seen.add(r["index"])
-            yield r
+            latest[int(r["index"])] = r
+        for k in sorted(latest):
+            yield latest[k]
 
-    def captured(self, verify: bool = True) -> dict[int, dict]:
-        """{index: record} of frames whose file exists with the journalled size (and checksum)."""
+    def captured(self, verify="auto") -> dict[int, dict]:
+        """{index: record} of frames whose file exists with the journalled size and checksum.
+
+        ``verify``: True hashes every file, False checks sizes only, ``"auto"`` hashes everything when the
+        session holds at most 2 GiB of frames, else the last 16 frames (files are renamed into place only
+        when complete, so a size match is a strong check already).
+        """
+        recs = self.frame_records()
+        if verify == "auto":
+            total = sum(int(r.get("bytes", 0)) for r in recs)
+            hash_from = 0 if total <= 2 * 1024 ** 3 else max(0, len(recs) - 16)
+        else:
+            hash_from = 0 if verify else len(recs)
         out = {}
-        for r in self.frame_records():
+        for i, r in enumerate(recs):
             f = self.path / r["file"]
             try:
                 if f.stat().st_size != r["bytes"]:
                     continue
             except OSError:
                 continue
-            if verify and _sha256(f) != r["sha256"]:
+            if i >= hash_from and _sha256(f) != r["sha256"]:
                 continue
             out[int(r["index"])] = r
         return out
 
-    def describe(self, verify: bool = True) -> dict:
+    def describe(self, verify="auto") -> dict:
         return describe_session(self, verify=verify)
 
 
@@ -232,13 +243,14 @@ def create_session(path, plan: Plan, rig: Rig, *, material: str | None = None, e
     return Session(path)
 
 
-def describe_session(session, verify: bool = True) -> dict:
+def describe_session(session, verify="auto") -> dict:
     """``{"planned", "captured", "missing", "duplicates", ...}`` of a session."""
     s = session if isinstance(session, Session) else Session(session)
     recs = s.frame_records()
     counts: dict[int, int] = {}
     for r in recs:
-        counts[int(r["index"])] = counts.get(int(r["index"]), 0) + 1
+        if not r.get("replaces"):      # a re-take of a frame whose file was lost is not a duplicate
+            counts[int(r["index"])] = counts.get(int(r["index"]), 0) + 1
     good = s.captured(verify=verify)
     planned = len(s.plan)
     state = "new"
@@ -345,15 +357,15 @@ class CaptureEngine:
         Status polling interval.
     position_tolerance_deg : float
         Largest accepted difference between commanded and reported positions.
-    verify : bool
-        Check the SHA-256 of frames already on disk when resuming.
+    verify : bool or "auto"
+        Check the SHA-256 of frames already on disk when resuming (see :meth:`Session.captured`).
     on_event : callable(dict), optional
         Called with every journal record (and ``{"event": "preview", ...}`` after each frame).
     """
 
     def __init__(self, session: Session, rig: RigConnection, *, progress=None, max_retries: int = 3,
                  retry_wait_s: float = 0.2, time_scale: float = 1.0, poll_s: float = 0.02,
-                 position_tolerance_deg: float = 1e-3, verify: bool = True, on_event=None):
+                 position_tolerance_deg: float = 1e-3, verify="auto", on_event=None):
         self.session = session
         self.rig = rig
         self.kin = session.rig
@@ -502,6 +514,7 @@ class CaptureEngine:
         plan = s.plan
         done = s.captured(verify=self.verify)
         todo = [k for k in range(len(plan)) if k not in done]
+        self._journalled = {int(r["index"]) for r in s.frame_records()}
         self._pause = self._abort = False
         self._log({"event": "start", "planned": len(plan), "captured": len(done), "remaining": len(todo),
                    "resumed": bool(done) or any(r.get("event") == "start" for r in s.records())})
@@ -537,6 +550,8 @@ class CaptureEngine:
                         self._log({"event": "fault", "index": int(k), "attempt": attempt,
                                    "error": f"recovery failed: {exc2}", "type": type(exc2).__name__})
                         self._ready = False
+            if k in self._journalled:
+                rec["replaces"] = True     # its earlier file was missing or damaged
             self._log(rec)
             n_done += 1
             if self.on_event is not None:

@@ -227,3 +227,31 @@ def test_real_device_path_through_a_rig_file(tmp_path):
         assert all(r["truth"] is not None for r in s.frames())   # the simulator still answers META?
     finally:
         sim.stop()
+
+
+def test_a_damaged_frame_is_taken_again_on_resume(tmp_path):
+    out = tmp_path / "dmg"
+    run_capture(out, plan="rings:0/1,40/2", subset=5, **FAST)
+    s = open_session(out)
+    victim = list(s.frames())[2]
+    f = out / victim["file"]
+    data = bytearray(f.read_bytes())
+    data[len(data) // 2] ^= 0xFF           # same size, wrong checksum
+    f.write_bytes(bytes(data))
+    d = describe(out)
+    assert (d["captured"], d["missing"]) == (4, 1)
+    res = run_capture(out, resume=True, **FAST)
+    assert res["state"] == "done"
+    s = _check_session_allowing_retake(out, 5)
+    assert [r["index"] for r in s.frame_records() if r.get("replaces")] == [victim["index"]]
+
+
+def _check_session_allowing_retake(path, planned):
+    s = open_session(path)
+    latest = list(s.frames())
+    assert [r["index"] for r in latest] == list(range(planned))
+    for r in latest:
+        assert hashlib.sha256((Path(path) / r["file"]).read_bytes()).hexdigest() == r["sha256"]
+    d = describe(path)
+    assert (d["planned"], d["captured"], d["missing"], d["duplicates"]) == (planned, planned, 0, 0)
+    return s
