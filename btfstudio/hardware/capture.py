@@ -558,11 +558,15 @@ class CaptureEngine:
                 with contextlib.suppress(Exception):
                     self.on_event({"event": "preview", "index": k, "path": str(s.path / rec["file"])})
             rate = (time.monotonic() - t0) / max(1, n_done - len(done))
+            if self.progress is not None and hasattr(self.progress, "t0"):
+                # the bar's ETA is elapsed/fraction - elapsed: re-base its clock on this run's rate, so that
+                # frames captured before a resume do not make the ETA look short
+                self.progress.t0 = time.monotonic() - rate * n_done
             self._report(n_done, len(plan), f"frame {k} θl={rec['theta_l']:g} φl={rec['phi_l']:g} "
-                         f"θv={rec['theta_v']:g} φv={rec['phi_v']:g}", eta=rate * (len(plan) - n_done))
+                         f"θv={rec['theta_v']:g} φv={rec['phi_v']:g}")
         return self._finish("done", "", n_done)
 
-    def _report(self, done, total, msg, eta=None) -> None:
+    def _report(self, done, total, msg) -> None:
         if self.progress is not None:
             try:
                 self.progress.update(done, total, msg)
