@@ -297,3 +297,27 @@ def test_bench_runs_small():
     assert {"images", "image_size", "seconds", "clusters_pca", "clusters_split"} <= set(out)
     assert out["images"] == 225 and out["image_size"] == [16, 16] and out["true_groups"] == 3
     assert out["kernel_vs_reference_max_abs"] <= 2 / 256
+
+
+def test_exposure_scale_and_cancel(groups4):
+    from btfstudio.core.errors import Cancelled
+    from btfstudio.core.jobs import Progress
+    f = groups4.field(0)
+    assert S.estimate_scale(f) == 1.0  # LDR data is left alone
+    hdr = f * 40.0
+    s = S.estimate_scale(hdr)
+    assert 0 < s < 1 and s * float(np.percentile(hdr[..., 1], 99.5)) < 1.2
+    # features of HDR data with its scale equal those of the same data scaled by hand
+    assert np.allclose(S.lab_cumulative_histograms(hdr, scale=s), S.lab_cumulative_histograms(hdr * s), atol=1e-3)
+    prog = Progress()
+    seen = []
+
+    def fields():
+        for v in range(groups4.shape[0]):
+            if v == 3:
+                prog.cancel.cancel()
+            seen.append(v)
+            yield groups4.field(v)
+    with pytest.raises(Cancelled):
+        S.features_from_fields(fields(), groups4.shape, progress=prog)
+    assert len(seen) == 4
