@@ -32,7 +32,8 @@ import time
 import traceback
 from typing import Any, Callable
 
-from PySide6.QtCore import QCoreApplication, QEventLoop, QObject, QRunnable, QThreadPool, Qt, Signal, Slot
+from PySide6.QtCore import (QCoreApplication, QEventLoop, QObject, QRunnable, QThread, QThreadPool, Qt,
+                            Signal, Slot)
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QProgressBar, QPushButton, QWidget
 
 from ..core.errors import Cancelled
@@ -286,7 +287,17 @@ class JobRunner(QObject):
         Returns
         -------
         Job
+
+        Raises
+        ------
+        RuntimeError
+            When called from another thread than the runner's (the GUI thread): a job's signals and
+            callbacks belong to the GUI thread, so a worker that wants a follow-up job returns and lets
+            its ``on_done`` submit it.
         """
+        if QThread.currentThread() is not self.thread():
+            raise RuntimeError("JobRunner.submit must be called from the GUI thread "
+                               f"(called from {threading.current_thread().name})")
         job = Job(fn, args, kwargs, title=title, on_done=on_done, on_error=on_error, parent=self)
         job.ended.connect(self._on_job_ended)
         self.jobs.append(job)

@@ -502,3 +502,12 @@ def test_data_panel_saves_pictures(qtbot, ctx, tiny_dataset, tmp_path):
         np.testing.assert_array_equal(got, to_srgb8(ds.read_image(2, 4), 2.0 ** 3))
     q = panel.save_picture("abrdf", tmp_path / "abrdf.png", cell=4)
     assert cv2.imread(str(q)).shape == (15 * 4, 15 * 4, 3)
+
+
+def test_submit_from_a_worker_thread_is_refused(qtbot, ctx):
+    def inner(progress=None):
+        return ctx.jobs.submit(np.add, 1, 2)
+    errors = []
+    job = ctx.jobs.submit(inner, on_error=errors.append)
+    assert job.wait(5) and job.state == FAILED
+    assert isinstance(errors[0], RuntimeError) and "GUI thread" in str(errors[0])
