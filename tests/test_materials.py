@@ -260,6 +260,8 @@ def test_simulate_dataset_ground_truth_and_resume(tmp_path):
     # a different simulation into the same folder is refused, the dataset is untouched
     with pytest.raises(DatasetError, match="same parameters"):
         simulate_dataset("wool", 24, views, lights, out, seed=2)
+    with pytest.raises(DatasetError, match="same parameters"):   # same preset, another surface
+        simulate_dataset(make_material("leather", 24, seed=2, relief=2.0), 24, views, lights, out)
     assert open_dataset(out).complete
 
 

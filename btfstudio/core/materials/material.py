@@ -108,8 +108,11 @@ class Material:
         if h.ndim != 2 or h.shape[0] != h.shape[1] or not np.all(np.isfinite(h)):
             raise InputError("material height", "a finite square (N, N) array", f"shape {h.shape}")
         H, W = h.shape
-        a = np.broadcast_to(np.asarray(albedo, np.float64), (H, W, 3)) if np.ndim(albedo) != 1 \
-            else np.broadcast_to(np.asarray(albedo, np.float64)[None, None, :], (H, W, 3))
+        try:
+            a = np.broadcast_to(np.asarray(albedo, np.float64), (H, W, 3))
+        except ValueError:
+            raise InputError("material albedo", f"a scalar, (3,) or ({H}, {W}, 3) array",
+                             f"shape {np.shape(albedo)}") from None
         if np.any(a < 0) or np.any(a > 1):
             raise InputError("material albedo", "values in [0, 1]", f"range [{a.min():.3g}, {a.max():.3g}]")
 

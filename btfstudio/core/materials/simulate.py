@@ -100,7 +100,12 @@ def simulate_dataset(preset, size: int, views, lights, out, seed: int = 0, progr
     mat = preset if isinstance(preset, Material) else make_material(preset, size, seed)
     vs, ls = _as_sampling(views, "view"), _as_sampling(lights, "light")
     out = Path(out)
+    import hashlib
+    digest = hashlib.sha1()
+    for a in (mat.height, mat.albedo, *(mat.params[k] for k in sorted(mat.params))):
+        digest.update(np.ascontiguousarray(a).tobytes())
     params = {"preset": mat.preset, "size": int(mat.size), "seed": int(mat.seed),
+              "material_sha1": digest.hexdigest()[:16],
               "views": vs.name, "lights": ls.name, "dtype": dtype,
               "render": {k: render_options[k] for k in sorted(render_options)}}
     ds = None
