@@ -275,3 +275,31 @@ def test_follow_rectifies_frames_arriving_during_a_capture(tmp_path):
     res = rectify_session(live, tmp_path / "ds", params=RectifyParams(size=32), follow=1.5, poll_s=0.1)
     t.join()
     assert res["written"] == 2 and res["processed"] == 2 and _time.monotonic() - t0 >= 1.5
+
+
+def test_markerless_session_orientation_is_consistent(tmp_path):
+    """Without markers and without any homography hint, the four-fold symmetry of the frame is resolved
+    by correlation with the first frame: every frame gets the same orientation, none is mis-rotated."""
+    from btfstudio.core.rectify_batch import _rot_mm, rectify_session
+
+    rng = np.random.default_rng(8)
+    samp = cv2.GaussianBlur(rng.uniform(0.05, 0.6, (96, 96)).astype(np.float32), (0, 0), 2.5)
+    views = [(0, 0), (30, 100), (45, 200), (60, 300)]     # the holder turns with φ in the image
+    sess = write_session(tmp_path / "s", views, sample_image=np.repeat(samp[..., None], 3, 2), markers=False,
+                         width=W, height=H, focal_px=F, px_per_mm=6.0, seed=3)
+    recs = read_journal(sess)
+    for r in recs:
+        r.pop("nominal_homography")
+    (sess / "journal.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    out = tmp_path / "d"
+    res = rectify_session(sess, out, params=RectifyParams(size=64))
+    assert res["written"] == 4, res["flagged"]
+    state = json.loads((out / "rectify_state.json").read_text())
+    ks = []
+    for r in recs:
+        He = np.array(state["frames"][str(r["index"])]["H"])
+        Ht = np.array(r["truth"]["homography"])
+        errs = [_registration_rmse(He, Ht @ _rot_mm(k), size=64) for k in range(4)]
+        ks.append(int(np.argmin(errs)))
+        assert min(errs) < 1.0
+    assert len(set(ks)) == 1

@@ -50,7 +50,8 @@ __all__ = ["RectifyParams", "Detection", "FrameResult", "detect_markers", "detec
            "sample_to_output", "warp_sample", "rectify_frame", "to_gray", "apply_h", "FLAG_NAMES",
            "draw_detection", "fit_edges", "edge_blur", "refine_marker_corners"]
 
-FLAG_NAMES = ("underexposed", "no_holder", "markers_missing", "saturated", "blur", "residual")
+FLAG_NAMES = ("underexposed", "no_holder", "markers_missing", "saturated", "blur", "residual", "orientation",
+              "unreadable", "not_in_sampling")
 
 
 @dataclass

@@ -10,6 +10,13 @@ decoded (:mod:`btfstudio.core.raw`), rectified (:func:`btfstudio.core.rectify.re
 ``exposure_s * gain`` (values proportional to radiance) and written into its slot. A flagged frame is
 never written; its slot stays empty (or keeps an earlier good frame) and it is listed.
 
+Marker-less frames: the holder's dark frame is a square, so the Hough method alone cannot tell its four
+rotations apart. A frame's orientation comes from a hint homography (a marker fit of the same view, or
+the record's ``nominal_homography``); without one, it is resolved by correlating the four rotations of
+the rectified image with the session's first rectified frame (``DATASET/rectify_reference.npy``, which
+defines the dataset's orientation), and a frame whose best rotation is not clearly best is flagged
+``orientation``.
+
 State: ``DATASET/rectify_state.json`` (rewritten atomically every few frames) remembers every processed
 record (file, size, mtime, result), so a second run, or a run during a capture (``follow``), processes
 only new or changed frames. At the end of a run a derived product ``rectification`` stores the
@@ -72,7 +79,8 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
                     views: Sampling | None = None, lights: Sampling | None = None, material: str = "",
                     flat=None, dark=None, normalise_exposure: bool = True, demosaic: str = "bilinear",
                     colour: str = "raw", direction_tol_deg: float = 1.0, dtype: str = "float32",
-                    keep_images: int = 0, progress=None, save_every: int = 8) -> dict:
+                    keep_images: int = 0, progress=None, save_every: int = 8,
+                    orientation_margin: float = 0.05) -> dict:
     """Rectify frame records into the dataset ``out`` (created, or opened to continue).
 
     Parameters
@@ -94,6 +102,10 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
     demosaic, colour : see :func:`btfstudio.core.raw.read_raw`.
     direction_tol_deg : float
         A record's directions must be this close to a dataset direction.
+    orientation_margin : float
+        Marker-less frames without a homography hint: the holder's four-fold symmetry is resolved by
+        correlating the four rotations with the first rectified frame; the best must beat the second by
+        this much (normalised cross-correlation), else the frame is flagged ``orientation``.
     keep_images : int
         Return this many (raw, rectified) previews per status in the summary (for reports and the GUI).
     progress : Progress, optional
@@ -178,6 +190,10 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
             continue
         todo.append(((v, l), rec, k))
     previews = {"ok": [], "flagged": []}
+    reference = None
+    ref_file = out / "rectify_reference.npy"
+    if ref_file.exists():
+        reference = np.load(ref_file)
     processed = 0
     t_start = time.perf_counter()
     try:
@@ -200,6 +216,13 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
                 if hint is None and rec.get("nominal_homography") is not None:
                     hint = np.asarray(rec["nominal_homography"], float)
                 res = rectify_frame(img, spec=spec, params=params, saturated=fr.saturated, hint_H=hint)
+                if res.ok and res.method == "hough" and hint is None:
+                    if reference is None:
+                        res.stats["orientation"] = "assumed upright (first marker-less frame: the reference)"
+                    else:
+                        resolve_orientation(res, img, reference, spec, params, min_margin=orientation_margin)
+                if res.ok and reference is None:
+                    reference = _orientation_thumb(res.image)
                 entry.update(ok=res.ok, flags=list(res.flags), method=res.method,
                              H=None if res.H is None else res.H.tolist(),
                              stats={kk: (float(vv) if isinstance(vv, (float, np.floating)) else vv)
@@ -233,6 +256,8 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
         raise
     ds.flush()
     atomic.write_json(state_path, state)
+    if reference is not None and not ref_file.exists():
+        atomic.write_npy(ref_file, reference)
     if progress is not None:
         progress.update(len(todo), max(1, len(todo)), "done")
 
@@ -270,6 +295,51 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
     if keep_images:
         summary["previews"] = previews
     return summary
+
+
+def _orientation_thumb(image, size: int = 64) -> np.ndarray:
+    """Zero-mean, unit-norm grey thumbnail of a rectified image (for orientation matching)."""
+    import cv2
+    g = np.asarray(image, np.float32)
+    g = g.mean(axis=2) if g.ndim == 3 else g
+    t = cv2.resize(g, (size, size), interpolation=cv2.INTER_AREA).astype(np.float64)
+    t = np.log(np.maximum(t, 1e-6))         # shading-insensitive
+    t -= t.mean()
+    n = np.linalg.norm(t)
+    return t / n if n > 0 else t
+
+
+def _rot_mm(k: int) -> np.ndarray:
+    c, s_ = [(1, 0), (0, 1), (-1, 0), (0, -1)][k % 4]
+    return np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def resolve_orientation(res, image, reference, spec, params, min_margin: float = 0.05) -> int:
+    """Pick the rotation (k x 90°) of a Hough result whose rectified image best matches ``reference``.
+
+    Updates ``res`` in place (H, image, stats['orientation']); when the best rotation does not beat the
+    second by ``min_margin`` the frame is flagged ``orientation`` and its image dropped. Returns k.
+    """
+    from .rectify import warp_sample
+    scores = []
+    for k in range(4):
+        Hk = res.H @ _rot_mm(k)
+        th = _orientation_thumb(warp_sample(image, Hk, 64, spec))
+        scores.append(float(np.sum(th * reference)))
+    order = np.argsort(scores)[::-1]
+    k = int(order[0])
+    res.stats["orientation_scores"] = scores
+    if scores[order[0]] - scores[order[1]] < min_margin:
+        res.ok = False
+        res.flags.append("orientation")
+        res.image = None
+        return k
+    if k:
+        res.H = res.H @ _rot_mm(k)
+        res.image = warp_sample(image, res.H, params.size, spec, params.supersample, params.max_supersample,
+                                params.margin_mm)
+    res.stats["orientation"] = f"rotation {90 * k}° by correlation with the reference frame"
+    return k
 
 
 def _gain(rec) -> float | None:
