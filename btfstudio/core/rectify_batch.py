@@ -25,7 +25,6 @@ homographies, residuals, flags and registration estimates per slot.
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 
