@@ -56,6 +56,12 @@ def test_click_shows_cell_and_reassign_undo(qtbot, panel):
     assert p.current == (v, l) and p.selection == {(v, l)}
     assert f"view {v}" in p.preview_label.text() and f"light {l}" in p.preview_label.text()
     assert p.cluster_list.currentRow() == r.cluster_of(v, l)
+    # hovering shows another cell's image; leaving the picture returns to the clicked one
+    p._on_hover(9 * p.cell, 2 * p.cell)
+    assert "view 2 " in p.preview_label.text() and "light 9 " in p.preview_label.text()
+    assert "view 2 " in p.hover_label.text()
+    p._on_hover(-1, -1)
+    assert f"view {v} " in p.preview_label.text() and p.hover_label.text() == " "
     _click(qtbot, p, 4, 7, Qt.ControlModifier)
     assert p.selection == {(3, 7), (4, 7)}
     before = r.index

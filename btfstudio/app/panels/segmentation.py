@@ -4,8 +4,8 @@
   with the chosen number of clusters (0 = auto), bins and seed; every stored version is listed and
   can be loaded.
 * The **cluster index** is drawn as thesis fig. 6.2: lights down, views across, one distinct colour
-  per cluster. Hovering shows the image's angles and cluster; a click selects a cell (Ctrl+click adds
-  or removes cells, Shift+click selects the cell's whole cluster) and shows its image.
+  per cluster. Hovering shows a cell's image, angles and cluster; a click selects the cell (Ctrl+click
+  adds or removes cells, Shift+click selects the cell's whole cluster) and keeps its image shown.
 * The **representatives** are a gallery of thumbnails framed in their cluster colour; a click makes
   that cluster current.
 * Editing (all undoable, Ctrl+Z / Ctrl+Shift+Z): move the selected cells to another (or a new)
@@ -422,11 +422,17 @@ class SegmentationPanel(Panel):
 
     # ------------------------------------------------------------------ interaction
     def _on_hover(self, row: int, col: int) -> None:
+        """The preview follows the mouse over the index; off the picture it returns to the clicked cell."""
         cell = self._cell_at(row, col)
-        if cell is None:
+        if cell == self.hovered:
             return
         self.hovered = cell
+        if cell is None:
+            self.hover_label.setText(" ")
+            self._show_cell(self.current)
+            return
         self.hover_label.setText(self._describe(*cell))
+        self._show_cell(cell)
 
     def _on_click(self, row: int, col: int) -> None:
         from PySide6.QtWidgets import QApplication
