@@ -16,6 +16,7 @@ Figures
 * ``ms_per_megapixel``: median CPU time of :func:`rectify_frame` (detection, refinement, homography, error
   estimate, flags, warp) per raw megapixel, on one core (OpenCV limited to one thread; process CPU time,
   so other load on a shared machine does not count; ``ms_per_megapixel_wall`` is the wall-clock figure).
+* ``decode_ms_per_megapixel``: for reference, decoding a DNG of the same size (not part of the figure above).
 * Baselines in the same run: the plain thesis method (corners straight from the Hough accumulator,
   no least-squares refinement) and ArUco corners without refinement.
 """
@@ -49,6 +50,31 @@ def _reg_err(H_est, H_true, R, pts):
     q = apply_h(H_true, pts)
     est = apply_h(R @ np.linalg.inv(H_est), q)
     return np.linalg.norm(est - apply_h(R, pts), axis=1)
+
+
+def _decode_ms_per_mp(width: int, height: int, repeats: int = 3) -> float:
+    """CPU ms per megapixel of decoding a 12-bit RGGB DNG (rawpy + bilinear demosaic), for reference."""
+    import tempfile
+    from pathlib import Path
+
+    import tifffile
+    from btfstudio.core.raw import decode_frame
+    rng = np.random.default_rng(0)
+    mosaic = rng.integers(256, 4095, size=(height // 2 * 2, width // 2 * 2)).astype(np.uint16)
+    tags = [(254, 4, 1, 0, True), (33421, 3, 2, (2, 2), True), (33422, 1, 4, (0, 1, 1, 2), True),
+            (50706, 1, 4, (1, 4, 0, 0), True), (50708, 2, 0, "bench", True), (50710, 1, 3, (0, 1, 2), True),
+            (50711, 3, 1, 1, True), (50714, 4, 1, 256, True), (50717, 4, 1, 4095, True),
+            (50721, 10, 9, (1, 1, 0, 1, 0, 1, 0, 1, 1, 1, 0, 1, 0, 1, 0, 1, 1, 1), True),
+            (50728, 5, 3, (1, 1, 1, 1, 1, 1), True)]
+    with tempfile.TemporaryDirectory() as d:
+        f = Path(d) / "bench.dng"
+        tifffile.imwrite(str(f), mosaic, photometric=32803, compression=None, extratags=tags, metadata=None)
+        ts = []
+        for _ in range(repeats):
+            c = time.process_time()
+            decode_frame(f)
+            ts.append(time.process_time() - c)
+    return float(np.median(ts) * 1000 / (mosaic.size / 1e6))
 
 
 def run(args) -> dict:
@@ -120,6 +146,8 @@ def run(args) -> dict:
         else:
             hreg_base.append(_reg_err(rb.H, Ht, R, grid))
 
+    decode_ms = _decode_ms_per_mp(args.width, args.height)
+
     def rms(lst):
         return float(np.sqrt(np.mean(np.concatenate(lst) ** 2))) if lst else float("nan")
 
@@ -136,6 +164,7 @@ def run(args) -> dict:
         "ms_per_megapixel": float(np.median(times) * 1000 / mp) if times else float("nan"),
         "ms_per_megapixel_p90": float(np.percentile(times, 90) * 1000 / mp) if times else float("nan"),
         "ms_per_megapixel_wall": float(np.median(walls) * 1000 / mp) if walls else float("nan"),
+        "decode_ms_per_megapixel": decode_ms,
         "worst_view_registration_rmse_px": worst,
         "registration_estimate_rmse_px": float(np.sqrt(np.nanmean(est[:, 0] ** 2))) if len(est) else float("nan"),
         "failures": failures,
