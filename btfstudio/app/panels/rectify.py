@@ -251,7 +251,7 @@ class RectifyPanel(Panel):
         meth = ", ".join(f"{k} {v}" for k, v in st.get("methods", {}).items()) or "–"
         self.stats_label.setText(
             f"<b>{summary['written']}</b> of {summary['planned_slots']} images written, "
-            f"<b>{len(summary['flagged'])}</b> frames flagged ({summary['processed']} processed, "
+            f"<b>{len(summary['flagged'])}</b> frame{'' if len(summary['flagged']) == 1 else 's'} flagged ({summary['processed']} processed, "
             f"{summary['skipped']} unchanged, {summary['seconds']:.1f} s). Reprojection residual: "
             f"{fmt(st['residual_rmse_px'])}; predicted registration error: {fmt(st['registration_estimate_px'])}; "
             f"edge blur σ: {fmt(st['blur_px'])}; methods: {meth}.")
