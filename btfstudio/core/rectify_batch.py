@@ -93,7 +93,8 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
         ``params.size``; an existing dataset is continued (its size and samplings must fit).
     params : RectifyParams
     spec : HolderSpec, optional
-        Default: the session's ``holder`` in ``session.json``, else :class:`HolderSpec` ().
+        Default: the ``holder`` in ``session.json`` (top level, ``camera`` or ``sim``), else
+        :class:`HolderSpec` ().
     flat, dark : path or array, optional
         Flat-field and dark frames applied in raw space.
     normalise_exposure : bool
@@ -126,8 +127,10 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
         if sj.exists():
             try:
                 meta = json.loads(sj.read_text())
-                if isinstance(meta.get("holder"), dict):
-                    spec = HolderSpec.from_dict(meta["holder"])
+                for d in (meta, meta.get("camera") or {}, meta.get("sim") or {}):
+                    if isinstance(d, dict) and isinstance(d.get("holder"), dict):
+                        spec = HolderSpec.from_dict(d["holder"])
+                        break
             except ValueError:
                 pass
     if flat is not None and not isinstance(flat, np.ndarray):
