@@ -34,6 +34,8 @@ def register(sub):
     p.add_argument("--time-scale", type=float, default=None,
                    help="simulated durations x this factor (default 0.01 with the simulator, 1 with devices)")
     p.add_argument("--faults", help="simulator fault spec, e.g. drop=0.05,garble=0.05,stall@robot=0.02")
+    p.add_argument("--mount-error", default="0,0,0", metavar="DX,DY,DEG",
+                   help="simulated holder mounted off by DX, DY mm and turned DEG° (in the truth only)")
     p.add_argument("--renderer", help=argparse_hidden(), default=None)
     p.add_argument("--exposure", type=float, help="exposure time in seconds (default: the rig's [timing])")
     p.add_argument("--max-retries", type=int, default=3, help="recovery attempts per frame before pausing")
@@ -71,6 +73,11 @@ def run(args):
         w, h = (int(x) for x in args.frame.lower().split("x"))
     except ValueError:
         raise InputError("--frame", "WxH such as 480x360", repr(args.frame)) from None
+    try:
+        mount = tuple(float(x) for x in args.mount_error.split(","))
+        assert len(mount) == 3
+    except (ValueError, AssertionError):
+        raise InputError("--mount-error", "DX,DY,DEG such as 1.5,-0.8,0.4", repr(args.mount_error)) from None
     urls = _urls(args.urls)
     sim = args.sim or urls is None
     if not args.sim and urls is None:
@@ -86,7 +93,7 @@ def run(args):
     res = run_capture(out, plan=args.plan, rig=args.rig, sim=sim, resume=resume, urls=urls, material=args.material,
                       size=args.size, seed=args.seed, frame=(w, h),
                       time_scale=args.time_scale if args.time_scale is not None else (0.01 if sim else 1.0), faults=args.faults,
-                      renderer=args.renderer, exposure_s=args.exposure, order=args.order,
+                      renderer=args.renderer, mount_error=mount, exposure_s=args.exposure, order=args.order,
                       order_time_s=args.order_time, subset=args.subset, max_retries=args.max_retries,
                       timeout=args.timeout, progress=prog, on_event=on_event)
     if not args.json:

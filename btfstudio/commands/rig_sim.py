@@ -20,6 +20,8 @@ def register(sub):
     p.add_argument("--frame", default="480x360", help="raw frame size WxH")
     p.add_argument("--time-scale", type=float, default=1.0, help="physical durations x this factor")
     p.add_argument("--faults", help="fault spec, e.g. drop=0.05,garble=0.05,disconnect@robot=#20/1.0")
+    p.add_argument("--mount-error", default="0,0,0", metavar="DX,DY,DEG",
+                   help="holder mounted off by DX, DY mm and turned DEG° (the truth includes it; default exact)")
     p.add_argument("--pty", action="store_true", help="serve on pseudo-terminals instead of sockets")
     p.add_argument("--port-base", type=int, default=0, help="first TCP port (default: any free ports)")
     p.add_argument("--renderer", default=None, help=_hidden())
@@ -40,11 +42,15 @@ def run(args):
     try:
         w, h = (int(x) for x in args.frame.lower().split("x"))
         sensor = SensorSpec(width=w, height=h)
+        mount = tuple(float(x) for x in args.mount_error.split(","))
+        if len(mount) != 3:
+            raise ValueError("three numbers")
     except ValueError as exc:
-        raise InputError("--frame", "WxH with even sides, at least 8x8", f"{args.frame!r} ({exc})") from None
+        raise InputError("--frame / --mount-error", "WxH with even sides (at least 8x8) / DX,DY,DEG",
+                         f"{args.frame!r}, {args.mount_error!r} ({exc})") from None
     sim = RigSimulator(args.rig, material=args.material, size=args.size, seed=args.seed, sensor=sensor,
                        time_scale=args.time_scale, faults=args.faults, transport="pty" if args.pty else "socket",
-                       renderer=args.renderer)
+                       renderer=args.renderer, mount_error=mount)
     if args.port_base:
         sim.ports = {name: args.port_base + i for i, name in enumerate(sim.devices)}
     sim.start()

@@ -620,7 +620,8 @@ def _sim_camera_model(kin: Rig, frame) -> dict:
 
 def run_capture(out, *, plan="sparse", rig="bonn", sim: bool = True, resume: bool = False, urls: dict | None = None,
                 material: str = "leather", size: int = 64, seed: int = 0, frame=(480, 360), time_scale: float = 0.01,
-                faults: str | None = None, renderer: str | None = None, exposure_s: float | None = None,
+                faults: str | None = None, renderer: str | None = None, mount_error=(0.0, 0.0, 0.0),
+                exposure_s: float | None = None,
                 order: str = "optimize", order_time_s: float = 3.0, subset: int | None = None,
                 max_retries: int = 3, retry_wait_s: float = 0.2, timeout: float | None = None,
                 reconnect_s: float | None = None, progress=None, on_event=None, engine_hook=None) -> dict:
@@ -646,7 +647,8 @@ def run_capture(out, *, plan="sparse", rig="bonn", sim: bool = True, resume: boo
         p = make_plan(kin, plan, order=order, time_limit_s=order_time_s, subset=subset, seed=seed,
                       skip_unreachable=True)
         simcfg = {"material": material, "size": int(size), "seed": int(seed), "frame": [int(frame[0]), int(frame[1])],
-                  "time_scale": float(time_scale), "faults": faults, "renderer": renderer} if sim else None
+                  "time_scale": float(time_scale), "faults": faults, "renderer": renderer,
+                  "mount_error": [float(x) for x in mount_error]} if sim else None
         session = create_session(out, p, kin, material=material if sim else None, exposure_s=exposure_s,
                                  camera=_sim_camera_model(kin, frame) if sim else {}, sim=simcfg, time_scale=time_scale,
                                  holder=HolderSpec().to_dict() if sim else None)
@@ -659,7 +661,7 @@ def run_capture(out, *, plan="sparse", rig="bonn", sim: bool = True, resume: boo
             simulator = RigSimulator(kin, material=cfg["material"], size=cfg["size"], seed=cfg["seed"],
                                      sensor=SensorSpec(width=cfg["frame"][0], height=cfg["frame"][1]),
                                      time_scale=cfg["time_scale"], faults=cfg.get("faults"),
-                                     renderer=cfg.get("renderer"))
+                                     renderer=cfg.get("renderer"), mount_error=cfg.get("mount_error", (0, 0, 0)))
             urls = simulator.start()
             ts = cfg["time_scale"]
         else:

@@ -203,3 +203,38 @@ def test_drivers_survive_injected_link_faults():
         assert [k for _, k, _ in s.faults.log] == ["drop", "garble", "disconnect", "delay"]
     finally:
         s.stop()
+
+
+def test_mount_error_is_in_the_truth(tmp_path):
+    """A holder mounted off-centre and turned: the truth homography still matches the markers in the frame,
+    the nominal (commanded) homography does not, and the true φ differs from the planned one by the turn."""
+    from btfstudio.hardware.capture import open_session, run_capture
+    out = tmp_path / "m"
+    res = run_capture(out, plan="rings:0/1,40/2", subset=3, frame=(320, 240), size=16, time_scale=0.002,
+                      order="nn", mount_error=(3.0, -2.0, 1.5))
+    assert res["state"] == "done"
+    spec = HolderSpec()
+    mc = spec.marker_corners_mm()
+    for r in open_session(out).frames():
+        with rawpy.imread(str(out / r["file"])) as raw:
+            m = raw.raw_image_visible.copy()
+        g = cv2.cvtColor(m, cv2.COLOR_BayerRG2RGB)[..., 1].astype(float)
+        g8 = np.clip((g - 256) / (g.max() - 256) * 255, 0, 255).astype(np.uint8)
+        corners, ids, _ = cv2.aruco.ArucoDetector(spec.aruco_dictionary()).detectMarkers(g8)
+        assert ids is not None and len(ids) >= 8
+
+        def err(H):
+            H = np.asarray(H)
+            e = []
+            for c, i in zip(corners, ids.ravel()):
+                q = (H @ np.c_[mc[int(i)], np.ones(4)].T).T
+                e.append(np.abs(q[:, :2] / q[:, 2:] - c[0]).max())
+            return max(e)
+        assert err(r["truth"]["homography_mm_to_px"]) < 2.0
+        assert err(r["nominal_homography"]) > 4.0
+        if r["theta_l"] > 0:      # directional light: exactly the turn
+            dphi = (r["truth"]["phi_l"] - r["phi_l"] + 180) % 360 - 180
+            assert dphi == pytest.approx(-1.5, abs=1e-6)
+        if r["theta_v"] > 0:      # the view also sees the holder centre 3.6 mm off the rig centre
+            dphi = (r["truth"]["phi_v"] - r["phi_v"] + 180) % 360 - 180
+            assert dphi == pytest.approx(-1.5, abs=0.3)

@@ -112,9 +112,13 @@ def camera_matrices(sensor: SensorSpec, pose: Pose, holder: HolderSpec, radius_m
     return K, Rwc, C
 
 
-def holder_homography(K, Rwc, C, R_sample) -> np.ndarray:
-    """Homography holder mm (x right, y up, z = 0 plane of the sample) -> raw px, normalised H[2,2] = 1."""
-    M = np.column_stack([Rwc @ R_sample[:, 0], Rwc @ R_sample[:, 1], -Rwc @ C])
+def holder_homography(K, Rwc, C, R_sample, origin_mm=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """Homography holder mm (x right, y up, z = 0 plane of the sample) -> raw px, normalised H[2,2] = 1.
+
+    ``R_sample`` holds the world directions of the holder's x, y, z axes; ``origin_mm`` is the world position
+    of the holder's centre (the rig's centre of rotation when the sample is mounted exactly)."""
+    o = np.asarray(origin_mm, float)
+    M = np.column_stack([Rwc @ R_sample[:, 0], Rwc @ R_sample[:, 1], Rwc @ (o - C)])
     H = K @ M
     return H / H[2, 2]
 
@@ -172,17 +176,18 @@ class Scene:
 
 
 def render_raw(scene: Scene, pose: Pose, angles, *, lamp_level: float = 1.0, exposure_s: float = 0.25,
-               frame_id: int = 0):
-    """A raw Bayer frame (H, W) uint16 and its truth dict for the rig ``pose`` and true ``angles``.
+               frame_id: int = 0, origin_mm=(0.0, 0.0, 0.0)):
+    """A raw Bayer frame (H, W) uint16 and its truth dict for the holder ``pose`` and true ``angles``.
 
-    ``angles`` are the true (θl, φl, θv, φv) in degrees (from the actual device positions).
+    ``pose.R`` holds the world axes of the holder, ``origin_mm`` its centre in the world; ``angles`` are the
+    true (θl, φl, θv, φv) in degrees in the holder frame (from the actual device positions).
     """
     s = scene.sensor
     tl, pl, tv, pv = (float(a) for a in angles)
     l_sample = pose.R.T @ pose.light
     v_sample = pose.R.T @ pose.view
     K, Rwc, C = camera_matrices(s, pose, scene.holder, scene.radius_mm)
-    H = holder_homography(K, Rwc, C, pose.R)
+    H = holder_homography(K, Rwc, C, pose.R, origin_mm)
     ss = max(1, int(s.supersample))
     W, Hh = s.width, s.height
     if v_sample[2] > 1e-6:

@@ -294,13 +294,18 @@ class RigSimulator:
     holder : HolderSpec, optional
     ports : dict, optional
         Fixed TCP ports per device (default: free ports).
+    mount_error : (dx_mm, dy_mm, rotation_deg)
+        How the holder sits on the robot: shifted in its plane and turned about its normal (a real mount is
+        never exact). The truth (homography, angles in the holder frame) includes it; the rig's nominal model
+        and the planned angles do not. Default: exact.
     """
 
     def __init__(self, rig="bonn", *, material: str = "leather", size: int = 64, seed: int = 0,
                  sensor: SensorSpec | None = None, time_scale: float = 1.0, faults: str | None = None,
                  transport: str = "socket", renderer=None, holder: HolderSpec | None = None,
-                 ports: dict | None = None):
+                 ports: dict | None = None, mount_error=(0.0, 0.0, 0.0)):
         self.rig = load_rig(rig)
+        self.mount_error = tuple(float(x) for x in mount_error)
         self.material = material
         self.size = int(size)
         self.seed = int(seed)
@@ -350,7 +355,8 @@ class RigSimulator:
     def info(self) -> dict:
         return {"urls": dict(self.urls), "rig": self.rig.name, "material": self.material, "size": self.size,
                 "seed": self.seed, "time_scale": self.time_scale, "faults": self.faults.spec,
-                "frame": [self.sensor.width, self.sensor.height], "transport": self.transport}
+                "frame": [self.sensor.width, self.sensor.height], "transport": self.transport,
+                "mount_error": list(self.mount_error)}
 
     # ---------------------------------------------------------------- the camera's world
     @property
@@ -368,10 +374,27 @@ class RigSimulator:
         return {"positions": positions, "lamp_level": self.lamp.level(), "t": time.time()}
 
     def render(self, frame_id: int, snap: dict, exposure_s: float):
+        from ..kinematics import Pose, _rz
+        from ...core.geometry import vec_to_sph_deg
         pose = self.rig.pose(snap["positions"])
-        angles = self.rig.angles(snap["positions"])
-        mosaic, truth = render_raw(self.scene, pose, angles, lamp_level=snap["lamp_level"],
-                                   exposure_s=exposure_s, frame_id=frame_id)
+        dx, dy, rot = self.mount_error
+        if dx or dy or rot:
+            # the holder sits on the robot shifted by (dx, dy) mm and turned by rot° about its normal
+            Rh = pose.R @ _rz(np.radians(rot))
+            origin = pose.R @ np.array([dx, dy, 0.0])
+            v = pose.camera_pos_mm - origin
+            v = v / np.linalg.norm(v)
+            tl, pl = vec_to_sph_deg(Rh.T @ pose.light)
+            tv, pv = vec_to_sph_deg(Rh.T @ v)
+            angles = (float(tl), float(pl), float(tv), float(pv))
+            hpose = Pose(Rh, pose.light, v, pose.camera_pos_mm)
+        else:
+            origin = np.zeros(3)
+            angles = self.rig.angles(snap["positions"])
+            hpose = pose
+        mosaic, truth = render_raw(self.scene, hpose, angles, lamp_level=snap["lamp_level"],
+                                   exposure_s=exposure_s, frame_id=frame_id, origin_mm=origin)
+        truth["mount_error"] = {"dx_mm": dx, "dy_mm": dy, "rotation_deg": rot}
         truth["positions"] = snap["positions"]
         truth["frame_id"] = int(frame_id)
         truth["time"] = snap["t"]
