@@ -49,7 +49,9 @@ def run(ctx, section):
     tiles = [np.repeat(hn[..., None], 3, 2), nrm, mat.albedo / max(float(mat.albedo.max()), 1e-6),
              np.repeat((p["specular"] / max(float(p["specular"].max()), 1e-6))[..., None], 3, 2),
              np.repeat((p["roughness_x"] / max(float(p["roughness_x"].max()), 1e-6))[..., None], 3, 2)]
-    gap = np.ones((size, 2, 3))
+    zoom = max(1, 128 // size)
+    tiles = [np.kron(t, np.ones((zoom, zoom, 1))) for t in tiles]
+    gap = np.ones((size * zoom, 2, 3))
     strip = np.concatenate(sum(([t, gap] for t in tiles), [])[:-1], axis=1)
     section.image("ground truth", np.round(np.clip(strip, 0, 1) * 255).astype(np.uint8),
                   caption="ground truth: height, normals, albedo, specular albedo, roughness (each normalised)")
