@@ -511,3 +511,16 @@ def test_submit_from_a_worker_thread_is_refused(qtbot, ctx):
     job = ctx.jobs.submit(inner, on_error=errors.append)
     assert job.wait(5) and job.state == FAILED
     assert isinstance(errors[0], RuntimeError) and "GUI thread" in str(errors[0])
+
+
+def test_gui_screenshot_command(qapp, tiny_dataset, tmp_path, capsys):
+    import json
+    from btfstudio.cli import main
+    png = tmp_path / "w.png"
+    code = main(["gui", str(tiny_dataset), "--screenshot", str(png), "--data-only", "--view", "3",
+                 "--light", "8", "--pixel", "2,5", "--size", "1400x900", "--json"])
+    assert code == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert (res["view"], res["light"], res["pixel"], res["abrdf_shape"]) == (3, 8, [2, 5], [15, 15, 3])
+    assert res["panels"] == ["Data"] and res["width"] == 1400 and png.stat().st_size > 5000
+    assert main(["gui", str(tiny_dataset), "--screenshot", str(png), "--pixel", "2;5"]) == 2
