@@ -230,6 +230,10 @@ def test_bad_input_errors():
     mat = make_material("plaster", 16)
     with pytest.raises(InputError, match="polar angle"):
         render_image(mat, 120, 0, 0, 0)
+    with pytest.raises(InputError, match="azimuth"):
+        render_image(mat, 30, 0, 10, float("nan"))
+    with pytest.raises(InputError, match="albedo"):
+        Material.from_maps(np.zeros((8, 8)), np.ones((4, 3)))
 
 
 def test_simulate_dataset_ground_truth_and_resume(tmp_path):

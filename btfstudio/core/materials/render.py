@@ -357,9 +357,11 @@ class ViewCache:
         self.masking = bool(masking)
 
 
-def _check_angle(name, theta):
+def _check_angle(name, theta, phi=0.0):
     if not np.isfinite(theta) or theta < 0 or theta > 90:
         raise InputError(f"render {name}", "a polar angle θ in [0°, 90°] (degrees)", f"{theta!r}")
+    if not np.isfinite(phi):
+        raise InputError(f"render {name}", "a finite azimuth φ (degrees)", f"{phi!r}")
     return min(float(theta), _MAX_THETA_DEG)
 
 
@@ -374,7 +376,7 @@ def prepare_view(material: Material, theta_v: float, phi_v: float, *, masking: b
         pixel at its own surface point (a plain bump-mapped BRDF texture).
     step_px : march step in pixels (smaller: more exact crossings, slower).
     """
-    tv = _check_angle("view", theta_v)
+    tv = _check_angle("view", theta_v, phi_v)
     v = sph_to_vec_deg(tv, phi_v)
     hp = _height_px(material)
     H, W = hp.shape
@@ -394,7 +396,7 @@ def prepare_view(material: Material, theta_v: float, phi_v: float, *, masking: b
 
 def _shade_view(material: Material, vc: ViewCache, theta_l: float, phi_l: float, *, shadows: bool,
                 subsurface, interreflection, step_px: float, shadow_softness_px: float) -> np.ndarray:
-    tl = _check_angle("light", theta_l)
+    tl = _check_angle("light", theta_l, phi_l)
     l = sph_to_vec_deg(tl, phi_l)
     hp = _height_px(material)
     H, W = hp.shape
