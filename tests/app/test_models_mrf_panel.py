@@ -161,3 +161,14 @@ def test_screenshot_models_mrf_panel(qtbot, ctx, tmp_path):
     img = p.grab()
     assert img.width() >= 1000 and img.save(str(out))
     assert out.stat().st_size > 10_000
+
+
+def test_cancelled_fit_leaves_no_model(qtbot, panel):
+    from btfstudio.core.errors import Cancelled
+    p = panel
+    job = p.fit()
+    job.cancel()
+    assert job.wait(60)
+    qtbot.waitUntil(lambda: p.fit_button.isEnabled(), timeout=10000)
+    assert isinstance(job.error, Cancelled) and p.model is None
+    assert not p.ds.has_derived("model-car2d")
