@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from ..errors import InputError
-from .material import Material, PARAM_NAMES
+from .material import Material
 from .noise import box_down, grid, smoothstep, spectral_noise, voronoi
 
 __all__ = ["PRESETS", "DESCRIPTIONS", "make_material"]
@@ -119,7 +119,6 @@ def _wool(N, seed):
     lx, ly = (x / cw - cx - 0.5) * cw, (y / ch - cy - 0.5) * ch  # position in the cell, sample units
     hmax = np.full(x.shape, -1.0)
     ang_best = np.zeros(x.shape)
-    legs = []
     a_len = 0.60 * ch
     b_wid = 0.25 * cw
     lean = math.atan2(ch, 0.45 * cw)  # leg direction angle from +x (right leg)
@@ -144,7 +143,6 @@ def _wool(N, seed):
                 better = z > hmax
                 hmax = np.where(better, z, hmax)
                 ang_best = np.where(better, ang, ang_best)
-                legs.append(None)
     floor = -0.004
     core = hmax > floor
     h = np.maximum(hmax, floor)

@@ -10,7 +10,7 @@ from ..geometry import Sampling, sampling as named_sampling
 from ..store import BTFDataset, create_dataset, is_dataset, open_dataset, provenance_step
 from .material import Material
 from .presets import make_material
-from .render import _shade_view, prepare_view
+from .render import _shade_view, prepare_view, render_image
 
 __all__ = ["ground_truth", "simulate_dataset", "material_from_dataset", "contact_sheet", "tone_map",
            "write_sheet_png",
@@ -199,7 +199,7 @@ def contact_sheet(material: Material, pairs=DEFAULT_SHEET_PAIRS, *, columns: int
     rows = int(np.ceil(len(pairs) / columns))
     sheet = np.full((rows * (H + lab) + (rows + 1) * gap, columns * W + (columns + 1) * gap, 3), 24, np.uint8)
     for k, (tv, pv, tl, pl) in enumerate(pairs):
-        img = prepare_and_render(material, tl, pl, tv, pv, **render_options)
+        img = render_image(material, tl, pl, tv, pv, **render_options)
         tile = to_srgb8(tone_map(img, exposure, knee) if knee < 1 else img * exposure)
         r, c = divmod(k, columns)
         y0, x0 = gap + r * (H + lab + gap), gap + c * (W + gap)
@@ -224,8 +224,3 @@ def write_sheet_png(path, sheet: np.ndarray) -> Path:
         raise InputError(path, "an image OpenCV can encode as PNG", f"shape {sheet.shape}")
     atomic.write_bytes(path, buf.tobytes(), durable=False)
     return Path(path)
-
-
-def prepare_and_render(material, theta_l, phi_l, theta_v, phi_v, **opts):
-    from .render import render_image
-    return render_image(material, theta_l, phi_l, theta_v, phi_v, **opts)
