@@ -11,8 +11,8 @@ decoded (:mod:`btfstudio.core.raw`), rectified (:func:`btfstudio.core.rectify.re
 never written; its slot stays empty (or keeps an earlier good frame) and it is listed.
 
 Marker-less frames: the holder's dark frame is a square, so the Hough method alone cannot tell its four
-rotations apart. A frame's orientation comes from a hint homography (a marker fit of the same view, or
-the record's ``nominal_homography``); without one, it is resolved by correlating the four rotations of
+rotations apart. A frame's orientation comes from the record's ``nominal_homography`` (the rig model of
+the commanded pose; checked against the reference frame below); without one, it is resolved by correlating the four rotations of
 the rectified image with the session's first rectified frame (``DATASET/rectify_reference.npy``, which
 defines the dataset's orientation), and a frame whose best rotation is not clearly best is flagged
 ``orientation``.
@@ -176,12 +176,6 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
                              "view": v, "light": l})
             continue
         latest[(v, l)] = rec
-    # homography hints for the Hough fallback: a good marker fit of the same view
-    view_H = {}
-    for key, s in state["slots"].items():
-        if s.get("ok") and s.get("method") == "markers" and s.get("H") is not None:
-            view_H.setdefault(int(key.split(",")[0]), np.array(s["H"]))
-
     todo = []
     skipped = 0
     for (v, l), rec in latest.items():
@@ -214,15 +208,20 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
                 img = fr.image
                 if flat is not None or dark is not None:
                     img = normalise(img, flat=flat, dark=dark, source=str(path))
-                hint = view_H.get(v)
-                if hint is None and rec.get("nominal_homography") is not None:
+                # orientation hint for the Hough method: the record's nominal homography (rig model of
+                # the commanded pose). A marker fit of the same *view* is no hint: the rig may reach the
+                # same view with another sample rotation (for another light).
+                hint = None
+                if rec.get("nominal_homography") is not None:
                     hint = np.asarray(rec["nominal_homography"], float)
                 res = rectify_frame(img, spec=spec, params=params, saturated=fr.saturated, hint_H=hint)
-                if res.ok and res.method == "hough" and hint is None:
+                if res.ok and res.method == "hough":
                     if reference is None:
-                        res.stats["orientation"] = "assumed upright (first marker-less frame: the reference)"
+                        res.stats["orientation"] = ("from the nominal homography" if hint is not None else
+                                                    "assumed upright (first marker-less frame: the reference)")
                     else:
-                        resolve_orientation(res, img, reference, spec, params, min_margin=orientation_margin)
+                        resolve_orientation(res, img, reference, spec, params, min_margin=orientation_margin,
+                                            check_only=hint is not None)
                 if res.ok and reference is None:
                     reference = _orientation_thumb(res.image)
                 entry.update(ok=res.ok, flags=list(res.flags), method=res.method,
@@ -235,8 +234,6 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
                         scale = float(fr.exposure_s or 1.0) * float(fr.gain or 1.0)
                     ds.write_image(v, l, res.image / np.float32(scale))
                     entry["scale"] = scale
-                    if res.method == "markers":
-                        view_H.setdefault(v, res.H)
                 if keep_images and len(previews["ok" if res.ok else "flagged"]) < keep_images:
                     previews["ok" if res.ok else "flagged"].append(
                         {"entry": entry, "raw": img, "rectified": res.image, "detection": res.detection})
@@ -316,11 +313,14 @@ def _rot_mm(k: int) -> np.ndarray:
     return np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def resolve_orientation(res, image, reference, spec, params, min_margin: float = 0.05) -> int:
+def resolve_orientation(res, image, reference, spec, params, min_margin: float = 0.05,
+                        check_only: bool = False) -> int:
     """Pick the rotation (k x 90°) of a Hough result whose rectified image best matches ``reference``.
 
     Updates ``res`` in place (H, image, stats['orientation']); when the best rotation does not beat the
-    second by ``min_margin`` the frame is flagged ``orientation`` and its image dropped. Returns k.
+    second by ``min_margin`` the frame is flagged ``orientation`` and its image dropped. With
+    ``check_only`` (the orientation came from a hint) the frame is flagged only when another rotation
+    clearly beats the hinted one. Returns k.
     """
     from .rectify import warp_sample
     scores = []
@@ -331,6 +331,15 @@ def resolve_orientation(res, image, reference, spec, params, min_margin: float =
     order = np.argsort(scores)[::-1]
     k = int(order[0])
     res.stats["orientation_scores"] = scores
+    if check_only:
+        if k != 0 and scores[k] - scores[0] >= min_margin:
+            res.ok = False
+            res.flags.append("orientation")
+            res.image = None
+            res.stats["orientation"] = f"the hint disagrees with the reference frame (best rotation {90 * k}°)"
+        else:
+            res.stats["orientation"] = "from the nominal homography, consistent with the reference frame"
+        return 0
     if scores[order[0]] - scores[order[1]] < min_margin:
         res.ok = False
         res.flags.append("orientation")
