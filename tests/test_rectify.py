@@ -277,9 +277,11 @@ def test_follow_rectifies_frames_arriving_during_a_capture(tmp_path):
     assert res["written"] == 2 and res["processed"] == 2 and _time.monotonic() - t0 >= 1.5
 
 
-def test_markerless_session_orientation_is_consistent(tmp_path):
-    """Without markers and without any homography hint, the four-fold symmetry of the frame is resolved
-    by correlation with the first frame: every frame gets the same orientation, none is mis-rotated."""
+@pytest.mark.parametrize("nominal", [False, True])
+def test_markerless_session_orientation_is_consistent(tmp_path, nominal):
+    """Without markers, the four-fold symmetry of the frame is resolved by the record's nominal
+    homography (then exactly the truth's orientation) or, without it, by correlation with the first
+    frame: every frame gets the same orientation, none is mis-rotated."""
     from btfstudio.core.rectify_batch import _rot_mm, rectify_session
 
     rng = np.random.default_rng(8)
@@ -289,7 +291,8 @@ def test_markerless_session_orientation_is_consistent(tmp_path):
                          width=W, height=H, focal_px=F, px_per_mm=6.0, seed=3)
     recs = read_journal(sess)
     for r in recs:
-        r.pop("nominal_homography")
+        if not nominal:
+            r.pop("nominal_homography")
     (sess / "journal.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
     out = tmp_path / "d"
     res = rectify_session(sess, out, params=RectifyParams(size=64))
@@ -303,3 +306,5 @@ def test_markerless_session_orientation_is_consistent(tmp_path):
         ks.append(int(np.argmin(errs)))
         assert min(errs) < 1.0
     assert len(set(ks)) == 1
+    if nominal:
+        assert ks[0] == 0
