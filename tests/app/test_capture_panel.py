@@ -41,6 +41,8 @@ def test_capture_panel_mid_run(qtbot, ctx, tmp_path):
     p.plan_combo.setCurrentText("rings:0/1,45/4")
     assert p.estimate_job.wait(60)
     qtbot.waitUntil(lambda: "25</b> frames" in p.estimate_label.text(), timeout=10000)
+    ctx.jobs.wait_all()                          # the earlier estimate (sparse) must not overwrite it
+    assert "25</b> frames" in p.estimate_label.text()
     # start, and take the screenshot mid-run with a preview and progress showing
     out = tmp_path / "session"
     p.out_edit.setText(str(out))

@@ -328,16 +328,22 @@ class CapturePanel(Panel):
         subset = self.subset_spin.value() or None
         self.estimate_label.setText(f"estimating {plan}…")
 
+        def current():
+            return self.plan_combo.currentText().strip() == plan and (self.subset_spin.value() or None) == subset
+
         def done(d):
+            if not current():      # a later estimate for another plan is on its way
+                return
             self.estimate_label.setText(
                 f"<b>{d['frames']}</b> frames, planned <b>{d['total_h']:.2f} h</b> on the real rig "
-                f"(motion {d['motion_s'] / 60:.1f} min in optimised order vs {d['naive_motion_s'] / 60:.1f} min "
+                f"(motion {d["motion_s"] / 60:.1f} min in nearest-neighbour order vs {d['naive_motion_s'] / 60:.1f} min "
                 f"view by view; {d['per_frame_s']:.2f} s per frame for settling, exposure and readout; "
                 f"lamp warm-up {d['warmup_s']:.0f} s)" + (f"; {d['skipped']} unreachable pairs left out"
                                                           if d["skipped"] else ""))
 
         def err(exc):
-            self.estimate_label.setText(f"plan: {exc}")
+            if current():
+                self.estimate_label.setText(f"plan: {exc}")
         self.estimate_job = self.submit(plan_estimate, rig, plan, subset, title=f"Estimate plan {plan}",
                                         on_done=done, on_error=err)
         return self.estimate_job
