@@ -336,7 +336,7 @@ class CapturePanel(Panel):
                 return
             self.estimate_label.setText(
                 f"<b>{d['frames']}</b> frames, planned <b>{d['total_h']:.2f} h</b> on the real rig "
-                f"(motion {d["motion_s"] / 60:.1f} min in nearest-neighbour order vs {d['naive_motion_s'] / 60:.1f} min "
+                f"(motion {d['motion_s'] / 60:.1f} min in nearest-neighbour order vs {d['naive_motion_s'] / 60:.1f} min "
                 f"view by view; {d['per_frame_s']:.2f} s per frame for settling, exposure and readout; "
                 f"lamp warm-up {d['warmup_s']:.0f} s)" + (f"; {d['skipped']} unreachable pairs left out"
                                                           if d["skipped"] else ""))
