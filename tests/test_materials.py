@@ -193,10 +193,13 @@ def test_presets_deterministic_and_scale_consistent():
     c = make_material("leather", 32, seed=6)
     assert a.height.tobytes() == b.height.tobytes() and a.albedo.tobytes() == b.albedo.tobytes()
     assert not np.array_equal(a.height, c.height)
-    big = make_material("leather", 128, seed=5)
-    down = big.height.reshape(32, 4, 32, 4).mean(axis=(1, 3))
-    corr = np.corrcoef(down.ravel(), a.height.ravel())[0, 1]
-    assert corr > 0.9
+    # the same surface at another sampling: 4×4 pixel means of the 128² maps are the 32² maps
+    for p in PRESETS:
+        small, big = make_material(p, 32, seed=5), make_material(p, 128, seed=5)
+        down = big.height.reshape(32, 4, 32, 4).mean(axis=(1, 3))
+        assert np.corrcoef(down.ravel(), small.height.ravel())[0, 1] > 0.99, p
+        alb = big.albedo.reshape(32, 4, 32, 4, 3).mean(axis=(1, 3))
+        assert np.abs(alb - small.albedo).max() < 0.02, p
     img1 = render_image(a, 30, 10, 20, 200)
     img2 = render_image(b, 30, 10, 20, 200)
     assert img1.tobytes() == img2.tobytes()
