@@ -71,9 +71,9 @@ def _fabric(N, seed):
     fu, fv = _fract(u) - 0.5, _fract(v) - 0.5
     par_u = np.where(np.mod(iu, 2) == 0, 1.0, -1.0)
     par_v = np.where(np.mod(iv, 2) == 0, 1.0, -1.0)
-    half = 0.43
-    r = 0.010   # yarn half-thickness (height)
-    a = 0.006   # undulation amplitude of the yarn centre line
+    half = 0.44
+    r = 0.009   # yarn half-thickness (height)
+    a = 0.008   # undulation amplitude of the yarn centre line
     pw = np.sqrt(np.clip(1 - (fu / half) ** 2, 0, 1))
     pf = np.sqrt(np.clip(1 - (fv / half) ** 2, 0, 1))
     zw = a * np.cos(np.pi * (v - 0.5)) * par_u
@@ -82,8 +82,11 @@ def _fabric(N, seed):
     tw = np.sin(2 * np.pi * (v * 4.0 + fu * 1.6))
     tf = np.sin(2 * np.pi * (u * 4.0 - fv * 1.6))
     fuzz = spectral_noise(M, seed, 21, beta=1.0, f_min=60, f_max=220)
-    top_w = np.where(pw > 0, zw + r * pw ** 0.8 + 0.0008 * tw * pw, -1.0)
-    top_f = np.where(pf > 0, zf + r * pf ** 0.8 + 0.0008 * tf * pf, -1.0)
+    top_w = np.where(pw > 0, zw + r * pw + 0.0007 * tw * pw, -1.0)
+    top_f = np.where(pf > 0, zf + r * pf + 0.0007 * tf * pf, -1.0)
+    # fibres: fine streaks along each yarn
+    fib_w = spectral_noise(M, seed, 23, beta=1.0, f_min=30, f_max=220, stretch=(1.0, 6.0))
+    fib_f = spectral_noise(M, seed, 24, beta=1.0, f_min=30, f_max=220, stretch=(6.0, 1.0))
     floor = -0.016
     warp_on = top_w >= top_f
     h = np.maximum(np.maximum(top_w, top_f), floor) + 0.0003 * fuzz
@@ -94,8 +97,8 @@ def _fabric(N, seed):
     dye_f = 0.9 + 0.2 * rng.random(n)
     warp_col = np.array([0.035, 0.06, 0.19])[None, None, :] * dye_w[iu.astype(int) % n][..., None]
     weft_col = np.array([0.62, 0.56, 0.44])[None, None, :] * dye_f[iv.astype(int) % n][..., None]
-    stri_w = (1 + 0.18 * tw)[..., None]
-    stri_f = (1 + 0.12 * tf)[..., None]
+    stri_w = (1 + 0.15 * tw + 0.12 * fib_w)[..., None]
+    stri_f = (1 + 0.10 * tf + 0.08 * fib_f)[..., None]
     col = np.where(warp_on[..., None], warp_col * stri_w, weft_col * stri_f)
     col = np.where(gap[..., None], 0.015, col)
     albedo = np.clip(col, 0, 1)
