@@ -79,8 +79,12 @@ def texture_statistics(image, n_levels: int = 4, radius: int = 3) -> TextureStat
         img = img[..., None]
     if img.ndim != 3 or not np.all(np.isfinite(img)):
         raise InputError("texture statistics", "a finite image (H, W[, C])", f"shape {img.shape}")
-    if min(img.shape[:2]) < 2 ** n_levels * 2:
-        n_levels = max(1, int(np.log2(min(img.shape[:2]))) - 2)
+    # every band must hold the (2r+1)² autocorrelation window: cap the levels for small images
+    fit = int(np.floor(np.log2(max(1.0, min(img.shape[:2]) / (2 * radius + 2))))) + 1
+    n_levels = max(1, min(n_levels, fit))
+    if min(img.shape[:2]) < 2 * radius + 2:
+        raise InputError("texture statistics", f"an image of at least {2 * radius + 2} pixels a side",
+                         f"{img.shape[:2]}")
     C = img.shape[2]
     scale = float(np.abs(img).mean()) or 1.0
     x = img / scale  # statistics are invariant to an overall gain (exposure)

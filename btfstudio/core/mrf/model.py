@@ -240,12 +240,15 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
             prov = [provenance_step(f"fit {attrs['kind']}", {k: attrs[k] for k in ("kinds", "n_levels", "orders",
                                     "psis", "relight")} | {"seed": seed}, inputs=[str(ds.path)])]
             d = ds.save_derived(name, model.to_arrays(), attrs, prov)
-            nbytes = sum(f.stat().st_size for f in d.path.iterdir() if f.is_file())
-            attrs.update({"model_bytes": nbytes, "compression": attrs["raw_bytes_8bit"] / nbytes})
-            meta = json.loads((d.path / "meta.json").read_text())
-            meta["attrs"] = attrs
             from ..atomic import write_json
-            write_json(d.path / "meta.json", meta)
+            meta = json.loads((d.path / "meta.json").read_text())
+            for _ in range(4):  # the size includes meta.json, which records the size: iterate to a fixed point
+                nbytes = sum(f.stat().st_size for f in d.path.iterdir() if f.is_file())
+                if attrs.get("model_bytes") == nbytes:
+                    break
+                attrs.update({"model_bytes": nbytes, "compression": attrs["raw_bytes_8bit"] / nbytes})
+                meta["attrs"] = attrs
+                write_json(d.path / "meta.json", meta)
             model.path = d.path
         report(progress, 1, 1, "done")
         return model
