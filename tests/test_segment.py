@@ -168,6 +168,10 @@ def test_cli_json(tmp_path, groups4, capsys):
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["clusters"] == 4 and out["version"] == 1 and sum(out["sizes"]) == 225
     assert {"clusters_pca", "clusters_split", "representatives"} <= set(out)
+    assert out["features_cached"] is False
+    assert main(["segment", str(tmp_path / "c.btfd"), "--clusters", "3", "--pca-window", "8", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["features_cached"] is True and out["version"] == 2 and out["clusters"] == 3
     assert main(["segment", str(tmp_path / "c.btfd"), "--clusters", "zero", "--json"]) == 2
     assert "InputError" in capsys.readouterr().out
 
@@ -321,3 +325,36 @@ def test_exposure_scale_and_cancel(groups4):
     with pytest.raises(Cancelled):
         S.features_from_fields(fields(), groups4.shape, progress=prog)
     assert len(seen) == 4
+
+
+def test_feature_cache_and_resume(tmp_path, groups4):
+    from btfstudio.core.errors import Cancelled
+    from btfstudio.core.jobs import Progress
+    ds = groups4.write(tmp_path / "r.btfd")
+    ref = S.dataset_features(ds, pca_window=8, cache=False)
+    # an interrupted pass leaves a checkpoint ...
+    prog = Progress(lambda frac, msg, eta: prog.cancel.cancel() if frac >= 6 / 15 else None)
+    with pytest.raises(Cancelled):
+        S.dataset_features(ds, pca_window=8, checkpoint_s=0.0, progress=prog)
+    cache = ds.path / "derived" / ".segment_cache"
+    assert len(list(cache.glob("*.partial.npz"))) == 1
+    # ... the next pass resumes from it and gives the same features
+    res = S.dataset_features(ds, pca_window=8)
+    # cancel requested while reporting view 6, raised at the next report, after view 7's checkpoint
+    assert res.resumed_from == 7 and not res.cached
+    assert np.array_equal(res.features, ref.features) and np.array_equal(res.patches, ref.patches)
+    assert not list(cache.glob("*.partial.npz")) and len(list(cache.glob("*.npz"))) == 1
+    # the same settings reuse the finished pass; other settings do not
+    again = S.dataset_features(ds, pca_window=8)
+    assert again.cached and np.array_equal(again.features, ref.features)
+    other = S.dataset_features(ds, pca_window=8, bins=64)
+    assert not other.cached and other.features.shape[1] == 192
+    # rewriting an image invalidates the cache
+    import time
+    time.sleep(0.01)
+    ds.write_image(0, 0, np.zeros((24, 24, 3), np.float32))
+    ds.flush()
+    fresh = S.dataset_features(ds, pca_window=8)
+    assert not fresh.cached and not np.array_equal(fresh.features[0], ref.features[0])
+    assert "segmentation" not in ds.derived_names() and ".segment_cache" not in ds.derived_names()
+    ds.close()

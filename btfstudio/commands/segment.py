@@ -59,6 +59,8 @@ def register(sub):
                    help="splitting stops when every J_k ≤ this × J of all data (default 0.05)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--n-init", type=int, default=4, help="K-means restarts (default 4)")
+    p.add_argument("--no-cache", action="store_true",
+                   help="recompute the features even when an earlier pass with the same settings is cached")
     p.add_argument("--dry-run", action="store_true", help="do not store the result")
     add_json_flag(p)
     p.set_defaults(func=run)
@@ -80,7 +82,7 @@ def run(args):
     with open_dataset(args.dataset, "r" if args.dry_run else "a") as ds:
         seg, derived = segment_dataset(
             ds, clusters, bins=args.bins, window=window, step=args.step, scale=scale, pca_window=args.pca_window,
-            save=not args.dry_run, progress=terminal_progress("segment", quiet=args.json),
+            save=not args.dry_run, cache=not args.no_cache, progress=terminal_progress("segment", quiet=args.json),
             energy=args.energy, eigen_power=args.eigen_power, auto_method=args.auto_method, k_min=args.k_min,
             k_max=args.k_max, max_size=args.max_size, variance_fraction=args.variance_fraction, seed=args.seed,
             n_init=args.n_init)
@@ -88,6 +90,8 @@ def run(args):
     out.update(seg.summary())
     out["seconds_features"] = seg.attrs.get("seconds_features")
     out["seconds_clustering"] = seg.attrs.get("seconds_clustering")
+    out["features_cached"] = seg.attrs.get("features_cached")
+    out["features_resumed_from_view"] = seg.attrs.get("features_resumed_from_view")
     if not args.json:
         print(f"segmentation v{out['version']}: {out['clusters']} clusters "
               f"(PCA estimate {out['clusters_pca']}, splitting estimate {out['clusters_split']})")

@@ -302,6 +302,10 @@ class DatasetFeatures:
     spec : FeatureSpec
     seconds : float
         Time spent computing (reading included).
+    cached : bool
+        True when reused from an earlier pass (see :func:`dataset_features`).
+    resumed_from : int
+        The view an interrupted pass was resumed from (0 = computed from the start).
     """
 
     features: np.ndarray
@@ -310,6 +314,8 @@ class DatasetFeatures:
     shape: tuple
     spec: FeatureSpec
     seconds: float = 0.0
+    cached: bool = False
+    resumed_from: int = 0
 
 
 def _pca_window(win, size):
@@ -323,12 +329,17 @@ def _pca_window(win, size):
 
 def features_from_fields(fields, shape, *, bins: int = 256, ranges=DEFAULT_RANGES, window=None,
                          step: int = 1, scale: float = 1.0, pca_window: int | None = 20,
-                         progress: Progress | None = None, source: str = "images") -> DatasetFeatures:
+                         progress: Progress | None = None, source: str = "images", start: int = 0,
+                         resume: dict | None = None, checkpoint=None) -> DatasetFeatures:
     """Features of a BTF given as an iterable of reflectance fields (one (L, H, W, 3) array per view).
 
     This is the streaming core of :func:`dataset_features`; the benchmark feeds it generated fields.
     ``pca_window`` is the side of the centred raw-pixel window kept for the PCA estimate (thesis:
     20 × 20); None or 0 keeps none.
+
+    To resume, ``fields`` yields the views from ``start`` on and ``resume`` holds the arrays
+    ``features``, ``mean_lab`` (and ``patches``) filled for the views before ``start``.
+    ``checkpoint(views_done, arrays)``, when given, is called after every view.
     """
     V, L = shape
     t0 = time.perf_counter()
@@ -337,8 +348,8 @@ def features_from_fields(fields, shape, *, bins: int = 256, ranges=DEFAULT_RANGE
     patches = None
     spec = None
     pw = None
-    n = 0
-    for v, rf in enumerate(fields):
+    n = int(start)
+    for v, rf in enumerate(fields, start=int(start)):
         rf = np.asarray(rf)
         if rf.ndim != 4 or rf.shape[0] != L or rf.shape[-1] != 3:
             raise InputError(source, f"a reflectance field of shape ({L}, H, W, 3) for view {v}",
@@ -351,6 +362,12 @@ def features_from_fields(fields, shape, *, bins: int = 256, ranges=DEFAULT_RANGE
             pw = _pca_window(win, pca_window)
             if pw is not None:
                 patches = np.zeros((V * L, (pw[1] - pw[0]) * (pw[3] - pw[2]) * 3), np.float32)
+            if resume is not None and start > 0:
+                k = start * L
+                feats[:k] = resume["features"][:k]
+                mean_lab[:k] = resume["mean_lab"][:k]
+                if patches is not None:
+                    patches[:k] = resume["patches"][:k]
         f, m = lab_cumulative_histograms(rf, bins, ranges=ranges, window=window, step=step, scale=scale,
                                          return_mean_lab=True)
         feats[v * L:(v + 1) * L] = f
@@ -358,6 +375,8 @@ def features_from_fields(fields, shape, *, bins: int = 256, ranges=DEFAULT_RANGE
         if patches is not None:
             patches[v * L:(v + 1) * L] = rf[:, pw[0]:pw[1], pw[2]:pw[3], :].reshape(L, -1) * scale
         n += 1
+        if checkpoint is not None:
+            checkpoint(n, {"features": feats, "mean_lab": mean_lab, "patches": patches})
         report(progress, n, V, f"features: view {n}/{V}")
     if n != V:
         raise InputError(source, f"{V} reflectance fields", f"{n}")
@@ -376,9 +395,63 @@ def _prefetched(read, n):
             yield item
 
 
+class _FeatureCache:
+    """Features of a dataset kept in ``derived/.segment_cache`` (hidden from :meth:`derived_names`).
+
+    A finished pass is stored as ``KEY.npz``; an unfinished one as ``KEY.partial.npz`` (rewritten
+    atomically at most every ``interval`` seconds) so an interrupted or cancelled pass resumes where
+    it stopped. KEY hashes the feature settings and the identity, size and modification times of the
+    dataset's images, so any rewrite of the images invalidates it.
+    """
+
+    def __init__(self, ds, settings: dict, interval: float = 5.0):
+        import hashlib
+        import json
+        raw, mask = ds.path / "images.raw", ds.path / "written.npy"
+        ident = {"settings": settings, "id": ds.meta.get("id"), "raw": [raw.stat().st_size, raw.stat().st_mtime_ns],
+                 "mask": mask.stat().st_mtime_ns if mask.exists() else None}
+        self.key = hashlib.sha1(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:16]
+        self.root = ds.path / "derived" / ".segment_cache"
+        self.done_file = self.root / f"{self.key}.npz"
+        self.partial_file = self.root / f"{self.key}.partial.npz"
+        self.interval = float(interval)
+        self._last = time.monotonic()
+
+    @staticmethod
+    def _load(f):
+        try:
+            with np.load(f, allow_pickle=False) as z:
+                return {k: z[k] for k in z.files}
+        except (OSError, ValueError):
+            return None
+
+    def load_done(self):
+        return self._load(self.done_file) if self.done_file.exists() else None
+
+    def load_partial(self):
+        return self._load(self.partial_file) if self.partial_file.exists() else None
+
+    def _write(self, target, arrays):
+        from . import atomic
+        with atomic.atomic_path(target, durable=False) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **{k: v for k, v in arrays.items() if v is not None})
+
+    def checkpoint(self, done, arrays, total):
+        if done >= total or time.monotonic() - self._last < self.interval:
+            return
+        self._write(self.partial_file, dict(arrays, views_done=np.array(done)))
+        self._last = time.monotonic()
+
+    def finish(self, df: "DatasetFeatures"):
+        self._write(self.done_file, {"features": df.features, "mean_lab": df.mean_lab, "patches": df.patches})
+        if self.partial_file.exists():
+            self.partial_file.unlink()
+
+
 def dataset_features(ds, *, bins: int = 256, ranges=DEFAULT_RANGES, window=None, step: int = 1,
-                     scale="auto", pca_window: int | None = 20, prefetch: bool = True,
-                     progress: Progress | None = None) -> DatasetFeatures:
+                     scale="auto", pca_window: int | None = 20, prefetch: bool = True, cache: bool = True,
+                     checkpoint_s: float = 5.0, progress: Progress | None = None) -> DatasetFeatures:
     """Features of every image of a dataset, read one reflectance field at a time (constant memory).
 
     Parameters
@@ -393,6 +466,11 @@ def dataset_features(ds, *, bins: int = 256, ranges=DEFAULT_RANGES, window=None,
         Side of the centred window of raw pixels kept for the PCA dimensionality (eq. 6.4).
     prefetch : bool
         Read the next reflectance field in a helper thread while the current one is processed.
+    cache : bool
+        With a dataset opened for writing: reuse the features of an earlier pass with the same
+        settings on the same images, and resume an interrupted pass (see ``checkpoint_s``).
+    checkpoint_s : float
+        Seconds between saves of an unfinished pass (for resuming).
     progress : Progress, optional
         Reports per view; cancellable.
     """
@@ -401,11 +479,37 @@ def dataset_features(ds, *, bins: int = 256, ranges=DEFAULT_RANGES, window=None,
         raise DatasetError(ds.path, "a complete dataset to segment", f"{missing} image(s) not written")
     if scale == "auto":
         scale = estimate_scale(ds)
-    fields = _prefetched(ds.read_reflectance_field, ds.n_views) if prefetch else \
-        (ds.read_reflectance_field(v) for v in range(ds.n_views))
-    return features_from_fields(fields, (ds.n_views, ds.n_lights), bins=bins, ranges=ranges, window=window,
-                                step=step, scale=float(scale), pca_window=pca_window, progress=progress,
-                                source=str(ds.path))
+    V, L = ds.n_views, ds.n_lights
+    kw = dict(bins=bins, ranges=ranges, window=window, step=step, scale=float(scale), pca_window=pca_window)
+    fc = None
+    start, resume = 0, None
+    if cache and ds.mode != "r":
+        fc = _FeatureCache(ds, {k: (list(map(list, v)) if k == "ranges" else v) for k, v in kw.items()},
+                           checkpoint_s)
+        done = fc.load_done()
+        if done is not None and done["features"].shape[0] == V * L:
+            t0 = time.perf_counter()
+            rng, win = _check_spec(bins, ranges, window, step, (ds.height, ds.width), str(ds.path))
+            spec = FeatureSpec(int(bins), tuple(tuple(map(float, r)) for r in rng),
+                               None if window is None else win, int(step), float(scale))
+            report(progress, V, V, "features: reused from the cache")
+            return DatasetFeatures(done["features"], done["mean_lab"], done.get("patches"), (V, L), spec,
+                                   time.perf_counter() - t0, cached=True)
+        part = fc.load_partial()
+        if part is not None and part["features"].shape[0] == V * L:
+            start, resume = int(part["views_done"]), part
+
+    def read(i):
+        return ds.read_reflectance_field(start + i)
+    n_left = V - start
+    fields = _prefetched(read, n_left) if prefetch else (read(i) for i in range(n_left))
+    ckpt = None if fc is None else (lambda n, arrays: fc.checkpoint(n, arrays, V))
+    df = features_from_fields(fields, (V, L), progress=progress, source=str(ds.path), start=start,
+                              resume=resume, checkpoint=ckpt, **kw)
+    df.resumed_from = start
+    if fc is not None:
+        fc.finish(df)
+    return df
 
 
 # --------------------------------------------------------------------------- dimensionality
@@ -773,7 +877,7 @@ def segment(features, shape, n_clusters="auto", *, patches=None, mean_lab=None, 
 
 def segment_dataset(ds, n_clusters="auto", *, bins: int = 256, ranges=DEFAULT_RANGES, window=None,
                     step: int = 1, scale="auto", pca_window: int | None = 20, save: bool = True,
-                    progress: Progress | None = None, **segment_kw):
+                    cache: bool = True, progress: Progress | None = None, **segment_kw):
     """Segment a dataset: features (streaming), dimensionality, K-means; optionally save the result.
 
     Parameters
@@ -785,6 +889,9 @@ def segment_dataset(ds, n_clusters="auto", *, bins: int = 256, ranges=DEFAULT_RA
         Feature settings (see :func:`dataset_features`).
     save : bool
         Store a new version of the derived product ``segmentation``.
+    cache : bool
+        Reuse (or resume) the features of an earlier pass with the same settings
+        (see :func:`dataset_features`).
     **segment_kw
         Passed to :func:`segment` (energy, k_max, variance_fraction, seed, ...).
 
@@ -797,13 +904,14 @@ def segment_dataset(ds, n_clusters="auto", *, bins: int = 256, ranges=DEFAULT_RA
     p_seg = progress.sub(0.8, 1.0) if progress is not None else None
     t0 = time.perf_counter()
     df = dataset_features(ds, bins=bins, ranges=ranges, window=window, step=step, scale=scale,
-                          pca_window=pca_window, progress=p_feat)
+                          pca_window=pca_window, cache=cache, progress=p_feat)
     t1 = time.perf_counter()
     seg = segment(df.features, df.shape, n_clusters, patches=df.patches, mean_lab=df.mean_lab,
                   progress=p_seg, **segment_kw)
     t2 = time.perf_counter()
     seg.params.update({"features": df.spec.as_dict(), "pca_window": pca_window})
     seg.attrs.update({"seconds_features": round(t1 - t0, 3), "seconds_clustering": round(t2 - t1, 3),
+                      "features_cached": bool(df.cached), "features_resumed_from_view": int(df.resumed_from),
                       "reviewed": False})
     derived = save_segmentation(ds, seg) if save else None
     return seg, derived
