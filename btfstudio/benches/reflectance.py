@@ -92,7 +92,7 @@ def _speed_only(args, preset, views, lights, root):
     fields = [ds.read_reflectance_field(v) for v in range(ds.n_views)]
     ds.close()
     s = settings_for("lm")
-    lmo = {k: s[k] for k in ("start_mode", "init_sample", "max_iter", "tol", "retry_rel", "n_max")}
+    lmo = {k: s[k] for k in ("start_mode", "init_sample", "max_iter", "tol", "retry_rel", "n_max", "n_peak")}
     fit_reflectance_field(fields[0][:, :4, :4], lights.angles_deg, **lmo)  # compile / load the cache
     best = np.inf
     load = []
@@ -109,7 +109,7 @@ def _speed_only(args, preset, views, lights, root):
     m = args.scipy_fits
     Y = f[:, rng.integers(0, H, m), rng.integers(0, W, m), rng.integers(0, C, m)].T.astype(np.float64)
     U = light_vectors(lights)
-    starts = np.stack([_peak_start_py(y, U) for y in Y])
+    starts = np.stack([_peak_start_py(y, U, 0.0) for y in Y])
     _, cost_ours, _ = fit_lafortune(Y, U, start=starts, max_iter=s["max_iter"], tol=s["tol"])
     t0 = time.perf_counter()
     _, cost_sp = _scipy_fit(Y, U, starts)
@@ -196,7 +196,7 @@ def run(args):
     # speed vs scipy on the same ABRDFs, same start (the data-driven start), same model and Jacobian
     Y = np.concatenate(scipy_pool)[: args.scipy_fits]
     U = light_vectors(lights)
-    starts = np.stack([_peak_start_py(y, U) for y in Y])
+    starts = np.stack([_peak_start_py(y, U, 0.0) for y in Y])
     s = settings_for("lm")
     t0 = time.perf_counter()
     P_ours, cost_ours, _ = fit_lafortune(Y, U, start=starts, max_iter=s["max_iter"], tol=s["tol"])

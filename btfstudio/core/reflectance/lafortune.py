@@ -287,21 +287,45 @@ def _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, 
 
 @nb.njit(cache=True)
 def _peak_start(y, U, n0, out):
-    """Data-driven start: D along the y⁴-weighted mean light direction, n = n0."""
+    """Data-driven start: D along the y⁴-weighted mean light direction; n from a y²-weighted log-linear
+    regression ln y = ln ρ + n ln(D·u) over the bright samples (``n0`` when ``n0`` > 0 is given, or
+    when the regression is degenerate)."""
     sx = 0.0; sy = 0.0; sz = 0.0
+    ymax = 0.0
     for l in range(y.shape[0]):
         yl = y[l]
         if yl == yl and yl > 0.0:
             w = yl * yl
             w = w * w
             sx += w * U[l, 0]; sy += w * U[l, 1]; sz += w * U[l, 2]
+            if yl > ymax:
+                ymax = yl
     nr = np.sqrt(sx * sx + sy * sy + sz * sz)
     out[0] = 1.0
     if nr > 0.0:
         out[1] = sx / nr; out[2] = sy / nr; out[3] = sz / nr
     else:
         out[1] = 0.0; out[2] = 0.0; out[3] = 1.0
-    out[4] = n0
+    out[4] = 1.0 if n0 <= 0.0 else n0
+    if n0 > 0.0 or ymax <= 0.0:
+        return
+    sw = 0.0; sa = 0.0; sb = 0.0; saa = 0.0; sab = 0.0
+    for l in range(y.shape[0]):
+        yl = y[l]
+        if not (yl == yl) or yl <= 1e-3 * ymax:
+            continue
+        s = out[1] * U[l, 0] + out[2] * U[l, 1] + out[3] * U[l, 2]
+        if s <= 1e-3:
+            continue
+        a = np.log(s)
+        b = np.log(yl)
+        w = yl * yl
+        sw += w; sa += w * a; sb += w * b; saa += w * a * a; sab += w * a * b
+    den = sw * saa - sa * sa
+    if sw > 0.0 and den > 1e-12 * sw * sw:
+        n = (sw * sab - sa * sb) / den
+        if n == n:
+            out[4] = min(max(n, 0.05), 200.0)
 
 
 @nb.njit(cache=True, parallel=True)
@@ -330,7 +354,9 @@ def _fit_batch(Y, U, P0, use_peak, n_peak, retry_rel, max_iter, tol, sat, n_min,
             if use_peak:
                 _peak_start(y, U, n_peak, q)
                 c, it = _fit_one(y, U, q, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, b, M, x, pt, gt, lst, svt)
-                if retry_rel >= 0.0 and c > retry_rel * yy:
+                # retry the thesis's start only on the failure mode of a bad local minimum: a high
+                # residual with the exponent collapsed (a step-like lobe) or the budget exhausted
+                if retry_rel >= 0.0 and c > retry_rel * yy and (p[4] < 0.1 or it >= max_iter):
                     for i in range(5):
                         q[i] = p[i]
                     c2, it2 = _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, b, M, x,
@@ -380,11 +406,13 @@ def fit_lafortune(samples, lights, *, start=None, peak_start: bool = False, n_pe
     start : array (5,) or (N, 5), optional
         Starting parameters (ρ is replaced by its closed-form value). Default :func:`default_start`.
     peak_start : bool
-        Start each fit from its own data: D along the y⁴-weighted mean light direction, n = ``n_peak``.
-        ``start`` is then the fallback start (see ``retry_rel``).
+        Start each fit from its own data: D along the y⁴-weighted mean light direction, n = ``n_peak``
+        (``n_peak`` ≤ 0: n from a log-linear regression on the bright samples). ``start`` is then the
+        fallback start (see ``retry_rel``).
     retry_rel : float
-        With ``peak_start``: fits whose final cost exceeds ``retry_rel · Σy²`` are refitted from
-        ``start`` and the better result is kept (negative: never).
+        With ``peak_start``: fits whose final cost exceeds ``retry_rel · Σy²`` with the exponent
+        collapsed below 0.1 or the iteration budget used up are refitted from ``start`` and the
+        better result is kept (negative: never).
     max_iter : int
         Iteration budget per fit (speed vs accuracy).
     tol : float
@@ -465,7 +493,7 @@ def two_stage_start(samples, lights, *, channels=None, init_sample: int | None =
 
 
 def fit_samples(samples, lights, *, channels=None, start_mode: str = "peak+median", init_sample: int | None = 4096,
-                seed: int = 0, retry_rel: float = 0.02, n_peak: float = 1.0, **kw):
+                seed: int = 0, retry_rel: float = 0.3, n_peak: float = 0.0, **kw):
     """Fit rows of ``samples`` with one of the start strategies.
 
     Parameters
@@ -473,9 +501,10 @@ def fit_samples(samples, lights, *, channels=None, start_mode: str = "peak+media
     start_mode : {'fixed', 'median', 'peak', 'peak+median'}
         'fixed': one stage from :func:`default_start`. 'median': the thesis's two stages (stage 1 on
         ``init_sample`` rows per channel from the fixed start, stage 2 from the median). 'peak': each
-        fit starts from its data (:func:`fit_lafortune` ``peak_start``). 'peak+median' (default):
-        'peak', and fits left with cost > ``retry_rel``·Σy² are refitted from the thesis's median start,
-        keeping the better.
+        fit starts from its data (:func:`fit_lafortune` ``peak_start``; ``n_peak`` ≤ 0: exponent from a
+        log-linear regression). 'peak+median' (default): 'peak', and fits that end in the bad-minimum
+        failure mode (see ``retry_rel`` of :func:`fit_lafortune`) are refitted from the thesis's median
+        start, keeping the better.
     **kw : passed to :func:`fit_lafortune`.
 
     Returns
