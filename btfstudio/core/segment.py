@@ -31,13 +31,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit, prange
 
+from .colour import _M_RGB2XYZ, _WHITE_D65
 from .errors import DatasetError, InputError
 from .jobs import Progress, report
 
 __all__ = [
     "DEFAULT_RANGES", "FeatureSpec", "DatasetFeatures", "Segmentation", "SegmentationReview",
     "lab_cumulative_histograms", "lab_cumulative_histograms_reference", "estimate_scale",
-    "dataset_features", "pca_dimensionality", "inner_variance", "kmeans", "split_clustering",
+    "dataset_features", "features_from_fields", "pca_dimensionality", "inner_variance", "kmeans", "split_clustering",
     "cluster_means", "choose_representatives", "segment", "segment_dataset", "save_segmentation",
     "load_segmentation", "PRODUCT", "PALETTE", "cluster_colours", "index_image", "representative_montage",
     "segment_path", "save_review", "version_label",
@@ -49,11 +50,8 @@ PRODUCT = "segmentation"
 #: Default histogram ranges of L*, a*, b* (values outside go to the first or last bin).
 DEFAULT_RANGES = ((0.0, 100.0), (-128.0, 128.0), (-128.0, 128.0))
 
-# linear sRGB -> XYZ, rows divided by the D65 white so that X/Xn, Y/Yn, Z/Zn come out directly
-_M_RGB2XYZ = np.array([[0.4124564, 0.3575761, 0.1804375],
-                       [0.2126729, 0.7151522, 0.0721750],
-                       [0.0193339, 0.1191920, 0.9503041]])
-_WHITE_D65 = np.array([0.95047, 1.0, 1.08883])
+# linear sRGB -> XYZ (the matrix and white of core/colour.py), rows divided by the D65 white so that
+# X/Xn, Y/Yn, Z/Zn come out directly
 _M_NORM = (_M_RGB2XYZ / _WHITE_D65[:, None]).astype(np.float64)
 _EPS = (6 / 29) ** 3
 _LUT_TMAX = 4.0
