@@ -3,8 +3,10 @@ thesis' 14 h at Bonn), and the simulated rig's capture throughput.
 
 Figures:
 
-* ``bonn81_planned_h`` — bonn81 x bonn81 (6561 frames) on the Bonn-like rig with the motion-minimising order;
-  ``bonn81_naive_order_h`` the same plan view by view (the baseline, same run); ``thesis_bonn_h`` = 14.
+* ``bonn81_planned_h`` — bonn81 x bonn81 (6561 frames) on the Bonn-like rig with the motion-minimising order
+  and moves overlapping the camera readout; ``bonn81_naive_order_h`` the same plan view by view;
+  ``bonn81_sequential_naive_h`` view by view with nothing overlapped (the baseline engine, same run);
+  ``thesis_bonn_h`` = 14.
 * ``motion_h_optimised`` / ``motion_h_naive`` and the saving.
 * ``sim_frames_per_s`` — a sparse subset captured end to end on the simulator (sockets, rendering, DNG,
   journal) at ``--time-scale``, with ``--frame`` raw frames.
@@ -47,6 +49,7 @@ def run(args):
         "plan": args.plan, "frames": len(best),
         "bonn81_planned_h": round(db["total_h"], 3),
         "bonn81_naive_order_h": round(dn["total_h"], 3),
+        "bonn81_sequential_naive_h": round((dn["sequential_s"] + dn["warmup_s"]) / 3600, 3),
         "thesis_bonn_h": 14.0,
         "motion_h_optimised": round(route_time(rig, best.positions, home) / 3600, 3),
         "motion_h_naive": round(route_time(rig, naive.positions, home) / 3600, 3),

@@ -359,13 +359,17 @@ class CaptureEngine:
         Largest accepted difference between commanded and reported positions.
     verify : bool or "auto"
         Check the SHA-256 of frames already on disk when resuming (see :meth:`Session.captured`).
+    overlap_readout : bool, optional
+        Start the move to the next frame as soon as the exposure ends, while the camera reads out (default:
+        the rig's ``[timing] overlap_readout``). The frame's pose was fixed at the trigger, so this is safe.
     on_event : callable(dict), optional
         Called with every journal record (and ``{"event": "preview", ...}`` after each frame).
     """
 
     def __init__(self, session: Session, rig: RigConnection, *, progress=None, max_retries: int = 3,
                  retry_wait_s: float = 0.2, time_scale: float = 1.0, poll_s: float = 0.02,
-                 position_tolerance_deg: float = 1e-3, verify="auto", on_event=None):
+                 position_tolerance_deg: float = 1e-3, verify="auto", overlap_readout: bool | None = None,
+                 on_event=None):
         self.session = session
         self.rig = rig
         self.kin = session.rig
@@ -381,6 +385,7 @@ class CaptureEngine:
         self._abort = False
         self.state = "idle"
         self.reason = ""
+        self.overlap = bool(self.kin.timing["overlap_readout"] if overlap_readout is None else overlap_readout)
         self.exposure_s = float(session.meta.get("exposure_s", self.kin.timing["exposure_s"]))
         toml = session.meta.get("rig", {}).get("toml", "")
         self._rig_ref = {"name": self.kin.name, "file": "rig.toml",
@@ -444,7 +449,18 @@ class CaptureEngine:
         Rwc, C = look_at(pose.camera_pos_mm, cam.get("up", (0.0, 0.0, 1.0)))
         return holder_homography(np.asarray(cam["K"], float), Rwc, C, pose.R).tolist()
 
-    def _take(self, k: int, attempt: int) -> dict:
+    def _premove(self, next_k: int) -> None:
+        """Start the move to frame ``next_k`` while the camera reads out (the exposure is over)."""
+        t_end = time.monotonic() + 3 * self.exposure_s * self.time_scale + 2.0
+        with contextlib.suppress(DeviceError):   # a fault here shows up (and is handled) at the next frame
+            while self.rig.camera.status().get("state") == "EXPOSING":
+                if time.monotonic() > t_end:
+                    return
+                time.sleep(self.poll_s)
+            for d, axes in self.session.plan.position_dict(next_k).items():
+                self.rig.motion[d].move(**axes)
+
+    def _take(self, k: int, attempt: int, next_k: int | None = None) -> dict:
         plan = self.session.plan
         t_start = time.time()
         cmd = plan.position_dict(k)
@@ -465,6 +481,8 @@ class CaptureEngine:
         fid = k * 16 + (attempt % 16) + 1
         t_trig = time.time()
         t = cam.trigger(fid)
+        if next_k is not None and self.overlap:
+            self._premove(next_k)
         cam.wait_idle(timeout=3 * t + 2.0, poll=self.poll_s)
         data = None
         t_end = time.monotonic() + 2.0 + 3 * t
@@ -522,7 +540,8 @@ class CaptureEngine:
         n_done = len(done)
         t0 = time.monotonic()
         self._report(n_done, len(plan), "preparing the rig")
-        for k in todo:
+        for i, k in enumerate(todo):
+            next_k = todo[i + 1] if i + 1 < len(todo) else None
             if self._abort:
                 return self._finish("aborted", "aborted by the operator", n_done)
             if self._pause:
@@ -532,7 +551,7 @@ class CaptureEngine:
                 try:
                     if not self._ready:
                         self._prepare()
-                    rec = self._take(k, attempt)
+                    rec = self._take(k, attempt, None if (self._pause or self._abort) else next_k)
                     break
                 except Cancelled:
                     return self._finish("paused", "paused by the operator", n_done)

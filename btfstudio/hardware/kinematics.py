@@ -194,7 +194,8 @@ class Rig:
         t = c.get("timing", {})
         self.timing = {"settle_s": float(t.get("settle_s", 0.5)), "exposure_s": float(t.get("exposure_s", 0.1)),
                        "readout_s": float(t.get("readout_s", 1.0)),
-                       "lamp_warmup_s": float(t.get("lamp_warmup_s", 30.0))}
+                       "lamp_warmup_s": float(t.get("lamp_warmup_s", 30.0)),
+                       "overlap_readout": bool(t.get("overlap_readout", True))}
         self.device_urls = dict(c.get("devices", {}))
 
     @property

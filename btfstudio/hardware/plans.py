@@ -18,7 +18,8 @@ The naive order (views outer, lights inner, in sampling order) is the baseline t
 Duration
 --------
 ``motion_s`` (sum of steps, from home) + per frame ``settle_s + exposure_s + readout_s`` (the rig's
-``[timing]``) + the lamp warm-up + homing.
+``[timing]``) + the lamp warm-up + homing. With ``overlap_readout`` (default) the move to the next frame
+runs during the camera readout, so a frame costs ``settle + exposure + max(readout, next move)``.
 """
 from __future__ import annotations
 
@@ -80,8 +81,20 @@ class Plan:
         motion = route_time(rig, self.positions, home)
         per = tm["settle_s"] + tm["exposure_s"] + tm["readout_s"]
         homing = float(np.max(np.abs(home) / rig.speeds)) if len(home) else 0.0
-        total = motion + len(self) * per + tm["lamp_warmup_s"] + homing
+        sequential = motion + len(self) * per
+        if tm.get("overlap_readout", True) and len(self):
+            # the move to the next frame runs during the readout: each frame costs settle + exposure +
+            # max(readout, next move); the first move (from home) is not hidden
+            p = np.vstack([home[None], self.positions])
+            steps = rig.motion_time(p[:-1], p[1:])
+            nxt = np.append(steps[1:], 0.0)
+            capture = float(steps[0] + len(self) * (tm["settle_s"] + tm["exposure_s"])
+                            + np.sum(np.maximum(tm["readout_s"], nxt)))
+        else:
+            capture = sequential
+        total = capture + tm["lamp_warmup_s"] + homing
         return {"frames": len(self), "motion_s": motion, "per_frame_s": per, "frames_s": len(self) * per,
+                "sequential_s": sequential, "overlap_readout": bool(tm.get("overlap_readout", True)),
                 "warmup_s": tm["lamp_warmup_s"], "total_s": total, "total_h": total / 3600.0}
 
     def to_dict(self) -> dict:

@@ -139,7 +139,7 @@ def test_each_fault_kind_is_survived(tmp_path, spec):
         assert stats["reconnects"] > 0
     if kind == "stall":
         faults = [r for r in open_session(out).records() if r["event"] == "fault"]
-        assert faults and all("stall" in r["error"] for r in faults)
+        assert faults and all("stall" in r["error"].lower() for r in faults)
 
 
 def test_device_lost_for_good_pauses_clearly_and_resumes(tmp_path):
@@ -190,8 +190,14 @@ def test_plans_order_and_duration(tmp_path):
     home = rig.position_vector(rig.home_positions())
     assert route_time(rig, best.positions, home) < 0.6 * route_time(rig, naive.positions, home)
     d = best.duration(rig)
-    assert d["frames"] == 225 and d["total_s"] == pytest.approx(
-        d["motion_s"] + 225 * d["per_frame_s"] + d["warmup_s"], rel=1e-9)
+    assert d["frames"] == 225 and d["sequential_s"] == pytest.approx(d["motion_s"] + 225 * d["per_frame_s"], rel=1e-9)
+    # moves overlap the 5 s camera readout: at most the sequential time, at least the frames' own time
+    assert d["overlap_readout"] and 225 * d["per_frame_s"] < d["total_s"] - d["warmup_s"] < d["sequential_s"]
+    cfg = dict(rig.config)
+    cfg["timing"] = dict(cfg["timing"], overlap_readout=False)
+    seq = load_rig(cfg)
+    d2 = make_plan(seq, "sparse", order="optimize", time_limit_s=1.0).duration(seq)
+    assert d2["total_s"] == pytest.approx(d2["motion_s"] + 225 * d2["per_frame_s"] + d2["warmup_s"], rel=1e-9)
     # a custom list, with an unreachable pair skipped and reported
     csv = tmp_path / "pairs.csv"
     csv.write_text("# theta_l, phi_l, theta_v, phi_v\n30,0,0,0\n45,90,30,270\n95,0,0,0\n")
@@ -255,3 +261,30 @@ def _check_session_allowing_retake(path, planned):
     d = describe(path)
     assert (d["planned"], d["captured"], d["missing"], d["duplicates"]) == (planned, planned, 0, 0)
     return s
+
+
+@pytest.mark.parametrize("overlap", [True, False])
+def test_next_move_overlaps_the_readout(tmp_path, overlap):
+    """With overlap, when frame k is journalled the robot is already heading for frame k+1 (its pose was
+    fixed at the trigger); without, it still stands at frame k."""
+    from btfstudio.hardware.control import RigController
+    from btfstudio.hardware.capture import CaptureEngine, create_session, _sim_camera_model
+    c = RigController(frame=(64, 48), size=16, time_scale=0.002)
+    c.connect()
+    try:
+        plan = make_plan(c.kin, "rings:0/1,40/2", order="nn", subset=6)
+        s = create_session(tmp_path / "o", plan, c.kin, camera=_sim_camera_model(c.kin, (64, 48)), time_scale=0.002)
+        seen = []
+
+        def on_event(rec):
+            if rec.get("event") == "frame" and rec["index"] + 1 < len(plan):
+                seen.append((rec["index"], dict(c.simulator.motion["robot"].target)))
+        eng = CaptureEngine(s, c.conn, time_scale=0.002, poll_s=0.002, overlap_readout=overlap, on_event=on_event)
+        assert eng.run()["state"] == "done"
+        assert len(seen) == len(plan) - 1
+        for k, target in seen:
+            want = plan.position_dict(k + 1 if overlap else k)["robot"]
+            assert target == pytest.approx(want, abs=1e-9)
+        _check_session(tmp_path / "o", len(plan))
+    finally:
+        c.disconnect()
