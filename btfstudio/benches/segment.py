@@ -11,6 +11,9 @@ as are the one-off Numba cache load and scikit-learn import (``seconds_warmup_ex
 The baseline, measured in the same run, is the plain numpy feature definition
 (:func:`~btfstudio.core.segment.lab_cumulative_histograms_reference`) on a subset of the images,
 extrapolated to all of them; the agreement of the fast kernel with it is reported too.
+
+``cpu_seconds`` is the process CPU time (all threads) of the timed part: on the shared 2-core
+machine the wall time follows the load average, the CPU time much less.
 """
 from __future__ import annotations
 
@@ -57,13 +60,14 @@ def run(args) -> dict:
     S.kmeans(np.random.default_rng(0).random((16, 4)), 2)
     t_warm = time.perf_counter() - tw
     truth = None
-    gen_s = 0.0
+    gen_s = gen_cpu = 0.0
     if args.dataset:
         from ..core.store import open_dataset
         ds = open_dataset(args.dataset)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         df = S.dataset_features(ds, bins=args.bins, step=args.step)
         t_feat = time.perf_counter() - t0
+        cpu_feat = time.process_time() - c0
         shape, size = df.shape, (ds.height, ds.width)
         sample = np.stack([ds.read_image(0, l) for l in range(min(args.baseline_images, ds.n_lights))])
         source = f"dataset {args.dataset}"
@@ -77,20 +81,24 @@ def run(args) -> dict:
         class Timed:
             def __iter__(self):
                 nonlocal gen_s
+                nonlocal gen_cpu
                 for v in range(shape[0]):
-                    t = time.perf_counter()
+                    t, c = time.perf_counter(), time.process_time()
                     f = gen.field(v)
                     gen_s += time.perf_counter() - t
+                    gen_cpu += time.process_time() - c
                     yield f
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         df = S.features_from_fields(Timed(), shape, bins=args.bins, step=args.step, pca_window=20)
         t_feat = time.perf_counter() - t0 - gen_s
+        cpu_feat = time.process_time() - c0 - gen_cpu
         sample = gen.field(0)[:args.baseline_images]
         source = (f"generated in memory: GroupBTF({args.sampling} x {args.sampling}, {args.size}², "
                   f"{args.groups} groups by light-elevation ring, shading, specular, noise)")
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     seg = S.segment(df.features, shape, clusters, patches=df.patches, mean_lab=df.mean_lab, seed=args.seed)
     t_clu = time.perf_counter() - t1
+    cpu_clu = time.process_time() - c1
     n_img = shape[0] * shape[1]
 
     # baseline: the plain numpy definition, timed on a subset and extrapolated
@@ -108,6 +116,7 @@ def run(args) -> dict:
         "clusters": int(seg.n_clusters),
         "seconds_features": round(t_feat, 3),
         "seconds_clustering": round(t_clu, 3),
+        "cpu_seconds": round(cpu_feat + cpu_clu, 3),
         "seconds_generation_excluded": round(gen_s, 3),
         "seconds_warmup_excluded": round(t_warm, 3),
         "target_seconds": 30.0,
