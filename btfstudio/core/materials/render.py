@@ -24,8 +24,8 @@ Units: reflectance-factor radiance, value = π · L / E (L the radiance, E the i
 collimated light on a plane facing it), so a white Lambertian lit head-on reads 1 and in general
 a flat Lambertian reads ρd · cos θi. Output is linear float32 RGB (H, W, 3), row 0 at the top.
 
-Implementation: numba (``parallel=True`` over image rows, ``cache=True``; images below 256² run on
-one thread, see :func:`set_threads`); per view the ray march
+Implementation: numba, ``cache=True``; each kernel is compiled serial for images below 256² and
+``parallel=True`` over image rows for larger ones (see :func:`set_threads`); per view the ray march
 and attribute look-ups are done once and reused for all lights (:func:`render_images` groups by
 view). One 256² image at a grazing view (θv = 75°) takes about 0.1-0.2 s on the shared 2-core
 development machine (load ≈ 5), a 128² image of a bonn81 dataset about 7 ms on average
@@ -34,7 +34,7 @@ development machine (load ≈ 5), a 128² image of a bonn81 dataset about 7 ms o
 from __future__ import annotations
 
 import math
-from contextlib import contextmanager
+import types
 
 import numba
 import numpy as np
@@ -70,26 +70,50 @@ PARALLEL_MIN_PIXELS = 256 * 256
 
 
 def set_threads(n: int | None = None) -> None:
-    """Threads the renderer's numba kernels use: None (automatic, see PARALLEL_MIN_PIXELS) or n ≥ 1."""
+    """Threads of the renderer's kernels: None (automatic: serial below PARALLEL_MIN_PIXELS, all numba
+    threads above), 1 (always serial) or n ≥ 2 (always the parallel kernels on n threads)."""
     global _THREADS
     _THREADS = None if n is None else max(1, int(n))
 
 
-@contextmanager
-def _threads_for(n_pixels: int):
-    old = numba.get_num_threads()
-    if _THREADS is not None:
-        want = min(_THREADS, numba.config.NUMBA_NUM_THREADS)
-    else:
-        want = old if n_pixels >= PARALLEL_MIN_PIXELS else 1
-    if want == old:
-        yield
-        return
-    numba.set_num_threads(want)
-    try:
-        yield
-    finally:
-        numba.set_num_threads(old)
+def _twin(fn, suffix: str):
+    """A copy of a Python function under another name (own numba cache entry)."""
+    f = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + suffix, fn.__defaults__, fn.__closure__)
+    f.__qualname__ = fn.__qualname__ + suffix
+    f.__doc__ = fn.__doc__
+    return f
+
+
+class _Kernel:
+    """A kernel compiled twice, lazily: serial for small images, ``parallel=True`` for large ones.
+
+    Both are cached on disk (``cache=True``); the parallel variant is compiled only when first
+    needed (an image of ≥ PARALLEL_MIN_PIXELS, or :func:`set_threads` with n ≥ 2), which keeps the
+    first-use compile time low.
+    """
+
+    def __init__(self, fn):
+        self.fn = fn
+        self.serial = njit(cache=True)(fn)
+        self._parallel = None
+
+    @property
+    def parallel(self):
+        if self._parallel is None:
+            self._parallel = njit(cache=True, parallel=True)(_twin(self.fn, "_parallel"))
+        return self._parallel
+
+    def __call__(self, n_pixels: int, *args):
+        if _THREADS == 1 or (_THREADS is None and n_pixels < PARALLEL_MIN_PIXELS):
+            return self.serial(*args)
+        if _THREADS is None:
+            return self.parallel(*args)
+        old = numba.get_num_threads()
+        numba.set_num_threads(min(_THREADS, numba.config.NUMBA_NUM_THREADS))
+        try:
+            return self.parallel(*args)
+        finally:
+            numba.set_num_threads(old)
 
 
 # --------------------------------------------------------------------------- numba kernels
@@ -109,7 +133,6 @@ def _bilinear_h(h, c, r):
             + (h[r1i, c0i] * (1.0 - fc) + h[r1i, c1i] * fc) * fr)
 
 
-@njit(cache=True, parallel=True)
 def _view_march(h, dc, dr, tan_t, hmin, hmax, step, masking, out_c, out_r, out_z):
     """Visible point of every rectified pixel: first crossing of the view ray with the height field.
 
@@ -147,7 +170,6 @@ def _view_march(h, dc, dr, tan_t, hmin, hmax, step, masking, out_c, out_r, out_z
             out_z[i, j] = s_hit / tan_t
 
 
-@njit(cache=True, parallel=True)
 def _gather(attrs, cc, rr, out):
     """Bilinear look-up (periodic) of packed attributes at the visible points; renormalises n, t."""
     H, W, C = attrs.shape
@@ -181,7 +203,6 @@ def _gather(attrs, cc, rr, out):
             out[i, j, _TS] = math.sin(half)
 
 
-@njit(cache=True, parallel=True)
 def _shade(h, hmax, cc, rr, zz, g, lx, ly, lz, vx, vy, vz, dlc, dlr, tan_l, step, shadows, softness,
            kir, bend, out_irr, out):
     """Per pixel: shadow march toward the light, then the BRDF on the local frame.
@@ -279,7 +300,6 @@ def _shade(h, hmax, cc, rr, zz, g, lx, ly, lz, vx, vy, vz, dlc, dlr, tan_l, step
                 out[i, j, c] = d * (e + cav * d) + g[i, j, _SPEC + c] * k
 
 
-@njit(cache=True, parallel=True)
 def _openness(h, n_dir, max_px, step):
     """Cosine-weighted visible-sky fraction per pixel (horizon-based, ``n_dir`` azimuths)."""
     H, W = h.shape
@@ -304,6 +324,12 @@ def _openness(h, n_dir, max_px, step):
     return out
 
 
+_view_march_k = _Kernel(_view_march)
+_gather_k = _Kernel(_gather)
+_shade_k = _Kernel(_shade)
+_openness_k = _Kernel(_openness)
+
+
 # --------------------------------------------------------------------------- per-material data
 
 def _height_px(material: Material) -> np.ndarray:
@@ -319,8 +345,7 @@ def openness_map(material: Material, *, radius: float = 0.06, n_directions: int 
     def make():
         hp = _height_px(material)
         max_px = max(2.0, radius * hp.shape[1])
-        with _threads_for(hp.size):
-            return _openness(hp, int(n_directions), float(max_px), max(1.0, max_px / 24.0))
+        return _openness_k(hp.size, hp, int(n_directions), float(max_px), max(1.0, max_px / 24.0))
     return material.cached(("openness", radius, n_directions), make)
 
 
@@ -388,9 +413,9 @@ def prepare_view(material: Material, theta_v: float, phi_v: float, *, masking: b
     tan_t = math.tan(math.radians(tv))
     attrs = _packed(material)
     g = np.empty((H, W, _NCH), np.float32)
-    with _threads_for(H * W):
-        _view_march(hp, dc, dr, tan_t, float(hp.min()), float(hp.max()), float(step_px), bool(masking), cc, rr, zz)
-        _gather(attrs, cc, rr, g)
+    _view_march_k(H * W, hp, dc, dr, tan_t, float(hp.min()), float(hp.max()), float(step_px), bool(masking),
+                  cc, rr, zz)
+    _gather_k(H * W, attrs, cc, rr, g)
     return ViewCache(float(theta_v), float(phi_v), v, cc, rr, zz, g, masking)
 
 
@@ -408,10 +433,9 @@ def _shade_view(material: Material, vc: ViewCache, theta_l: float, phi_l: float,
     v = vc.v
     k = material.interreflection if interreflection is None else float(interreflection)
     kir = k * float(l[2]) if (k > 0 and l[2] > 0) else 0.0
-    with _threads_for(H * W):
-        _shade(hp, float(hp.max()), vc.cc, vc.rr, vc.zz, vc.g, float(l[0]), float(l[1]), float(l[2]),
-               float(v[0]), float(v[1]), float(v[2]), dlc, dlr, tan_l, float(step_px), bool(shadows),
-               float(max(shadow_softness_px, 1e-3)), kir, bool(vc.masking), irr, out)
+    _shade_k(H * W, hp, float(hp.max()), vc.cc, vc.rr, vc.zz, vc.g, float(l[0]), float(l[1]), float(l[2]),
+             float(v[0]), float(v[1]), float(v[2]), dlc, dlr, tan_l, float(step_px), bool(shadows),
+             float(max(shadow_softness_px, 1e-3)), kir, bool(vc.masking), irr, out)
     use_sss = material.translucent if subsurface is None else bool(subsurface)
     if use_sss and material.translucency > 0 and max(material.subsurface_radius) > 0:
         # light entering the surface re-emerges blurred: replace the direct irradiance by its mix
