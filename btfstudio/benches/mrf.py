@@ -3,8 +3,10 @@
 * ``car2d_s``, ``car3d_s``, ``gmrf_s``: wall time to synthesise 15 subspace images of 512² with 3
   pyramid levels each (thesis Table 7.1: 3.9 s, 8.0 s, 19.4 s on an Athlon 1.9 GHz for 3 planes).
   The 15 models are fitted to 15 different (view, light) images of a virtual material at 256²; the
-  synthesis runs on ``--threads`` threads (the kernels release the GIL). The single-thread time of the
-  same run is reported as the in-run baseline (``*_single_thread_s``).
+  synthesis runs on ``--threads`` threads (the kernels release the GIL). As in the BTF model, all 15
+  subspaces are synthesised from one seed, so each plane's white-noise texture is generated once per
+  run (thesis 7.5.1); ``*_distinct_noise_s`` gives every subspace its own noise, and
+  ``*_single_thread_s`` is the same run on one thread (the in-run baselines).
 * ``model_bytes`` and ``compression`` for a bonn81 × bonn81 dataset of 256²: the dataset is segmented
   from a 32² rendering of all 6561 images (the segmentation only needs histograms), then a 256² dataset
   holding the representatives and the head-on reflectance field (for the range map) is written and the
@@ -55,12 +57,21 @@ def _training_images(preset, n, size, seed):
     return imgs
 
 
-def _time_synthesis(models, size, threads, repeats, seed):
+def _time_synthesis(models, size, threads, repeats, seed, shared_noise: bool = True):
+    """Best wall time over ``repeats`` to synthesise every model at size².
+
+    With ``shared_noise`` all subspaces use one seed, as the probabilistic BTF model does (its subspace
+    images stay registered, thesis 7.3.6), so each pyramid plane's white-noise texture is generated
+    once per run and shared (the noise texture of 7.5.1). Otherwise every subspace has its own seed.
+    The noise cache is cleared before every run, so nothing is carried over between runs."""
+    from ..core.mrf import noise
+
     def one(k):
-        return models[k].synthesize((size, size), seed=seed + k)
-    one(0)  # compile / warm caches
+        return models[k].synthesize((size, size), seed=seed if shared_noise else seed + k)
+    one(0)  # compile the kernels
     best = np.inf
     for _ in range(repeats):
+        noise.clear()
         t0 = time.perf_counter()
         if threads > 1:
             with ThreadPoolExecutor(threads) as ex:
@@ -68,6 +79,7 @@ def _time_synthesis(models, size, threads, repeats, seed):
         else:
             out = [one(k) for k in range(len(models))]
         best = min(best, time.perf_counter() - t0)
+    noise.clear()
     assert all(np.all(np.isfinite(o)) for o in out)
     return best
 
@@ -117,14 +129,18 @@ def run(args) -> dict:
     from ..core.mrf.subspace import fit_subspace
     warnings.simplefilter("ignore")
     imgs = _training_images(args.preset, args.images, 256, args.seed)
+    import os
     res = {"images": args.images, "size": args.size, "levels": args.levels, "threads": args.threads,
-           "preset": args.preset, "thesis_table_7_1_s": THESIS_TABLE_7_1}
+           "preset": args.preset, "thesis_table_7_1_s": THESIS_TABLE_7_1,
+           "load_average_at_start": round(os.getloadavg()[0], 2)}
     for kind in ("car2d", "car3d", "gmrf"):
         t0 = time.perf_counter()
         models = [fit_subspace(im, kind, args.levels, seed=args.seed + k) for k, im in enumerate(imgs)]
         res[f"{kind}_fit_s"] = round(time.perf_counter() - t0, 3)
         res[f"{kind}_s"] = round(_time_synthesis(models, args.size, args.threads, args.repeats, args.seed), 4)
         res[f"{kind}_single_thread_s"] = round(_time_synthesis(models, args.size, 1, 1, args.seed), 4)
+        res[f"{kind}_distinct_noise_s"] = round(_time_synthesis(models, args.size, args.threads, args.repeats,
+                                                                args.seed, shared_noise=False), 4)
         res[f"{kind}_speedup_vs_thesis"] = round(THESIS_TABLE_7_1[f"{kind}_s"] / res[f"{kind}_s"], 1)
     if not args.skip_size:
         work = Path(tempfile.mkdtemp(prefix="btf-bench-mrf-"))

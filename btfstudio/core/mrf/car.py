@@ -30,6 +30,7 @@ import numpy as np
 from scipy.special import gammaln
 
 from ..errors import InputError, NumericalWarning
+from .noise import white_noise
 
 
 # --------------------------------------------------------------------------- neighbourhoods
@@ -275,32 +276,6 @@ def synthesize_car_checked(model: CARModel, shape, seed: int = 0) -> np.ndarray:
 # --------------------------------------------------------------------------- synthesis
 
 @numba.njit(cache=True, nogil=True)
-def _synth2d_kernel(gamma, dy, dx, Y):
-    """In place: Y[i, j] = Σ γ_k Y[i+dy_k, j+dx_k] + Y[i, j] (Y holds the scaled noise on entry)."""
-    Ht, Wt = Y.shape
-    eta = dy.shape[0]
-    my = 0
-    mx = 0
-    for k in range(eta):
-        my = max(my, -dy[k])
-        mx = max(mx, abs(dx[k]))
-    for i in range(Ht):
-        inner = i >= my
-        for j in range(Wt):
-            acc = 0.0
-            if inner and j >= mx and j < Wt - mx:
-                for k in range(eta):
-                    acc += gamma[k] * Y[i + dy[k], j + dx[k]]
-            else:
-                for k in range(eta):
-                    ii = i + dy[k]
-                    jj = j + dx[k]
-                    if ii >= 0 and jj >= 0 and jj < Wt:
-                        acc += gamma[k] * Y[ii, jj]
-            Y[i, j] += acc
-
-
-@numba.njit(cache=True, nogil=True)
 def _synth2d_fused(gamma, dy, dx, noise, scale, mean, margin, H, W):
     """The 2D recursion driven by float32 unit noise; returns the (H, W) crop plus the mean."""
     Ht, Wt = noise.shape
@@ -333,21 +308,43 @@ def _synth2d_fused(gamma, dy, dx, noise, scale, mean, margin, H, W):
 
 
 @numba.njit(cache=True, nogil=True)
-def _synth3d_kernel(theta, dy, dx, Y):
-    """In place, vector version: Y[i, j, :] += Σ_k A_k Y[i+dy_k, j+dx_k, :]."""
-    Ht, Wt, d = Y.shape
+def _synth3d_fused(theta, dy, dx, noise, chol, mean, margin, H, W):
+    """Vector recursion Y_r = Σ_k A_k Y_{r+s_k} + L e_r driven by float32 unit noise; returns the crop + mean."""
+    Ht, Wt, d = noise.shape
     eta = dy.shape[0]
+    my = 0
+    mx = 0
+    for k in range(eta):
+        my = max(my, -dy[k])
+        mx = max(mx, abs(dx[k]))
+    Y = np.empty((Ht, Wt, d))
+    acc = np.empty(d)
     for i in range(Ht):
+        inner = i >= my
         for j in range(Wt):
+            for a in range(d):
+                v = 0.0
+                for b in range(a + 1):
+                    v += chol[a, b] * noise[i, j, b]
+                acc[a] = v
+            fast = inner and j >= mx and j < Wt - mx
             for k in range(eta):
                 ii = i + dy[k]
                 jj = j + dx[k]
-                if ii >= 0 and jj >= 0 and jj < Wt:
+                if fast or (ii >= 0 and jj >= 0 and jj < Wt):
                     for a in range(d):
-                        acc = 0.0
+                        v = 0.0
                         for b in range(d):
-                            acc += theta[a, k * d + b] * Y[ii, jj, b]
-                        Y[i, j, a] += acc
+                            v += theta[a, k * d + b] * Y[ii, jj, b]
+                        acc[a] += v
+            for a in range(d):
+                Y[i, j, a] = acc[a]
+    out = np.empty((H, W, d))
+    for i in range(H):
+        for j in range(W):
+            for a in range(d):
+                out[i, j, a] = Y[i + margin, j + margin, a] + mean[a]
+    return out
 
 
 def default_margin(model: "CARModel", shape) -> int:
@@ -358,12 +355,12 @@ def default_margin(model: "CARModel", shape) -> int:
 def synthesize_car(model: CARModel, shape, seed: int = 0, margin: int | None = None, rng=None) -> np.ndarray:
     """Synthesise a field of ``shape`` (H, W) from ``model``; returns (H, W) for d = 1, else (H, W, d).
 
-    The white noise comes from numpy's ziggurat generator (seeded), the recursion from a numba kernel.
+    The white noise is the cached seeded texture of :func:`btfstudio.core.mrf.noise.white_noise` (or
+    drawn from ``rng`` when given), the recursion runs in a numba kernel.
     """
     H, W = int(shape[0]), int(shape[1])
     if margin is None:
         margin = default_margin(model, shape)
-    rng = rng if rng is not None else np.random.default_rng(int(seed))
     d = model.d
     ev = np.linalg.eigvalsh(model.sigma)
     chol = np.linalg.cholesky(model.sigma) if np.all(ev > 0) else np.diag(np.sqrt(np.maximum(np.diag(model.sigma), 0)))
@@ -371,13 +368,12 @@ def synthesize_car(model: CARModel, shape, seed: int = 0, margin: int | None = N
     dy = np.ascontiguousarray(model.offsets[:, 0])
     dx = np.ascontiguousarray(model.offsets[:, 1])
     if d == 1:
-        noise = rng.standard_normal((Ht, Wt), dtype=np.float32)
+        noise = rng.standard_normal((Ht, Wt), dtype=np.float32) if rng is not None else white_noise(seed, (Ht, Wt))
         return _synth2d_fused(np.ascontiguousarray(model.theta[0]), dy, dx, noise, float(chol[0, 0]),
                               float(model.mean[0]), margin, H, W)
-    Y = rng.standard_normal((Ht, Wt, d)) @ chol.T
-    Y = np.ascontiguousarray(Y)
-    _synth3d_kernel(np.ascontiguousarray(model.theta), dy, dx, Y)
-    return Y[margin:, margin:margin + W, :] + model.mean
+    e = rng.standard_normal((Ht, Wt, d), dtype=np.float32) if rng is not None else white_noise(seed, (Ht, Wt, d))
+    return _synth3d_fused(np.ascontiguousarray(model.theta), dy, dx, e, np.ascontiguousarray(chol),
+                          np.ascontiguousarray(model.mean, np.float64), margin, H, W)
 
 
 def stabilise(model: CARModel, reference_var, seed: int = 0, probe=(320, 320), max_steps: int = 80) -> CARModel:
@@ -434,3 +430,26 @@ def diverged(field, reference_var) -> bool:
     bottom = f[-q:].reshape(-1, f.shape[2]).var(axis=0)
     ref = np.maximum(np.asarray(reference_var, np.float64), 1e-300)
     return bool(np.any(bottom > 25.0 * ref) or np.any(bottom > 8.0 * np.maximum(top, 1e-300)))
+
+
+def model_autocorrelation(model: CARModel, lags, grid: int = 256) -> np.ndarray:
+    """The autocorrelation the model itself implies at ``lags`` (dy, dx), per channel: (n_lags, d).
+
+    From the spectral density of the causal AR field, S(ω) = A(ω)⁻¹ Σ A(ω)⁻ᴴ with
+    A(ω) = I − Σ_k A_k e^{iω·s_k}, inverse-transformed on a ``grid``² torus (exact up to the
+    wrap-around of correlations longer than the grid)."""
+    d, eta = model.d, model.eta
+    wy = 2 * np.pi * np.fft.fftfreq(grid)[:, None, None, None]
+    wx = 2 * np.pi * np.fft.fftfreq(grid)[None, :, None, None]
+    A = np.broadcast_to(np.eye(d, dtype=complex), (grid, grid, d, d)).copy()
+    for k, (dy, dx) in enumerate(model.offsets):
+        Ak = model.theta[:, k * d:(k + 1) * d]
+        A = A - Ak[None, None] * np.exp(1j * (wy * dy + wx * dx))
+    Ainv = np.linalg.inv(A)
+    S = Ainv @ model.sigma @ np.conj(np.swapaxes(Ainv, -1, -2))
+    diag = np.real(np.stack([S[..., c, c] for c in range(d)], axis=-1))   # (grid, grid, d)
+    ac = np.real(np.fft.ifft2(diag, axes=(0, 1)))
+    var = ac[0, 0]
+    lags = np.asarray(lags, int).reshape(-1, 2)
+    # ac[(dy, dx)] = E[Y_r Y_{r+(dy,dx)}]; correlation is symmetric under lag negation
+    return np.stack([ac[dy % grid, dx % grid] / var for dy, dx in lags])

@@ -18,6 +18,7 @@ import numpy as np
 import scipy.fft as sfft
 
 from ..errors import InputError, NumericalWarning
+from .noise import white_spectrum
 
 
 def half_plane_lags(radius: int = 3) -> np.ndarray:
@@ -45,10 +46,15 @@ class GMRFModel:
         H, W = shape
         wy = 2 * np.pi * np.fft.fftfreq(H)
         wx = 2 * np.pi * np.fft.rfftfreq(W)
-        den = np.ones((H, W // 2 + 1))
-        for (dy, dx), a in zip(self.lags, self.a):
-            # cos(ωy dy + ωx dx) = cos·cos − sin·sin: two outer products instead of a full cos grid
-            den -= 2 * a * (np.outer(np.cos(wy * dy), np.cos(wx * dx)) - np.outer(np.sin(wy * dy), np.sin(wx * dx)))
+        if len(self.a) == 0:
+            return np.ones((H, W // 2 + 1))
+        dy = self.lags[:, 0].astype(np.float64)
+        dx = self.lags[:, 1].astype(np.float64)
+        # cos(ωy dy + ωx dx) = cos·cos − sin·sin, summed over lags as two small matrix products
+        ay = np.outer(wy, dy)
+        ax = np.outer(dx, wx)
+        a = np.asarray(self.a, np.float64)
+        den = 1.0 - 2.0 * ((np.cos(ay) * a) @ np.cos(ax) - (np.sin(ay) * a) @ np.sin(ax))
         return den
 
 
@@ -133,13 +139,16 @@ def _make_valid(model: GMRFModel, shape, min_positive):
 
 
 def synthesize_gmrf(model: GMRFModel, shape, seed: int = 0, rng=None) -> np.ndarray:
-    """Exact FFT synthesis on the torus of size ``shape`` (eq. 7.42)."""
+    """Exact FFT synthesis on the torus of size ``shape`` (eq. 7.42): the spectrum of seeded white noise
+    (cached, :func:`btfstudio.core.mrf.noise.white_spectrum`) shaped by √S(ω), one inverse FFT."""
     H, W = int(shape[0]), int(shape[1])
-    rng = rng if rng is not None else np.random.default_rng(seed)
-    white = rng.standard_normal((H, W), dtype=np.float64)
     if model.sigma2 <= 0:
         return np.full((H, W), model.mean)
+    if rng is not None:
+        spec = sfft.rfft2(rng.standard_normal((H, W)).astype(np.float32), workers=1)
+    else:
+        spec = white_spectrum(seed, (H, W))
     den = np.maximum(model.denominator((H, W)), 1e-6)
-    amp = np.sqrt(model.sigma2 / den)
-    y = sfft.irfft2(sfft.rfft2(white, workers=1) * amp, s=(H, W), workers=1)
-    return y + model.mean
+    amp = np.sqrt(model.sigma2 / den).astype(np.float32)
+    y = sfft.irfft2(spec * amp, s=(H, W), workers=1)
+    return y.astype(np.float64) + model.mean
