@@ -117,6 +117,22 @@ def test_alg4_mapping_identity_and_tone_curve(rng):
     assert mae_images(orig, lm).max() > 10 / 255
 
 
+def test_identity_guard_and_regression_mapping(rng):
+    orig = rng.uniform(0.05, 0.6, (2, 16, 16, 3)).astype(np.float32)
+    lm = orig.copy()  # a perfect LM: no mapping may make it worse
+    for mapping in ("histogram", "regression"):
+        coef = plm.fit_mappings_field(lm, orig, mapping=mapping)
+        assert mae_images(orig, plm.apply_mappings_field(lm, coef)).max() <= mae_images(orig, lm).max() + 1e-9
+    noisy = np.clip(orig ** 1.4 + rng.normal(0, 0.02, orig.shape), 0, 1).astype(np.float32)
+    c_h = plm.fit_mappings_field(orig, noisy, mapping="histogram")
+    c_r = plm.fit_mappings_field(orig, noisy, mapping="regression")
+    e_h = mae_images(noisy, plm.apply_mappings_field(orig, c_h)).mean()
+    e_r = mae_images(noisy, plm.apply_mappings_field(orig, c_r)).mean()
+    assert e_r <= e_h + 0.5 / 255 and e_r < mae_images(noisy, orig).mean()
+    with pytest.raises(InputError):
+        plm.fit_mappings_field(lm, orig, mapping="nope")
+
+
 def test_mae_definition():
     a = np.zeros((4, 4, 3), np.float32)
     b = np.zeros((4, 4, 3), np.float32)

@@ -39,6 +39,8 @@ def add_arguments(p):
     p.add_argument("--plmc-features", default="pca", choices=["subset", "pca"],
                    help="PLM-C clustering features (default pca; 'subset' is Alg. 5)")
     p.add_argument("--plmc-clusters", type=int, default=256, help="PLM-C clusters per view (256)")
+    p.add_argument("--mapping", default="histogram", choices=["histogram", "regression"],
+                   help="PLM/PLM-C mapping fit (default histogram = Alg. 4)")
     p.add_argument("--lights", default="bonn81", help="light sampling (bonn81)")
     p.add_argument("--scipy-fits", type=int, default=300, help="ABRDFs fitted by scipy for the baseline")
     p.add_argument("--seed", type=int, default=0)
@@ -146,7 +148,7 @@ def run(args):
             if not args.work and not args.keep:
                 shutil.rmtree(root, ignore_errors=True)
     out = {"size": args.size, "views": len(views), "plmc_features": args.plmc_features,
-           "plmc_clusters": args.plmc_clusters, "lights": len(lights), "presets": presets,
+           "plmc_clusters": args.plmc_clusters, "mapping": args.mapping, "lights": len(lights), "presets": presets,
            "load_avg_start": os.getloadavg()[0]}
     mae_lm, mae_plm, mae_plmc, mae_pca, comp_plm, comp_plmc, pca_k = {}, {}, {}, {}, {}, {}, {}
     fit_seconds = 0.0
@@ -162,14 +164,15 @@ def run(args):
         # LM + PLM (LM time measured alone for fits_per_s)
         from ..core.reflectance import fitting as F
         t0 = time.perf_counter()
-        r = fit_model(ds, "plm", seed=args.seed)
+        r = fit_model(ds, "plm", seed=args.seed, mapping=args.mapping)
         elapsed = time.perf_counter() - t0
         fit_seconds += r.get("lm_seconds", elapsed)
         fits += r["fits"]
         mae_lm[preset] = r["mae_lm"]
         mae_plm[preset] = r["mae"]
         comp_plm[preset] = r["compression"]
-        rc = fit_model(ds, "plmc", seed=args.seed, features=args.plmc_features, clusters=args.plmc_clusters)
+        rc = fit_model(ds, "plmc", seed=args.seed, features=args.plmc_features, clusters=args.plmc_clusters,
+                       mapping=args.mapping)
         mae_plmc[preset] = rc["mae"]
         comp_plmc[preset] = rc["compression"]
         # PCA at the PLM's storage per view
@@ -220,6 +223,8 @@ def run(args):
     out["compression_plmc"] = comp_plmc
     ratios = [mae_plm[p] / mae_lm[p] for p in presets if mae_lm[p] > 0]
     out["mean_ratio_plm_lm"] = float(np.mean(ratios)) if ratios else None
+    out["ratio_plm_lm"] = {p: mae_plm[p] / mae_lm[p] for p in presets if mae_lm[p] > 0}
+    out["ratio_plmc_plm"] = {p: mae_plmc[p] / max(mae_plm[p], 1e-12) for p in presets}
     out["max_ratio_plmc_plm"] = float(max(mae_plmc[p] / max(mae_plm[p], 1e-12) for p in presets))
     out["min_compression_plmc"] = float(min(comp_plmc.values()))
     out["load_avg_end"] = os.getloadavg()[0]

@@ -32,7 +32,7 @@ KINDS = ("lm", "plm", "plmc")
 DEFAULTS = {
     "lm": dict(start_mode="peak+median", init_sample=4096, max_iter=40, tol=1e-6, saturation=None,
                n_max=1e4, retry_rel=0.3, n_peak=0.0),
-    "plm": dict(degree=5),
+    "plm": dict(degree=5, mapping="histogram", keep_identity=True),
     "plmc": dict(clusters=256, n_subset=10, index_mode="rgb", features="subset", pca_dims=24,
                  table_dtype="float16", kmeans_sample=20000, degree=5),
 }
@@ -77,7 +77,8 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
         out["mae_lm"] = mae_images(F, lm, white)
         out["iterations"] = float(iters.mean())
         if kind == "plm":
-            coef = fit_mappings_field(lm, F, degree=int(settings["degree"]), white=white)
+            coef = fit_mappings_field(lm, F, degree=int(settings["degree"]), white=white,
+                                      mapping=settings["mapping"], keep_identity=bool(settings["keep_identity"]))
             out["coef"] = coef
             out["mae"] = mae_images(F, apply_mappings_field(lm, coef, white=white), white)
         else:
@@ -87,7 +88,8 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
             F, lights_deg, clusters=int(settings["clusters"]), n_subset=int(settings["n_subset"]),
             index_mode=settings["index_mode"], features=settings["features"], pca_dims=int(settings["pca_dims"]),
             degree=int(settings["degree"]), seed=seed, white=white,
-            table_dtype=settings["table_dtype"], kmeans_sample=settings["kmeans_sample"], **lmo)
+            table_dtype=settings["table_dtype"], kmeans_sample=settings["kmeans_sample"],
+            mapping=settings["mapping"], keep_identity=bool(settings["keep_identity"]), **lmo)
         out.update(index=idx, table=table, coef=coef, subset=sub)
         t32 = table.astype(np.float32)
         params = t32[idx.astype(np.int64)] if idx.ndim == 2 else \

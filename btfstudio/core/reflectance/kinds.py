@@ -27,6 +27,10 @@ def _add_arguments(kind):
                        help="values >= this are clipped samples (one-sided residual); default none")
         if kind in ("plm", "plmc"):
             p.add_argument("--degree", type=int, default=None, help="mapping polynomial degree n_p (default 5)")
+            p.add_argument("--mapping", default=None, choices=["histogram", "regression"],
+                           help="mapping fit: Alg. 4 histogram matching (thesis, default) or per-pixel regression")
+            p.add_argument("--no-identity-guard", dest="keep_identity", action="store_false", default=None,
+                           help="keep fitted mappings even where they raise the image's MAE")
         if kind == "plmc":
             p.add_argument("--clusters", type=int, default=None, help="clusters per reflectance field (256)")
             p.add_argument("--subset", dest="n_subset", type=int, default=None,
@@ -56,7 +60,7 @@ def _fit(kind):
                 raise InputError("--views", "comma-separated integers", repr(args.views)) from None
         opts = {}
         for k in ("start_mode", "init_sample", "max_iter", "tol", "degree", "clusters", "n_subset",
-                  "index_mode", "table_dtype", "features"):
+                  "index_mode", "table_dtype", "features", "mapping", "keep_identity"):
             v = getattr(args, k, None)
             if v is not None:
                 opts[k] = v

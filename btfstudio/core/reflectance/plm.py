@@ -23,8 +23,8 @@ from numpy.polynomial import chebyshev as C
 
 from ..colour import linear_to_srgb, srgb_to_linear
 
-__all__ = ["encode", "decode", "match_mapping", "fit_mapping", "apply_mapping", "fit_mappings_field",
-           "apply_mappings_field"]
+__all__ = ["encode", "decode", "match_mapping", "fit_mapping", "fit_mapping_regression", "identity_coef",
+           "apply_mapping", "fit_mappings_field", "apply_mappings_field"]
 
 
 def encode(v, white: float = 1.0) -> np.ndarray:
@@ -95,26 +95,77 @@ def apply_mapping(coef, s) -> np.ndarray:
     return np.clip(y, 0.0, 1.0).astype(np.float32)
 
 
-def fit_mappings_field(lm_images, orig_images, *, degree: int = 5, levels: int = 256, white: float = 1.0):
+IDENTITY = (0.5, 0.5)  # Chebyshev coefficients of s -> s on x = 2s - 1
+
+
+def identity_coef(degree: int = 5) -> np.ndarray:
+    c = np.zeros(degree + 1)
+    c[:2] = IDENTITY
+    return c
+
+
+def fit_mapping_regression(lm_s, orig_s, *, degree: int = 5, sample: int = 20000, irls: int = 4,
+                           seed: int = 0) -> np.ndarray:
+    """Chebyshev coefficients of the polynomial that best predicts the encoded original from the encoded
+    LM value, pixel by pixel (least absolute deviations by iteratively reweighted least squares)."""
+    a = np.ravel(lm_s).astype(np.float64)
+    b = np.ravel(orig_s).astype(np.float64)
+    if a.size > sample:
+        idx = np.random.default_rng(seed).choice(a.size, sample, replace=False)
+        a, b = a[idx], b[idx]
+    V = C.chebvander(2 * a - 1, degree)
+    # a light ridge towards the identity keeps the polynomial bounded where no pixel lies
+    lam = 1e-6 * len(a)
+    prior = identity_coef(degree)
+    w = np.ones_like(a)
+    coef = prior
+    for _ in range(max(1, irls)):
+        Vw = V * w[:, None]
+        A = V.T @ Vw + lam * np.eye(degree + 1)
+        coef = np.linalg.solve(A, Vw.T @ b + lam * prior)
+        r = np.abs(V @ coef - b)
+        w = 1.0 / np.maximum(r, 1.0 / 255)
+    return coef
+
+
+def fit_mappings_field(lm_images, orig_images, *, degree: int = 5, levels: int = 256, white: float = 1.0,
+                       mapping: str = "histogram", keep_identity: bool = True):
     """Mapping coefficients for every image and channel of a reflectance field.
 
     Parameters
     ----------
     lm_images, orig_images : (L, H, W, C) linear LM estimate and original.
+    mapping : 'histogram' (Alg. 4, the thesis) or 'regression' (per-pixel least absolute deviations of
+        the encoded original on the encoded LM value).
+    keep_identity : per image and channel, keep the identity mapping when the fitted one does not lower
+        that image's 8-bit MAE (so PLM is never worse than LM on the data it was fitted to).
 
     Returns
     -------
     coef : float32 (L, C, degree + 1)
     """
+    if mapping not in ("histogram", "regression"):
+        from ..errors import InputError
+        raise InputError("mapping", "'histogram' or 'regression'", repr(mapping))
     L, H, W, Cn = np.shape(lm_images)
     q = levels - 1
-    a = np.round(encode(lm_images, white) * q).astype(np.int64)
-    b = np.nan_to_num(orig_images, nan=0.0)
-    b = np.round(encode(b, white) * q).astype(np.int64)
+    sa = encode(lm_images, white)
+    sb = encode(np.nan_to_num(orig_images, nan=0.0), white)
+    a = np.round(sa * q).astype(np.int64)
+    b = np.round(sb * q).astype(np.int64)
     coef = np.zeros((L, Cn, degree + 1), np.float32)
+    ident = identity_coef(degree)
     for i in range(L):
         for c in range(Cn):
-            coef[i, c] = fit_mapping(a[i, ..., c], b[i, ..., c], degree=degree, levels=levels)
+            if mapping == "histogram":
+                k = fit_mapping(a[i, ..., c], b[i, ..., c], degree=degree, levels=levels)
+            else:
+                k = fit_mapping_regression(sa[i, ..., c], sb[i, ..., c], degree=degree, seed=i * Cn + c)
+            if keep_identity:
+                mapped = np.round(apply_mapping(k, sa[i, ..., c]) * q).astype(np.int64)
+                if np.abs(mapped - b[i, ..., c]).mean() >= np.abs(a[i, ..., c] - b[i, ..., c]).mean():
+                    k = ident
+            coef[i, c] = k
     return coef
 
 

@@ -136,8 +136,9 @@ def cluster_field(field, lights_deg, *, clusters: int = 256, n_subset: int = 10,
 
 
 def fit_plmc_field(field, lights_deg, *, clusters: int = 256, n_subset: int = 10, index_mode: str = "rgb",
-                   features: str = "subset", pca_dims: int = 24, degree: int = 5, seed: int = 0, white: float = 1.0, table_dtype: str = "float16",
-                   kmeans_sample: int | None = 20000, **lm_options):
+                   features: str = "subset", pca_dims: int = 24, degree: int = 5, seed: int = 0,
+                   white: float = 1.0, table_dtype: str = "float16", kmeans_sample: int | None = 20000,
+                   mapping: str = "histogram", keep_identity: bool = True, **lm_options):
     """PLM-C of one reflectance field.
 
     Parameters
@@ -150,6 +151,7 @@ def fit_plmc_field(field, lights_deg, *, clusters: int = 256, n_subset: int = 10
     features, pca_dims : clustering features (see :func:`cluster_field`).
     degree : polynomial degree of the mappings.
     table_dtype : dtype of the stored tables and mappings ('float16' or 'float32').
+    mapping, keep_identity : see :func:`~.plm.fit_mappings_field`.
     **lm_options : passed to :func:`~.lafortune.fit_samples`.
 
     Returns
@@ -188,6 +190,7 @@ def fit_plmc_field(field, lights_deg, *, clusters: int = 256, n_subset: int = 10
     else:
         params = np.stack([tab32[idx[..., c], c] for c in range(C)], axis=2)
     lm = lafortune_eval(params, np.asarray(lights_deg, float))
-    coef = fit_mappings_field(lm, F, degree=degree, white=white).astype(table_dtype)
+    coef = fit_mappings_field(lm, F, degree=degree, white=white, mapping=mapping,
+                              keep_identity=keep_identity).astype(table_dtype)
     itype = np.uint8 if M <= 256 else np.uint16
     return idx.astype(itype), table, coef, sub
