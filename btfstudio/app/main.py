@@ -383,6 +383,13 @@ def _qt_version() -> str:
     return qVersion()
 
 
+def _exec(app) -> int:
+    """Run the application's event loop (a seam for tests: after ``QApplication.exec()`` has returned
+    once, later ``QEventLoop`` waits in the same process no longer deliver queued signals, so tests
+    replace this instead of running the real loop)."""
+    return int(app.exec())
+
+
 def run_app(argv=None, dataset=None) -> int:
     """Open the workstation and run the Qt event loop until the window closes.
 
@@ -412,7 +419,7 @@ def run_app(argv=None, dataset=None) -> int:
         last = win.ctx.setting("startup/last_dataset", None)
         if last and Path(last).exists():
             win.open_dataset(last)
-    code = int(app.exec())
+    code = _exec(app)
     if win.isVisible():   # the loop was quit from elsewhere: still save settings and stop the jobs
         win.close()
     return code

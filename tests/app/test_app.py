@@ -424,21 +424,25 @@ def test_log_level_setting_filters_btfstudio_messages(qtbot, ctx):
     assert "hidden detail" not in win.log_dock.text()
 
 
-def test_run_app_opens_dataset_and_returns(qtbot, qapp, tiny_dataset):
-    from PySide6.QtCore import QTimer
-    from btfstudio.app.main import run_app
+def test_run_app_opens_dataset_and_returns(qtbot, qapp, tiny_dataset, monkeypatch):
+    # The event loop itself is replaced: once QApplication.exec() has returned in a process, later
+    # QEventLoop-based waits (qtbot.waitUntil) stop delivering queued signals for the other tests.
+    import btfstudio.app.main as app_main
     seen = {}
 
-    def look_and_quit():
+    def fake_exec(app):
+        assert app is qapp
         wins = [w for w in QApplication.topLevelWidgets() if isinstance(w, MainWindow) and w.isVisible()]
         seen["titles"] = [w.windowTitle() for w in wins]
         seen["datasets"] = [w.ctx.dataset.path if w.ctx.dataset else None for w in wins]
-        qapp.quit()
+        seen["panels"] = [w.panel_titles() for w in wins]
+        return 0
 
-    QTimer.singleShot(300, look_and_quit)
-    assert run_app(["btfstudio"], dataset=str(tiny_dataset)) == 0
+    monkeypatch.setattr(app_main, "_exec", fake_exec)
+    assert app_main.run_app(["btfstudio"], dataset=str(tiny_dataset)) == 0
     assert any("tiny.btfds" in t for t in seen["titles"])
     assert Path(tiny_dataset) in [Path(p) for p in seen["datasets"] if p]
+    assert all("Data" in titles for titles in seen["panels"])
     assert not any(isinstance(w, MainWindow) and w.isVisible() for w in QApplication.topLevelWidgets())
 
 
