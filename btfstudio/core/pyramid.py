@@ -50,8 +50,10 @@ def reduce(img: np.ndarray, alpha: float = 0.4) -> np.ndarray:
 def expand(img: np.ndarray, shape: tuple[int, int], alpha: float = 0.4) -> np.ndarray:
     """Up-sample by 2 to ``shape``, the ↑ of eq. 7.6: zero insertion on the periodic grid of ``shape``
     followed by the kernel 2ŵ per axis, computed polyphase (only the non-zero taps; numba)."""
-    img = np.asarray(img, np.float64)
-    w2 = 2.0 * generating_kernel(alpha)
+    img = np.asarray(img)
+    if img.dtype != np.float32:
+        img = img.astype(np.float64)
+    w2 = (2.0 * generating_kernel(alpha)).astype(img.dtype)
     H, W = int(shape[0]), int(shape[1])
     src = img[: (H + 1) // 2, : (W + 1) // 2]
     if src.ndim == 2:
@@ -62,7 +64,7 @@ def expand(img: np.ndarray, shape: tuple[int, int], alpha: float = 0.4) -> np.nd
 @numba.njit(cache=True, nogil=True)
 def _kl_inverse(x, T, mean):
     n, C = x.shape
-    out = np.empty((n, C))
+    out = np.empty((n, C), x.dtype)
     for p in range(n):
         for j in range(C):
             acc = mean[j]
@@ -75,7 +77,7 @@ def _kl_inverse(x, T, mean):
 @numba.njit(cache=True, nogil=True)
 def _expand2d(x, H, W, w):
     h, wd = x.shape
-    tmp = np.zeros((H, wd))
+    tmp = np.zeros((H, wd), x.dtype)
     for y in range(H):
         for t in range(-2, 3):
             idx = (y + t) % H
@@ -84,7 +86,7 @@ def _expand2d(x, H, W, w):
                 r = idx // 2
                 for c in range(wd):
                     tmp[y, c] += wt * x[r, c]
-    out = np.zeros((H, W))
+    out = np.zeros((H, W), x.dtype)
     for y in range(H):
         for xo in range(W):
             acc = 0.0
@@ -157,9 +159,11 @@ class KLTransform:
         return ((img.reshape(-1, C) - self.mean) @ self.T.T).reshape(img.shape)
 
     def inverse(self, planes) -> np.ndarray:
-        planes = np.ascontiguousarray(planes, np.float64)
+        planes = np.asarray(planes)
+        dt = np.float32 if planes.dtype == np.float32 else np.float64
+        planes = np.ascontiguousarray(planes, dt)
         C = planes.shape[-1]
-        flat = _kl_inverse(planes.reshape(-1, C), np.ascontiguousarray(self.T), np.ascontiguousarray(self.mean))
+        flat = _kl_inverse(planes.reshape(-1, C), np.ascontiguousarray(self.T, dt), np.ascontiguousarray(self.mean, dt))
         return flat.reshape(planes.shape)
 
 

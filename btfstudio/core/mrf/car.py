@@ -300,7 +300,7 @@ def _synth2d_fused(gamma, dy, dx, noise, scale, mean, margin, H, W):
                     if ii >= 0 and jj >= 0 and jj < Wt:
                         acc += gamma[k] * Y[ii, jj]
             Y[i, j] = acc
-    out = np.empty((H, W))
+    out = np.empty((H, W), np.float32)
     for i in range(H):
         for j in range(W):
             out[i, j] = Y[i + margin, j + margin] + mean
@@ -339,7 +339,7 @@ def _synth3d_fused(theta, dy, dx, noise, chol, mean, margin, H, W):
                         acc[a] += v
             for a in range(d):
                 Y[i, j, a] = acc[a]
-    out = np.empty((H, W, d))
+    out = np.empty((H, W, d), np.float32)
     for i in range(H):
         for j in range(W):
             for a in range(d):
@@ -353,7 +353,8 @@ def default_margin(model: "CARModel", shape) -> int:
 
 
 def synthesize_car(model: CARModel, shape, seed: int = 0, margin: int | None = None, rng=None) -> np.ndarray:
-    """Synthesise a field of ``shape`` (H, W) from ``model``; returns (H, W) for d = 1, else (H, W, d).
+    """Synthesise a field of ``shape`` (H, W) from ``model``; returns float32 (H, W) for d = 1, else (H, W, d)
+    (the recursion itself runs in float64).
 
     The white noise is the cached seeded texture of :func:`btfstudio.core.mrf.noise.white_noise` (or
     drawn from ``rng`` when given), the recursion runs in a numba kernel.

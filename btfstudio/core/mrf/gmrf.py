@@ -143,7 +143,7 @@ def synthesize_gmrf(model: GMRFModel, shape, seed: int = 0, rng=None) -> np.ndar
     (cached, :func:`btfstudio.core.mrf.noise.white_spectrum`) shaped by √S(ω), one inverse FFT."""
     H, W = int(shape[0]), int(shape[1])
     if model.sigma2 <= 0:
-        return np.full((H, W), model.mean)
+        return np.full((H, W), model.mean, np.float32)
     if rng is not None:
         spec = sfft.rfft2(rng.standard_normal((H, W)).astype(np.float32), workers=1)
     else:
@@ -151,4 +151,5 @@ def synthesize_gmrf(model: GMRFModel, shape, seed: int = 0, rng=None) -> np.ndar
     den = np.maximum(model.denominator((H, W)), 1e-6)
     amp = np.sqrt(model.sigma2 / den).astype(np.float32)
     y = sfft.irfft2(spec * amp, s=(H, W), workers=1)
-    return y.astype(np.float64) + model.mean
+    y += np.float32(model.mean)
+    return y

@@ -54,7 +54,7 @@ class SubspaceModel:
         return n
 
     def synthesize(self, shape, seed: int = 0) -> np.ndarray:
-        """A field of ``shape`` (H, W) with this model's statistics: (H, W, C) float64.
+        """A field of ``shape`` (H, W) with this model's statistics: (H, W, C) float32.
 
         The pyramid is synthesised at the next size divisible by 2^(levels−1) (so every expand step
         doubles exactly and the periodic pyramid has no seam) and cropped to ``shape``."""
@@ -70,7 +70,7 @@ class SubspaceModel:
             planes = [synthesize_car_checked(lv[0], shapes[k], seed=int(seeds[k])) for k, lv in enumerate(self.levels)]
             planes = [p if p.ndim == 3 else p[..., None] for p in planes]
             return collapse(Pyramid(planes, self.alpha))
-        out = np.empty(tuple(shape[:2]) + (self.channels,))
+        out = np.empty(tuple(shape[:2]) + (self.channels,), np.float32)
         for c in range(self.channels):
             lv_planes = []
             for k, lv in enumerate(self.levels):
