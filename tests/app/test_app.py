@@ -528,3 +528,16 @@ def test_gui_screenshot_command(qapp, tiny_dataset, tmp_path, capsys):
     assert (res["view"], res["light"], res["pixel"], res["abrdf_shape"]) == (3, 8, [2, 5], [15, 15, 3])
     assert res["panels"] == ["Data"] and res["width"] == 1400 and png.stat().st_size > 5000
     assert main(["gui", str(tiny_dataset), "--screenshot", str(png), "--pixel", "2;5"]) == 2
+
+
+def test_recent_menus_open_the_dataset(qtbot, ctx, tiny_dataset):
+    ctx.add_recent_file(tiny_dataset)
+    win = _window(qtbot, ctx)
+    panel = win.panel("Data")
+    [a for a in panel.recent_menu.actions() if a.text()][0].trigger()      # Data panel ▸ Recent
+    assert ctx.jobs.wait_all(10) and Path(ctx.dataset.path) == tiny_dataset
+    ctx.close_dataset()
+    [a for a in win.recent_menu.actions() if a.text() == str(tiny_dataset.resolve())][0].trigger()  # File ▸ Recent
+    assert Path(ctx.dataset.path) == tiny_dataset
+    [a for a in win.recent_menu.actions() if a.text() == "Clear list"][0].trigger()
+    assert ctx.recent_files() == [] and not panel.recent_button.isEnabled()
