@@ -541,3 +541,18 @@ def test_recent_menus_open_the_dataset(qtbot, ctx, tiny_dataset):
     assert Path(ctx.dataset.path) == tiny_dataset
     [a for a in win.recent_menu.actions() if a.text() == "Clear list"][0].trigger()
     assert ctx.recent_files() == [] and not panel.recent_button.isEnabled()
+
+
+def test_run_app_reopens_last_dataset_when_asked(qtbot, qapp, tiny_dataset, monkeypatch):
+    from PySide6.QtCore import QSettings
+    import btfstudio.app.main as app_main
+    s = QSettings("BTFStudio", "BTFStudio")              # the user's settings (isolated by conftest)
+    s.setValue("startup/reopen_last", True)
+    s.setValue("startup/last_dataset", str(tiny_dataset))
+    s.sync()
+    seen = []
+    monkeypatch.setattr(app_main, "_exec", lambda app: seen.extend(
+        w.ctx.dataset.path for w in QApplication.topLevelWidgets()
+        if isinstance(w, MainWindow) and w.isVisible() and w.ctx.dataset is not None) or 0)
+    assert app_main.run_app(["btfstudio"]) == 0
+    assert [Path(p) for p in seen] == [tiny_dataset]
