@@ -8,7 +8,6 @@ from __future__ import annotations
 import importlib
 import inspect
 from dataclasses import dataclass
-from pathlib import Path
 
 from ..core.errors import InputError
 
