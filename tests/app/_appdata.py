@@ -39,3 +39,17 @@ def bumpy_dataset(path, size: int = 48, seed: int = 7):
                 img = albedo * nl[..., None] + spec[..., None]
                 ds.write_image(v, l, img.astype(np.float32))
     return path
+
+
+def shot_path(name: str):
+    """Where a GUI test saves its screenshot: docs/screenshots/NAME when BTF_UPDATE_SCREENSHOTS=1 (to refresh
+    the committed pictures), else a scratch folder, so that a test run never rewrites tracked files."""
+    import os
+    import tempfile
+    from pathlib import Path
+    if os.environ.get("BTF_UPDATE_SCREENSHOTS") == "1":
+        d = Path(__file__).resolve().parents[2] / "docs" / "screenshots"
+    else:
+        d = Path(tempfile.gettempdir()) / "btfstudio-screenshots"
+    d.mkdir(parents=True, exist_ok=True)
+    return d / name

@@ -19,7 +19,7 @@ from btfstudio.app.panels.data import DataPanel
 from btfstudio.core.errors import Cancelled, DatasetError
 from btfstudio.core.store import open_dataset
 
-from _appdata import bumpy_dataset, pixel_value
+from _appdata import bumpy_dataset, pixel_value, shot_path
 
 pytestmark = pytest.mark.gui
 
@@ -374,7 +374,7 @@ def test_screenshot_main_window(qtbot, ctx, tmp_path):
     qtbot.waitUntil(lambda: running.fraction >= 0.35, timeout=5000)
     qtbot.waitUntil(lambda: win.job_status.isVisible(), timeout=2000)
     QApplication.processEvents()
-    out = REPO / "docs" / "screenshots" / "main_window.png"
+    out = shot_path("main_window.png")
     out.parent.mkdir(parents=True, exist_ok=True)
     img = win.grab()
     assert img.width() >= 1000 and img.height() >= 600

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from _appdata import shot_path
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.gui
@@ -50,7 +51,7 @@ def test_capture_panel_mid_run(qtbot, ctx, tmp_path):
     assert job is not None and not p.start_btn.isEnabled() and p.pause_btn.isEnabled()
     qtbot.waitUntil(lambda: p._preview_index is not None and p.progress_bar.value() > 150, timeout=60000)
     qtbot.wait(300)
-    shot = REPO / "docs" / "screenshots" / "capture_panel.png"
+    shot = shot_path("capture_panel.png")
     shot.parent.mkdir(parents=True, exist_ok=True)
     assert p.grab().save(str(shot))
     assert "ETA" in p.progress_label.text() and "last frame" in p.preview_label.text()

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from btfstudio.core.errors import NumericalWarning
+from _appdata import shot_path
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.gui
@@ -156,7 +157,7 @@ def test_screenshot_models_mrf_panel(qtbot, ctx, tmp_path):
         _wait(qtbot, p)
     p.table.setCurrentCell(0, 0)
     qtbot.wait(200)
-    out = REPO / "docs" / "screenshots" / "models_mrf_panel.png"
+    out = shot_path("models_mrf_panel.png")
     out.parent.mkdir(parents=True, exist_ok=True)
     img = p.grab()
     assert img.width() >= 1000 and img.save(str(out))

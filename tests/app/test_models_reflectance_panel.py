@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _appdata import shot_path
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.gui
@@ -49,6 +50,6 @@ def test_fit_curves_and_comparison(qtbot, ctx, material_dataset):
     for name in ("original", "LM", "PLM", "PLM-C"):
         assert p.canvases[name].image_shape == (24, 24)
     assert "MAE" in p.captions["PLM"].text()
-    out = REPO / "docs" / "screenshots" / "models_reflectance_panel.png"
+    out = shot_path("models_reflectance_panel.png")
     out.parent.mkdir(parents=True, exist_ok=True)
     assert p.grab().save(str(out))

@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QApplication
+from _appdata import shot_path
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.gui
@@ -121,7 +122,7 @@ def test_screenshot_rangemap_panel(qtbot, ctx, tmp_path):
     assert p.compare().wait(60)
     qtbot.waitUntil(lambda: p.table.rowCount() == 3, timeout=5000)
     QApplication.processEvents()
-    out = REPO / "docs" / "screenshots" / "rangemap_panel.png"
+    out = shot_path("rangemap_panel.png")
     out.parent.mkdir(parents=True, exist_ok=True)
     img = p.grab()
     assert img.width() >= 1000 and img.save(str(out))

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PySide6.QtWidgets import QApplication
+from _appdata import shot_path
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.gui
@@ -65,7 +66,7 @@ def test_rectify_panel_run_inspect_and_screenshot(qtbot, ctx, session, tmp_path)
     assert p.inspected["ok"] and p.inspected["rectified"].shape == (128, 128, 3)
     assert p.raw_canvas.image_shape[0] > 0 and p.rect_canvas.image_shape == (128, 128)
     QApplication.processEvents()
-    shot = REPO / "docs" / "screenshots" / "rectify_panel.png"
+    shot = shot_path("rectify_panel.png")
     shot.parent.mkdir(parents=True, exist_ok=True)
     img = p.grab()
     assert img.width() >= 1000 and img.save(str(shot))

@@ -11,6 +11,7 @@ from PySide6.QtWidgets import QApplication
 from btfstudio.core import segment as S
 from btfstudio.core.geometry import sparse
 from btfstudio.core.segment_synth import GroupBTF
+from _appdata import shot_path
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.gui
@@ -165,7 +166,7 @@ def test_screenshot_segmentation_panel(qtbot, ctx, tmp_path):
     qtbot.mouseMove(p.index_canvas, p.cell_position(30, 50))
     p._on_hover(50 * p.cell + 1, 30 * p.cell + 1)
     QApplication.processEvents()
-    out = REPO / "docs" / "screenshots" / "segmentation_panel.png"
+    out = shot_path("segmentation_panel.png")
     out.parent.mkdir(parents=True, exist_ok=True)
     img = p.grab()
     assert img.width() >= 1000 and img.save(str(out))
