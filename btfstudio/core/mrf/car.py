@@ -277,29 +277,54 @@ def synthesize_car_checked(model: CARModel, shape, seed: int = 0) -> np.ndarray:
 
 @numba.njit(cache=True, nogil=True)
 def _synth2d_fused(gamma, dy, dx, noise, scale, mean, margin, H, W):
-    """The 2D recursion driven by float32 unit noise; returns the (H, W) crop plus the mean."""
+    """The 2D recursion driven by float32 unit noise; returns the (H, W) crop plus the mean (float32).
+
+    Each row is done in two passes: first the noise and every term from earlier rows (independent
+    across the row, so the compiler vectorises it), then, in scan order, the terms from the same row
+    (dy = 0), which are the only serial dependency."""
     Ht, Wt = noise.shape
-    Y = np.empty((Ht, Wt))
     eta = dy.shape[0]
-    my = 0
-    mx = 0
+    Y = np.zeros((Ht, Wt))
+    base = np.empty(Wt)
+    n_same = 0
     for k in range(eta):
-        my = max(my, -dy[k])
-        mx = max(mx, abs(dx[k]))
+        if dy[k] == 0:
+            n_same += 1
+    ks = np.empty(n_same, np.int64)
+    kp = np.empty(eta - n_same, np.int64)
+    a = 0
+    b = 0
+    for k in range(eta):
+        if dy[k] == 0:
+            ks[a] = k
+            a += 1
+        else:
+            kp[b] = k
+            b += 1
     for i in range(Ht):
-        inner = i >= my
         for j in range(Wt):
-            acc = scale * noise[i, j]
-            if inner and j >= mx and j < Wt - mx:
-                for k in range(eta):
-                    acc += gamma[k] * Y[i + dy[k], j + dx[k]]
-            else:
-                for k in range(eta):
-                    ii = i + dy[k]
-                    jj = j + dx[k]
-                    if ii >= 0 and jj >= 0 and jj < Wt:
-                        acc += gamma[k] * Y[ii, jj]
-            Y[i, j] = acc
+            base[j] = scale * noise[i, j]
+        for q in range(kp.shape[0]):
+            k = kp[q]
+            ii = i + dy[k]
+            if ii < 0:
+                continue
+            g = gamma[k]
+            off = dx[k]
+            lo = max(0, -off)
+            hi = min(Wt, Wt - off)
+            row = Y[ii]
+            for j in range(lo, hi):
+                base[j] += g * row[j + off]
+        yrow = Y[i]
+        for j in range(Wt):
+            acc = base[j]
+            for q in range(ks.shape[0]):
+                k = ks[q]
+                jj = j + dx[k]
+                if jj >= 0:
+                    acc += gamma[k] * yrow[jj]
+            yrow[j] = acc
     out = np.empty((H, W), np.float32)
     for i in range(H):
         for j in range(W):
