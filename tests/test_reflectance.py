@@ -122,7 +122,8 @@ def test_identity_guard_and_regression_mapping(rng):
     lm = orig.copy()  # a perfect LM: no mapping may make it worse
     for mapping in ("histogram", "regression"):
         coef = plm.fit_mappings_field(lm, orig, mapping=mapping)
-        assert mae_images(orig, plm.apply_mappings_field(lm, coef)).max() <= mae_images(orig, lm).max() + 1e-9
+        assert plm.is_identity(coef).all()
+        assert np.array_equal(plm.apply_mappings_field(lm, coef), lm)  # exactly LM, no round trip
     noisy = np.clip(orig ** 1.4 + rng.normal(0, 0.02, orig.shape), 0, 1).astype(np.float32)
     c_h = plm.fit_mappings_field(orig, noisy, mapping="histogram")
     c_r = plm.fit_mappings_field(orig, noisy, mapping="regression")

@@ -32,7 +32,7 @@ import numpy as np
 from ..errors import InputError
 from ..geometry import HemisphereTriangulation, Sampling, sph_to_vec_deg
 from .lafortune import lafortune_eval
-from .plm import apply_mapping, decode, encode
+from .plm import apply_mappings_field
 
 __all__ = ["ReflectanceModel", "load_model", "find_model_dir"]
 
@@ -103,8 +103,7 @@ class ReflectanceModel:
         c = self.coef(v)
         if c is None:
             return lm
-        s = encode(lm, self.white)
-        return decode(apply_mapping(c[li][:, None, None, :, :], s), self.white)
+        return apply_mappings_field(lm, c[li], white=self.white)
 
     def image(self, v: int, l: int) -> np.ndarray:
         return self.field(v, [l])[0]
@@ -141,7 +140,7 @@ class ReflectanceModel:
             return lm
         li, lw = self.light_triangulation.weights(light[None])
         cw = np.tensordot(lw[0], c[li[0]], axes=(0, 0))  # (3 channels, K): linear in the coefficients
-        return decode(apply_mapping(cw[None, None], encode(lm, self.white)), self.white)
+        return apply_mappings_field(lm[None], cw[None], white=self.white)[0]
 
     def render(self, theta_l: float, phi_l: float, theta_v: float, phi_v: float) -> np.ndarray:
         """An image (H, W, 3) linear for any (θl, φl, θv, φv) in degrees.

@@ -169,8 +169,22 @@ def fit_mappings_field(lm_images, orig_images, *, degree: int = 5, levels: int =
     return coef
 
 
+def is_identity(coef) -> np.ndarray:
+    """(...) bool: which mapping coefficients (..., K) are exactly the identity."""
+    c = np.asarray(coef, np.float64)
+    ident = identity_coef(c.shape[-1] - 1)
+    return np.all(c == ident, axis=-1)
+
+
 def apply_mappings_field(lm_images, coef, *, white: float = 1.0) -> np.ndarray:
-    """PLM images (L, H, W, C) linear from LM images (L, H, W, C) and coefficients (L, C, K)."""
+    """PLM images (L, H, W, C) linear from LM images (L, H, W, C) and coefficients (L, C, K).
+
+    Identity mappings pass the LM values through unchanged (no encode/decode round trip)."""
+    lm_images = np.asarray(lm_images, np.float32)
     s = encode(lm_images, white)
-    out = apply_mapping(np.asarray(coef)[:, None, None, :, :], s)
-    return decode(out, white)
+    coef = np.asarray(coef)
+    out = decode(apply_mapping(coef[:, None, None, :, :], s), white)
+    ident = is_identity(coef)  # (L, C)
+    if ident.any():
+        out = np.where(ident[:, None, None, :], lm_images, out)
+    return out
