@@ -429,10 +429,10 @@ def _probe_ok(model, ref_var, seed, probe):
     mean = model.mean
     model.mean = np.zeros_like(mean)
     try:
-        y = synthesize_car(model, (rows, cols), seed=seed, margin=32)
+        y = synthesize_car(model, (rows, cols), seed=seed, margin=32).astype(np.float64)
     finally:
         model.mean = mean
-    if not np.all(np.isfinite(y)):
+    if not np.all(np.isfinite(y)) or np.abs(y).max() > 1e30:
         return False
     y = y.reshape(rows, cols, -1)
     growing = exploded = False
@@ -445,15 +445,38 @@ def _probe_ok(model, ref_var, seed, probe):
     return not (growing or exploded)
 
 
+@numba.njit(cache=True, nogil=True)
+def _quarter_stats(f):
+    """One pass over (H, W, d): any non-finite or huge value, and per-channel variance of the first and
+    last quarter of the rows."""
+    H, W, d = f.shape
+    q = max(1, H // 4)
+    s = np.zeros((2, d))
+    s2 = np.zeros((2, d))
+    bad = False
+    for part in range(2):
+        r0 = 0 if part == 0 else H - q
+        for i in range(r0, r0 + q):
+            for j in range(W):
+                for c in range(d):
+                    v = f[i, j, c]
+                    if not (abs(v) <= 1e30):
+                        bad = True
+                    s[part, c] += v
+                    s2[part, c] += v * v
+    n = q * W
+    var = s2 / n - (s / n) ** 2
+    return bad, var[0], var[1]
+
+
 def diverged(field, reference_var) -> bool:
     """Whether a synthesised field has blown up (non-finite, or far above the model's variance)."""
     f = np.asarray(field)
-    if not np.all(np.isfinite(f)):
+    if f.ndim == 2:
+        f = f[..., None]
+    bad, top, bottom = _quarter_stats(np.ascontiguousarray(f))
+    if bad:
         return True
-    f = f.reshape(f.shape[0], f.shape[1], -1)
-    q = max(1, f.shape[0] // 4)
-    top = f[:q].reshape(-1, f.shape[2]).var(axis=0)
-    bottom = f[-q:].reshape(-1, f.shape[2]).var(axis=0)
     ref = np.maximum(np.asarray(reference_var, np.float64), 1e-300)
     return bool(np.any(bottom > 25.0 * ref) or np.any(bottom > 8.0 * np.maximum(top, 1e-300)))
 
