@@ -146,8 +146,9 @@ def run(args) -> dict:
         small = _bench_ours(tmp, views, lights, max(8, args.size // 4), 3, seed)
         shutil.rmtree(tmp / "bench.btfd", ignore_errors=True)
         out = {"views": len(views), "lights": len(lights), "size": args.size,
-               "chunking": "none: [view, light, y, x, c] float32 in one preallocated file; an image and a "
-                           "reflectance field are one contiguous read, an ABRDF V*L strided reads via mmap",
+               "chunking": "one preallocated file, [view, tile_row, tile_col, light, 16, 16, 3] float32: a "
+                           "reflectance field is one contiguous read, an ABRDF one contiguous read per view, an "
+                           "image one read per 16x16 tile; no mmap, no decompression",
                "ours": ours,
                "memory_vs_size": {f"{max(8, args.size // 4)}px_heap_peak_mb": small["heap_peak_write_mb"],
                                   f"{args.size}px_heap_peak_mb": ours["heap_peak_write_mb"]}}
