@@ -2,7 +2,8 @@
 
 Figures: write time, the time to read one image, one reflectance field (81 lights of a view) and one
 ABRDF (all 6561 images at one pixel), each as the median over several random picks, with the page
-cache warm (second touch) and, where the kernel lets us drop it, cold; the peak Python heap during
+cache warm (the whole file read once before) and, where the kernel lets us drop it, cold (first touch
+after dropping the page cache); the peak Python heap during
 the run (tracemalloc) and the process's peak RSS growth, at two dataset sizes, to show memory does not
 grow with the dataset. The Zarr baselines store the same data with the two natural chunkings
 (one image per chunk; one view × 32² tile per chunk) and time the same three reads.
@@ -86,6 +87,10 @@ def _bench_ours(root: Path, views, lights, size, repeats, seed):
         res["cold_reflectance_field_ms"] = _median_time(ds.read_reflectance_field, rf_picks[:1]) * 1e3
         _drop_caches()
         res["cold_abrdf_ms"] = _median_time(ds.read_abrdf, px_picks[:1]) * 1e3
+    # warm: the whole image file in the page cache (the cold figures above are taken first)
+    with open(root / "bench.btfd" / "images.raw", "rb") as fh:
+        while fh.read(64 << 20):
+            pass
     for fn, picks, key in ((ds.read_image, img_picks, "image_ms"),
                            (ds.read_reflectance_field, rf_picks, "reflectance_field_ms"),
                            (ds.read_abrdf, px_picks, "abrdf_ms")):
