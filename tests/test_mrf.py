@@ -282,8 +282,6 @@ def test_similarity_ranks_right_model_first_on_presets(preset_syntheses, preset)
     assert right > max(wrong.values()), (preset, right, wrong)
 
 
-@pytest.mark.xfail(strict=True, reason="leather: the wool synthesis is judged closer to leather (0.223) than the "
-                   "leather synthesis (0.209) (measured)")
 def test_similarity_ranks_right_model_first_on_leather(preset_syntheses):
     ref, syn = preset_syntheses
     right = texture_similarity(ref["leather"], syn["leather"])

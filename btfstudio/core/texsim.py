@@ -4,8 +4,8 @@ Stochastic synthesis cannot be compared pixel by pixel with its original. This m
 *statistics*, in the spirit of Portilla & Simoncelli's texture model: for the luminance and the two
 K-L colour planes, over a Gaussian–Laplacian pyramid,
 
-* marginal statistics of every band (log variance, skewness, kurtosis) and of the image (mean, colour
-  covariance);
+* marginal statistics of every band (log variance, skewness, kurtosis) and of the image (mean colour
+  as log chromaticity, colour covariance);
 * the normalised autocorrelation of every band in a (2r+1)² window (the second-order structure that
   CAR and GMRF models reproduce);
 * oriented energy: the share of gradient energy in 4 orientations per band (the structure that
@@ -26,7 +26,8 @@ import numpy as np
 from .errors import InputError
 from .pyramid import kl_fit, laplacian_pyramid
 
-GROUP_WEIGHTS = {"marginal": 1.0, "colour": 0.5, "autocorr": 2.0, "orientation": 1.0, "scale_corr": 0.5}
+GROUP_WEIGHTS = {"marginal": 1.0, "colour": 0.5, "chroma": 1.0, "autocorr": 2.0, "orientation": 1.0,
+                 "scale_corr": 0.5}
 
 
 def _autocorr(band: np.ndarray, r: int) -> np.ndarray:
@@ -94,9 +95,12 @@ def texture_statistics(image, n_levels: int = 4, radius: int = 3) -> TextureStat
         cov = np.cov(x.reshape(-1, C).T)
         colour = np.concatenate([np.log(np.maximum(kl.eigenvalues, 1e-12)),
                                  (cov / np.sqrt(np.outer(np.diag(cov), np.diag(cov)) + 1e-20))[np.triu_indices(C, 1)]])
+        m = np.maximum(np.abs(x.reshape(-1, C).mean(axis=0)), 1e-6)
+        chroma = np.log(m / m.mean())   # mean colour, independent of the overall gain
     else:
         planes = x - x.mean()
         colour = np.zeros(0)
+        chroma = np.zeros(0)
     marg, acs, ors, scs = [], [], [], []
     for c in range(min(C, 3)):
         pyr = laplacian_pyramid(planes[..., c], n_levels)
@@ -112,11 +116,11 @@ def texture_statistics(image, n_levels: int = 4, radius: int = 3) -> TextureStat
                 den = np.sqrt(np.mean(a * a) * np.mean(b * b))
                 scs.append(np.mean(a * b) / den if den > 0 else 0.0)
             prev_mag = mag
-    return TextureStatistics({"marginal": np.array(marg), "colour": colour, "autocorr": np.array(acs),
+    return TextureStatistics({"marginal": np.array(marg), "colour": colour, "chroma": chroma, "autocorr": np.array(acs),
                               "orientation": np.array(ors), "scale_corr": np.array(scs)})
 
 
-_GROUP_SCALES = {"marginal": 1.0, "colour": 1.0, "autocorr": 0.1, "orientation": 0.05, "scale_corr": 0.2}
+_GROUP_SCALES = {"marginal": 1.0, "colour": 1.0, "chroma": 0.1, "autocorr": 0.1, "orientation": 0.05, "scale_corr": 0.2}
 
 
 def texture_distance(a, b, n_levels: int = 4, radius: int = 3) -> float:
