@@ -549,3 +549,25 @@ def test_synth_cli_for_mrf_kind(tiny_btf, tiny_model, tmp_path, capsys):
     rc = main(["synth", str(tiny_model.path), "--view", "30,0", "--light", "45,90", "--size", "48",
                "--out", str(out_png), "--json"])
     assert rc in (0, None) and out_png.exists()
+
+
+@pytest.mark.parametrize("name", ["brick", "grass", "gravel"])
+@pytest.mark.parametrize("kind", ["car2d", "gmrf"])
+def test_synthesis_reproduces_each_plane_models_own_autocorrelation_on_real_textures(ski, name, kind):
+    """Every pyramid plane's synthesis has the autocorrelation its fitted model implies (CAR: the AR
+    spectral density; GMRF: its power spectrum), at the model's support lags, on scikit-image textures."""
+    from btfstudio.core.mrf import car as car_mod, gmrf as gmrf_mod
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NumericalWarning)
+        m = fit_subspace(ski[name], kind, 3, seed=0)
+    for k, level in enumerate(m.levels):
+        pm = level[0]
+        y = (car_mod.synthesize_car(pm, (256, 256), seed=5 + k) if kind == "car2d"
+             else gmrf_mod.synthesize_gmrf(pm, (256, 256), seed=5 + k)).astype(np.float64)
+        lags = pm.offsets if kind == "car2d" else pm.lags
+        if len(lags) == 0:
+            continue
+        implied = (car_mod.model_autocorrelation(pm, lags)[:, 0] if kind == "car2d"
+                   else gmrf_mod.model_autocorrelation(pm, lags))
+        got = np.array(autocovariance_check(y, y, lags)["field"])
+        assert np.abs(got - implied).max() < 0.05, (k, got, implied)

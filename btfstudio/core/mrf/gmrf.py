@@ -153,3 +153,12 @@ def synthesize_gmrf(model: GMRFModel, shape, seed: int = 0, rng=None) -> np.ndar
     y = sfft.irfft2(spec * amp, s=(H, W), workers=1)
     y += np.float32(model.mean)
     return y
+
+
+def model_autocorrelation(model: GMRFModel, lags, grid: int = 256) -> np.ndarray:
+    """The autocorrelation the GMRF itself implies at ``lags`` (dy, dx): the inverse FFT of its power
+    spectrum σ²/(1 − 2 Σ a_s cos(ω·s)) on a ``grid``² torus, normalised at lag 0."""
+    S = model.sigma2 / np.maximum(_full_denominator(model, (grid, grid)), 1e-6)
+    ac = np.real(np.fft.ifft2(S))
+    lags = np.asarray(lags, int).reshape(-1, 2)
+    return np.array([ac[dy % grid, dx % grid] / ac[0, 0] for dy, dx in lags])
