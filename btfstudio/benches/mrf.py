@@ -1,7 +1,9 @@
 """``btfstudio bench mrf``: synthesis times, model size and texture similarity of the MRF models.
 
 * ``car2d_s``, ``car3d_s``, ``gmrf_s``: wall time to synthesise 15 subspace images of 512² with 3
-  pyramid levels each (thesis Table 7.1: 3.9 s, 8.0 s, 19.4 s on an Athlon 1.9 GHz for 3 planes).
+  pyramid levels each, in the configuration of thesis Table 7.1's "3 / 2" row (3 pyramid planes,
+  contextual neighbourhood of 2: 3.9 s, 8.0 s, 19.4 s on an Athlon 1.9 GHz); ``*_selected_cn_s`` is the
+  same with the (larger) neighbourhoods that support-set selection picks.
   The 15 models are fitted to 15 different (view, light) images of a virtual material at 256²; the
   synthesis runs on ``--threads`` threads (the kernels release the GIL). As in the BTF model, all 15
   subspaces are synthesised from one seed, so each plane's white-noise texture is generated once per
@@ -45,6 +47,9 @@ def add_arguments(p):
     p.add_argument("--skip-size", action="store_true", help="skip the bonn81 model-size measurement")
     p.add_argument("--skip-similarity", action="store_true")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cn-size", type=int, default=2,
+                   help="contextual neighbourhood size for the timing: 2 matches Table 7.1's '3 / 2' row "
+                        "(CAR order 1 = 2 causal neighbours; GMRF 2 symmetric lag pairs)")
 
 
 def _training_images(preset, n, size, seed):
@@ -133,15 +138,22 @@ def run(args) -> dict:
     res = {"images": args.images, "size": args.size, "levels": args.levels, "threads": args.threads,
            "preset": args.preset, "thesis_table_7_1_s": THESIS_TABLE_7_1,
            "load_average_at_start": round(os.getloadavg()[0], 2)}
+    from ..core.mrf.car import causal_neighbourhood
+    order = next(o for o in range(1, 9) if len(causal_neighbourhood(o)) >= args.cn_size)
+    res["cn_size"] = {"car_eta": len(causal_neighbourhood(order)), "gmrf_lag_pairs": args.cn_size}
     for kind in ("car2d", "car3d", "gmrf"):
         t0 = time.perf_counter()
-        models = [fit_subspace(im, kind, args.levels, seed=args.seed + k) for k, im in enumerate(imgs)]
+        models = [fit_subspace(im, kind, args.levels, orders=(order,), gmrf_max_lags=args.cn_size,
+                               seed=args.seed + k) for k, im in enumerate(imgs)]
         res[f"{kind}_fit_s"] = round(time.perf_counter() - t0, 3)
         res[f"{kind}_s"] = round(_time_synthesis(models, args.size, args.threads, args.repeats, args.seed), 4)
         res[f"{kind}_single_thread_s"] = round(_time_synthesis(models, args.size, 1, 1, args.seed), 4)
         res[f"{kind}_distinct_noise_s"] = round(_time_synthesis(models, args.size, args.threads, args.repeats,
                                                                 args.seed, shared_noise=False), 4)
         res[f"{kind}_speedup_vs_thesis"] = round(THESIS_TABLE_7_1[f"{kind}_s"] / res[f"{kind}_s"], 1)
+        # the same with the neighbourhood the D_j statistic / correlation method choose (larger)
+        sel = [fit_subspace(im, kind, args.levels, seed=args.seed + k) for k, im in enumerate(imgs)]
+        res[f"{kind}_selected_cn_s"] = round(_time_synthesis(sel, args.size, args.threads, args.repeats, args.seed), 4)
     if not args.skip_size:
         work = Path(tempfile.mkdtemp(prefix="btf-bench-mrf-"))
         try:

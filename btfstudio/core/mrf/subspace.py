@@ -119,7 +119,7 @@ class SubspaceModel:
 
 
 def fit_subspace(image, kind: str = "car2d", n_levels: int = 3, *, orders=(1, 2, 3), psis=(1.0,),
-                 gmrf_radius: int = 3, alpha: float = 0.4, seed: int = 0) -> SubspaceModel:
+                 gmrf_radius: int = 3, gmrf_max_lags: int = 12, alpha: float = 0.4, seed: int = 0) -> SubspaceModel:
     """Fit a multiscale model of ``kind`` to a subspace image (H, W, C) or (H, W)."""
     if kind not in KINDS:
         raise InputError("subspace model", f"one of {KINDS}", repr(kind))
@@ -150,7 +150,7 @@ def fit_subspace(image, kind: str = "car2d", n_levels: int = 3, *, orders=(1, 2,
                 pyr = laplacian_pyramid(dec[..., c], n_levels, alpha)
                 for k, p in enumerate(pyr.levels):
                     levels[k].append(fit_car(p, orders=orders, psis=psis, seed=seed + 7 * k + c) if kind == "car2d"
-                                     else fit_gmrf(p, radius=gmrf_radius))
+                                     else fit_gmrf(p, radius=gmrf_radius, max_lags=gmrf_max_lags))
     for w in caught:
         notes.append(str(w.message))
         warnings.warn(w.message, NumericalWarning, stacklevel=2)
