@@ -27,9 +27,13 @@ def _indices(s: str):
         raise InputError("--lights", "comma-separated light indices (e.g. 0,3,7)", repr(s)) from None
 
 
+# the integrators of core.integrate.METHODS, named here so that building the CLI does not import numba
+# (tests/test_cli_startup.py checks the two agree)
+METHODS = ("dct", "fc", "local")
+
+
 def register(sub):
     from ..cli import add_json_flag
-    from ..core.integrate import METHODS
     p = sub.add_parser("rangemap", help="normal, albedo and range map of one view by photometric stereo",
                        description="Photometric stereo on one view's reflectance field, then normal "
                                    "integration; results are stored in the dataset as derived products.")

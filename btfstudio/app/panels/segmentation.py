@@ -487,7 +487,8 @@ class SegmentationPanel(Panel):
         except BTFStudioError as exc:
             self.ctx.log(f"segmentation review: {exc}", "warning")
             if self.isVisible():
-                QMessageBox.warning(self, "Segmentation", str(exc))
+                from ..dialogs import show_message
+                show_message(self, "Segmentation", str(exc))
             return None
 
     def reassign_selection(self, cluster: int | None = None):
