@@ -130,10 +130,10 @@ def _speed_only(args, preset, views, lights, root):
 def run(args):
     from ..core.geometry import sampling
     from ..core.materials import PRESETS, simulate_dataset
-    from ..core.reflectance.evaluate import compression_ratio, disk_bytes, mae_images
+    from ..core.reflectance.evaluate import mae_images
     from ..core.reflectance.fitting import fit_model, settings_for
     from ..core.reflectance.lafortune import fit_lafortune, light_vectors, _peak_start_py
-    from ..core.reflectance.pca import components_for_bytes, pca_bytes, pca_field
+    from ..core.reflectance.pca import components_for_bytes, pca_field
     from ..core.store import open_dataset
 
     presets = [p for p in (args.presets.split(",") if args.presets else PRESETS) if p]
@@ -162,7 +162,6 @@ def run(args):
         ds.close()
         ds = open_dataset(path, "a")
         # LM + PLM (LM time measured alone for fits_per_s)
-        from ..core.reflectance import fitting as F
         t0 = time.perf_counter()
         r = fit_model(ds, "plm", seed=args.seed, mapping=args.mapping)
         elapsed = time.perf_counter() - t0

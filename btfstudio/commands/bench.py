@@ -6,7 +6,6 @@ Each stage is a module in :mod:`btfstudio.benches` defining ``STAGE`` (the name)
 from __future__ import annotations
 
 import json
-import sys
 
 
 def register(sub):

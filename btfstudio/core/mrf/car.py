@@ -487,7 +487,7 @@ def model_autocorrelation(model: CARModel, lags, grid: int = 256) -> np.ndarray:
     From the spectral density of the causal AR field, S(ω) = A(ω)⁻¹ Σ A(ω)⁻ᴴ with
     A(ω) = I − Σ_k A_k e^{iω·s_k}, inverse-transformed on a ``grid``² torus (exact up to the
     wrap-around of correlations longer than the grid)."""
-    d, eta = model.d, model.eta
+    d = model.d
     wy = 2 * np.pi * np.fft.fftfreq(grid)[:, None, None, None]
     wx = 2 * np.pi * np.fft.fftfreq(grid)[None, :, None, None]
     A = np.broadcast_to(np.eye(d, dtype=complex), (grid, grid, d, d)).copy()

@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DatasetError, InputError, NumericalWarning
-from ..geometry import HemisphereTriangulation, Sampling, pair_weights, sph_to_vec_deg
+from ..geometry import HemisphereTriangulation, pair_weights, sph_to_vec_deg
 from ..jobs import report
 from ..relight import bump_filter, displacement_filter
 from .subspace import KINDS, SubspaceModel, fit_subspace

@@ -1,7 +1,6 @@
 """Registers the reflectance model kinds lm, plm and plmc with :mod:`btfstudio.core.models_registry`."""
 from __future__ import annotations
 
-import numpy as np
 
 from ..models_registry import register_kind
 

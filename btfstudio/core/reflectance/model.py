@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..geometry import HemisphereTriangulation, Sampling, sph_to_vec_deg
+from ..geometry import HemisphereTriangulation, sph_to_vec_deg
 from .lafortune import lafortune_eval
 from .plm import apply_mappings_field
 

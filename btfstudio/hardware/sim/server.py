@@ -19,7 +19,7 @@ import numpy as np
 
 from ...core.holder import HolderSpec
 from ..kinematics import load_rig
-from ..protocol import ProtocolError, checksum, frame, parse_line
+from ..protocol import ProtocolError, frame, parse_line
 from .camera import Scene, SensorSpec, render_raw
 from .devices import CameraSim, LampSim, MotionSim
 from .dng import dng_bytes
