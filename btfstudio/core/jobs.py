@@ -71,10 +71,6 @@ class SubProgress(Progress):
         self.parent.update(self.start + (self.stop - self.start) * frac, 1.0, message)
 
 
-def ensure(progress: Progress | None) -> Progress:
-    return progress if progress is not None else Progress()
-
-
 def report(progress: Progress | None, done, total, message: str = "") -> None:
     if progress is not None:
         progress.update(done, total, message)

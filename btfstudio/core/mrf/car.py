@@ -372,7 +372,7 @@ def _synth3d_fused(theta, dy, dx, noise, chol, mean, margin, H, W):
     return out
 
 
-def default_margin(model: "CARModel", shape) -> int:
+def default_margin(model: "CARModel") -> int:
     """Burn-in rows/columns synthesised and discarded around the output (the field starts from zeros)."""
     return int(max(16, 4 * np.abs(model.offsets).max()))
 
@@ -386,7 +386,7 @@ def synthesize_car(model: CARModel, shape, seed: int = 0, margin: int | None = N
     """
     H, W = int(shape[0]), int(shape[1])
     if margin is None:
-        margin = default_margin(model, shape)
+        margin = default_margin(model)
     d = model.d
     ev = np.linalg.eigvalsh(model.sigma)
     chol = np.linalg.cholesky(model.sigma) if np.all(ev > 0) else np.diag(np.sqrt(np.maximum(np.diag(model.sigma), 0)))

@@ -35,6 +35,7 @@ import json
 import time
 import warnings
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -75,11 +76,18 @@ class ProbabilisticBTFModel:
             self._cache[key] = np.maximum(self.subspaces[k].synthesize(size, seed=seed), 0.0)
         return self._cache[key]
 
+    @cached_property
+    def _view_triangulation(self) -> HemisphereTriangulation:
+        return HemisphereTriangulation(sph_to_vec_deg(self.views[:, 0], self.views[:, 1]))
+
+    @cached_property
+    def _light_triangulation(self) -> HemisphereTriangulation:
+        return HemisphereTriangulation(sph_to_vec_deg(self.lights[:, 0], self.lights[:, 1]))
+
     def subspace_weights(self, view_deg, light_deg) -> dict:
         """{subspace: weight} for a (view, light) pair (barycentric weights through the cluster index)."""
-        vt = self.__dict__.setdefault("_vt", HemisphereTriangulation(sph_to_vec_deg(self.views[:, 0], self.views[:, 1])))
-        lt = self.__dict__.setdefault("_lt", HemisphereTriangulation(sph_to_vec_deg(self.lights[:, 0], self.lights[:, 1])))
-        vi, li, w = pair_weights(vt, lt, sph_to_vec_deg(*view_deg), sph_to_vec_deg(*light_deg))
+        vi, li, w = pair_weights(self._view_triangulation, self._light_triangulation,
+                                 sph_to_vec_deg(*view_deg), sph_to_vec_deg(*light_deg))
         out: dict = {}
         for a, b, ww in zip(vi, li, w):
             if ww > 0:
