@@ -392,10 +392,22 @@ class BTFDataset:
         views = np.arange(self.n_views) if views is None else np.atleast_1d(views)
         lights = np.arange(self.n_lights) if lights is None else np.atleast_1d(lights)
         self._require(self._mask[np.ix_(views, lights)], "the images of the window", allow_missing)
+        if not (0 <= y0 < y1 <= self.height and 0 <= x0 < x1 <= self.width):
+            raise DatasetError(self.path, f"a window inside {self.height}x{self.width}", f"[{y0}:{y1}, {x0}:{x1}]")
+        t = self.tile
+        ntx = self._tiles[1]
+        ty0, ty1 = y0 // t, -(-y1 // t)
+        band = ntx * self.n_lights * self._tile_bytes      # one tile row of a view: contiguous on disk
         out = np.empty((len(views), len(lights), y1 - y0, x1 - x0, 3), np.float32)
-        for a, v in enumerate(views):
-            rf = self.read_reflectance_field(int(v), allow_missing=True)
-            out[a] = rf[lights, y0:y1, x0:x1]
+        with open(self._image_file(), "rb") as fh:
+            for a, v in enumerate(views):  # one contiguous read per view: only the tile rows of the window
+                buf = os.pread(fh.fileno(), (ty1 - ty0) * band, int(v) * self._view_bytes + ty0 * band)
+                blk = np.frombuffer(buf, self._dtype).reshape(ty1 - ty0, ntx, self.n_lights, t, t, 3)
+                rows = blk.transpose(2, 0, 3, 1, 4, 5).reshape(self.n_lights, (ty1 - ty0) * t, ntx * t, 3)
+                out[a] = rows[lights, y0 - ty0 * t:y1 - ty0 * t, x0:x1]
+                missing = ~self._mask[int(v), lights]
+                if missing.any():
+                    out[a][missing] = np.nan
         return out
 
     def iter_images(self):
