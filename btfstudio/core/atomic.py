@@ -70,7 +70,7 @@ def write_text(target, text: str, *, durable: bool = True) -> None:
 
 
 def write_json(target, obj, *, durable: bool = True) -> None:
-    write_text(target, json.dumps(obj, indent=1, sort_keys=False, default=_json_default) + "\n",
+    write_text(target, json.dumps(obj, indent=1, sort_keys=False, default=json_default) + "\n",
                durable=durable)
 
 
@@ -99,7 +99,8 @@ def atomic_dir(target) -> Iterator[Path]:
         raise
 
 
-def _json_default(o):
+def json_default(o):
+    """JSON encoding of numpy scalars and arrays and of paths (for ``json.dumps(default=...)``)."""
     if isinstance(o, np.generic):
         return o.item()
     if isinstance(o, np.ndarray):

@@ -50,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.atomic import atomic_dir, write_bytes, write_json
+from ..core.atomic import atomic_dir, json_default, write_bytes, write_json
 from ..core.errors import Cancelled, DeviceError, InputError
 from .drivers import Camera, DeviceRefused, Lamp, MotionController
 from .kinematics import Rig, load_rig
@@ -114,13 +114,11 @@ class Journal:
 
 
 def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
+    """Journal records never fail to serialise: numpy values and paths as JSON, anything else as text."""
+    try:
+        return json_default(o)
+    except TypeError:
         return str(o)
-    return str(o)
 
 
 # ---------------------------------------------------------------------- session
