@@ -465,8 +465,10 @@ def test_fit_btf_model_attrs_and_storage(tiny_btf, tiny_model):
     assert a["raw_bytes_8bit"] == 15 * 15 * 32 * 32 * 3
     files = [f for f in m.path.iterdir() if f.is_file()]
     on_disk = sum(f.stat().st_size for f in files)
-    # model_bytes is measured before meta.json receives model_bytes itself: a few bytes short
-    assert 0 <= on_disk - a["model_bytes"] < 200, (on_disk, a["model_bytes"])
+    # model_bytes is the folder's exact size, meta.json (which records it) included
+    assert on_disk == a["model_bytes"], (on_disk, a["model_bytes"])
+    from btfstudio.core.mrf.model import load_btf_model
+    assert load_btf_model(m.path).attrs["model_bytes"] == on_disk
     assert a["compression"] == pytest.approx(a["raw_bytes_8bit"] / a["model_bytes"])
     assert a["range_map_version"] is not None and m.range_tiles is not None
     # only parameters (and the range tile) are stored, no image

@@ -248,21 +248,38 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
             prov = [provenance_step(f"fit {attrs['kind']}", {k: attrs[k] for k in ("kinds", "n_levels", "orders",
                                     "psis", "relight")} | {"seed": seed}, inputs=[str(ds.path)])]
             d = ds.save_derived(name, model.to_arrays(), attrs, prov)
-            from ..atomic import write_json
-            meta = json.loads((d.path / "meta.json").read_text())
-            for _ in range(4):  # the size includes meta.json, which records the size: iterate to a fixed point
-                nbytes = sum(f.stat().st_size for f in d.path.iterdir() if f.is_file())
-                if attrs.get("model_bytes") == nbytes:
-                    break
-                attrs.update({"model_bytes": nbytes, "compression": attrs["raw_bytes_8bit"] / nbytes})
-                meta["attrs"] = attrs
-                write_json(d.path / "meta.json", meta)
+            _record_model_bytes(d.path, attrs)
             model.path = d.path
         report(progress, 1, 1, "done")
         return model
     finally:
         if own:
             ds.close()
+
+
+def _record_model_bytes(folder: Path, attrs: dict) -> None:
+    """Record the folder's size on disk in its own meta.json (``model_bytes``, ``compression``), exactly.
+
+    meta.json records the size that includes meta.json itself, so the number is a fixed point: the size
+    after writing must equal the size written.  The digits of ``compression`` can make plain iteration
+    oscillate by a byte or two, so once the size stops growing meta.json is padded with trailing
+    whitespace (still valid JSON) up to the recorded size.
+    """
+    from ..atomic import json_default, write_text
+    mf = folder / "meta.json"
+    meta = json.loads(mf.read_text())
+    others = sum(f.stat().st_size for f in folder.iterdir() if f.is_file() and f.name != "meta.json")
+    target = others + mf.stat().st_size
+    for _ in range(16):
+        attrs.update({"model_bytes": int(target), "compression": attrs["raw_bytes_8bit"] / target})
+        meta["attrs"] = attrs
+        text = json.dumps(meta, indent=1, default=json_default) + "\n"
+        size = others + len(text.encode())
+        if size <= target:
+            write_text(mf, text + " " * (target - size))
+            return
+        target = size
+    raise RuntimeError(f"{mf}: model size did not reach a fixed point")
 
 
 def load_btf_model(path) -> ProbabilisticBTFModel:
