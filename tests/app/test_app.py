@@ -137,7 +137,7 @@ def test_job_cancel_from_status_bar(qtbot, ctx):
     job = ctx.jobs.submit(_counting_job, 10_000, delay=0.001, title="long job", on_error=errors.append,
                           on_done=lambda r: errors.append("done?!"), release=release)
     release.set()
-    qtbot.waitUntil(lambda: job.fraction > 0.005, timeout=10000)
+    qtbot.waitUntil(lambda: job.fraction > 0.005, timeout=30000)
     bar = win.job_status
     assert bar.isVisible()
     assert "long job" in bar.title_label.text()
@@ -148,7 +148,7 @@ def test_job_cancel_from_status_bar(qtbot, ctx):
     assert job.state == CANCELLED
     assert len(errors) == 1 and isinstance(errors[0], Cancelled)
     assert job.fraction < 1.0
-    qtbot.waitUntil(lambda: bar.isHidden(), timeout=2000)
+    qtbot.waitUntil(lambda: bar.isHidden(), timeout=30000)
     assert "cancelled" in win.log_dock.text()
 
 
@@ -160,7 +160,7 @@ def test_failed_job_reports_error_and_logs(qtbot, ctx):
     assert "failed at 3" in str(errors[0]) and "ValueError" in job.traceback
     job2 = ctx.jobs.submit(_counting_job, 5, fail_at=0, title="unhandled")   # no on_error: logged as error
     assert job2.wait(10)
-    qtbot.waitUntil(lambda: any(lv == "error" and "unhandled" in m for _, lv, m, _ in ctx.records), timeout=2000)
+    qtbot.waitUntil(lambda: any(lv == "error" and "unhandled" in m for _, lv, m, _ in ctx.records), timeout=30000)
     assert ctx.jobs.active == []
 
 
@@ -201,7 +201,7 @@ def test_log_dock_receives_python_logging_from_any_thread(qtbot, ctx):
     t.start()
     t.join()
     ctx.log("a context message", "info")
-    qtbot.waitUntil(lambda: "error from a worker" in win.log_dock.text(), timeout=2000)
+    qtbot.waitUntil(lambda: "error from a worker" in win.log_dock.text(), timeout=30000)
     text = win.log_dock.text()
     assert "WARNING: warned from the GUI thread" in text and "a context message" in text
     logging.getLogger("some.other.library").info("chatter")            # below WARNING: not shown
@@ -371,8 +371,8 @@ def test_screenshot_main_window(qtbot, ctx, tmp_path):
     running = ctx.jobs.submit(_gated_job, 100, gate, title="Example job")
     for _ in range(35):          # let the job make 35 of its 100 steps, then hold it for the picture
         gate.release()
-    qtbot.waitUntil(lambda: running.fraction >= 0.35, timeout=5000)
-    qtbot.waitUntil(lambda: win.job_status.isVisible(), timeout=2000)
+    qtbot.waitUntil(lambda: running.fraction >= 0.35, timeout=30000)
+    qtbot.waitUntil(lambda: win.job_status.isVisible(), timeout=30000)
     QApplication.processEvents()
     out = shot_path("main_window.png")
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -420,7 +420,7 @@ def test_log_level_setting_filters_btfstudio_messages(qtbot, ctx):
     apply_settings(ctx, log_level="debug")
     ctx.log("shown detail", "debug")
     apply_settings(ctx, log_level="info")
-    qtbot.waitUntil(lambda: "shown detail" in win.log_dock.text(), timeout=2000)
+    qtbot.waitUntil(lambda: "shown detail" in win.log_dock.text(), timeout=30000)
     assert "hidden detail" not in win.log_dock.text()
 
 

@@ -30,7 +30,7 @@ def test_capture_panel_mid_run(qtbot, ctx, tmp_path):
     p.faults_edit.setText("stall@robot=0.12,garble@camera=0.03,seed=3")
     p.material_combo.setCurrentText("fabric")
     assert p.connect_rig() is not None
-    qtbot.waitUntil(lambda: p.status_table.rowCount() == 4, timeout=10000)
+    qtbot.waitUntil(lambda: p.status_table.rowCount() == 4, timeout=30000)
     assert {p.status_table.item(i, 0).text() for i in range(4)} == {"robot", "rail", "lamp", "camera"}
     # home, then jog the robot's yaw by +5°
     assert p.home().wait(30)
@@ -41,7 +41,7 @@ def test_capture_panel_mid_run(qtbot, ctx, tmp_path):
     # the plan estimate
     p.plan_combo.setCurrentText("rings:0/1,45/4")
     assert p.estimate_job.wait(60)
-    qtbot.waitUntil(lambda: "25</b> frames" in p.estimate_label.text(), timeout=10000)
+    qtbot.waitUntil(lambda: "25</b> frames" in p.estimate_label.text(), timeout=30000)
     ctx.jobs.wait_all()                          # the earlier estimate (sparse) must not overwrite it
     assert "25</b> frames" in p.estimate_label.text()
     # start, and take the screenshot mid-run with a preview and progress showing

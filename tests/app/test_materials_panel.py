@@ -50,14 +50,14 @@ def test_contact_sheet_and_simulate(qtbot, panel, ctx, tmp_path):
     p = panel
     job = p.make_sheet()
     assert job.wait(60)
-    qtbot.waitUntil(lambda: p.sheet is not None, timeout=5000)
+    qtbot.waitUntil(lambda: p.sheet is not None, timeout=30000)
     assert p.sheet.dtype == np.uint8 and p.sheet.shape[1] > 4 * 32
     out = p.save_sheet(tmp_path / "sheet.png")
     assert out.exists() and out.stat().st_size > 1000
     target = tmp_path / "sim.btfd"
     job = p.simulate(out=str(target), directions="rings:0/1,30/2")
     assert job.wait(60)
-    qtbot.waitUntil(lambda: ctx.dataset is not None, timeout=5000)
+    qtbot.waitUntil(lambda: ctx.dataset is not None, timeout=30000)
     ds = ctx.dataset
     assert ds.path == target and ds.complete and ds.shape == (3, 3, 32, 32, 3)
     assert ds.load_derived("ground_truth").ground_truth

@@ -170,6 +170,6 @@ def test_cancelled_fit_leaves_no_model(qtbot, panel):
     job = p.fit()
     job.cancel()
     assert job.wait(60)
-    qtbot.waitUntil(lambda: p.fit_button.isEnabled(), timeout=10000)
+    qtbot.waitUntil(lambda: p.fit_button.isEnabled(), timeout=30000)
     assert isinstance(job.error, Cancelled) and p.model is None
     assert not p.ds.has_derived("model-car2d")

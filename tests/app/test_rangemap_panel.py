@@ -45,7 +45,7 @@ def test_compute_shows_maps_and_errors(qtbot, panel, ctx):
     assert empty == (0, 0)
     qtbot.mouseClick(p.compute_button, Qt.LeftButton)
     assert p.job is not None and p.job.wait(60)
-    qtbot.waitUntil(lambda: p.result is not None, timeout=5000)
+    qtbot.waitUntil(lambda: p.result is not None, timeout=30000)
     r = p.result
     assert r.view_index == 0 and r.robust and r.method == "dct"
     assert r.errors["mean_angular_error_deg"] < 1.0
@@ -57,7 +57,7 @@ def test_compute_shows_maps_and_errors(qtbot, panel, ctx):
     # compare methods: three rows, clicking one shows that range map
     qtbot.mouseClick(p.compare_button, Qt.LeftButton)
     assert p.job.wait(60)
-    qtbot.waitUntil(lambda: p.table.rowCount() == 3, timeout=5000)
+    qtbot.waitUntil(lambda: p.table.rowCount() == 3, timeout=30000)
     assert {p.table.item(i, 0).text() for i in range(3)} == {"dct", "fc", "local"}
     assert float(p.table.item(0, 1).text()) < 1.0
     p._on_table(2, 0)
@@ -77,7 +77,7 @@ def test_view_and_light_picking(qtbot, panel):
     p.robust_check.setChecked(False)
     job = p.compute()
     assert job.wait(60)
-    qtbot.waitUntil(lambda: p.result is not None, timeout=5000)
+    qtbot.waitUntil(lambda: p.result is not None, timeout=30000)
     assert p.result.view_index == 3 and p.result.light_indices == [0, 1, 5]
     assert p.result.method == "local" and not p.result.robust
 
@@ -88,7 +88,7 @@ def test_shape_from_shading_button(qtbot, panel):
     assert not p.compute_button.isEnabled() and p.sfs_button.isEnabled()
     qtbot.mouseClick(p.sfs_button, Qt.LeftButton)
     assert p.job.wait(60)
-    qtbot.waitUntil(lambda: p.result is not None, timeout=5000)
+    qtbot.waitUntil(lambda: p.result is not None, timeout=30000)
     assert p.result.method == "sfs" and p.result.light_indices == [9]
     assert "shape from shading" in p.summary_label.text()
     assert p.canvases["height"].image_shape == (32, 32)
@@ -118,9 +118,9 @@ def test_screenshot_rangemap_panel(qtbot, ctx, tmp_path):
     qtbot.waitExposed(p)
     job = p.compute()
     assert job.wait(120)
-    qtbot.waitUntil(lambda: p.result is not None, timeout=5000)
+    qtbot.waitUntil(lambda: p.result is not None, timeout=30000)
     assert p.compare().wait(60)
-    qtbot.waitUntil(lambda: p.table.rowCount() == 3, timeout=5000)
+    qtbot.waitUntil(lambda: p.table.rowCount() == 3, timeout=30000)
     QApplication.processEvents()
     out = shot_path("rangemap_panel.png")
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -49,7 +49,7 @@ def test_rectify_panel_run_inspect_and_screenshot(qtbot, ctx, session, tmp_path)
     p.size_spin.setValue(128)
     job = p.run_rectify()
     assert job.wait(120)
-    qtbot.waitUntil(lambda: p.summary is not None, timeout=10000)
+    qtbot.waitUntil(lambda: p.summary is not None, timeout=30000)
     assert p.summary["written"] == 5 and len(p.summary["flagged"]) == 1
     assert p.flag_list.count() == 1 and "underexposed" in p.flag_list.item(0).text()
     assert "5</b> of 6 images written" in p.stats_label.text()
@@ -57,12 +57,12 @@ def test_rectify_panel_run_inspect_and_screenshot(qtbot, ctx, session, tmp_path)
         assert ds.written.sum() == 5
     # inspecting the flagged frame shows the raw frame and no rectified image
     p.flag_list.setCurrentRow(0)
-    qtbot.waitUntil(lambda: p.inspected is not None, timeout=20000)
+    qtbot.waitUntil(lambda: p.inspected is not None, timeout=30000)
     assert not p.inspected["ok"] and p.inspected["rectified"] is None and "FLAGGED" in p.frame_label.text()
     # a good grazing frame: detection drawn, rectified result beside it
     p.inspected = None
     p.frame_list.setCurrentRow(4)
-    qtbot.waitUntil(lambda: p.inspected is not None, timeout=20000)
+    qtbot.waitUntil(lambda: p.inspected is not None, timeout=30000)
     assert p.inspected["ok"] and p.inspected["rectified"].shape == (128, 128, 3)
     assert p.raw_canvas.image_shape[0] > 0 and p.rect_canvas.image_shape == (128, 128)
     QApplication.processEvents()

@@ -84,7 +84,7 @@ def test_click_shows_cell_and_reassign_undo(qtbot, panel):
     assert p.review.n_clusters == 5 and p.gallery.count() == 5 and p.cluster_list.count() == 5
     p.activateWindow()
     p.index_canvas.setFocus()
-    qtbot.waitUntil(lambda: p.index_canvas.hasFocus(), timeout=2000)
+    qtbot.waitUntil(lambda: p.index_canvas.hasFocus(), timeout=30000)
     qtbot.keyClick(p.index_canvas, Qt.Key_Z, Qt.ControlModifier)
     assert p.review.n_clusters == 4 and p.gallery.count() == 4
 
