@@ -292,3 +292,23 @@ def test_registry_is_extensible():
         assert reg.kind_of_meta({"attrs": {"kind": "dummy-test"}}).name == "dummy-test"
     finally:
         reg._KINDS.pop("dummy-test", None)
+
+
+def test_mapping_bound_is_a_lower_bound_and_exact_for_monotone_distortions():
+    from btfstudio.core.reflectance.evaluate import mapping_bound_images, mae_images
+    from btfstudio.core.reflectance.plm import apply_mappings_field, fit_mappings_field
+    rng = np.random.default_rng(3)
+    orig = rng.uniform(0.02, 0.9, (4, 24, 24, 3)).astype(np.float32)
+    # an estimate that is a monotone distortion of the original: some mapping undoes it (bound ~0)
+    est = (orig ** 1.7 * 0.6).astype(np.float32)
+    assert np.all(mapping_bound_images(orig, est) < 0.5 / 255)
+    # a noisy estimate: the bound is positive and no fitted mapping (PLM) beats it
+    noisy = np.clip(orig * rng.uniform(0.7, 1.3, orig.shape), 0, 1).astype(np.float32)
+    bound = mapping_bound_images(orig, noisy)
+    assert np.all(bound > 1.0 / 255)
+    for mapping in ("histogram", "regression"):
+        coef = fit_mappings_field(noisy, orig, mapping=mapping)
+        plm = mae_images(orig, apply_mappings_field(noisy, coef))
+        assert np.all(plm >= bound - 1e-12), (mapping, plm, bound)
+    # the identity mapping is one of the candidates, so the bound never exceeds the estimate's own MAE
+    assert np.all(bound <= mae_images(orig, noisy) + 1e-12)

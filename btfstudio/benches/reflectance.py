@@ -6,6 +6,12 @@ then LM+PLM and PLM-C are fitted and stored as derived products, and measured:
 
 * ``mae_lm``, ``mae_plm``, ``mae_plmc``: eq. 8.15 on 8-bit sRGB images averaged over the views
   (:mod:`btfstudio.core.reflectance.evaluate`);
+* ``mae_plm_bound``, ``mae_plmc_bound``: the lowest MAE any per-image, per-channel mapping of the
+  8-bit levels of the LM (PLM) or clustered LM (PLM-C) images could reach
+  (:func:`~btfstudio.core.reflectance.evaluate.mapping_bound_images`); ``mean_ratio_bound`` is the
+  mean over presets of mae_plm_bound / mae_lm, the floor of ``mean_ratio_plm_lm`` for the PLM class;
+* ``lm_exact_presets``: presets whose LM MAE is under half an 8-bit level (LM is exact there);
+  ``mean_ratio_plm_lm_lm_inexact`` / ``mean_ratio_bound_lm_inexact``: the means without them;
 * ``mae_pca_equal_size``: the per-view PCA baseline (2.5.3) with as many components as fit in the
   PLM model's storage (``pca_components`` says how many);
 * ``compression_plm``, ``compression_plmc``: raw 8-bit size (views × lights × H × W × 3) over the
@@ -41,6 +47,7 @@ def add_arguments(p):
     p.add_argument("--plmc-clusters", type=int, default=256, help="PLM-C clusters per view (256)")
     p.add_argument("--mapping", default="histogram", choices=["histogram", "regression"],
                    help="PLM/PLM-C mapping fit (default histogram = Alg. 4)")
+    p.add_argument("--degree", type=int, default=5, help="degree n_p of the PLM/PLM-C mapping polynomials (5)")
     p.add_argument("--lights", default="bonn81", help="light sampling (bonn81)")
     p.add_argument("--scipy-fits", type=int, default=300, help="ABRDFs fitted by scipy for the baseline")
     p.add_argument("--seed", type=int, default=0)
@@ -148,9 +155,10 @@ def run(args):
             if not args.work and not args.keep:
                 shutil.rmtree(root, ignore_errors=True)
     out = {"size": args.size, "views": len(views), "plmc_features": args.plmc_features,
-           "plmc_clusters": args.plmc_clusters, "mapping": args.mapping, "lights": len(lights), "presets": presets,
+           "plmc_clusters": args.plmc_clusters, "mapping": args.mapping, "degree": args.degree, "lights": len(lights), "presets": presets,
            "load_avg_start": os.getloadavg()[0]}
     mae_lm, mae_plm, mae_plmc, mae_pca, comp_plm, comp_plmc, pca_k = {}, {}, {}, {}, {}, {}, {}
+    bound_plm, bound_plmc = {}, {}
     fit_seconds = 0.0
     fits = 0
     scipy_pool = []
@@ -163,16 +171,18 @@ def run(args):
         ds = open_dataset(path, "a")
         # LM + PLM (LM time measured alone for fits_per_s)
         t0 = time.perf_counter()
-        r = fit_model(ds, "plm", seed=args.seed, mapping=args.mapping)
+        r = fit_model(ds, "plm", seed=args.seed, mapping=args.mapping, degree=args.degree)
         elapsed = time.perf_counter() - t0
         fit_seconds += r.get("lm_seconds", elapsed)
         fits += r["fits"]
         mae_lm[preset] = r["mae_lm"]
         mae_plm[preset] = r["mae"]
+        bound_plm[preset] = r["mae_bound"]
         comp_plm[preset] = r["compression"]
         rc = fit_model(ds, "plmc", seed=args.seed, features=args.plmc_features, clusters=args.plmc_clusters,
-                       mapping=args.mapping)
+                       mapping=args.mapping, degree=args.degree)
         mae_plmc[preset] = rc["mae"]
+        bound_plmc[preset] = rc["mae_bound"]
         comp_plmc[preset] = rc["compression"]
         # PCA at the PLM's storage per view
         budget = r["bytes"] / len(views)
@@ -216,12 +226,23 @@ def run(args):
     out["mae_lm"] = mae_lm
     out["mae_plm"] = mae_plm
     out["mae_plmc"] = mae_plmc
+    out["mae_plm_bound"] = bound_plm
+    out["mae_plmc_bound"] = bound_plmc
     out["mae_pca_equal_size"] = mae_pca
     out["pca_components"] = pca_k
     out["compression_plm"] = comp_plm
     out["compression_plmc"] = comp_plmc
     ratios = [mae_plm[p] / mae_lm[p] for p in presets if mae_lm[p] > 0]
     out["mean_ratio_plm_lm"] = float(np.mean(ratios)) if ratios else None
+    # presets where LM is already exact to 8-bit precision (MAE under half a level): no mapping can improve
+    # on it and the ratio of two near-zero figures says nothing, so the mean is also given without them
+    exact = [p for p in presets if mae_lm[p] < 0.5 / 255]
+    inexact = [p for p in presets if p not in exact]
+    out["lm_exact_presets"] = exact
+    out["mean_ratio_plm_lm_lm_inexact"] = float(np.mean([mae_plm[p] / mae_lm[p] for p in inexact])) if inexact else None
+    out["mean_ratio_bound_lm_inexact"] = float(np.mean([bound_plm[p] / mae_lm[p] for p in inexact])) if inexact else None
+    rb = [bound_plm[p] / mae_lm[p] for p in presets if mae_lm[p] > 0]
+    out["mean_ratio_bound"] = float(np.mean(rb)) if rb else None
     out["ratio_plm_lm"] = {p: mae_plm[p] / mae_lm[p] for p in presets if mae_lm[p] > 0}
     out["ratio_plmc_plm"] = {p: mae_plmc[p] / max(mae_plm[p], 1e-12) for p in presets}
     out["max_ratio_plmc_plm"] = float(max(mae_plmc[p] / max(mae_plm[p], 1e-12) for p in presets))

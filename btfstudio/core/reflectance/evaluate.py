@@ -19,7 +19,8 @@ import numpy as np
 
 from .plm import encode
 
-__all__ = ["codes8", "mae_image", "mae_images", "mae_field", "disk_bytes", "raw_bytes", "compression_ratio"]
+__all__ = ["codes8", "mae_image", "mae_images", "mae_field", "mapping_bound_images", "disk_bytes", "raw_bytes",
+           "compression_ratio"]
 
 
 def codes8(v, white: float = 1.0) -> np.ndarray:
@@ -44,6 +45,37 @@ def mae_images(original, model, white: float = 1.0) -> np.ndarray:
 def mae_field(original_field, model_field, white: float = 1.0) -> float:
     """Eq. 8.15: mean of eq. 8.14 over the images (L, H, W, C) of a reflectance field."""
     return float(np.mean(mae_images(original_field, model_field, white)))
+
+
+def mapping_bound_images(original, estimate, white: float = 1.0) -> np.ndarray:
+    """The lowest eq.-8.14 MAE that *any* per-image, per-channel mapping of the estimate's 8-bit levels
+    can reach: for a stack of images (L, H, W, C) -> (L,).
+
+    PLM (eq. 8.12) replaces every 8-bit level ``a`` of an LM image by one value ``M(a)``, the same for
+    all the pixels at that level. Whatever ``M`` is (polynomial or not, fitted by histogram matching or
+    by regression), the pixels at level ``a`` keep their spread of original levels, and the MAE-optimal
+    value for them is their median. This function evaluates that optimum from the joint histogram of
+    (estimate level, original level) of each image and channel. It bounds every model of the PLM class
+    built on this estimate (Alg. 4 maps 8-bit levels), so a measured PLM figure can be read against
+    the best its class can do. (Our polynomials are evaluated on the continuous encoded value, so a
+    very steep one could split a level between two outputs; a degree-5 mapping fitted to a whole image
+    practically never does.)
+    """
+    a = codes8(original, white).astype(np.int64)
+    b = codes8(estimate, white).astype(np.int64)
+    L, H, W, C = a.shape
+    out = np.empty(L)
+    lev = np.arange(256)
+    for i in range(L):
+        tot = 0
+        for c in range(C):
+            h = np.bincount((b[i, ..., c] * 256 + a[i, ..., c]).ravel(), minlength=65536).reshape(256, 256)
+            n = h.sum(axis=1)  # pixels per estimate level
+            cum = np.cumsum(h, axis=1)
+            med = np.argmax(cum * 2 >= n[:, None], axis=1)  # the (lower) median original level per row
+            tot += int(np.sum(h * np.abs(lev[None, :] - med[:, None])))
+        out[i] = tot / (H * W * C * 255.0)
+    return out
 
 
 def disk_bytes(path) -> int:

@@ -20,7 +20,7 @@ from .. import atomic
 from ..errors import InputError
 from ..jobs import report
 from ..store import provenance_step
-from .evaluate import compression_ratio, disk_bytes, mae_images, raw_bytes
+from .evaluate import compression_ratio, disk_bytes, mae_images, mapping_bound_images, raw_bytes
 from .lafortune import fit_reflectance_field, lafortune_eval
 from .plm import apply_mappings_field, fit_mappings_field
 from .plmc import fit_plmc_field
@@ -81,6 +81,7 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
                                       mapping=settings["mapping"], keep_identity=bool(settings["keep_identity"]))
             out["coef"] = coef
             out["mae"] = mae_images(F, apply_mappings_field(lm, coef, white=white), white)
+            out["mae_bound"] = mapping_bound_images(F, lm, white)
         else:
             out["mae"] = out["mae_lm"]
     else:
@@ -97,6 +98,7 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
         lm = lafortune_eval(params, lights_deg)
         out["mae_lm"] = mae_images(F, lm, white)
         out["mae"] = mae_images(F, apply_mappings_field(lm, coef.astype(np.float32), white=white), white)
+        out["mae_bound"] = mapping_bound_images(F, lm, white)
     return out
 
 
@@ -175,10 +177,14 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
              "settings": settings, "mae": float(np.mean(mae_curve)), "mae_curve": mae_curve,
              "mae_lm": float(np.mean(mae_lm_curve)), "mae_lm_curve": mae_lm_curve,
              "raw_bytes": raw_bytes(len(views), ds.n_lights, H, W)}
+    if kind != "lm" and all("mae_bound" in per_view[v] for v in views):  # (checkpoints of older runs lack it)
+        # the best any per-image mapping of this model's LM images could reach (evaluate.mapping_bound_images)
+        attrs["mae_bound_curve"] = [float(np.mean(per_view[v]["mae_bound"])) for v in views]
+        attrs["mae_bound"] = float(np.mean(attrs["mae_bound_curve"]))
     seconds = time.perf_counter() - t0
     lm_seconds = float(sum(float(per_view[v].get("lm_seconds", 0.0)) for v in views))
     result = {"lm_seconds": lm_seconds, "kind": kind, "mae": attrs["mae"], "mae_curve": mae_curve, "mae_lm": attrs["mae_lm"],
-              "mae_lm_curve": mae_lm_curve, "fits": fits,
+              "mae_lm_curve": mae_lm_curve, "mae_bound": attrs.get("mae_bound"), "fits": fits,
               "mae_images": np.stack([np.asarray(per_view[v]["mae"]) for v in views]), "seconds": seconds, "raw_bytes": attrs["raw_bytes"]}
     model = ReflectanceModel(kind, np.asarray(attrs["views"]), lights_deg.copy(), arrays, attrs)
     if save:
