@@ -312,3 +312,97 @@ def test_mapping_bound_is_a_lower_bound_and_exact_for_monotone_distortions():
         assert np.all(plm >= bound - 1e-12), (mapping, plm, bound)
     # the identity mapping is one of the candidates, so the bound never exceeds the estimate's own MAE
     assert np.all(bound <= mae_images(orig, noisy) + 1e-12)
+
+
+def test_vq_floor_is_zero_for_few_distinct_abrdfs_and_falls_with_clusters():
+    from btfstudio.core.reflectance.evaluate import vq_floor_field
+    rng = np.random.default_rng(5)
+    proto = rng.uniform(0.05, 0.8, (6, 9, 3)).astype(np.float32)  # 6 distinct ABRDFs over 9 lights
+    lab = rng.integers(0, 6, (20, 20))
+    field = np.moveaxis(proto[lab], 2, 0)  # (9, 20, 20, 3)
+    assert vq_floor_field(field, 6, seed=0) == 0.0
+    noisy = np.clip(field * rng.uniform(0.8, 1.2, field.shape), 0, 1).astype(np.float32)
+    e2, e6, e50 = (vq_floor_field(noisy, k, seed=0) for k in (2, 6, 50))
+    assert e2 > e6 > e50 > 0
+
+
+def _shadowed_field(rng, H=16, W=16):
+    """Lobes with a per-pixel cast-shadow pattern and a tone curve: one lobe cannot fit it, PLM partly can."""
+    lights = bonn81()
+    P = _random_lobes(rng, H * W * 3, 1.0, 10.0).reshape(H, W, 3, 5)
+    f = lf.lafortune_eval(P, lights.vectors)  # (L, H, W, 3)
+    th = lights.angles_deg[:, 0]
+    shade = rng.uniform(40, 80, (H, W))  # a pixel is shadowed beyond its own horizon
+    f = f * np.where(th[:, None, None] > shade[None], 0.25, 1.0)[..., None]
+    return (f / (1 + f)).astype(np.float32), lights  # a global tone curve
+
+
+def test_invert_mappings_round_trip(rng):
+    from btfstudio.core.reflectance.refine import invert_mappings
+    s = rng.uniform(0, 1, (3, 50, 2)).astype(np.float32)
+    ident = np.broadcast_to(plm.identity_coef(5), (3, 2, 6)).copy()
+    assert np.abs(invert_mappings(ident, s) - s).max() < 1e-3
+    # a monotone curve s -> s^2 (fitted as Chebyshev coefficients): apply(invert(t)) ~ t
+    x = np.linspace(0, 1, 200)
+    c = np.polynomial.chebyshev.chebfit(2 * x - 1, x ** 2, 5)
+    coef = np.broadcast_to(c, (3, 2, 6)).copy()
+    back = invert_mappings(coef, s)
+    t = np.stack([plm.apply_mapping(coef[i, 0], back[i, :, 0]) for i in range(3)])
+    assert np.abs(t - s[..., 0]).max() < 2e-3
+    # a constant mapping carries nothing back: values pass through
+    const = np.zeros((3, 2, 6))
+    assert np.array_equal(invert_mappings(const, s), s)
+
+
+def test_refine_plm_lowers_the_error_and_never_raises_it(rng):
+    from btfstudio.core.reflectance.refine import refine_plm
+    F, lights = _shadowed_field(rng)
+    P, _, _ = lf.fit_reflectance_field(F, lights.angles_deg)
+    lm = lf.lafortune_eval(P, lights.vectors)
+    coef = plm.fit_mappings_field(lm, F)
+    first = mae_images(F, plm.apply_mappings_field(lm, coef)).mean()
+    P2, c2, hist = refine_plm(F, lights.angles_deg, P, coef, iterations=3)
+    assert hist[0] == pytest.approx(first, abs=2e-5)
+    after = mae_images(F, plm.apply_mappings_field(lf.lafortune_eval(P2, lights.vectors), c2)).mean()
+    assert after == pytest.approx(min(hist), abs=2e-5)
+    assert after < 0.9 * first, (first, after, hist)
+    assert np.isfinite(P2).all() and np.isfinite(c2).all()
+    # zero rounds: the input comes back unchanged
+    P3, c3, h3 = refine_plm(F, lights.angles_deg, P, coef, iterations=0)
+    assert np.array_equal(P3, P) and np.array_equal(c3, coef) and len(h3) == 1
+
+
+def test_refine_plm_black_saturated_and_missing_samples(rng):
+    from btfstudio.core.reflectance.refine import refine_plm
+    F, lights = _shadowed_field(rng, 8, 8)
+    F[:, 0, 0] = 0.0  # a black pixel
+    F[:, 1, 1] = 1.0  # a saturated one
+    F[::7, 2, 2] = np.nan  # missing samples
+    P, _, _ = lf.fit_reflectance_field(F, lights.angles_deg)
+    lm = lf.lafortune_eval(P, lights.vectors)
+    coef = plm.fit_mappings_field(lm, F)
+    P2, c2, hist = refine_plm(F, lights.angles_deg, P, coef, iterations=2)
+    assert np.isfinite(P2).all() and np.isfinite(c2).all() and np.isfinite(hist).all()
+    after = mae_images(F, plm.apply_mappings_field(lf.lafortune_eval(P2, lights.vectors), c2)).mean()
+    assert after <= hist[0] + 2e-5  # the best round is kept: never worse than the first pass
+
+
+@pytest.mark.parametrize("index_mode", ["rgb", "channel"])
+def test_refine_plmc_keeps_layout_and_lowers_the_error(rng, index_mode):
+    from btfstudio.core.reflectance.refine import refine_plmc
+    F, lights = _shadowed_field(rng)
+    idx, table, coef, _ = plmc.fit_plmc_field(F, lights.angles_deg, clusters=12, index_mode=index_mode)
+
+    def err(idx, table, coef):
+        t = table.astype(np.float32)
+        par = t[idx.astype(np.int64)] if idx.ndim == 2 else np.stack(
+            [t[idx[..., c].astype(np.int64), c] for c in range(3)], axis=2)
+        return mae_images(F, plm.apply_mappings_field(lf.lafortune_eval(par, lights.vectors),
+                                                      coef.astype(np.float32))).mean()
+    first = err(idx, table, coef)
+    i2, t2, c2, hist = refine_plmc(F, lights.angles_deg, idx, table, coef, iterations=3)
+    assert i2.shape == idx.shape and i2.dtype == idx.dtype and t2.dtype == table.dtype == c2.dtype
+    assert hist[0] == pytest.approx(first, abs=2e-5)
+    assert err(i2, t2, c2) == pytest.approx(min(hist), abs=2e-5)
+    assert min(hist) < first
+    assert int(i2.max()) < table.shape[0] and np.isfinite(t2.astype(np.float32)).all()

@@ -12,6 +12,9 @@ then LM+PLM and PLM-C are fitted and stored as derived products, and measured:
   mean over presets of mae_plm_bound / mae_lm, the floor of ``mean_ratio_plm_lm`` for the PLM class;
 * ``lm_exact_presets``: presets whose LM MAE is under half an 8-bit level (LM is exact there);
   ``mean_ratio_plm_lm_lm_inexact`` / ``mean_ratio_bound_lm_inexact``: the means without them;
+* ``mae_vq_floor`` (``--vq-floor``): each pixel's whole 8-bit ABRDF replaced by the per-dimension
+  median of its K-means cluster (K = ``--plmc-clusters`` per view): no model that stores one such
+  index per pixel and view and anything per cluster does much better;
 * ``mae_pca_equal_size``: the per-view PCA baseline (2.5.3) with as many components as fit in the
   PLM model's storage (``pca_components`` says how many);
 * ``compression_plm``, ``compression_plmc``: raw 8-bit size (views × lights × H × W × 3) over the
@@ -48,6 +51,12 @@ def add_arguments(p):
     p.add_argument("--mapping", default="histogram", choices=["histogram", "regression"],
                    help="PLM/PLM-C mapping fit (default histogram = Alg. 4)")
     p.add_argument("--degree", type=int, default=5, help="degree n_p of the PLM/PLM-C mapping polynomials (5)")
+    p.add_argument("--vq-floor", action="store_true",
+                   help="also measure the VQ floor: each pixel's whole ABRDF replaced by its cluster's (K-means "
+                        "with --plmc-clusters per view), the least error of any model with one such index per pixel")
+    p.add_argument("--refine", type=int, default=None,
+                   help="rounds of joint lobe/mapping refinement of PLM and PLM-C (default: the fit default, 2; "
+                        "0 = the thesis's two-step estimate)")
     p.add_argument("--lights", default="bonn81", help="light sampling (bonn81)")
     p.add_argument("--scipy-fits", type=int, default=300, help="ABRDFs fitted by scipy for the baseline")
     p.add_argument("--seed", type=int, default=0)
@@ -137,7 +146,7 @@ def _speed_only(args, preset, views, lights, root):
 def run(args):
     from ..core.geometry import sampling
     from ..core.materials import PRESETS, simulate_dataset
-    from ..core.reflectance.evaluate import mae_images
+    from ..core.reflectance.evaluate import mae_images, vq_floor_field
     from ..core.reflectance.fitting import fit_model, settings_for
     from ..core.reflectance.lafortune import fit_lafortune, light_vectors, _peak_start_py
     from ..core.reflectance.pca import components_for_bytes, pca_field
@@ -155,10 +164,11 @@ def run(args):
             if not args.work and not args.keep:
                 shutil.rmtree(root, ignore_errors=True)
     out = {"size": args.size, "views": len(views), "plmc_features": args.plmc_features,
-           "plmc_clusters": args.plmc_clusters, "mapping": args.mapping, "degree": args.degree, "lights": len(lights), "presets": presets,
+           "plmc_clusters": args.plmc_clusters, "mapping": args.mapping, "degree": args.degree,
+           "refine": settings_for("plm", refine=args.refine)["refine"], "lights": len(lights), "presets": presets,
            "load_avg_start": os.getloadavg()[0]}
     mae_lm, mae_plm, mae_plmc, mae_pca, comp_plm, comp_plmc, pca_k = {}, {}, {}, {}, {}, {}, {}
-    bound_plm, bound_plmc = {}, {}
+    bound_plm, bound_plmc, vq_floor, sec_plm, sec_plmc = {}, {}, {}, {}, {}
     fit_seconds = 0.0
     fits = 0
     scipy_pool = []
@@ -171,27 +181,32 @@ def run(args):
         ds = open_dataset(path, "a")
         # LM + PLM (LM time measured alone for fits_per_s)
         t0 = time.perf_counter()
-        r = fit_model(ds, "plm", seed=args.seed, mapping=args.mapping, degree=args.degree)
+        r = fit_model(ds, "plm", seed=args.seed, mapping=args.mapping, degree=args.degree, refine=args.refine)
         elapsed = time.perf_counter() - t0
         fit_seconds += r.get("lm_seconds", elapsed)
+        sec_plm[preset] = elapsed
         fits += r["fits"]
         mae_lm[preset] = r["mae_lm"]
         mae_plm[preset] = r["mae"]
         bound_plm[preset] = r["mae_bound"]
         comp_plm[preset] = r["compression"]
+        t0 = time.perf_counter()
         rc = fit_model(ds, "plmc", seed=args.seed, features=args.plmc_features, clusters=args.plmc_clusters,
-                       mapping=args.mapping, degree=args.degree)
+                       mapping=args.mapping, degree=args.degree, refine=args.refine)
         mae_plmc[preset] = rc["mae"]
+        sec_plmc[preset] = time.perf_counter() - t0
         bound_plmc[preset] = rc["mae_bound"]
         comp_plmc[preset] = rc["compression"]
         # PCA at the PLM's storage per view
         budget = r["bytes"] / len(views)
         k = components_for_bytes(budget, ds.height, ds.width, len(lights))
         pca_k[preset] = k
-        errs = []
+        errs, vq = [], []
         for v in range(len(views)):
             fld = ds.read_reflectance_field(v)
             errs.append(float(np.mean(mae_images(fld, pca_field(fld, k)))))
+            if args.vq_floor:
+                vq.append(vq_floor_field(fld, args.plmc_clusters, seed=args.seed + v))
             if v == len(views) - 1:
                 # ABRDFs for the scipy comparison: random pixels/channels of this view
                 L, H, W, C = fld.shape
@@ -201,6 +216,8 @@ def run(args):
                 cc = rng.integers(0, C, m)
                 scipy_pool.append(fld[:, yy, xx, cc].T.astype(np.float64))
         mae_pca[preset] = float(np.mean(errs))
+        if vq:
+            vq_floor[preset] = float(np.mean(vq))
         ds.close()
         if not args.keep:
             shutil.rmtree(path, ignore_errors=True)
@@ -226,8 +243,13 @@ def run(args):
     out["mae_lm"] = mae_lm
     out["mae_plm"] = mae_plm
     out["mae_plmc"] = mae_plmc
+    out["seconds_plm_fit"] = sec_plm
+    out["seconds_plmc_fit"] = sec_plmc
     out["mae_plm_bound"] = bound_plm
     out["mae_plmc_bound"] = bound_plmc
+    if vq_floor:
+        out["mae_vq_floor"] = vq_floor
+        out["ratio_vq_floor_plm"] = {p: vq_floor[p] / max(mae_plm[p], 1e-12) for p in presets}
     out["mae_pca_equal_size"] = mae_pca
     out["pca_components"] = pca_k
     out["compression_plm"] = comp_plm

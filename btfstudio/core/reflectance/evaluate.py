@@ -19,7 +19,7 @@ import numpy as np
 
 from .plm import encode
 
-__all__ = ["codes8", "mae_image", "mae_images", "mae_field", "mapping_bound_images", "disk_bytes", "raw_bytes",
+__all__ = ["codes8", "mae_image", "mae_images", "mae_field", "mapping_bound_images", "vq_floor_field", "disk_bytes", "raw_bytes",
            "compression_ratio"]
 
 
@@ -76,6 +76,35 @@ def mapping_bound_images(original, estimate, white: float = 1.0) -> np.ndarray:
             tot += int(np.sum(h * np.abs(lev[None, :] - med[:, None])))
         out[i] = tot / (H * W * C * 255.0)
     return out
+
+
+def vq_floor_field(field, clusters: int = 256, *, seed: int = 0, sample: int = 30000, max_iter: int = 50,
+                   white: float = 1.0) -> float:
+    """Eq. 8.15 of a reflectance field (L, H, W, C) vector-quantised with ``clusters`` codewords.
+
+    Every pixel's ABRDF (its L × C 8-bit codes) is replaced by the per-code median of its K-means
+    cluster (centres learnt on ``sample`` seeded pixels, then every pixel assigned). This is what a
+    model that stores one index of ``clusters`` levels per pixel could reach if it stored each
+    cluster's whole ABRDF: PLM-C stores much less per cluster (an LM lobe and shared mappings), so
+    this error is, up to K-means being a local optimum, a floor for it at that index size.
+    """
+    from sklearn.cluster import KMeans
+    F = np.asarray(field)
+    L, H, W, C = F.shape
+    X = np.moveaxis(codes8(F, white).astype(np.float32), 0, -1).reshape(H * W, C * L)
+    k = int(min(clusters, len(X)))
+    rng = np.random.default_rng(seed)
+    S = X if len(X) <= sample else X[np.sort(rng.choice(len(X), sample, replace=False))]
+    km = KMeans(n_clusters=k, n_init=1, max_iter=max_iter, random_state=int(seed) % (2 ** 31)).fit(S)
+    lab = km.predict(X)
+    order = np.argsort(lab, kind="stable")
+    bounds = np.searchsorted(lab[order], np.arange(k + 1))
+    err = 0.0
+    for j in range(k):
+        rows = X[order[bounds[j]:bounds[j + 1]]]
+        if len(rows):
+            err += float(np.abs(rows - np.median(rows, axis=0)).sum())
+    return err / (X.size * 255.0)
 
 
 def disk_bytes(path) -> int:

@@ -24,6 +24,7 @@ from .evaluate import compression_ratio, disk_bytes, mae_images, mapping_bound_i
 from .lafortune import fit_reflectance_field, lafortune_eval
 from .plm import apply_mappings_field, fit_mappings_field
 from .plmc import fit_plmc_field
+from .refine import refine_plm, refine_plmc
 
 __all__ = ["KINDS", "DEFAULTS", "fit_view", "fit_model", "fit_model_path", "stored_curves", "settings_for"]
 
@@ -32,9 +33,9 @@ KINDS = ("lm", "plm", "plmc")
 DEFAULTS = {
     "lm": dict(start_mode="peak+median", init_sample=4096, max_iter=40, tol=1e-6, saturation=None,
                n_max=1e4, retry_rel=0.3, n_peak=0.0),
-    "plm": dict(degree=5, mapping="histogram", keep_identity=True),
+    "plm": dict(degree=5, mapping="histogram", keep_identity=True, refine=2),
     "plmc": dict(clusters=256, n_subset=10, index_mode="rgb", features="subset", pca_dims=24,
-                 table_dtype="float16", kmeans_sample=20000, degree=5),
+                 table_dtype="float16", kmeans_sample=20000, degree=5, reassign=True),
 }
 
 
@@ -79,6 +80,16 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
         if kind == "plm":
             coef = fit_mappings_field(lm, F, degree=int(settings["degree"]), white=white,
                                       mapping=settings["mapping"], keep_identity=bool(settings["keep_identity"]))
+            if int(settings.get("refine", 0)) > 0:
+                t1 = time.perf_counter()
+                params, coef, hist = refine_plm(F, lights_deg, params, coef, iterations=int(settings["refine"]),
+                                                degree=int(settings["degree"]), white=white,
+                                                mapping=settings["mapping"],
+                                                keep_identity=bool(settings["keep_identity"]), **lmo)
+                out["params"] = params
+                out["refine_history"] = np.asarray(hist)
+                out["refine_seconds"] = time.perf_counter() - t1
+                lm = lafortune_eval(params, lights_deg)
             out["coef"] = coef
             out["mae"] = mae_images(F, apply_mappings_field(lm, coef, white=white), white)
             out["mae_bound"] = mapping_bound_images(F, lm, white)
@@ -91,6 +102,13 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
             degree=int(settings["degree"]), seed=seed, white=white,
             table_dtype=settings["table_dtype"], kmeans_sample=settings["kmeans_sample"],
             mapping=settings["mapping"], keep_identity=bool(settings["keep_identity"]), **lmo)
+        if int(settings.get("refine", 0)) > 0:
+            idx, table, coef, hist = refine_plmc(
+                F, lights_deg, idx, table, coef, iterations=int(settings["refine"]),
+                reassign=bool(settings.get("reassign", True)), degree=int(settings["degree"]), white=white,
+                mapping=settings["mapping"], keep_identity=bool(settings["keep_identity"]),
+                table_dtype=settings["table_dtype"], **lmo)
+            out["refine_history"] = np.asarray(hist)
         out.update(index=idx, table=table, coef=coef, subset=sub)
         t32 = table.astype(np.float32)
         params = t32[idx.astype(np.int64)] if idx.ndim == 2 else \

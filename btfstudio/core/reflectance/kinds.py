@@ -30,6 +30,8 @@ def _add_arguments(kind):
                            help="mapping fit: Alg. 4 histogram matching (thesis, default) or per-pixel regression")
             p.add_argument("--no-identity-guard", dest="keep_identity", action="store_false", default=None,
                            help="keep fitted mappings even where they raise the image's MAE")
+            p.add_argument("--refine", type=int, default=None,
+                           help="rounds of joint lobe/mapping refinement (default 2; 0 = the thesis's two steps)")
         if kind == "plmc":
             p.add_argument("--clusters", type=int, default=None, help="clusters per reflectance field (256)")
             p.add_argument("--subset", dest="n_subset", type=int, default=None,
@@ -40,6 +42,9 @@ def _add_arguments(kind):
                            help="clustering features: Alg. 5 image subset (thesis, default) or PCA of all images")
             p.add_argument("--table-dtype", default=None, choices=["float16", "float32"],
                            help="dtype of the cluster tables and mappings (float16)")
+            p.add_argument("--no-reassign", dest="reassign", action="store_false", default=None,
+                           help="refinement keeps the K-means clusters (default: pixels move to the nearest "
+                                "modelled cluster)")
         p.add_argument("--no-resume", action="store_true", help="discard a checkpoint of an interrupted run")
         p.add_argument("--quiet", action="store_true", help="no progress bar")
     return add
@@ -59,7 +64,7 @@ def _fit(kind):
                 raise InputError("--views", "comma-separated integers", repr(args.views)) from None
         opts = {}
         for k in ("start_mode", "init_sample", "max_iter", "tol", "degree", "clusters", "n_subset",
-                  "index_mode", "table_dtype", "features", "mapping", "keep_identity"):
+                  "index_mode", "table_dtype", "features", "mapping", "keep_identity", "refine", "reassign"):
             v = getattr(args, k, None)
             if v is not None:
                 opts[k] = v

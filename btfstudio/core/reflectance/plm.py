@@ -18,13 +18,14 @@ and beyond the occupied levels, also when the LM image has only a few distinct l
 """
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 from numpy.polynomial import chebyshev as C
 
 from ..colour import linear_to_srgb, srgb_to_linear
 
 __all__ = ["encode", "decode", "match_mapping", "fit_mapping", "fit_mapping_regression", "identity_coef",
-           "apply_mapping", "fit_mappings_field", "apply_mappings_field"]
+           "apply_mapping", "fit_mappings_field", "apply_mappings_field", "mapped_codes8"]
 
 
 def encode(v, white: float = 1.0) -> np.ndarray:
@@ -154,18 +155,18 @@ def fit_mappings_field(lm_images, orig_images, *, degree: int = 5, levels: int =
     a = np.round(sa * q).astype(np.int64)
     b = np.round(sb * q).astype(np.int64)
     coef = np.zeros((L, Cn, degree + 1), np.float32)
-    ident = identity_coef(degree)
     for i in range(L):
         for c in range(Cn):
             if mapping == "histogram":
-                k = fit_mapping(a[i, ..., c], b[i, ..., c], degree=degree, levels=levels)
+                coef[i, c] = fit_mapping(a[i, ..., c], b[i, ..., c], degree=degree, levels=levels)
             else:
-                k = fit_mapping_regression(sa[i, ..., c], sb[i, ..., c], degree=degree, seed=i * Cn + c)
-            if keep_identity:
-                mapped = np.round(apply_mapping(k, sa[i, ..., c]) * q).astype(np.int64)
-                if np.abs(mapped - b[i, ..., c]).mean() >= np.abs(a[i, ..., c] - b[i, ..., c]).mean():
-                    k = ident
-            coef[i, c] = k
+                coef[i, c] = fit_mapping_regression(sa[i, ..., c], sb[i, ..., c], degree=degree, seed=i * Cn + c)
+    if keep_identity:
+        # per image and channel, the identity wherever the fitted mapping does not lower the 8-bit MAE
+        mapped = mapped_codes8(lm_images, coef, white=white) * (q / 255.0)
+        err_map = np.abs(np.round(mapped) - b).mean(axis=(1, 2))  # (L, C)
+        err_id = np.abs(a - b).mean(axis=(1, 2))
+        coef[err_map >= err_id] = identity_coef(degree)
     return coef
 
 
@@ -176,15 +177,67 @@ def is_identity(coef) -> np.ndarray:
     return np.all(c == ident, axis=-1)
 
 
+@nb.njit(cache=True, parallel=True)
+def _map_field(lm, coef, ident, white, codes_out, out):
+    """Fused encode → Chebyshev mapping (Clenshaw) → decode (or 8-bit code) over (L, N, C) values."""
+    L, N, Cn = lm.shape
+    K = coef.shape[2]
+    for i in nb.prange(L):
+        for c in range(Cn):
+            for n in range(N):
+                v = lm[i, n, c] / white
+                if not (v > 0.0):  # also NaN
+                    v = 0.0
+                elif v > 1.0:
+                    v = 1.0
+                if v <= 0.0031308:
+                    s = v * 12.92
+                else:
+                    s = 1.055 * v ** (1.0 / 2.4) - 0.055
+                if ident[i, c]:
+                    y = s
+                else:
+                    x = 2.0 * s - 1.0
+                    b1 = 0.0
+                    b2 = 0.0
+                    for k in range(K - 1, 0, -1):
+                        t = 2.0 * x * b1 - b2 + coef[i, c, k]
+                        b2 = b1
+                        b1 = t
+                    y = x * b1 - b2 + coef[i, c, 0]
+                    if y < 0.0:
+                        y = 0.0
+                    elif y > 1.0:
+                        y = 1.0
+                if codes_out:
+                    out[i, n, c] = np.floor(y * 255.0 + 0.5)
+                elif ident[i, c]:
+                    out[i, n, c] = lm[i, n, c]
+                elif y <= 0.04045:
+                    out[i, n, c] = y / 12.92 * white
+                else:
+                    out[i, n, c] = ((y + 0.055) / 1.055) ** 2.4 * white
+
+
+def _map(lm_images, coef, white, codes_out):
+    lm = np.asarray(lm_images, np.float32)
+    L, C = lm.shape[0], lm.shape[-1]
+    flat = np.ascontiguousarray(lm.reshape(L, -1, C))
+    cf = np.ascontiguousarray(np.asarray(coef, np.float64))
+    out = np.empty(flat.shape, np.float32)
+    _map_field(flat, cf, np.ascontiguousarray(is_identity(cf)), float(white), bool(codes_out), out)
+    return out.reshape(lm.shape)
+
+
 def apply_mappings_field(lm_images, coef, *, white: float = 1.0) -> np.ndarray:
     """PLM images (L, H, W, C) linear from LM images (L, H, W, C) and coefficients (L, C, K).
 
-    Identity mappings pass the LM values through unchanged (no encode/decode round trip)."""
-    lm_images = np.asarray(lm_images, np.float32)
-    s = encode(lm_images, white)
-    coef = np.asarray(coef)
-    out = decode(apply_mapping(coef[:, None, None, :, :], s), white)
-    ident = is_identity(coef)  # (L, C)
-    if ident.any():
-        out = np.where(ident[:, None, None, :], lm_images, out)
-    return out
+    Identity mappings pass the LM values through unchanged (no encode/decode round trip). One fused
+    numba pass per value (encode, Clenshaw, clip, decode); :func:`apply_mapping` is the same
+    arithmetic in numpy."""
+    return _map(lm_images, coef, white, False)
+
+
+def mapped_codes8(lm_images, coef, *, white: float = 1.0) -> np.ndarray:
+    """8-bit codes (float32 0..255) of the PLM images, without the round trip through linear values."""
+    return _map(lm_images, coef, white, True)
