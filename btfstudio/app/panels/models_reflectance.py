@@ -105,6 +105,13 @@ class ModelsReflectancePanel(Panel):
         self.clusters_spin.setValue(256)
         self.clusters_spin.setToolTip("PLM-C clusters per reflectance field (thesis: 256)")
         top.addWidget(self.clusters_spin)
+        top.addWidget(QLabel("Refine"))
+        self.refine_spin = QSpinBox()
+        self.refine_spin.setRange(0, 10)
+        self.refine_spin.setValue(2)
+        self.refine_spin.setToolTip("rounds of joint lobe/mapping refinement for PLM and PLM-C "
+                                    "(0 = the thesis's two-step estimate; each round costs about one LM fit)")
+        top.addWidget(self.refine_spin)
         top.addWidget(QLabel("LM iterations"))
         self.iter_spin = QSpinBox()
         self.iter_spin.setRange(1, 500)
@@ -214,6 +221,8 @@ class ModelsReflectancePanel(Panel):
         opts = {"seed": self.seed_spin.value(), "max_iter": self.iter_spin.value()}
         if kind == "plmc":
             opts["clusters"] = self.clusters_spin.value()
+        if kind in ("plm", "plmc"):
+            opts["refine"] = self.refine_spin.value()
         opts.update(options)
         self.fit_button.setEnabled(False)
         self.cancel_button.setEnabled(True)
