@@ -9,7 +9,7 @@ then LM+PLM and PLM-C are fitted and stored as derived products, and measured:
 * ``mae_plm_bound``, ``mae_plmc_bound``: the lowest MAE any per-image, per-channel mapping of the
   8-bit levels of the LM (PLM) or clustered LM (PLM-C) images could reach
   (:func:`~btfstudio.core.reflectance.evaluate.mapping_bound_images`); ``mean_ratio_bound`` is the
-  mean over presets of mae_plm_bound / mae_lm, the floor of ``mean_ratio_plm_lm`` for the PLM class;
+  mean over presets of mae_plm_bound / mae_lm, the level-wise floor of ``mean_ratio_plm_lm``;
 * ``lm_exact_presets``: presets whose LM MAE is under half an 8-bit level (LM is exact there);
   ``mean_ratio_plm_lm_lm_inexact`` / ``mean_ratio_bound_lm_inexact``: the means without them;
 * ``mae_vq_floor`` (``--vq-floor``): each pixel's whole 8-bit ABRDF replaced by the per-dimension

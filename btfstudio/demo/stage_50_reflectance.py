@@ -45,6 +45,7 @@ def run(ctx, section):
         if ctx.quick:
             opts.update(max_iter=20, init_sample=1024)
         r = fit_model(ds, "plm", views=views, **opts)
+        r_lm = fit_model(ds, "lm", views=views, **opts)  # the plain LM, for the image comparison
         rc = fit_model(ds, "plmc", views=views, clusters=64 if ctx.quick else 256, **opts)
         section.text(
             f"For each of {len(views)} reflectance fields ({ds.n_lights} lights, {ds.height}² pixels, 3 channels) "
@@ -52,7 +53,10 @@ def run(ctx, section):
             f"{r['lm_seconds']:.1f} s by the batched Levenberg–Marquardt solver), the per-image histogram-"
             f"matching polynomials of PLM (Alg. 4, degree 5) were fitted, and PLM-C clustered the pixels "
             f"(Jeffrey-divergence image subset, Alg. 5; K-means) into one index image per view with a lobe per "
-            f"cluster. MAE is eq. 8.15 on 8-bit sRGB images (as Table 8.1); compression is the raw 8-bit size "
+            f"cluster. Both were then refined jointly ({r['model'].attrs['settings']['refine']} rounds: lobes "
+            f"refitted through the inverted mappings, PLM-C pixels moved to the nearest modelled cluster, "
+            f"mappings refitted). The best any per-image mapping of PLM's lobes could reach is "
+            f"MAE {r['mae_bound']:.4f} (per-level medians), beside PLM's {r['mae']:.4f}. MAE is eq. 8.15 on 8-bit sRGB images (as Table 8.1); compression is the raw 8-bit size "
             f"over the model's size on disk at the same resolution.")
         section.table([["LM", f"{r['mae_lm']:.4f}", "-"],
                        ["PLM", f"{r['mae']:.4f}", f"{r['compression']:.1f}"],
@@ -68,7 +72,7 @@ def run(ctx, section):
             v = views[vi]
             li = int(np.argmax(lights[:, 0])) if k else int(np.argmin(np.abs(lights[:, 0] - 30)))
             orig = ds.read_image(v, li)
-            lm = m_plm.lm_images(vi, [li])[0]
+            lm = r_lm["model"].image(vi, li)
             rows.append(np.concatenate([to_srgb8(x) for x in (orig, lm, m_plm.image(vi, li), m_plmc.image(vi, li))],
                                        axis=1))
         strip = np.concatenate(rows, axis=0)
@@ -78,6 +82,7 @@ def run(ctx, section):
     section.figure("mae_lm", round(r["mae_lm"], 5))
     section.figure("mae_plm", round(r["mae"], 5))
     section.figure("mae_plmc", round(rc["mae"], 5))
+    section.figure("mae_plm_bound", round(r["mae_bound"], 5))
     section.figure("compression_plm", round(r["compression"], 2))
     section.figure("compression_plmc", round(rc["compression"], 2))
     section.figure("lm_fits_per_s", round(r["fits"] / max(r["lm_seconds"], 1e-9)))

@@ -267,10 +267,15 @@ class ModelsReflectancePanel(Panel):
         orig = self.ds.read_image(v, l, allow_missing=True)
         self.canvases["original"].set_image(to_srgb8(np.nan_to_num(orig)))
         images = {}
+        lm_label = "LM"
         if "lm" in self.models:
             images["LM"] = self.models["lm"]
         elif "plm" in self.models:
+            # without an LM model, show PLM's lobes without their mappings: the plain LM when PLM was
+            # fitted in the thesis's two steps, refined lobes otherwise (say so)
             images["LM"] = ("lm-of", self.models["plm"])
+            if int(self.models["plm"].attrs.get("settings", {}).get("refine", 0) or 0) > 0:
+                lm_label = "PLM lobes (refined, no mapping)"
         if "plm" in self.models:
             images["PLM"] = self.models["plm"]
         if "plmc" in self.models:
@@ -291,7 +296,8 @@ class ModelsReflectancePanel(Panel):
             k = vi.index(v)
             img = m.lm_images(k, [l])[0] if lm_only else m.image(k, l)
             self.canvases[name].set_image(to_srgb8(img))
-            self.captions[name].setText(f"{name}  MAE {mae_image(orig, img):.4f}")
+            label = lm_label if name == "LM" else name
+            self.captions[name].setText(f"{label}  MAE {mae_image(orig, img):.4f}")
 
 
 PANEL = ModelsReflectancePanel

@@ -19,8 +19,8 @@ import numpy as np
 
 from .plm import encode
 
-__all__ = ["codes8", "mae_image", "mae_images", "mae_field", "mapping_bound_images", "vq_floor_field", "disk_bytes", "raw_bytes",
-           "compression_ratio"]
+__all__ = ["codes8", "mae_image", "mae_images", "mae_field", "mapping_bound_images", "vq_floor_field", "disk_bytes",
+           "raw_bytes", "compression_ratio"]
 
 
 def codes8(v, white: float = 1.0) -> np.ndarray:
@@ -55,11 +55,11 @@ def mapping_bound_images(original, estimate, white: float = 1.0) -> np.ndarray:
     all the pixels at that level. Whatever ``M`` is (polynomial or not, fitted by histogram matching or
     by regression), the pixels at level ``a`` keep their spread of original levels, and the MAE-optimal
     value for them is their median. This function evaluates that optimum from the joint histogram of
-    (estimate level, original level) of each image and channel. It bounds every model of the PLM class
-    built on this estimate (Alg. 4 maps 8-bit levels), so a measured PLM figure can be read against
-    the best its class can do. (Our polynomials are evaluated on the continuous encoded value, so a
-    very steep one could split a level between two outputs; a degree-5 mapping fitted to a whole image
-    practically never does.)
+    (estimate level, original level) of each image and channel. It is the floor of every mapping of
+    the estimate's 8-bit levels (Alg. 4's domain), so a measured PLM figure can be read against what
+    its class can do on these lobes. It is not a strict floor for our polynomials: they are evaluated
+    on the continuous encoded value, and where a mapping is steeper than 1 it splits an 8-bit level
+    between two outputs; on small images PLM can end slightly below it.
     """
     a = codes8(original, white).astype(np.int64)
     b = codes8(estimate, white).astype(np.int64)
