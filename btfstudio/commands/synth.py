@@ -31,6 +31,9 @@ def register(sub):
     p.add_argument("--tiles", type=int, default=4, help="tiles for enlargement (1-10)")
     p.add_argument("--seed", type=int, default=0, help="seed of the tile arrangement")
     p.add_argument("--exposure", type=float, default=1.0, help="exposure of the 8-bit sRGB PNG")
+    p.add_argument("--gpu", action="store_true",
+                   help="render reflectance models (lm, plm, plmc) with OpenGL (shaders/plm.*; a headless EGL "
+                        "context where there is no display)")
     p.add_argument("--out", required=True, help="output PNG (8-bit sRGB) or .exr/.npy (linear)")
     add_json_flag(p)
     p.set_defaults(func=run)
@@ -57,7 +60,18 @@ def run(args):
     tl, pl = _pair(args.light, "--light")
     d, k = model_dir_and_kind(args.model, args.kind)
     model = k.load(d)
-    img = model.render(tl, pl, tv, pv, size=args.size, tiles=args.tiles, seed=args.seed)
+    if getattr(args, "gpu", False):
+        if k.name not in ("lm", "plm", "plmc"):
+            raise InputError("--gpu", "a reflectance model (lm, plm or plmc)", f"a {k.name} model")
+        from ..app.glrender import GLModel
+        from ..core.reflectance.synth import synthesize
+        g = GLModel(model.model)
+        try:
+            img = synthesize(g, tl, pl, tv, pv, size=args.size, tiles=args.tiles, seed=args.seed)
+        finally:
+            g.renderer.release()
+    else:
+        img = model.render(tl, pl, tv, pv, size=args.size, tiles=args.tiles, seed=args.seed)
     out = Path(args.out)
     if out.suffix.lower() == ".npy":
         atomic.write_npy(out, np.asarray(img, np.float32))
@@ -66,7 +80,7 @@ def run(args):
     else:
         imageio.write_png_srgb(out, img, exposure=args.exposure)
     res = {"out": str(out), "model": str(d), "kind": k.name, "height": int(img.shape[0]),
-           "width": int(img.shape[1]), "view": [tv, pv], "light": [tl, pl],
+           "width": int(img.shape[1]), "view": [tv, pv], "light": [tl, pl], "gpu": bool(getattr(args, "gpu", False)),
            "mean": float(np.mean(img))}
     if not args.json:
         print(f"wrote {out} ({img.shape[1]}x{img.shape[0]}) from {k.name} model {d}")
