@@ -112,13 +112,6 @@ class GLReflectanceRenderer:
         self._set_coef(cw)
         self.vao.render(mode=self.ctx.TRIANGLES, vertices=3)
 
-    def _mapping_at(self, v: int, light):
-        c = self.model.coef(v)
-        if c is None:
-            return None
-        li, lw = self.model.light_triangulation.weights(np.asarray(light, float)[None])
-        return np.tensordot(lw[0], c[li[0]], axes=(0, 0))  # (3, K), as ReflectanceModel.render_view
-
     def _read(self) -> np.ndarray:
         W, H = self.size
         data = np.frombuffer(self.fbo.read(components=4, dtype="f4"), np.float32).reshape(H, W, 4)
@@ -130,7 +123,7 @@ class GLReflectanceRenderer:
         self.fbo.use()
         self.fbo.clear(0.0, 0.0, 0.0, 0.0)
         self.ctx.disable(self.ctx.BLEND)
-        self._draw(int(v), light, self._mapping_at(int(v), light), 1.0)
+        self._draw(int(v), light, self.model.mapping_at(int(v), light), 1.0)
         return self._read()
 
     def render(self, theta_l: float, phi_l: float, theta_v: float, phi_v: float) -> np.ndarray:
@@ -146,7 +139,7 @@ class GLReflectanceRenderer:
                 if vw[0, k] <= 0:
                     continue
                 v = int(vi[0, k])
-                self._draw(v, light, self._mapping_at(v, light), float(vw[0, k]))
+                self._draw(v, light, self.model.mapping_at(v, light), float(vw[0, k]))
         finally:
             self.ctx.disable(self.ctx.BLEND)
         return self._read()

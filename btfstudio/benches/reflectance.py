@@ -227,9 +227,7 @@ def run(args):
     U = light_vectors(lights)
     starts = np.stack([_peak_start_py(y, U, 0.0) for y in Y])
     s = settings_for("lm")
-    t0 = time.perf_counter()
     P_ours, cost_ours, _ = fit_lafortune(Y, U, start=starts, max_iter=s["max_iter"], tol=s["tol"])
-    t_ours_small = time.perf_counter() - t0
     t0 = time.perf_counter()
     P_sp, cost_sp = _scipy_fit(Y, U, starts)
     t_sp = time.perf_counter() - t0

@@ -81,14 +81,12 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
             coef = fit_mappings_field(lm, F, degree=int(settings["degree"]), white=white,
                                       mapping=settings["mapping"], keep_identity=bool(settings["keep_identity"]))
             if int(settings.get("refine", 0)) > 0:
-                t1 = time.perf_counter()
                 params, coef, hist = refine_plm(F, lights_deg, params, coef, iterations=int(settings["refine"]),
                                                 degree=int(settings["degree"]), white=white,
                                                 mapping=settings["mapping"],
                                                 keep_identity=bool(settings["keep_identity"]), **lmo)
                 out["params"] = params
                 out["refine_history"] = np.asarray(hist)
-                out["refine_seconds"] = time.perf_counter() - t1
                 lm = lafortune_eval(params, lights_deg)
             out["coef"] = coef
             out["mae"] = mae_images(F, apply_mappings_field(lm, coef, white=white), white)
@@ -195,6 +193,8 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
              "settings": settings, "mae": float(np.mean(mae_curve)), "mae_curve": mae_curve,
              "mae_lm": float(np.mean(mae_lm_curve)), "mae_lm_curve": mae_lm_curve,
              "raw_bytes": raw_bytes(len(views), ds.n_lights, H, W)}
+    if all("refine_history" in per_view[v] for v in views):
+        attrs["refine_history"] = [[float(x) for x in per_view[v]["refine_history"]] for v in views]
     if kind != "lm" and all("mae_bound" in per_view[v] for v in views):  # (checkpoints of older runs lack it)
         # the best any per-image mapping of this model's LM images could reach (evaluate.mapping_bound_images)
         attrs["mae_bound_curve"] = [float(np.mean(per_view[v]["mae_bound"])) for v in views]

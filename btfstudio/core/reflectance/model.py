@@ -135,12 +135,19 @@ class ReflectanceModel:
         """View ``v`` at any light: LM at the light, mapping interpolated between the 3 nearest lights."""
         light = sph_to_vec_deg(theta_l, phi_l)
         lm = lafortune_eval(self.view_params(v), light[None])[0]
+        cw = self.mapping_at(v, light)
+        if cw is None:
+            return lm
+        return apply_mappings_field(lm[None], cw[None], white=self.white)[0]
+
+    def mapping_at(self, v: int, light):
+        """Mapping coefficients (3, K) of view ``v`` at any light (a unit vector): the barycentric blend of
+        the three nearest lights' mappings (they are linear in the coefficients); None for LM."""
         c = self.coef(v)
         if c is None:
-            return lm
-        li, lw = self.light_triangulation.weights(light[None])
-        cw = np.tensordot(lw[0], c[li[0]], axes=(0, 0))  # (3 channels, K): linear in the coefficients
-        return apply_mappings_field(lm[None], cw[None], white=self.white)[0]
+            return None
+        li, lw = self.light_triangulation.weights(np.asarray(light, float)[None])
+        return np.tensordot(lw[0], c[li[0]], axes=(0, 0))
 
     def render(self, theta_l: float, phi_l: float, theta_v: float, phi_v: float) -> np.ndarray:
         """An image (H, W, 3) linear for any (θl, φl, θv, φv) in degrees.
