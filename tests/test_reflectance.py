@@ -406,3 +406,77 @@ def test_refine_plmc_keeps_layout_and_lowers_the_error(rng, index_mode):
     assert err(i2, t2, c2) == pytest.approx(min(hist), abs=2e-5)
     assert min(hist) < first
     assert int(i2.max()) < table.shape[0] and np.isfinite(t2.astype(np.float32)).all()
+
+
+def test_fitter_weights(rng):
+    """Unit weights change nothing; a zero weight removes a sample exactly as a missing one does."""
+    lights = bonn81()
+    P = _random_lobes(rng, 200, 1.0, 10.0)
+    Y = lf.lafortune_eval(P, lights.vectors).T.astype(np.float64)
+    Y = Y * rng.uniform(0.9, 1.1, Y.shape)
+    a, ca, _ = lf.fit_lafortune(Y, lights.vectors, peak_start=True)
+    b, cb, _ = lf.fit_lafortune(Y, lights.vectors, peak_start=True, weights=np.ones(Y.shape[1]))
+    assert np.array_equal(a, b) and np.array_equal(ca, cb)
+    w = np.ones_like(Y)
+    w[:, ::5] = 0.0
+    Yo = Y.copy()
+    Yo[:, ::5] = 50.0  # outliers where the weight is 0
+    Yn = Y.copy()
+    Yn[:, ::5] = np.nan
+    c, cc, _ = lf.fit_lafortune(Yo, lights.vectors, peak_start=True, weights=w)
+    d, cd, _ = lf.fit_lafortune(Yn, lights.vectors, peak_start=True)
+    assert np.allclose(c, d, rtol=1e-6, atol=1e-9) and np.allclose(cc, cd, rtol=1e-6, atol=1e-12)
+    # a weight of 4 on every sample scales the cost by 4 and leaves the parameters
+    e, ce, _ = lf.fit_lafortune(Y, lights.vectors, peak_start=True, weights=np.full(Y.shape, 4.0))
+    assert np.allclose(e, a, rtol=1e-6, atol=1e-9) and np.allclose(ce, 4 * ca, rtol=1e-6)
+    with pytest.raises(InputError, match="weights"):
+        lf.fit_lafortune(Y, lights.vectors, weights=np.ones((3, Y.shape[1])))
+    # NaN / inf / negative weights are treated as 0, and the result stays finite
+    bad = rng.uniform(0, 1, Y.shape)
+    bad[:, 0] = np.nan
+    bad[:, 1] = np.inf
+    bad[:, 2] = -1.0
+    f, cf, _ = lf.fit_lafortune(Y, lights.vectors, weights=bad)
+    assert np.isfinite(f).all() and np.isfinite(cf).all()
+
+
+def test_encoded_weights_follow_the_srgb_slope():
+    from btfstudio.core.reflectance.refine import encoded_weights
+    y = np.array([0.0, 0.002, 0.01, 0.2, 1.0, 3.0])
+    w = encoded_weights(y, 1.0, domain="encoded")
+    slope = np.array([12.92, 12.92, (1.055 / 2.4) * 0.01 ** (1 / 2.4 - 1), (1.055 / 2.4) * 0.2 ** (1 / 2.4 - 1),
+                      1.055 / 2.4, 1.055 / 2.4])
+    assert np.allclose(w / w[0], (slope / slope[0]) ** 2)
+    assert encoded_weights(y, domain="linear") is None
+    # encoded-l1 divides by the 8-bit residual of the current model (at least half a code)
+    w1 = encoded_weights(y[:4], 1.0, domain="encoded-l1", model=y[:4] * np.array([1, 1, 1, 1.5]))
+    assert w1[3] < 0.1 * w1[2]
+    with pytest.raises(InputError, match="refinement domain"):
+        encoded_weights(y, domain="log")
+
+
+@pytest.mark.parametrize("domain", ["encoded", "encoded-l1", "both"])
+def test_refine_plm_domains(rng, domain):
+    """Every refinement domain keeps the best round; 'both' is at least as good as its two candidates."""
+    from btfstudio.core.reflectance.refine import refine_plm
+    F, lights = _shadowed_field(rng)
+    F[:, 0, 0] = 0.0
+    F[:, 1, 1] = 1.0
+    P, _, _ = lf.fit_reflectance_field(F, lights.angles_deg)
+    coef = plm.fit_mappings_field(lf.lafortune_eval(P, lights.vectors), F)
+    P2, c2, hist = refine_plm(F, lights.angles_deg, P, coef, iterations=2, domain=domain)
+    after = mae_images(F, plm.apply_mappings_field(lf.lafortune_eval(P2, lights.vectors), c2)).mean()
+    assert np.isfinite(P2).all() and after == pytest.approx(min(hist), abs=2e-5) and after < hist[0]
+    if domain == "both":
+        for one in ("linear", "encoded-l1"):
+            _, _, h1 = refine_plm(F, lights.angles_deg, P, coef, iterations=1, domain=one)
+            _, _, hb = refine_plm(F, lights.angles_deg, P, coef, iterations=1, domain="both")
+            assert hb[1] <= h1[1] + 2e-5, (one, h1, hb)
+
+
+def test_refine_domain_setting_is_checked():
+    from btfstudio.core.reflectance.fitting import settings_for
+    assert settings_for("plm")["refine_domain"] == "both"
+    assert settings_for("plmc", refine_domain="linear")["refine_domain"] == "linear"
+    with pytest.raises(InputError, match="refine_domain"):
+        settings_for("plm", refine_domain="log")

@@ -57,6 +57,9 @@ def add_arguments(p):
     p.add_argument("--refine", type=int, default=None,
                    help="rounds of joint lobe/mapping refinement of PLM and PLM-C (default: the fit default, 2; "
                         "0 = the thesis's two-step estimate)")
+    p.add_argument("--refine-domain", default=None, choices=["linear", "encoded", "encoded-l1", "both"],
+                   help="how the refinement refits lobes (default: the fit default, both; linear = plain least "
+                        "squares as in the LM stage)")
     p.add_argument("--lights", default="bonn81", help="light sampling (bonn81)")
     p.add_argument("--scipy-fits", type=int, default=300, help="ABRDFs fitted by scipy for the baseline")
     p.add_argument("--seed", type=int, default=0)
@@ -165,7 +168,8 @@ def run(args):
                 shutil.rmtree(root, ignore_errors=True)
     out = {"size": args.size, "views": len(views), "plmc_features": args.plmc_features,
            "plmc_clusters": args.plmc_clusters, "mapping": args.mapping, "degree": args.degree,
-           "refine": settings_for("plm", refine=args.refine)["refine"], "lights": len(lights), "presets": presets,
+           "refine": settings_for("plm", refine=args.refine)["refine"],
+           "refine_domain": settings_for("plm", refine_domain=args.refine_domain)["refine_domain"], "lights": len(lights), "presets": presets,
            "load_avg_start": os.getloadavg()[0]}
     mae_lm, mae_plm, mae_plmc, mae_pca, comp_plm, comp_plmc, pca_k = {}, {}, {}, {}, {}, {}, {}
     bound_plm, bound_plmc, vq_floor, sec_plm, sec_plmc = {}, {}, {}, {}, {}
@@ -181,7 +185,8 @@ def run(args):
         ds = open_dataset(path, "a")
         # LM + PLM (LM time measured alone for fits_per_s)
         t0 = time.perf_counter()
-        r = fit_model(ds, "plm", seed=args.seed, mapping=args.mapping, degree=args.degree, refine=args.refine)
+        r = fit_model(ds, "plm", seed=args.seed, mapping=args.mapping, degree=args.degree, refine=args.refine,
+                      refine_domain=args.refine_domain)
         elapsed = time.perf_counter() - t0
         fit_seconds += r.get("lm_seconds", elapsed)
         sec_plm[preset] = elapsed
@@ -192,7 +197,8 @@ def run(args):
         comp_plm[preset] = r["compression"]
         t0 = time.perf_counter()
         rc = fit_model(ds, "plmc", seed=args.seed, features=args.plmc_features, clusters=args.plmc_clusters,
-                       mapping=args.mapping, degree=args.degree, refine=args.refine)
+                       mapping=args.mapping, degree=args.degree, refine=args.refine,
+                      refine_domain=args.refine_domain)
         mae_plmc[preset] = rc["mae"]
         sec_plmc[preset] = time.perf_counter() - t0
         bound_plmc[preset] = rc["mae_bound"]

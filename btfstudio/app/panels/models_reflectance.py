@@ -112,6 +112,14 @@ class ModelsReflectancePanel(Panel):
         self.refine_spin.setToolTip("rounds of joint lobe/mapping refinement for PLM and PLM-C "
                                     "(0 = the thesis's two-step estimate; each round costs about one LM fit)")
         top.addWidget(self.refine_spin)
+        self.domain_combo = QComboBox()
+        for label, d in (("both", "both"), ("least squares", "linear"), ("8-bit L2", "encoded"),
+                         ("8-bit L1", "encoded-l1")):
+            self.domain_combo.addItem(label, d)
+        self.domain_combo.setToolTip("how refinement refits the lobes: plain least squares (as the LM stage), on "
+                                     "the 8-bit codes the MAE measures (L2 or reweighted L1), or both, keeping the "
+                                     "better per pixel (twice the cost)")
+        top.addWidget(self.domain_combo)
         top.addWidget(QLabel("LM iterations"))
         self.iter_spin = QSpinBox()
         self.iter_spin.setRange(1, 500)
@@ -223,6 +231,7 @@ class ModelsReflectancePanel(Panel):
             opts["clusters"] = self.clusters_spin.value()
         if kind in ("plm", "plmc"):
             opts["refine"] = self.refine_spin.value()
+            opts["refine_domain"] = self.domain_combo.currentData()
         opts.update(options)
         self.fit_button.setEnabled(False)
         self.cancel_button.setEnabled(True)

@@ -33,7 +33,7 @@ KINDS = ("lm", "plm", "plmc")
 DEFAULTS = {
     "lm": dict(start_mode="peak+median", init_sample=4096, max_iter=40, tol=1e-6, saturation=None,
                n_max=1e4, retry_rel=0.3, n_peak=0.0),
-    "plm": dict(degree=5, mapping="histogram", keep_identity=True, refine=2),
+    "plm": dict(degree=5, mapping="histogram", keep_identity=True, refine=2, refine_domain="both"),
     "plmc": dict(clusters=256, n_subset=10, index_mode="rgb", features="subset", pca_dims=24,
                  table_dtype="float16", kmeans_sample=20000, degree=5, reassign=True),
 }
@@ -59,6 +59,10 @@ def settings_for(kind: str, **overrides) -> dict:
             if k not in s:
                 raise InputError("fit option", f"one of {sorted(s)}", repr(k))
             s[k] = v
+    if "refine_domain" in s:
+        from .refine import DOMAINS
+        if s["refine_domain"] not in DOMAINS:
+            raise InputError("refine_domain", f"one of {', '.join(DOMAINS)}", repr(s["refine_domain"]))
     return s
 
 
@@ -84,7 +88,8 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
                 params, coef, hist = refine_plm(F, lights_deg, params, coef, iterations=int(settings["refine"]),
                                                 degree=int(settings["degree"]), white=white,
                                                 mapping=settings["mapping"],
-                                                keep_identity=bool(settings["keep_identity"]), **lmo)
+                                                keep_identity=bool(settings["keep_identity"]),
+                                                domain=settings.get("refine_domain", "linear"), **lmo)
                 out["params"] = params
                 out["refine_history"] = np.asarray(hist)
                 lm = lafortune_eval(params, lights_deg)
@@ -105,7 +110,7 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
                 F, lights_deg, idx, table, coef, iterations=int(settings["refine"]),
                 reassign=bool(settings.get("reassign", True)), degree=int(settings["degree"]), white=white,
                 mapping=settings["mapping"], keep_identity=bool(settings["keep_identity"]),
-                table_dtype=settings["table_dtype"], **lmo)
+                table_dtype=settings["table_dtype"], domain=settings.get("refine_domain", "linear"), **lmo)
             out["refine_history"] = np.asarray(hist)
         out.update(index=idx, table=table, coef=coef, subset=sub)
         t32 = table.astype(np.float32)

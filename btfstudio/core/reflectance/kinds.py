@@ -32,6 +32,10 @@ def _add_arguments(kind):
                            help="keep fitted mappings even where they raise the image's MAE")
             p.add_argument("--refine", type=int, default=None,
                            help="rounds of joint lobe/mapping refinement (default 2; 0 = the thesis's two steps)")
+            p.add_argument("--refine-domain", dest="refine_domain", default=None,
+                           choices=["linear", "encoded", "encoded-l1", "both"],
+                           help="how the refinement refits lobes: plain least squares (linear), on the 8-bit codes "
+                                "(encoded: L2, encoded-l1: reweighted L1), or both per pixel (default both)")
         if kind == "plmc":
             p.add_argument("--clusters", type=int, default=None, help="clusters per reflectance field (256)")
             p.add_argument("--subset", dest="n_subset", type=int, default=None,
@@ -64,7 +68,8 @@ def _fit(kind):
                 raise InputError("--views", "comma-separated integers", repr(args.views)) from None
         opts = {}
         for k in ("start_mode", "init_sample", "max_iter", "tol", "degree", "clusters", "n_subset",
-                  "index_mode", "table_dtype", "features", "mapping", "keep_identity", "refine", "reassign"):
+                  "index_mode", "table_dtype", "features", "mapping", "keep_identity", "refine", "reassign",
+                  "refine_domain"):
             v = getattr(args, k, None)
             if v is not None:
                 opts[k] = v

@@ -63,8 +63,8 @@ def _resid(f, y, sat):
 
 
 @nb.njit(cache=True)
-def _evaluate(p, y, U, sat, g, ls, sv):
-    """Cost of parameters p; fills g = (D·u)^n, ls = ln(D·u) and sv = D·u (0 where D·u ≤ 0).
+def _evaluate(p, y, w, U, sat, g, ls, sv):
+    """Weighted cost (Σ w r²) of parameters p; fills g = (D·u)^n, ls = ln(D·u) and sv = D·u (0 where D·u ≤ 0).
     Returns (cost, max s)."""
     L = y.shape[0]
     rho, dx, dy, dz, n = p[0], p[1], p[2], p[3], p[4]
@@ -88,13 +88,13 @@ def _evaluate(p, y, U, sat, g, ls, sv):
         g[l] = gl
         ls[l] = lg
         r = _resid(rho * gl, y[l], sat)
-        cost += r * r
+        cost += w[l] * r * r
     return cost, smax
 
 
 @nb.njit(cache=True)
-def _normal_eq(p, y, U, sat, g, ls, sv, A, b):
-    """JᵀJ (A, upper triangle filled symmetrically) and Jᵀr (b) at p, from g and ls of _evaluate."""
+def _normal_eq(p, y, w, U, sat, g, ls, sv, A, b):
+    """JᵀWJ (A, upper triangle filled symmetrically) and JᵀWr (b) at p, from g and ls of _evaluate."""
     L = y.shape[0]
     rho, n = p[0], p[4]
     for i in range(5):
@@ -120,6 +120,9 @@ def _normal_eq(p, y, U, sat, g, ls, sv, A, b):
         j2 = c * U[l, 1]
         j3 = c * U[l, 2]
         j4 = f * ls[l]
+        if w[l] != 1.0:  # weighted: scale residual and Jacobian row by √w
+            sw = np.sqrt(w[l])
+            r *= sw; j0 *= sw; j1 *= sw; j2 *= sw; j3 *= sw; j4 *= sw
         A[0, 0] += j0 * j0; A[0, 1] += j0 * j1; A[0, 2] += j0 * j2; A[0, 3] += j0 * j3; A[0, 4] += j0 * j4
         A[1, 1] += j1 * j1; A[1, 2] += j1 * j2; A[1, 3] += j1 * j3; A[1, 4] += j1 * j4
         A[2, 2] += j2 * j2; A[2, 3] += j2 * j3; A[2, 4] += j2 * j4
@@ -188,7 +191,7 @@ def _normalise(p, smax, g, ls, sv):
 
 
 @nb.njit(cache=True)
-def _closed_form_rho(y, sat, g):
+def _closed_form_rho(y, w, sat, g):
     num = 0.0
     den = 0.0
     for l in range(y.shape[0]):
@@ -197,15 +200,15 @@ def _closed_form_rho(y, sat, g):
             continue
         if yl > sat:
             yl = sat
-        num += yl * g[l]
-        den += g[l] * g[l]
+        num += w[l] * yl * g[l]
+        den += w[l] * g[l] * g[l]
     if den > 0.0 and num > 0.0:
         return num / den
     return 0.0
 
 
 @nb.njit(cache=True)
-def _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, b, M, x, pt, gt, lst, svt):
+def _fit_one(y, w, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, b, M, x, pt, gt, lst, svt):
     """Fit one ABRDF sample vector y (L,). Writes parameters to p; returns (cost, iterations)."""
     L = y.shape[0]
     ysum = 0.0
@@ -223,18 +226,18 @@ def _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, 
     if p[4] > n_max:
         p[4] = n_max
     if nvalid == 0 or ysum <= 0.0:  # black or empty ABRDF: the model is exactly 0
-        c, smax = _evaluate(p, y, U, sat, g, ls, sv)
+        c, smax = _evaluate(p, y, w, U, sat, g, ls, sv)
         _normalise(p, smax, g, ls, sv)
         p[0] = 0.0
         return 0.0, 0
-    c, smax = _evaluate(p, y, U, sat, g, ls, sv)
+    c, smax = _evaluate(p, y, w, U, sat, g, ls, sv)
     if smax <= _EPS_S:  # start lobe sees no light: fall back to the normal lobe
         p[1] = 0.0; p[2] = 0.0; p[3] = 1.0
-        c, smax = _evaluate(p, y, U, sat, g, ls, sv)
+        c, smax = _evaluate(p, y, w, U, sat, g, ls, sv)
     _normalise(p, smax, g, ls, sv)
-    p[0] = _closed_form_rho(y, sat, g)
-    c, smax = _evaluate(p, y, U, sat, g, ls, sv)
-    _normal_eq(p, y, U, sat, g, ls, sv, A, b)
+    p[0] = _closed_form_rho(y, w, sat, g)
+    c, smax = _evaluate(p, y, w, U, sat, g, ls, sv)
+    _normal_eq(p, y, w, U, sat, g, ls, sv, A, b)
     lam = lam0
     it = 0
     while it < max_iter:
@@ -252,7 +255,7 @@ def _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, 
             pt[4] = n_min
         if pt[4] > n_max:
             pt[4] = n_max
-        ct, smt = _evaluate(pt, y, U, sat, gt, lst, svt)
+        ct, smt = _evaluate(pt, y, w, U, sat, gt, lst, svt)
         if ct < c and smt > _EPS_S and ct == ct:
             rel = (c - ct) / (c + 1e-300)
             for i in range(5):
@@ -265,7 +268,7 @@ def _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, 
             c = ct
             if rel < tol:
                 break
-            _normal_eq(p, y, U, sat, g, ls, sv, A, b)
+            _normal_eq(p, y, w, U, sat, g, ls, sv, A, b)
             lam *= 0.3
             if lam < 1e-9:
                 lam = 1e-9
@@ -280,24 +283,24 @@ def _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, 
             c = 0.0
             for l in range(L):
                 if y[l] == y[l]:
-                    c += y[l] * y[l]
+                    c += w[l] * y[l] * y[l]
             break
     return c, it
 
 
 @nb.njit(cache=True)
-def _peak_start(y, U, n0, out):
+def _peak_start(y, w, U, n0, out):
     """Data-driven start: D along the y⁴-weighted mean light direction; n from a y²-weighted log-linear
     regression ln y = ln ρ + n ln(D·u) over the bright samples (``n0`` when ``n0`` > 0 is given, or
-    when the regression is degenerate)."""
+    when the regression is degenerate). Samples of weight w = 0 are ignored."""
     sx = 0.0; sy = 0.0; sz = 0.0
     ymax = 0.0
     for l in range(y.shape[0]):
         yl = y[l]
-        if yl == yl and yl > 0.0:
-            w = yl * yl
-            w = w * w
-            sx += w * U[l, 0]; sy += w * U[l, 1]; sz += w * U[l, 2]
+        if yl == yl and yl > 0.0 and w[l] > 0.0:
+            q = yl * yl
+            q = q * q
+            sx += q * U[l, 0]; sy += q * U[l, 1]; sz += q * U[l, 2]
             if yl > ymax:
                 ymax = yl
     nr = np.sqrt(sx * sx + sy * sy + sz * sz)
@@ -312,15 +315,15 @@ def _peak_start(y, U, n0, out):
     sw = 0.0; sa = 0.0; sb = 0.0; saa = 0.0; sab = 0.0
     for l in range(y.shape[0]):
         yl = y[l]
-        if not (yl == yl) or yl <= 1e-3 * ymax:
+        if not (yl == yl) or yl <= 1e-3 * ymax or not (w[l] > 0.0):
             continue
         s = out[1] * U[l, 0] + out[2] * U[l, 1] + out[3] * U[l, 2]
         if s <= 1e-3:
             continue
         a = np.log(s)
         b = np.log(yl)
-        w = yl * yl
-        sw += w; sa += w * a; sb += w * b; saa += w * a * a; sab += w * a * b
+        q = yl * yl
+        sw += q; sa += q * a; sb += q * b; saa += q * a * a; sab += q * a * b
     den = sw * saa - sa * sa
     if sw > 0.0 and den > 1e-12 * sw * sw:
         n = (sw * sab - sa * sb) / den
@@ -329,11 +332,12 @@ def _peak_start(y, U, n0, out):
 
 
 @nb.njit(cache=True, parallel=True)
-def _fit_batch(Y, U, P0, use_peak, n_peak, retry_rel, max_iter, tol, sat, n_min, n_max, lam0, out, cost, iters):
+def _fit_batch(Y, Wt, U, P0, use_peak, n_peak, retry_rel, max_iter, tol, sat, n_min, n_max, lam0, out, cost, iters):
     N, L = Y.shape
     nchunk = min(N, 256)
     per = (N + nchunk - 1) // nchunk
     per_fit_start = P0.shape[0] == N
+    per_fit_w = Wt.shape[0] == N
     for ch in nb.prange(nchunk):
         lo = ch * per
         hi = min(N, lo + per)
@@ -345,21 +349,22 @@ def _fit_batch(Y, U, P0, use_peak, n_peak, retry_rel, max_iter, tol, sat, n_min,
         sv = np.empty(L); svt = np.empty(L)
         y = np.empty(L)
         for k in range(lo, hi):
+            w = Wt[k] if per_fit_w else Wt[0]
             yy = 0.0
             for l in range(L):
                 y[l] = Y[k, l]
                 if y[l] == y[l]:
-                    yy += y[l] * y[l]
+                    yy += w[l] * y[l] * y[l]
             p0 = P0[k] if per_fit_start else P0[0]
             if use_peak:
-                _peak_start(y, U, n_peak, q)
-                c, it = _fit_one(y, U, q, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, b, M, x, pt, gt, lst, svt)
+                _peak_start(y, w, U, n_peak, q)
+                c, it = _fit_one(y, w, U, q, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, b, M, x, pt, gt, lst, svt)
                 # retry the thesis's start only on the failure mode of a bad local minimum: a high
                 # residual with the exponent collapsed (a step-like lobe) or the budget exhausted
                 if retry_rel >= 0.0 and c > retry_rel * yy and (p[4] < 0.1 or it >= max_iter):
                     for i in range(5):
                         q[i] = p[i]
-                    c2, it2 = _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, b, M, x,
+                    c2, it2 = _fit_one(y, w, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, b, M, x,
                                        pt, gt, lst, svt)
                     it += it2
                     if c2 < c:
@@ -368,7 +373,7 @@ def _fit_batch(Y, U, P0, use_peak, n_peak, retry_rel, max_iter, tol, sat, n_min,
                         for i in range(5):
                             p[i] = q[i]
             else:
-                c, it = _fit_one(y, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, b, M, x, pt, gt, lst, svt)
+                c, it = _fit_one(y, w, U, p0, max_iter, tol, sat, n_min, n_max, lam0, p, g, ls, sv, A, b, M, x, pt, gt, lst, svt)
             for i in range(5):
                 out[k, i] = p[i]
             cost[k] = c
@@ -394,7 +399,7 @@ def light_vectors(lights) -> np.ndarray:
 def fit_lafortune(samples, lights, *, start=None, peak_start: bool = False, n_peak: float = 1.0,
                   retry_rel: float = -1.0, max_iter: int = 40, tol: float = 1e-6,
                   saturation: float | None = None, n_min: float = 1e-3, n_max: float = 1e4,
-                  lambda0: float = 1e-3):
+                  lambda0: float = 1e-3, weights=None):
     """Fit one Lafortune lobe to each row of ``samples``.
 
     Parameters
@@ -423,13 +428,16 @@ def fit_lafortune(samples, lights, *, start=None, peak_start: bool = False, n_pe
         Bounds of the exponent.
     lambda0 : float
         Initial Marquardt damping.
+    weights : array (L,) or (N, L), optional
+        Per-sample weights w ≥ 0 of the squared residuals (cost Σ w (f − y)²); None: all 1. PLM's
+        refinement uses them to fit in the 8-bit encoded domain (see :mod:`.refine`).
 
     Returns
     -------
     params : float64 (N, 5)
         (ρ, Dx, Dy, Dz, n), normalised so that max over the lights of D·u is 1. Always finite.
     cost : float64 (N,)
-        Final sum of squared residuals.
+        Final (weighted) sum of squared residuals.
     iterations : int32 (N,)
     """
     Y = np.ascontiguousarray(np.asarray(samples, dtype=np.float64))
@@ -444,12 +452,20 @@ def fit_lafortune(samples, lights, *, start=None, peak_start: bool = False, n_pe
         raise InputError("start", f"(5,) or ({Y.shape[0]}, 5) parameters", f"shape {P0.shape}")
     P0 = np.ascontiguousarray(np.nan_to_num(P0, nan=1.0, posinf=1.0, neginf=0.0))
     N = Y.shape[0]
+    if weights is None:
+        Wt = np.ones((1, Y.shape[1]))
+    else:
+        Wt = np.asarray(weights, dtype=np.float64)
+        Wt = Wt.reshape(1, -1) if Wt.ndim == 1 else Wt
+        if Wt.ndim != 2 or Wt.shape[1] != Y.shape[1] or Wt.shape[0] not in (1, N):
+            raise InputError("weights", f"({Y.shape[1]},) or ({N}, {Y.shape[1]}) sample weights", f"shape {Wt.shape}")
+        Wt = np.ascontiguousarray(np.clip(np.nan_to_num(Wt, nan=0.0, posinf=0.0, neginf=0.0), 0.0, None))
     out = np.empty((N, 5))
     cost = np.empty(N)
     iters = np.empty(N, np.int32)
     if N:
         sat = np.inf if saturation is None else float(saturation)
-        _fit_batch(Y, U, P0, bool(peak_start), float(n_peak), float(retry_rel), int(max_iter), float(tol), sat,
+        _fit_batch(Y, Wt, U, P0, bool(peak_start), float(n_peak), float(retry_rel), int(max_iter), float(tol), sat,
                    float(n_min), float(n_max), float(lambda0), out, cost, iters)
     return out, cost, iters
 
@@ -557,7 +573,8 @@ def fit_reflectance_field(field, lights, *, start_mode: str = "peak+median", ini
 def _peak_start_py(y, U, n0: float = 1.0) -> np.ndarray:
     """The data-driven start of :func:`fit_lafortune` (``peak_start``) for one sample vector."""
     out = np.empty(5)
-    _peak_start(np.ascontiguousarray(y, np.float64), np.ascontiguousarray(U, np.float64), float(n0), out)
+    _peak_start(np.ascontiguousarray(y, np.float64), np.ones(len(y)), np.ascontiguousarray(U, np.float64), float(n0),
+                out)
     return out
 
 

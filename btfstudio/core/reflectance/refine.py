@@ -28,7 +28,10 @@ from .evaluate import codes8
 from .lafortune import fit_lafortune, lafortune_eval, light_vectors
 from .plm import apply_mapping, decode, encode, fit_mappings_field, mapped_codes8
 
-__all__ = ["invert_mappings", "refine_plm", "refine_plmc"]
+__all__ = ["invert_mappings", "refine_plm", "refine_plmc", "encoded_weights", "DOMAINS"]
+
+#: how the lobe refits weigh the carried-back targets (see :func:`encoded_weights`)
+DOMAINS = ("linear", "encoded", "encoded-l1", "both")
 
 _GRID = np.linspace(0.0, 1.0, 2049)
 _LEVELS = 4096
@@ -63,13 +66,45 @@ def invert_mappings(coef, s) -> np.ndarray:
     return out
 
 
+def encoded_weights(target, white: float = 1.0, *, domain: str = "encoded", model=None) -> np.ndarray:
+    """Least-squares weights that make a linear-domain lobe fit minimise the error of the 8-bit codes.
+
+    The error is measured on sRGB codes (eq. 8.14), whose slope is 12.92 at black and 0.5 at white: a
+    linear least-squares fit spends its accuracy on the bright samples, where the codes forgive most.
+    ``encoded``: w = e'(y)², the Gauss–Newton linearisation of Σ (e(f) − e(y))² with e the encoding.
+    ``encoded-l1``: additionally divided by max(|e(f) − e(y)|, half a code) at the current ``model``
+    values f (one iteratively reweighted step towards the L1 error the MAE is). ``linear``: None.
+    (``both``, a choice of :func:`refine_plm`, is not a weighting: it tries ``linear`` and ``encoded-l1``.)
+    """
+    if domain == "linear":
+        return None
+    from ..errors import InputError
+    if domain not in DOMAINS[:3]:
+        raise InputError("refinement domain", f"one of {', '.join(DOMAINS)}", repr(domain))
+    y = np.clip(np.nan_to_num(np.asarray(target, np.float64), nan=0.0) / float(white), 0.0, 1.0)
+    d = np.where(y <= 0.0031308, 12.92, (1.055 / 2.4) * np.maximum(y, 0.0031308) ** (1.0 / 2.4 - 1.0))
+    w = d * d
+    if domain == "encoded-l1" and model is not None:
+        r = np.abs(encode(np.asarray(model, np.float32), white) - encode(np.asarray(target, np.float32), white))
+        w = w / np.maximum(r, 0.5 / 255.0)
+    return w / w.mean()
+
+
+def _candidates(domain):
+    """The lobe refits one round tries: ``both`` tries the plain and the encoded-L1 refit, per pixel."""
+    if domain not in DOMAINS:
+        from ..errors import InputError
+        raise InputError("refinement domain", f"one of {', '.join(DOMAINS)}", repr(domain))
+    return ("linear", "encoded-l1") if domain == "both" else (domain,)
+
+
 def _lm_kwargs(lm_options):
     keys = ("max_iter", "tol", "n_min", "n_max")
     return {k: lm_options[k] for k in keys if k in lm_options}
 
 
 def refine_plm(field, lights_deg, params, coef, *, iterations: int = 3, degree: int = 5, white: float = 1.0,
-               mapping: str = "histogram", keep_identity: bool = True, **lm_options):
+               mapping: str = "histogram", keep_identity: bool = True, domain: str = "linear", **lm_options):
     """Refine a PLM fit of one reflectance field (L, H, W, C).
 
     Parameters
@@ -77,6 +112,10 @@ def refine_plm(field, lights_deg, params, coef, *, iterations: int = 3, degree: 
     params : (H, W, C, 5) lobes; coef : (L, C, degree + 1) mappings (the first-pass PLM).
     iterations : at most this many rounds (0: return the input).
     mapping, keep_identity, degree : the mapping estimator (see :func:`~.plm.fit_mappings_field`).
+    domain : how the lobe refits weigh their targets: ``linear`` (plain least squares, as the LM
+        stage), ``encoded`` or ``encoded-l1`` (:func:`encoded_weights`: the error of the 8-bit codes), or
+        ``both``: every round tries the ``linear`` and the ``encoded-l1`` refit and keeps, per pixel and
+        channel (per cluster), whichever is best (twice the cost of a round).
     **lm_options : ``max_iter``, ``tol``, ``n_min``, ``n_max`` of the lobe refits.
 
     Returns
@@ -103,15 +142,21 @@ def refine_plm(field, lights_deg, params, coef, *, iterations: int = 3, degree: 
         tgt = np.where(missing, np.nan, tgt)
         Y = np.ascontiguousarray(np.moveaxis(tgt, 0, -1).reshape(H * W * C, L), dtype=np.float64)
         del tgt
-        new, _, _ = fit_lafortune(Y, U, start=params.reshape(-1, 5).astype(np.float64), **kw)
+        start = params.reshape(-1, 5).astype(np.float64)
+        for dom in _candidates(domain):
+            wts = encoded_weights(Y, white, domain=dom,
+                                  model=np.moveaxis(lm, 0, -1).reshape(H * W * C, L) if dom == "encoded-l1" else None)
+            new, _, _ = fit_lafortune(Y, U, start=start, weights=wts, **kw)
+            del wts
+            new = new.reshape(H, W, C, 5).astype(np.float32)
+            lm_new = lafortune_eval(new, U)
+            d_new = np.abs(mapped_codes8(lm_new, coef, white=white).astype(np.int16) - ob)
+            better = d_new.sum(axis=0) < d_cur.sum(axis=0)  # (H, W, C), under the current mappings
+            params = np.where(better[..., None], new, params)
+            lm = np.where(better[None], lm_new, lm)
+            d_cur = np.where(better[None], d_new, d_cur)
+            del lm_new, d_new, new
         del Y
-        new = new.reshape(H, W, C, 5).astype(np.float32)
-        lm_new = lafortune_eval(new, U)
-        d_new = np.abs(mapped_codes8(lm_new, coef, white=white).astype(np.int16) - ob)
-        better = d_new.sum(axis=0) < d_cur.sum(axis=0)  # (H, W, C), under the current mappings
-        params = np.where(better[..., None], new, params)
-        lm = np.where(better[None], lm_new, lm)
-        del lm_new, d_new
         coef = fit_mappings_field(lm, F, degree=degree, white=white, mapping=mapping,
                                   keep_identity=keep_identity).astype(np.float32)
         d_cur = np.abs(mapped_codes8(lm, coef, white=white).astype(np.int16) - ob)
@@ -131,13 +176,13 @@ def _cluster_predictions(table, coef, U, white):
 
 def refine_plmc(field, lights_deg, index, table, coef, *, iterations: int = 3, reassign: bool = True,
                 degree: int = 5, white: float = 1.0, mapping: str = "histogram", keep_identity: bool = True,
-                table_dtype: str = "float16", **lm_options):
+                table_dtype: str = "float16", domain: str = "linear", **lm_options):
     """Refine a PLM-C fit of one reflectance field (L, H, W, C).
 
     Parameters
     ----------
     index : (H, W) (one index per pixel) or (H, W, C) (per channel); table : (M, C, 5); coef : (L, C, K).
-    iterations, mapping, keep_identity, degree : as :func:`refine_plm`.
+    iterations, mapping, keep_identity, degree, domain : as :func:`refine_plm`.
     reassign : move pixels to the cluster whose modelled ABRDF is nearest (L2 on 8-bit codes).
     table_dtype : the stored dtype of table and mappings; every round is measured as stored.
 
@@ -180,10 +225,16 @@ def refine_plmc(field, lights_deg, index, table, coef, *, iterations: int = 3, r
             for i in range(L):
                 means[:, c, i] = np.bincount(lab[:, c], weights=tgt[i, :, c], minlength=M)
         means /= np.maximum(cnt, 1.0)[..., None]
-        new, _, _ = fit_lafortune(means.reshape(M * C, L), U, start=tab.reshape(-1, 5).astype(np.float64), **kw)
-        new = new.reshape(M, C, 5).astype(table_dtype).astype(np.float32)
-        better = (per_cluster_error(lab, new, cf) < per_cluster_error(lab, tab, cf)) & (cnt > 0)
-        tab = np.where(better[..., None], new, tab)
+        Ym = means.reshape(M * C, L)
+        start = tab.reshape(-1, 5).astype(np.float64)
+        for dom in _candidates(domain):
+            wts = encoded_weights(Ym, white, domain=dom,
+                                  model=np.moveaxis(lafortune_eval(tab, U), 0, -1).reshape(M * C, L)
+                                  if dom == "encoded-l1" else None)
+            new, _, _ = fit_lafortune(Ym, U, start=start, weights=wts, **kw)
+            new = new.reshape(M, C, 5).astype(table_dtype).astype(np.float32)
+            better = (per_cluster_error(lab, new, cf) < per_cluster_error(lab, tab, cf)) & (cnt > 0)
+            tab = np.where(better[..., None], new, tab)
         if reassign:
             pk = _cluster_predictions(tab, cf, U, white)  # (L, M, C)
             if shared:
