@@ -480,3 +480,15 @@ def test_refine_domain_setting_is_checked():
     assert settings_for("plmc", refine_domain="linear")["refine_domain"] == "linear"
     with pytest.raises(InputError, match="refine_domain"):
         settings_for("plm", refine_domain="log")
+
+
+def test_best_mapping_is_the_better_of_both_per_image(rng):
+    F, lights = _shadowed_field(rng)
+    P, _, _ = lf.fit_reflectance_field(F, lights.angles_deg)
+    lm = lf.lafortune_eval(P, lights.vectors)
+    errs = {m: mae_images(F, plm.apply_mappings_field(lm, plm.fit_mappings_field(lm, F, mapping=m)))
+            for m in ("histogram", "regression", "best")}
+    assert np.all(errs["best"] <= np.minimum(errs["histogram"], errs["regression"]) + 1e-6)
+    assert errs["best"].mean() < min(errs["histogram"].mean(), errs["regression"].mean())
+    with pytest.raises(InputError, match="mapping"):
+        plm.fit_mappings_field(lm, F, mapping="spline")

@@ -48,8 +48,8 @@ def add_arguments(p):
     p.add_argument("--plmc-features", default="pca", choices=["subset", "pca"],
                    help="PLM-C clustering features (default pca; 'subset' is Alg. 5)")
     p.add_argument("--plmc-clusters", type=int, default=256, help="PLM-C clusters per view (256)")
-    p.add_argument("--mapping", default="histogram", choices=["histogram", "regression"],
-                   help="PLM/PLM-C mapping fit (default histogram = Alg. 4)")
+    p.add_argument("--mapping", default=None, choices=["histogram", "regression", "best"],
+                   help="PLM/PLM-C mapping fit (default: the fit default, histogram = Alg. 4)")
     p.add_argument("--degree", type=int, default=5, help="degree n_p of the PLM/PLM-C mapping polynomials (5)")
     p.add_argument("--vq-floor", action="store_true",
                    help="also measure the VQ floor: each pixel's whole ABRDF replaced by its cluster's (K-means "
@@ -166,10 +166,10 @@ def run(args):
         finally:
             if not args.work and not args.keep:
                 shutil.rmtree(root, ignore_errors=True)
+    eff = settings_for("plm", mapping=args.mapping, refine=args.refine, refine_domain=args.refine_domain)
     out = {"size": args.size, "views": len(views), "plmc_features": args.plmc_features,
-           "plmc_clusters": args.plmc_clusters, "mapping": args.mapping, "degree": args.degree,
-           "refine": settings_for("plm", refine=args.refine)["refine"],
-           "refine_domain": settings_for("plm", refine_domain=args.refine_domain)["refine_domain"], "lights": len(lights), "presets": presets,
+           "plmc_clusters": args.plmc_clusters, "mapping": eff["mapping"], "degree": args.degree,
+           "refine": eff["refine"], "refine_domain": eff["refine_domain"], "lights": len(lights), "presets": presets,
            "load_avg_start": os.getloadavg()[0]}
     mae_lm, mae_plm, mae_plmc, mae_pca, comp_plm, comp_plmc, pca_k = {}, {}, {}, {}, {}, {}, {}
     bound_plm, bound_plmc, vq_floor, sec_plm, sec_plmc = {}, {}, {}, {}, {}

@@ -26,8 +26,9 @@ def _add_arguments(kind):
                        help="values >= this are clipped samples (one-sided residual); default none")
         if kind in ("plm", "plmc"):
             p.add_argument("--degree", type=int, default=None, help="mapping polynomial degree n_p (default 5)")
-            p.add_argument("--mapping", default=None, choices=["histogram", "regression"],
-                           help="mapping fit: Alg. 4 histogram matching (thesis, default) or per-pixel regression")
+            p.add_argument("--mapping", default=None, choices=["histogram", "regression", "best"],
+                           help="mapping fit: Alg. 4 histogram matching (thesis, default), per-pixel regression, or best "
+                                "(both, the lower-error one per image and channel)")
             p.add_argument("--no-identity-guard", dest="keep_identity", action="store_false", default=None,
                            help="keep fitted mappings even where they raise the image's MAE")
             p.add_argument("--refine", type=int, default=None,

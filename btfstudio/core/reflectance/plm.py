@@ -129,6 +129,10 @@ def fit_mapping_regression(lm_s, orig_s, *, degree: int = 5, sample: int = 20000
     return coef
 
 
+#: the mapping estimators of :func:`fit_mappings_field`
+MAPPINGS = ("histogram", "regression", "best")
+
+
 def fit_mappings_field(lm_images, orig_images, *, degree: int = 5, levels: int = 256, white: float = 1.0,
                        mapping: str = "histogram", keep_identity: bool = True):
     """Mapping coefficients for every image and channel of a reflectance field.
@@ -136,8 +140,9 @@ def fit_mappings_field(lm_images, orig_images, *, degree: int = 5, levels: int =
     Parameters
     ----------
     lm_images, orig_images : (L, H, W, C) linear LM estimate and original.
-    mapping : 'histogram' (Alg. 4, the thesis) or 'regression' (per-pixel least absolute deviations of
-        the encoded original on the encoded LM value).
+    mapping : 'histogram' (Alg. 4, the thesis), 'regression' (per-pixel least absolute deviations of
+        the encoded original on the encoded LM value) or 'best' (both, and per image and channel the one
+        with the lower 8-bit MAE).
     keep_identity : per image and channel, keep the identity mapping when the fitted one does not lower
         that image's 8-bit MAE (so PLM is never worse than LM on the data it was fitted to).
 
@@ -145,22 +150,31 @@ def fit_mappings_field(lm_images, orig_images, *, degree: int = 5, levels: int =
     -------
     coef : float32 (L, C, degree + 1)
     """
-    if mapping not in ("histogram", "regression"):
+    if mapping not in MAPPINGS:
         from ..errors import InputError
-        raise InputError("mapping", "'histogram' or 'regression'", repr(mapping))
+        raise InputError("mapping", "'histogram', 'regression' or 'best'", repr(mapping))
     L, H, W, Cn = np.shape(lm_images)
     q = levels - 1
     sa = encode(lm_images, white)
     sb = encode(np.nan_to_num(orig_images, nan=0.0), white)
     a = np.round(sa * q).astype(np.int64)
     b = np.round(sb * q).astype(np.int64)
-    coef = np.zeros((L, Cn, degree + 1), np.float32)
-    for i in range(L):
-        for c in range(Cn):
-            if mapping == "histogram":
-                coef[i, c] = fit_mapping(a[i, ..., c], b[i, ..., c], degree=degree, levels=levels)
-            else:
-                coef[i, c] = fit_mapping_regression(sa[i, ..., c], sb[i, ..., c], degree=degree, seed=i * Cn + c)
+    fits = {}
+    for kind in (("histogram", "regression") if mapping == "best" else (mapping,)):
+        cf = np.zeros((L, Cn, degree + 1), np.float32)
+        for i in range(L):
+            for c in range(Cn):
+                if kind == "histogram":
+                    cf[i, c] = fit_mapping(a[i, ..., c], b[i, ..., c], degree=degree, levels=levels)
+                else:
+                    cf[i, c] = fit_mapping_regression(sa[i, ..., c], sb[i, ..., c], degree=degree, seed=i * Cn + c)
+        fits[kind] = cf
+    if mapping == "best":  # per image and channel, the estimate with the lower 8-bit MAE
+        errs = [np.abs(np.round(mapped_codes8(lm_images, cf, white=white) * (q / 255.0)) - b).mean(axis=(1, 2))
+                for cf in fits.values()]
+        coef = np.where((errs[1] < errs[0])[..., None], fits["regression"], fits["histogram"]).astype(np.float32)
+    else:
+        coef = fits[mapping]
     if keep_identity:
         # per image and channel, the identity wherever the fitted mapping does not lower the 8-bit MAE
         mapped = mapped_codes8(lm_images, coef, white=white) * (q / 255.0)
