@@ -492,3 +492,17 @@ def test_best_mapping_is_the_better_of_both_per_image(rng):
     assert errs["best"].mean() <= min(errs["histogram"].mean(), errs["regression"].mean()) + 1e-9
     with pytest.raises(InputError, match="mapping"):
         plm.fit_mappings_field(lm, F, mapping="spline")
+
+
+@pytest.mark.parametrize("kind", ["plm", "plmc"])
+def test_refine_with_best_mapping_is_no_worse_than_alg4(rng, kind):
+    """'best' refines with Alg. 4 mappings and chooses per image at the end: never worse than Alg. 4."""
+    from btfstudio.core.reflectance.fitting import fit_view, settings_for
+    F, lights = _shadowed_field(rng, 12, 12)
+    e = {}
+    for m in ("histogram", "best"):
+        s = settings_for(kind, mapping=m, refine=2, **({"clusters": 16} if kind == "plmc" else {}))
+        out = fit_view(F, lights.angles_deg, kind, s, seed=0)
+        e[m] = float(out["mae"].mean())
+        assert float(out["mae"].mean()) == pytest.approx(min(out["refine_history"]), abs=2e-4)
+    assert e["best"] <= e["histogram"] + 1e-6, e

@@ -49,7 +49,7 @@ def add_arguments(p):
                    help="PLM-C clustering features (default pca; 'subset' is Alg. 5)")
     p.add_argument("--plmc-clusters", type=int, default=256, help="PLM-C clusters per view (256)")
     p.add_argument("--mapping", default=None, choices=["histogram", "regression", "best"],
-                   help="PLM/PLM-C mapping fit (default: the fit default, histogram = Alg. 4)")
+                   help="PLM/PLM-C mapping fit (default: the fit default, best of Alg. 4 and regression per image)")
     p.add_argument("--degree", type=int, default=5, help="degree n_p of the PLM/PLM-C mapping polynomials (5)")
     p.add_argument("--vq-floor", action="store_true",
                    help="also measure the VQ floor: each pixel's whole ABRDF replaced by its cluster's (K-means "

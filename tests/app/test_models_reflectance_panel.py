@@ -39,11 +39,14 @@ def test_fit_curves_and_comparison(qtbot, ctx, material_dataset):
     assert job.wait(120)
     qtbot.waitUntil(lambda: "plm" in p.models, timeout=30000)
     assert p.models["plm"].attrs["settings"]["refine"] == 2  # the panel's Refine knob reaches the fit
+    assert p.models["plm"].attrs["settings"]["refine_domain"] == "both"  # and its domain
     p.refine_spin.setValue(0)
+    p.domain_combo.setCurrentIndex(p.domain_combo.findData("encoded-l1"))
     job = p.run_fit("plmc", clusters=32)
     assert job.wait(120)
     qtbot.waitUntil(lambda: "plmc" in p.models, timeout=30000)
     assert p.models["plmc"].attrs["settings"]["refine"] == 0
+    assert p.models["plmc"].attrs["settings"]["refine_domain"] == "encoded-l1"
     assert set(p.plot.curves) == {"LM", "PLM", "PLM-C"}
     lm, plm = p.plot.curves["LM"][1], p.plot.curves["PLM"][1]
     assert len(lm) == 7 and np.all(plm < lm)  # PLM beats LM on every reflectance field

@@ -33,7 +33,7 @@ KINDS = ("lm", "plm", "plmc")
 DEFAULTS = {
     "lm": dict(start_mode="peak+median", init_sample=4096, max_iter=40, tol=1e-6, saturation=None,
                n_max=1e4, retry_rel=0.3, n_peak=0.0),
-    "plm": dict(degree=5, mapping="histogram", keep_identity=True, refine=2, refine_domain="both"),
+    "plm": dict(degree=5, mapping="best", keep_identity=True, refine=2, refine_domain="both"),
     "plmc": dict(clusters=256, n_subset=10, index_mode="rgb", features="subset", pca_dims=24,
                  table_dtype="float16", kmeans_sample=20000, degree=5, reassign=True),
 }
@@ -66,6 +66,13 @@ def settings_for(kind: str, **overrides) -> dict:
     return s
 
 
+def _first_mapping(settings) -> str:
+    """The mapping estimator of the first pass: with refinement, ``best`` starts from Alg. 4 (whose
+    monotone, full-range mappings invert well) and chooses per image only at the end (see :mod:`.refine`)."""
+    m = settings["mapping"]
+    return "histogram" if m == "best" and int(settings.get("refine", 0)) > 0 else m
+
+
 def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dict:
     """Fit one reflectance field (L, H, W, 3); returns the arrays of that view and its MAE curves."""
     lights_deg = np.asarray(lights_deg, float)
@@ -83,7 +90,7 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
         out["iterations"] = float(iters.mean())
         if kind == "plm":
             coef = fit_mappings_field(lm, F, degree=int(settings["degree"]), white=white,
-                                      mapping=settings["mapping"], keep_identity=bool(settings["keep_identity"]))
+                                      mapping=_first_mapping(settings), keep_identity=bool(settings["keep_identity"]))
             if int(settings.get("refine", 0)) > 0:
                 params, coef, hist = refine_plm(F, lights_deg, params, coef, iterations=int(settings["refine"]),
                                                 degree=int(settings["degree"]), white=white,
@@ -104,7 +111,7 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
             index_mode=settings["index_mode"], features=settings["features"], pca_dims=int(settings["pca_dims"]),
             degree=int(settings["degree"]), seed=seed, white=white,
             table_dtype=settings["table_dtype"], kmeans_sample=settings["kmeans_sample"],
-            mapping=settings["mapping"], keep_identity=bool(settings["keep_identity"]), **lmo)
+            mapping=_first_mapping(settings), keep_identity=bool(settings["keep_identity"]), **lmo)
         if int(settings.get("refine", 0)) > 0:
             idx, table, coef, hist = refine_plmc(
                 F, lights_deg, idx, table, coef, iterations=int(settings["refine"]),

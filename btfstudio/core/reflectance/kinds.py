@@ -27,8 +27,8 @@ def _add_arguments(kind):
         if kind in ("plm", "plmc"):
             p.add_argument("--degree", type=int, default=None, help="mapping polynomial degree n_p (default 5)")
             p.add_argument("--mapping", default=None, choices=["histogram", "regression", "best"],
-                           help="mapping fit: Alg. 4 histogram matching (thesis, default), per-pixel regression, or best "
-                                "(both, the lower-error one per image and channel)")
+                           help="mapping fit: Alg. 4 histogram matching (thesis), per-pixel regression, or best (default: "
+                                "both, the lower-error one per image and channel)")
             p.add_argument("--no-identity-guard", dest="keep_identity", action="store_false", default=None,
                            help="keep fitted mappings even where they raise the image's MAE")
             p.add_argument("--refine", type=int, default=None,

@@ -13,7 +13,9 @@ descent on the model's own error:
    error under the current mappings;
 3. PLM-C only: reassign every pixel to the cluster whose modelled ABRDF is nearest to its data
    (a Lloyd step on the model, not on the features);
-4. refit the mappings (the same estimator as the first pass: Alg. 4 or regression) to the new lobes.
+4. refit the mappings (the same estimator as the first pass: Alg. 4 or regression) to the new lobes;
+   with ``mapping="best"`` the rounds use Alg. 4, whose monotone full-range mappings invert well, and
+   only the best round's lobes get the per-image choice between Alg. 4 and regression.
 
 The model, its storage and its synthesis are unchanged (the same arrays); only the estimate is
 better. Every iteration is measured (eq. 8.14 on the data), the best one is kept, and the loop
@@ -111,7 +113,9 @@ def refine_plm(field, lights_deg, params, coef, *, iterations: int = 3, degree: 
     ----------
     params : (H, W, C, 5) lobes; coef : (L, C, degree + 1) mappings (the first-pass PLM).
     iterations : at most this many rounds (0: return the input).
-    mapping, keep_identity, degree : the mapping estimator (see :func:`~.plm.fit_mappings_field`).
+    mapping, keep_identity, degree : the mapping estimator (see :func:`~.plm.fit_mappings_field`). With
+        ``best`` the rounds refit Alg. 4 mappings, and the last entry of the history is the per-image
+        choice between Alg. 4 and regression for the best round's lobes (kept where it is lower).
     domain : how the lobe refits weigh their targets: ``linear`` (plain least squares, as the LM
         stage), ``encoded`` or ``encoded-l1`` (:func:`encoded_weights`: the error of the 8-bit codes), or
         ``both``: every round tries the ``linear`` and the ``encoded-l1`` refit and keeps, per pixel and
@@ -137,6 +141,9 @@ def refine_plm(field, lights_deg, params, coef, *, iterations: int = 3, degree: 
     err = float(d_cur.mean() / 255.0)
     history = [err]
     kw = _lm_kwargs(lm_options)
+    final = mapping == "best" and int(iterations) > 0
+    if final:  # the rounds refit Alg. 4 mappings (they invert well); the per-image choice comes last
+        mapping = "histogram"
     for _ in range(max(0, int(iterations))):
         tgt = decode(invert_mappings(coef, s_orig), white)
         tgt = np.where(missing, np.nan, tgt)
@@ -165,6 +172,15 @@ def refine_plm(field, lights_deg, params, coef, *, iterations: int = 3, degree: 
         if e >= err:
             break
         err, best = e, (params, coef)
+    if final:
+        params, coef = best
+        cb = fit_mappings_field(lafortune_eval(params, U), F, degree=degree, white=white, mapping="best",
+                                keep_identity=keep_identity).astype(np.float32)
+        e = float(np.abs(mapped_codes8(lafortune_eval(params, U), cb, white=white).astype(np.int16) - ob).mean()
+                  / 255.0)
+        history.append(e)
+        if e < err:
+            best = (params, cb)
     return best[0], best[1], history
 
 
@@ -217,6 +233,9 @@ def refine_plmc(field, lights_deg, index, table, coef, *, iterations: int = 3, r
     err = error(lab, tab, cf)
     history = [err]
     best = (lab, tab, cf)
+    final = mapping == "best" and int(iterations) > 0
+    if final:  # as refine_plm: Alg. 4 in the rounds, the per-image choice at the end
+        mapping = "histogram"
     for _ in range(max(0, int(iterations))):
         tgt = decode(invert_mappings(cf, s_orig), white).reshape(L, H * W, C)
         cnt = np.stack([np.bincount(lab[:, c], minlength=M) for c in range(C)], axis=1).astype(np.float64)
@@ -256,6 +275,15 @@ def refine_plmc(field, lights_deg, index, table, coef, *, iterations: int = 3, r
         if e >= err:
             break
         err, best = e, (lab.copy(), tab, cf)
+    if final:
+        lab, tab, cf = best
+        lm = lafortune_eval(tab[lab, chans].reshape(H, W, C, 5), U)
+        cb = fit_mappings_field(lm, F, degree=degree, white=white, mapping="best",
+                                keep_identity=keep_identity).astype(table_dtype).astype(np.float32)
+        e = error(lab, tab, cb)
+        history.append(e)
+        if e < err:
+            best = (lab, tab, cb)
     lab, tab, cf = best
     idx_out = (lab[:, 0].reshape(H, W) if shared else lab.reshape(H, W, C)).astype(idx_in.dtype)
     return idx_out, tab.astype(table_dtype), cf.astype(table_dtype), history
