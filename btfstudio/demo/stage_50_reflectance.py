@@ -7,6 +7,9 @@ TITLE = "Reflectance models: one-lobe Lafortune (LM), polynomial extension (PLM)
 REQUIRES = ("dataset",)
 
 _COLOURS = {"LM": (40, 90, 220), "PLM": (220, 40, 40), "PLM-C": (230, 150, 20)}
+_DOMAIN_WORDS = {"linear": "least squares", "encoded": "least squares on the 8-bit codes",
+                 "encoded-l1": "reweighted L1 on the 8-bit codes",
+                 "both": "least squares and reweighted L1 on the 8-bit codes, the better per pixel"}
 
 
 def curve_plot(curves: dict, width: int = 360, height: int = 160, margin: int = 12) -> np.ndarray:
@@ -47,15 +50,18 @@ def run(ctx, section):
         r = fit_model(ds, "plm", views=views, **opts)
         r_lm = fit_model(ds, "lm", views=views, **opts)  # the plain LM, for the image comparison
         rc = fit_model(ds, "plmc", views=views, clusters=64 if ctx.quick else 256, **opts)
+        st = r["model"].attrs["settings"]
         section.text(
             f"For each of {len(views)} reflectance fields ({ds.n_lights} lights, {ds.height}² pixels, 3 channels) "
             f"a one-lobe Lafortune model (eq. 8.11) was fitted to every pixel and channel ({r['fits']} fits in "
             f"{r['lm_seconds']:.1f} s by the batched Levenberg–Marquardt solver), the per-image histogram-"
-            f"matching polynomials of PLM (Alg. 4, degree 5) were fitted, and PLM-C clustered the pixels "
+            f"matching polynomials of PLM (Alg. 4, degree {st['degree']}) were fitted, and PLM-C clustered the pixels "
             f"(Jeffrey-divergence image subset, Alg. 5; K-means) into one index image per view with a lobe per "
-            f"cluster. Both were then refined jointly ({r['model'].attrs['settings']['refine']} rounds: lobes "
-            f"refitted through the inverted mappings, PLM-C pixels moved to the nearest modelled cluster, "
-            f"mappings refitted). The best any per-image mapping of PLM's lobes could reach is "
+            f"cluster. Both were then refined jointly ({st['refine']} rounds: lobes refitted through the "
+            f"inverted mappings ({_DOMAIN_WORDS.get(st.get('refine_domain', 'linear'), st.get('refine_domain'))}), "
+            f"PLM-C pixels moved to the nearest modelled cluster, mappings refitted"
+            f"{'; at the end each image keeps the better of Alg. 4 and the regression mapping' if st['mapping'] == 'best' else ''}"
+            f"). The best any per-image mapping of PLM's lobes could reach is "
             f"MAE {r['mae_bound']:.4f} (per-level medians), beside PLM's {r['mae']:.4f}. MAE is eq. 8.15 on 8-bit sRGB images (as Table 8.1); compression is the raw 8-bit size "
             f"over the model's size on disk at the same resolution.")
         section.table([["LM", f"{r['mae_lm']:.4f}", "-"],
