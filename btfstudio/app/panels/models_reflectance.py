@@ -112,6 +112,7 @@ class ModelsReflectancePanel(Panel):
         self.refine_spin.setToolTip("rounds of joint lobe/mapping refinement for PLM and PLM-C "
                                     "(0 = the thesis's two-step estimate; each round costs about one LM fit)")
         top.addWidget(self.refine_spin)
+        top.addWidget(QLabel("in"))
         self.domain_combo = QComboBox()
         for label, d in (("both", "both"), ("least squares", "linear"), ("8-bit L2", "encoded"),
                          ("8-bit L1", "encoded-l1")):
