@@ -55,7 +55,7 @@ def add_arguments(p):
                    help="also measure the VQ floor: each pixel's whole ABRDF replaced by its cluster's (K-means "
                         "with --plmc-clusters per view), the least error of any model with one such index per pixel")
     p.add_argument("--refine", type=int, default=None,
-                   help="rounds of joint lobe/mapping refinement of PLM and PLM-C (default: the fit default, 2; "
+                   help="rounds of joint lobe/mapping refinement of PLM and PLM-C (default: the fit default, 3; "
                         "0 = the thesis's two-step estimate)")
     p.add_argument("--refine-domain", default=None, choices=["linear", "encoded", "encoded-l1", "both"],
                    help="how the refinement refits lobes (default: the fit default, both; linear = plain least "

@@ -38,7 +38,7 @@ def test_fit_curves_and_comparison(qtbot, ctx, material_dataset):
     job = p.run_fit("plm", max_iter=25)
     assert job.wait(120)
     qtbot.waitUntil(lambda: "plm" in p.models, timeout=30000)
-    assert p.models["plm"].attrs["settings"]["refine"] == 2  # the panel's Refine knob reaches the fit
+    assert p.models["plm"].attrs["settings"]["refine"] == 3  # the panel's Refine knob reaches the fit
     assert p.models["plm"].attrs["settings"]["refine_domain"] == "both"  # and its domain
     p.refine_spin.setValue(0)
     p.domain_combo.setCurrentIndex(p.domain_combo.findData("encoded-l1"))

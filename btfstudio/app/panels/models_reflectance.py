@@ -108,7 +108,7 @@ class ModelsReflectancePanel(Panel):
         top.addWidget(QLabel("Refine"))
         self.refine_spin = QSpinBox()
         self.refine_spin.setRange(0, 10)
-        self.refine_spin.setValue(2)
+        self.refine_spin.setValue(3)
         self.refine_spin.setToolTip("rounds of joint lobe/mapping refinement for PLM and PLM-C "
                                     "(0 = the thesis's two-step estimate; each round costs about one LM fit)")
         top.addWidget(self.refine_spin)

@@ -33,7 +33,7 @@ KINDS = ("lm", "plm", "plmc")
 DEFAULTS = {
     "lm": dict(start_mode="peak+median", init_sample=4096, max_iter=40, tol=1e-6, saturation=None,
                n_max=1e4, retry_rel=0.3, n_peak=0.0),
-    "plm": dict(degree=5, mapping="best", keep_identity=True, refine=2, refine_domain="both"),
+    "plm": dict(degree=5, mapping="best", keep_identity=True, refine=3, refine_domain="both"),
     "plmc": dict(clusters=256, n_subset=10, index_mode="rgb", features="subset", pca_dims=24,
                  table_dtype="float16", kmeans_sample=20000, degree=5, reassign=True),
 }

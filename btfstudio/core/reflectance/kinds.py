@@ -32,7 +32,7 @@ def _add_arguments(kind):
             p.add_argument("--no-identity-guard", dest="keep_identity", action="store_false", default=None,
                            help="keep fitted mappings even where they raise the image's MAE")
             p.add_argument("--refine", type=int, default=None,
-                           help="rounds of joint lobe/mapping refinement (default 2; 0 = the thesis's two steps)")
+                           help="rounds of joint lobe/mapping refinement (default 3; 0 = the thesis's two steps)")
             p.add_argument("--refine-domain", dest="refine_domain", default=None,
                            choices=["linear", "encoded", "encoded-l1", "both"],
                            help="how the refinement refits lobes: plain least squares (linear), on the 8-bit codes "
