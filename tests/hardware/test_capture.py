@@ -77,12 +77,12 @@ def _frames_in_journal(path):
 
 
 def test_sigkill_at_random_moments_then_resume(tmp_path):
-    """A sparse capture killed with SIGKILL at 5 random moments, resumed each time with
+    """A sparse capture (32 frames) killed with SIGKILL at 5 random moments, resumed each time with
     `btfstudio capture --resume`, ends with exactly the planned frames, each decodable, none twice."""
     import multiprocessing as mp
     from btfstudio.hardware.testing import run_cli_quietly
     out = tmp_path / "crash"
-    planned = 16
+    planned = 32  # enough that 5 kills (at most 3 frames and 30 ms apart each) cannot use them all up
     base = ["capture", "--sim", "--plan", "sparse", "--subset", str(planned), "--frame", "64x48", "--size", "16",
             "--time-scale", "0.002", "--order", "nn", "--json"]
     rng = np.random.default_rng(2024)
@@ -101,7 +101,7 @@ def test_sigkill_at_random_moments_then_resume(tmp_path):
         t_end = time.monotonic() + 60
         while p.exitcode is None and _frames_in_journal(out) < target and time.monotonic() < t_end:
             time.sleep(0.001)
-        time.sleep(float(rng.uniform(0.0, 0.1)))
+        time.sleep(float(rng.uniform(0.0, 0.03)))
         if p.exitcode is not None:
             pytest.fail(f"the capture ended (exit {p.exitcode}) before kill {kills + 1}")
         os.kill(p.pid, signal.SIGKILL)
