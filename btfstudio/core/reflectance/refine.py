@@ -71,7 +71,7 @@ def invert_mappings(coef, s) -> np.ndarray:
 def encoded_weights(target, white: float = 1.0, *, domain: str = "encoded", model=None) -> np.ndarray:
     """Least-squares weights that make a linear-domain lobe fit minimise the error of the 8-bit codes.
 
-    The error is measured on sRGB codes (eq. 8.14), whose slope is 12.92 at black and 0.5 at white: a
+    The error is measured on sRGB codes (eq. 8.14), whose slope is 12.92 at black and 0.44 at white: a
     linear least-squares fit spends its accuracy on the bright samples, where the codes forgive most.
     ``encoded``: w = e'(y)², the Gauss–Newton linearisation of Σ (e(f) − e(y))² with e the encoding.
     ``encoded-l1``: additionally divided by max(|e(f) − e(y)|, half a code) at the current ``model``
@@ -173,11 +173,11 @@ def refine_plm(field, lights_deg, params, coef, *, iterations: int = 3, degree: 
             break
         err, best = e, (params, coef)
     if final:
-        params, coef = best
-        cb = fit_mappings_field(lafortune_eval(params, U), F, degree=degree, white=white, mapping="best",
+        params = best[0]
+        lm = lafortune_eval(params, U)
+        cb = fit_mappings_field(lm, F, degree=degree, white=white, mapping="best",
                                 keep_identity=keep_identity).astype(np.float32)
-        e = float(np.abs(mapped_codes8(lafortune_eval(params, U), cb, white=white).astype(np.int16) - ob).mean()
-                  / 255.0)
+        e = float(np.abs(mapped_codes8(lm, cb, white=white).astype(np.int16) - ob).mean() / 255.0)
         history.append(e)
         if e < err:
             best = (params, cb)
