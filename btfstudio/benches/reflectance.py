@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.reflectance.choices import DOMAINS, MAPPINGS
+
 STAGE = "reflectance"
 HELP = "LM fitter speed vs scipy; LM/PLM/PLM-C/PCA MAE and compression on the virtual presets"
 
@@ -48,7 +50,7 @@ def add_arguments(p):
     p.add_argument("--plmc-features", default="pca", choices=["subset", "pca"],
                    help="PLM-C clustering features (default pca; 'subset' is Alg. 5)")
     p.add_argument("--plmc-clusters", type=int, default=256, help="PLM-C clusters per view (256)")
-    p.add_argument("--mapping", default=None, choices=["histogram", "regression", "best"],
+    p.add_argument("--mapping", default=None, choices=MAPPINGS,
                    help="PLM/PLM-C mapping fit (default: the fit default, best of Alg. 4 and regression per image)")
     p.add_argument("--degree", type=int, default=5, help="degree n_p of the PLM/PLM-C mapping polynomials (5)")
     p.add_argument("--vq-floor", action="store_true",
@@ -57,7 +59,7 @@ def add_arguments(p):
     p.add_argument("--refine", type=int, default=None,
                    help="rounds of joint lobe/mapping refinement of PLM and PLM-C (default: the fit default, 3; "
                         "0 = the thesis's two-step estimate)")
-    p.add_argument("--refine-domain", default=None, choices=["linear", "encoded", "encoded-l1", "both"],
+    p.add_argument("--refine-domain", default=None, choices=DOMAINS,
                    help="how the refinement refits lobes (default: the fit default, both; linear = plain least "
                         "squares as in the LM stage)")
     p.add_argument("--lights", default="bonn81", help="light sampling (bonn81)")

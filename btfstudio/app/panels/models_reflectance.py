@@ -18,6 +18,7 @@ from PySide6.QtWidgets import (QComboBox, QGridLayout, QGroupBox, QHBoxLayout, Q
                                QVBoxLayout, QWidget)
 
 from ...core.colour import to_srgb8
+from ...core.reflectance.choices import DOMAINS
 from ...core.errors import BTFStudioError, Cancelled
 from ..widgets import ImageCanvas
 from .base import Panel
@@ -114,9 +115,9 @@ class ModelsReflectancePanel(Panel):
         top.addWidget(self.refine_spin)
         top.addWidget(QLabel("in"))
         self.domain_combo = QComboBox()
-        for label, d in (("both", "both"), ("least squares", "linear"), ("8-bit L2", "encoded"),
-                         ("8-bit L1", "encoded-l1")):
-            self.domain_combo.addItem(label, d)
+        labels = {"both": "both", "linear": "least squares", "encoded": "8-bit L2", "encoded-l1": "8-bit L1"}
+        for d in sorted(DOMAINS, key=lambda d: d != "both"):  # the default first
+            self.domain_combo.addItem(labels[d], d)
         self.domain_combo.setToolTip("how refinement refits the lobes: plain least squares (as the LM stage), on "
                                      "the 8-bit codes the MAE measures (L2 or reweighted L1), or both, keeping the "
                                      "better per pixel (twice the cost)")

@@ -24,6 +24,7 @@ from .evaluate import compression_ratio, disk_bytes, mae_images, mapping_bound_i
 from .lafortune import fit_reflectance_field, lafortune_eval
 from .plm import apply_mappings_field, fit_mappings_field
 from .plmc import fit_plmc_field
+from .choices import DOMAINS
 from .refine import refine_plm, refine_plmc
 
 __all__ = ["KINDS", "DEFAULTS", "fit_view", "fit_model", "fit_model_path", "stored_curves", "settings_for"]
@@ -60,7 +61,6 @@ def settings_for(kind: str, **overrides) -> dict:
                 raise InputError("fit option", f"one of {sorted(s)}", repr(k))
             s[k] = v
     if "refine_domain" in s:
-        from .refine import DOMAINS
         if s["refine_domain"] not in DOMAINS:
             raise InputError("refine_domain", f"one of {', '.join(DOMAINS)}", repr(s["refine_domain"]))
     return s

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 
 from ..models_registry import register_kind
+from .choices import DOMAINS, MAPPINGS
 
 _HELP = {"lm": "one-lobe Lafortune model per reflectance field (thesis eq. 8.11)",
          "plm": "polynomial extension of the one-lobe Lafortune model (eqs 8.12-8.13)",
@@ -26,7 +27,7 @@ def _add_arguments(kind):
                        help="values >= this are clipped samples (one-sided residual); default none")
         if kind in ("plm", "plmc"):
             p.add_argument("--degree", type=int, default=None, help="mapping polynomial degree n_p (default 5)")
-            p.add_argument("--mapping", default=None, choices=["histogram", "regression", "best"],
+            p.add_argument("--mapping", default=None, choices=MAPPINGS,
                            help="mapping fit: Alg. 4 histogram matching (thesis), per-pixel regression, or best (default: "
                                 "both, the lower-error one per image and channel)")
             p.add_argument("--no-identity-guard", dest="keep_identity", action="store_false", default=None,
@@ -34,7 +35,7 @@ def _add_arguments(kind):
             p.add_argument("--refine", type=int, default=None,
                            help="rounds of joint lobe/mapping refinement (default 3; 0 = the thesis's two steps)")
             p.add_argument("--refine-domain", dest="refine_domain", default=None,
-                           choices=["linear", "encoded", "encoded-l1", "both"],
+                           choices=DOMAINS,
                            help="how the refinement refits lobes: plain least squares (linear), on the 8-bit codes "
                                 "(encoded: L2, encoded-l1: reweighted L1), or both per pixel (default both)")
         if kind == "plmc":

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.polynomial import chebyshev as C
 
 from ..colour import linear_to_srgb, srgb_to_linear
+from .choices import MAPPINGS
 
 __all__ = ["encode", "decode", "match_mapping", "fit_mapping", "fit_mapping_regression", "identity_coef",
            "apply_mapping", "fit_mappings_field", "apply_mappings_field", "mapped_codes8"]
@@ -127,10 +128,6 @@ def fit_mapping_regression(lm_s, orig_s, *, degree: int = 5, sample: int = 20000
         r = np.abs(V @ coef - b)
         w = 1.0 / np.maximum(r, 1.0 / 255)
     return coef
-
-
-#: the mapping estimators of :func:`fit_mappings_field`
-MAPPINGS = ("histogram", "regression", "best")
 
 
 def fit_mappings_field(lm_images, orig_images, *, degree: int = 5, levels: int = 256, white: float = 1.0,

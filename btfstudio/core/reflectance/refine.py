@@ -26,14 +26,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from .choices import DOMAINS
 from .evaluate import codes8
 from .lafortune import fit_lafortune, lafortune_eval, light_vectors
 from .plm import apply_mapping, decode, encode, fit_mappings_field, mapped_codes8
 
 __all__ = ["invert_mappings", "refine_plm", "refine_plmc", "encoded_weights", "DOMAINS"]
 
-#: how the lobe refits weigh the carried-back targets (see :func:`encoded_weights`)
-DOMAINS = ("linear", "encoded", "encoded-l1", "both")
 
 _GRID = np.linspace(0.0, 1.0, 2049)
 _LEVELS = 4096
