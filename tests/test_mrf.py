@@ -519,6 +519,38 @@ def test_model_save_load_round_trip(tiny_model):
     assert np.array_equal(m2.render(45, 0, 0, 0, 48, seed=5), m3.render(45, 0, 0, 0, 48, seed=5))
 
 
+def test_subspace_cache_is_bounded_in_bytes(tiny_model, monkeypatch):
+    """Paging through many sizes and seeds keeps at most the cache bound, newest first, and a
+    cached image is the same (read-only) array as a fresh synthesis."""
+    from btfstudio.core.lru import ArrayLRU
+    m = tiny_model
+    one = m.subspace_image(0, (48, 48), seed=0)
+    monkeypatch.setattr(m, "_cache", ArrayLRU(3 * one.nbytes))
+    for seed in range(10):
+        a = m.subspace_image(0, (48, 48), seed=seed)
+        assert m.subspace_image(0, (48, 48), seed=seed) is a and not a.flags.writeable
+    assert len(m._cache) == 3 and m._cache.nbytes <= 3 * one.nbytes
+    assert (0, (48, 48), 9) in m._cache and (0, (48, 48), 0) not in m._cache
+    np.testing.assert_array_equal(m.subspace_image(0, (48, 48), seed=0), one)
+
+
+def test_array_lru_order_and_oversized_entry():
+    from btfstudio.core.lru import ArrayLRU
+    c = ArrayLRU(200)
+    for k in "abc":
+        c.get(k, lambda: np.zeros(10))          # 80 bytes each: 'a' goes when 'c' comes
+    assert "a" not in c and "b" in c and "c" in c and c.nbytes == 160
+    c.get("b", lambda: pytest.fail("b is cached"))   # touching 'b' makes 'c' the oldest
+    c.get("d", lambda: np.zeros(10))
+    assert "c" not in c and "b" in c and "d" in c
+    big = c.get("e", lambda: np.zeros(100))   # alone over the bound: kept, everything else goes
+    assert len(c) == 1 and c.get("e", lambda: None) is big
+    c.clear()
+    assert len(c) == 0 and c.nbytes == 0
+    with pytest.raises(ValueError):
+        ArrayLRU(-1)
+
+
 def test_fit_kind_validation(tiny_btf):
     from btfstudio.core.errors import InputError
     from btfstudio.core.mrf.model import fit_btf_model

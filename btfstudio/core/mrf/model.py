@@ -43,8 +43,12 @@ import numpy as np
 from ..errors import DatasetError, InputError, NumericalWarning
 from ..geometry import HemisphereTriangulation, pair_weights, sph_to_vec_deg
 from ..jobs import report
+from ..lru import ArrayLRU
 from ..relight import bump_filter, displacement_filter
 from .subspace import KINDS, SubspaceModel, fit_subspace
+
+# Synthesised subspace images kept per model: a 1024² float64 RGB image is 24 MiB, so about 21 of them.
+SUBSPACE_CACHE_BYTES = 512 * 2**20
 
 
 @dataclass
@@ -57,7 +61,7 @@ class ProbabilisticBTFModel:
     range_tiles: np.ndarray | None    # (T, t, t) seamless range-map tiles, pixel units
     attrs: dict = field(default_factory=dict)
     path: Path | None = None
-    _cache: dict = field(default_factory=dict, repr=False)
+    _cache: ArrayLRU = field(default_factory=lambda: ArrayLRU(SUBSPACE_CACHE_BYTES), repr=False)
 
     @property
     def n_subspaces(self) -> int:
@@ -70,11 +74,10 @@ class ProbabilisticBTFModel:
 
     # ---------------------------------------------------------------- synthesis
     def subspace_image(self, k: int, size, seed: int = 0) -> np.ndarray:
-        """Synthesised image of subspace ``k`` at ``size`` (H, W), cached."""
-        key = (k, tuple(size), int(seed))
-        if key not in self._cache:
-            self._cache[key] = np.maximum(self.subspaces[k].synthesize(size, seed=seed), 0.0)
-        return self._cache[key]
+        """Synthesised image of subspace ``k`` at ``size`` (H, W), cached (read-only; the cache keeps at
+        most ``SUBSPACE_CACHE_BYTES``, least recently used out)."""
+        key = (int(k), tuple(int(s) for s in size), int(seed))
+        return self._cache.get(key, lambda: np.maximum(self.subspaces[k].synthesize(size, seed=seed), 0.0))
 
     @cached_property
     def _view_triangulation(self) -> HemisphereTriangulation:

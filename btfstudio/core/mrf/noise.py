@@ -15,41 +15,20 @@ Arrays returned are read-only views of the cache.
 """
 from __future__ import annotations
 
-import threading
-from collections import OrderedDict
-
 import numpy as np
 
+from ..lru import ArrayLRU
+
 CACHE_BYTES = 256 * 2**20
-_cache: "OrderedDict[tuple, np.ndarray]" = OrderedDict()
-_lock = threading.Lock()
-_bytes = 0
+_cache = ArrayLRU(CACHE_BYTES)
 
 
 def _get(key, make):
-    global _bytes
-    with _lock:
-        a = _cache.get(key)
-        if a is not None:
-            _cache.move_to_end(key)
-            return a
-    a = make()
-    a.setflags(write=False)
-    with _lock:
-        if key not in _cache:
-            _cache[key] = a
-            _bytes += a.nbytes
-            while _bytes > CACHE_BYTES and len(_cache) > 1:
-                _, old = _cache.popitem(last=False)
-                _bytes -= old.nbytes
-    return a
+    return _cache.get(key, make)
 
 
 def clear() -> None:
-    global _bytes
-    with _lock:
-        _cache.clear()
-        _bytes = 0
+    _cache.clear()
 
 
 def white_noise(seed: int, shape) -> np.ndarray:
