@@ -15,6 +15,7 @@ def panel(qtbot, ctx):
     p.resize(1300, 800)
     p.show()
     qtbot.waitExposed(p)
+    assert p.job is None and p.image is None      # nothing rendered before it is first shown
     p.size_spin.setValue(32)
     assert p.wait_idle(60)
     return p
@@ -24,6 +25,21 @@ def test_panel_is_discovered():
     from btfstudio.app.panels import discover_panels
     from btfstudio.app.panels.materials import MaterialsPanel
     assert MaterialsPanel in discover_panels() and MaterialsPanel.ORDER == 15
+
+
+def test_first_preview_on_activation(qtbot, ctx):
+    from btfstudio.app.panels.materials import MaterialsPanel
+    p = MaterialsPanel(ctx)
+    qtbot.addWidget(p)
+    p.size_spin.blockSignals(True)
+    p.size_spin.setValue(24)
+    p.size_spin.blockSignals(False)
+    assert p.job is None and p.image is None
+    p.activated()
+    assert p.wait_idle(60) and p.image.shape == (24, 24, 3)
+    job = p.job
+    p.activated()                                   # shown again: the preview is kept, not re-rendered
+    assert p.job is job is None
 
 
 def test_preview_follows_the_controls(qtbot, panel, tmp_path):

@@ -2,7 +2,8 @@
 
 * Pick a **preset** (size, seed, relief), a **view** and a **light** (θ/φ in degrees) and the render
   options (cast shadows, masking/parallax, subsurface, inter-reflection); the preview re-renders in a
-  background job with :func:`btfstudio.core.materials.render_image`.
+  background job with :func:`btfstudio.core.materials.render_image`. The first preview is rendered
+  when the panel is first shown, not when the workstation starts.
 * The ground-truth maps (height, normals, albedo, specular, roughness, tangent) are shown beside it.
 * **Contact sheet** renders the preset's sheet of (view, light) pairs
   (:func:`~btfstudio.core.materials.contact_sheet`); **Save sheet…** writes it as PNG.
@@ -90,7 +91,18 @@ class MaterialsPanel(Panel):
         self.job = None
         self._pending = False
         self._build()
-        self.request_preview()
+        self.description_label.setText(self._description())
+        # Nothing is rendered until the panel is first shown (or a control changes): the main window
+        # builds every panel at start-up, and a preview nobody looks at should not take a core.
+
+    def activated(self) -> None:
+        """First time shown: render the preview."""
+        if self.image is None and not self._busy():
+            self.request_preview()
+
+    def _description(self) -> str:
+        from ...core.materials import DESCRIPTIONS
+        return DESCRIPTIONS.get(self.preset_combo.currentText(), "")
 
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
@@ -278,8 +290,7 @@ class MaterialsPanel(Panel):
     # ------------------------------------------------------------------ actions
     def request_preview(self) -> None:
         """Re-render the preview (coalesced: one job at a time, the newest request wins)."""
-        from ...core.materials import DESCRIPTIONS
-        self.description_label.setText(DESCRIPTIONS.get(self.preset_combo.currentText(), ""))
+        self.description_label.setText(self._description())
         if self._busy():
             self._pending = True
             return
