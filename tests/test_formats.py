@@ -436,6 +436,34 @@ def test_cli_import_export_info(tmp_path, rng, capsys):
     _nothing_left(tmp_path, "j.btfd")
 
 
+@pytest.mark.parametrize("kind,dst", [("utia", "u"), ("ubo2003", "z.zip"), ("ubo2014", "b.btf")])
+def test_info_describes_a_source_before_import(tmp_path, rng, capsys, kind, dst):
+    from btfstudio.cli import main
+    src = _dataset(tmp_path, rng)
+    export_dataset(src, kind, tmp_path / dst)
+    assert main(["info", str(tmp_path / dst), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    n = len(_dirs())
+    assert info["format"] == kind and (info["views"], info["lights"], info["height"], info["width"]) == (n, n, H, W)
+    assert info["images"] == n * n and info["raw_bytes"] == n * n * H * W * 3
+    assert info["theta_v_deg"] == [0.0, 45.0] and info["theta_l_deg"] == [0.0, 45.0]
+    assert not (tmp_path / (Path(dst).stem + ".btfd")).exists()       # nothing was imported
+
+
+def test_info_on_a_damaged_source_names_the_problem(tmp_path, rng, capsys):
+    from btfstudio.cli import main
+    src = _dataset(tmp_path, rng)
+    export_dataset(src, "utia", tmp_path / "u")
+    next((tmp_path / "u" / "tv045_pv090").iterdir()).unlink()
+    assert main(["info", str(tmp_path / "u"), "--json"]) == 2
+    err = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert err["type"] == "FormatError" and "missing" in err["error"] and "tv045_pv090" in err["error"]
+    (tmp_path / "plain.txt").write_text("hello")
+    assert main(["info", str(tmp_path / "plain.txt"), "--json"]) == 2
+    err = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert "UBO2003" in err["error"] and "none of these" in err["error"]
+
+
 def test_export_refuses_non_integral_angles(tmp_path):
     s = Sampling.from_angles("odd", [[0, 0], [33.3, 10]])
     ds = create_dataset(tmp_path / "o.btfd", s, s, 2, 2)

@@ -81,8 +81,9 @@ def apply_settings_to_context(ctx: AppContext) -> None:
 class ImportDialog(QDialog):
     """Choose a format, a source, the new dataset folder and the import options.
 
-    Picking a source detects its format (``btfstudio.core.formats.detect`` when present) and proposes
-    ``<source>.btfd`` beside it as the dataset folder. :attr:`options` holds the reader options
+    Picking a source detects its format (``btfstudio.core.formats.detect`` when present), says what it
+    holds (``btfstudio.core.formats.describe``, as ``btfstudio info SRC`` does, or why it cannot be read)
+    and proposes ``<source>.btfd`` beside it as the dataset folder. :attr:`options` holds the reader options
     (``size``: keep or N / HxW pixels, with ``resize`` 'area' or 'crop'; ``dtype``: storage precision).
     """
 
@@ -103,6 +104,10 @@ class ImportDialog(QDialog):
         row.addWidget(self.src, 1)
         row.addWidget(src_btn)
         form.addRow("Source", row)
+        self.contents = QLabel("")
+        self.contents.setObjectName("import_contents")
+        self.contents.setWordWrap(True)
+        form.addRow("Contents", self.contents)
         self.out = QLabel("(none)")
         out_btn = QPushButton("Choose dataset folder…")
         out_btn.clicked.connect(self._choose_out)
@@ -152,6 +157,7 @@ class ImportDialog(QDialog):
         names = [f.name for f in self.formats]
         if kind in names:
             self.format.setCurrentIndex(names.index(kind))
+        self.contents.setText(importers.describe_source(path))
         if self.out_path is None:
             p = Path(path)
             self.set_output(p.parent / (p.stem + ".btfd"))

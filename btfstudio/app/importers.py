@@ -67,6 +67,21 @@ def detect_format(src) -> str | None:
         return None
 
 
+def describe_source(src) -> str:
+    """One line on what ``src`` holds (``btfstudio.core.formats.describe``), or why it cannot be read."""
+    try:
+        from ..core import formats
+        d = formats.describe(src)
+    except InputError as exc:
+        return f"cannot be read: {exc}"
+    except Exception as exc:      # a reader bug must not break the dialog; the import reports it in full
+        return f"cannot be read: {type(exc).__name__}: {exc}"
+    mib = d["raw_bytes"] / 2**20
+    return (f"{d['format']}: {d['views']} views × {d['lights']} lights of {d['height']}×{d['width']} px, "
+            f"θv {d['theta_v_deg'][0]:g}–{d['theta_v_deg'][1]:g}°, θl {d['theta_l_deg'][0]:g}–{d['theta_l_deg'][1]:g}°; "
+            f"{mib:.1f} MiB at 8 bits per channel")
+
+
 def available_formats() -> list[ImportFormat]:
     """The known formats whose reader is installed."""
     return [f for f in KNOWN_FORMATS if find_importer(f.name) is not None]

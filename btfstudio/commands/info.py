@@ -1,4 +1,5 @@
-"""``btfstudio info PATH``: what a dataset (or capture session) holds."""
+"""``btfstudio info PATH``: what a dataset, capture session, model or exchange-format source (UTIA folder,
+UBO2003 zip, UBO2014 ``.btf``, before it is imported) holds."""
 from __future__ import annotations
 
 import json
@@ -13,7 +14,8 @@ DESCRIBERS: list = []
 
 def register(sub):
     from ..cli import add_json_flag
-    p = sub.add_parser("info", help="describe a dataset, capture session or model")
+    p = sub.add_parser("info", help="describe a dataset, capture session, model, or a UTIA/UBO2003/UBO2014 "
+                                    "source before import")
     p.add_argument("path")
     add_json_flag(p)
     p.set_defaults(func=run)
@@ -29,8 +31,11 @@ def describe(path) -> dict:
     for pred, fn in DESCRIBERS:
         if pred(path):
             return fn(path)
-    raise InputError(path, "a BTF Studio dataset, capture session or model", "none of these" if path.exists()
-                     else "no such file or folder")
+    from ..core import formats
+    if formats.detect(path) is not None:
+        return formats.describe(path)
+    raise InputError(path, "a BTF Studio dataset, capture session or model, or a UTIA folder, UBO2003 zip or "
+                     "UBO2014 .btf file", "none of these" if path.exists() else "no such file or folder")
 
 
 def _load_describers():

@@ -401,6 +401,12 @@ def test_import_dialog_detects_format_and_collects_options(qtbot, ctx, tiny_data
     dlg.format.setCurrentIndex(len(formats) - 1)
     dlg.set_source(tmp_path / "folder")
     assert dlg.chosen.name == "utia"                               # detected from the content
+    assert dlg.contents.text().startswith("utia: 2 views × 2 lights of ")
+    dlg2 = ImportDialog(ctx, formats)
+    qtbot.addWidget(dlg2)
+    (tmp_path / "junk.btf").write_bytes(b"!nope")
+    dlg2.set_source(tmp_path / "junk.btf")
+    assert dlg2.contents.text().startswith("cannot be read: ") and "junk.btf" in dlg2.contents.text()
     assert dlg.out_path == str(tmp_path / "folder.btfd") and ok.isEnabled()
     assert dlg.options == {"dtype": "float32", "resize": "area"}
     dlg.size.setText("4x5")

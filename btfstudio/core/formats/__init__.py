@@ -8,6 +8,9 @@ call, skipping the images already written); corrupt or hostile input raises
 >>> from btfstudio.core import formats
 >>> formats.import_dataset("utia", "SRC", "out.btfd")          # doctest: +SKIP
 >>> formats.export_dataset("out.btfd", "ubo2003", "out.zip")    # doctest: +SKIP
+>>> formats.describe("SRC")                                      # doctest: +SKIP
+
+:func:`describe` says what a source holds before it is imported (``btfstudio info SRC``).
 """
 from __future__ import annotations
 
@@ -62,3 +65,60 @@ def detect(src) -> str | None:
         if head.startswith(b"!"):
             return "ubo2014"
     return None
+
+
+def describe(src) -> dict:
+    """What an exchange-format source holds, without importing it.
+
+    The same keys as a dataset's ``info()`` where they apply: ``format``, ``path``, ``views``,
+    ``lights``, ``height``, ``width``, ``images`` (stored), ``raw_bytes`` (views × lights × H × W × 3
+    at 8 bits per channel, the size compression ratios are measured against), the θ ranges of the
+    views and lights, and ``ignored`` (names that do not follow the format's pattern). The listing is
+    validated as an import would validate it (missing or duplicate directions raise
+    :class:`~btfstudio.core.errors.FormatError`); only the first image is decoded (UTIA, UBO2003), for
+    its size, and nothing is decoded for UBO2014, whose header holds it.
+    """
+    from pathlib import Path
+
+    import numpy as np
+
+    p = Path(src)
+    kind = detect(p)
+    if kind is None:
+        raise InputError(p, "a UTIA folder (tv###_pv### sub-folders), a UBO2003 zip or a UBO2014 .btf file",
+                         "none of these" if p.exists() else "no such file or folder")
+    extra: dict = {}
+    if kind == "utia":
+        from .utia import _read, scan_utia
+        sc = scan_utia(p)
+        first = _read(sc["files"][(0, 0)], sc["ext"])
+        views, lights, (h, w) = sc["views"], sc["lights"], first.shape[:2]
+        images, ignored = len(sc["files"]), len(sc["ignored"])
+        extra["image_format"] = sc["ext"]
+    elif kind == "ubo2003":
+        import zipfile
+
+        from .ubo2003 import MAX_ENTRY_BYTES, _read_entry, scan_ubo2003
+        sc = scan_ubo2003(p)
+        with zipfile.ZipFile(p) as zf:
+            first = _read_entry(zf, sc["entries"][(0, 0)], p, MAX_ENTRY_BYTES)
+        views, lights, (h, w) = sc["views"], sc["lights"], first.shape[:2]
+        images, ignored = len(sc["entries"]), len(sc["ignored"])
+        extra["image_format"] = "jpeg"
+    else:
+        from .ubo2014 import read_header
+        f = read_header(p)
+        views, lights, h, w = f.views_deg.tolist(), f.lights_deg.tolist(), f.height, f.width
+        images, ignored = len(views) * len(lights), 0
+        extra.update(f.summary())
+        for k in ("views", "lights", "height", "width"):
+            extra.pop(k, None)
+    v = np.asarray(views, float).reshape(-1, 2)
+    l_ = np.asarray(lights, float).reshape(-1, 2)
+    out = {"format": kind, "path": str(p), "views": len(v), "lights": len(l_), "height": int(h), "width": int(w),
+           "images": int(images), "raw_bytes": int(len(v) * len(l_) * int(h) * int(w) * 3),
+           "theta_v_deg": [float(v[:, 0].min()), float(v[:, 0].max())],
+           "theta_l_deg": [float(l_[:, 0].min()), float(l_[:, 0].max())],
+           "ignored": int(ignored)}
+    out.update(extra)
+    return out
