@@ -76,10 +76,19 @@ def describe_source(src) -> str:
         return f"cannot be read: {exc}"
     except Exception as exc:      # a reader bug must not break the dialog; the import reports it in full
         return f"cannot be read: {type(exc).__name__}: {exc}"
-    mib = d["raw_bytes"] / 2**20
     return (f"{d['format']}: {d['views']} views × {d['lights']} lights of {d['height']}×{d['width']} px, "
             f"θv {d['theta_v_deg'][0]:g}–{d['theta_v_deg'][1]:g}°, θl {d['theta_l_deg'][0]:g}–{d['theta_l_deg'][1]:g}°; "
-            f"{mib:.1f} MiB at 8 bits per channel")
+            f"{_size_text(d['raw_bytes'])} at 8 bits per channel")
+
+
+def _size_text(n: int) -> str:
+    """Bytes as B, KiB, MiB, GiB or TiB with three significant digits."""
+    x = float(n)
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if x < 1024:
+            return f"{x:.0f} {unit}" if x >= 100 or unit == "B" else f"{x:.3g} {unit}"
+        x /= 1024
+    return f"{x:.3g} TiB"
 
 
 def available_formats() -> list[ImportFormat]:
