@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 from PySide6.QtCore import QPointF, QSize, Qt
 from PySide6.QtGui import QColor, QPainter, QPen
-from PySide6.QtWidgets import (QComboBox, QGridLayout, QGroupBox, QHBoxLayout, QLabel, QPushButton, QSpinBox,
-                               QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QComboBox, QGridLayout, QGroupBox, QHBoxLayout, QLabel, QPushButton, QSizePolicy,
+                               QSpinBox, QVBoxLayout, QWidget)
 
 from ...core.colour import to_srgb8
 from ...core.reflectance.choices import DOMAINS
@@ -163,6 +163,10 @@ class ModelsReflectancePanel(Panel):
         for col, name in enumerate(("original", "LM", "PLM", "PLM-C")):
             cap = QLabel(name)
             cap.setAlignment(Qt.AlignCenter)
+            cap.setWordWrap(True)
+            # the captions carry MAE figures of different lengths: they must not widen their column
+            cap.setSizePolicy(QSizePolicy.Ignored, QSizePolicy.Preferred)
+            grid.setColumnStretch(col, 1)
             cv = ImageCanvas(min_size=140)
             cv.placeholder = "not fitted" if name != "original" else "no dataset"
             grid.addWidget(cap, 0, col)
