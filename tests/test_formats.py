@@ -483,6 +483,8 @@ def test_demo_stage_formats(tmp_path):
     fig = res["summary"]["sections"][0]["figures"]
     assert fig["utia_png_max_err_8bit"] == 0 and fig["utia_reexport_byte_identical"] is True
     assert all(v for k, v in fig.items() if k.endswith("_directions_match"))
+    assert all(v for k, v in fig.items() if k.endswith("_described_before_import"))
+    assert sum(k.endswith("_described_before_import") for k in fig) == 5
     assert fig["ubo2014_bdi_max_abs_err"] < 2e-3 and fig["ubo2014_dfmf_max_abs_err"] < 5e-3
     assert fig["abrdf_shape"][0] > 0
 

@@ -47,7 +47,7 @@ def run(ctx, section):
     from ..core.browse import abrdf_image, direction_label
     from ..core.colour import to_srgb8
     from ..core.display import auto_exposure, to_display
-    from ..core.formats import export_dataset, import_dataset
+    from ..core.formats import describe, export_dataset, import_dataset
     from ..core.store import open_dataset
 
     src_path = ctx.state.get("dataset")
@@ -81,6 +81,7 @@ def run(ctx, section):
             export_dataset(src, kind, dst, views=views, lights=lights, overwrite=True, **kw) if kind == "utia" else \
                 export_dataset(src, kind, dst, views=views, lights=lights, **kw)
             back = dst.with_name(dst.name.replace(".", "-") + ".btfd")
+            seen = describe(dst)                       # what `btfstudio info SRC` says before the import
             info = import_dataset(kind, dst, back, overwrite=True)
             secs = time.perf_counter() - t0
             with open_dataset(back) as b:
@@ -99,13 +100,17 @@ def run(ctx, section):
                 err = f"{val:.2e} (linear)"
                 key = "max_abs_err"
             nbytes = sum(f.stat().st_size for f in dst.rglob("*") if f.is_file()) if dst.is_dir() else dst.stat().st_size
+            described = all(seen[k] == info[k] for k in ("views", "lights", "height", "width"))
             rows.append([label, f"{nbytes / 1024:.1f} KiB", f"{info['views']}×{info['lights']}",
-                         f"{info['height']}×{info['width']}", "yes" if dirs_ok else "NO", err, f"{secs:.2f}"])
+                         f"{info['height']}×{info['width']}", "yes" if described else "NO",
+                         "yes" if dirs_ok else "NO", err, f"{secs:.2f}"])
             slug = label.split(",")[0].split()[0].lower() + "_" + kw.get("encoding", kw.get("layout", "jpeg"))
             section.figure(f"{slug}_{key}", val)
             section.figure(f"{slug}_directions_match", bool(dirs_ok))
+            section.figure(f"{slug}_described_before_import", bool(described))
             imported[label] = back
-        section.table(rows, ["format", "size on disk", "views×lights", "image", "directions match",
+        section.table(rows, ["format", "size on disk", "views×lights", "image", "info before import agrees",
+                             "directions match",
                              "max error vs source", "seconds (export+import)"])
         # a UTIA export of the imported UTIA folder is identical to it
         again = out / "utia-png-again"
