@@ -253,6 +253,9 @@ def test_review_save_keeps_history(ds4):
         r.save(ds4, "  ")
     d2 = r.save(ds4, "Ada")
     assert d2.version == 2 and (d1.path / "index.npy").read_bytes() == before
+    # the review changes the index, not the features: the new version shares the features file
+    import os
+    assert os.path.samefile(d1.path / "features.npy", d2.path / "features.npy")
     assert d2.attrs["reviewed"] and d2.attrs["reviewer"] == "Ada" and d2.attrs["based_on"] == 1
     assert d2.attrs["note"] == "0 and 1 are the same leather" and d2.attrs["review_time"]
     assert [p["step"] for p in d2.provenance] == ["segment", "segment-review"]

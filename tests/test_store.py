@@ -121,6 +121,28 @@ def test_derived_versions_and_provenance(ds_path):
     assert not [p for p in (ds_path / "derived").rglob(".*tmp")]
 
 
+def test_unchanged_arrays_of_a_new_version_share_the_file(ds_path):
+    """A new version that repeats an array byte for byte hard-links the earlier file (no second copy);
+    changed and small arrays get their own files, and removing one version keeps the other whole."""
+    import os
+    import shutil
+    ds = store.open_dataset(ds_path, "a")
+    big = np.arange(40_000, dtype=np.float32).reshape(200, 200)
+    d1 = ds.save_derived("seg", {"features": big, "index": np.zeros((4, 4), np.uint8)})
+    d2 = ds.save_derived("seg", {"features": big.copy(), "index": np.ones((4, 4), np.uint8)})
+    d3 = ds.save_derived("seg", {"features": big + 1, "index": np.ones((4, 4), np.uint8)})
+    f1, f2, f3 = (d.path / "features.npy" for d in (d1, d2, d3))
+    assert os.path.samefile(f1, f2) and f1.stat().st_nlink == 2
+    assert not os.path.samefile(f2, f3)
+    assert not os.path.samefile(d2.path / "index.npy", d3.path / "index.npy")      # small: not worth a link
+    np.testing.assert_array_equal(ds.load_derived("seg", 2)["features"], big)
+    np.testing.assert_array_equal(ds.load_derived("seg", 3)["features"], big + 1)
+    assert not [p for p in d2.path.iterdir() if p.name.endswith(".link")]
+    shutil.rmtree(d1.path)                                   # the shared file lives on in version 2
+    np.testing.assert_array_equal(ds.load_derived("seg", 2)["features"], big)
+    assert f2.stat().st_nlink == 1
+
+
 def test_float16_storage(tmp_path):
     ds = store.create_dataset(tmp_path / "h.btfd", g.sparse(), g.sparse(), 4, 4, dtype="float16")
     ds.write_image(1, 2, np.full((4, 4, 3), 0.3, np.float32))

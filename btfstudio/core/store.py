@@ -9,7 +9,9 @@ Layout of a dataset folder (``*.btfd`` by convention)::
                       (images are padded to a multiple of T; the padding is never returned)
     written.npy       bool [view, light]: which images hold data (rewritten atomically)
     derived/NAME/NNN/ derived products (range maps, segmentations, models, ground truth): one folder
-                      per version holding meta.json (attributes, provenance) and one .npy per array
+                      per version holding meta.json (attributes, provenance) and one .npy per array;
+                      versions are never changed, and an array a new version repeats byte for byte
+                      (64 KiB or more) is a hard link to the previous version's file, not a copy
 
 Chunking, and why not Zarr
 --------------------------
@@ -75,6 +77,29 @@ def provenance_step(step: str, params: dict | None = None, inputs: Iterable[str]
            "params": params or {}, "inputs": list(inputs)}
     rec.update(extra)
     return rec
+
+
+def _share_if_identical(new: Path, old: Path, min_bytes: int = 1 << 16) -> bool:
+    """Make ``new`` a hard link to ``old`` when both hold the same bytes (and at least ``min_bytes``).
+
+    Versions of a derived product are never changed once written, so an array that a new version
+    repeats unchanged (the features of a reviewed segmentation, the lobes a model keeps) can share the
+    earlier version's file: no second copy on disk, and removing either folder keeps the other whole.
+    Where hard links are not available the copy stays. Returns whether the file is now shared.
+    """
+    import filecmp
+    try:
+        if old.is_symlink() or not old.is_file():
+            return False
+        size = new.stat().st_size
+        if size < min_bytes or old.stat().st_size != size or not filecmp.cmp(new, old, shallow=False):
+            return False
+        link = new.with_name(new.name + ".link")
+        os.link(old, link)
+        os.replace(link, new)
+        return True
+    except OSError:
+        return False
 
 
 @dataclass
@@ -453,12 +478,15 @@ class BTFDataset:
                             "id": self.meta.get("id")},
                 "attrs": attrs or {}, "provenance": provenance or [], "arrays": sorted(arrays)}
         target = base / f"{version:03d}"
+        prev = base / f"{versions[-1]:03d}" if versions else None
         with atomic.atomic_dir(target) as tmp:
             for k, a in arrays.items():
                 if not _NAME_RE.match(k):
                     raise DatasetError(self.path, "array names of letters, digits, '_', '-', '.'", repr(k))
                 with open(tmp / f"{k}.npy", "wb") as fh:
                     np.save(fh, np.asarray(a), allow_pickle=False)
+                if prev is not None:
+                    _share_if_identical(tmp / f"{k}.npy", prev / f"{k}.npy")
             atomic.write_json(tmp / "meta.json", meta)
         return Derived(name, version, target, meta)
 
