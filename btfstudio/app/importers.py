@@ -69,6 +69,7 @@ def detect_format(src) -> str | None:
 
 def describe_source(src) -> str:
     """One line on what ``src`` holds (``btfstudio.core.formats.describe``), or why it cannot be read."""
+    from .widgets import size_text
     try:
         from ..core import formats
         d = formats.describe(src)
@@ -78,17 +79,7 @@ def describe_source(src) -> str:
         return f"cannot be read: {type(exc).__name__}: {exc}"
     return (f"{d['format']}: {d['views']} views × {d['lights']} lights of {d['height']}×{d['width']} px, "
             f"θv {d['theta_v_deg'][0]:g}–{d['theta_v_deg'][1]:g}°, θl {d['theta_l_deg'][0]:g}–{d['theta_l_deg'][1]:g}°; "
-            f"{_size_text(d['raw_bytes'])} at 8 bits per channel")
-
-
-def _size_text(n: int) -> str:
-    """Bytes as B, KiB, MiB, GiB or TiB with three significant digits."""
-    x = float(n)
-    for unit in ("B", "KiB", "MiB", "GiB"):
-        if x < 1024:
-            return f"{x:.0f} {unit}" if x >= 100 or unit == "B" else f"{x:.3g} {unit}"
-        x /= 1024
-    return f"{x:.3g} TiB"
+            f"{size_text(d['raw_bytes'])} at 8 bits per channel")
 
 
 def available_formats() -> list[ImportFormat]:

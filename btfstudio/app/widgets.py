@@ -12,6 +12,16 @@ from PySide6.QtGui import QColor, QFont, QImage, QPainter, QPen
 from PySide6.QtWidgets import QSizePolicy, QWidget
 
 
+def size_text(n: int) -> str:
+    """Bytes as B, KiB, MiB, GiB or TiB with three significant digits."""
+    x = float(n)
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if x < 1024:
+            return f"{x:.0f} {unit}" if x >= 100 or unit == "B" else f"{x:.3g} {unit}"
+        x /= 1024
+    return f"{x:.3g} TiB"
+
+
 def qimage_from_rgb8(rgb8: np.ndarray) -> QImage:
     """A QImage (owning a copy of the pixels) from a uint8 (H, W, 3) array."""
     a = np.ascontiguousarray(rgb8, dtype=np.uint8)

@@ -562,3 +562,9 @@ def test_run_app_reopens_last_dataset_when_asked(qtbot, qapp, tiny_dataset, monk
         if isinstance(w, MainWindow) and w.isVisible() and w.ctx.dataset is not None) or 0)
     assert app_main.run_app(["btfstudio"]) == 0
     assert [Path(p) for p in seen] == [tiny_dataset]
+
+
+def test_size_text():
+    from btfstudio.app.widgets import size_text
+    assert [size_text(n) for n in (0, 1000, 19200, 15925248, 81 * 81 * 256 * 256 * 3, 200 * 1024, 5 * 2 ** 40)] == \
+        ["0 B", "1000 B", "18.8 KiB", "15.2 MiB", "1.2 GiB", "200 KiB", "5 TiB"]

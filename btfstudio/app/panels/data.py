@@ -27,7 +27,7 @@ from ...core import browse, display
 from ...core.errors import Cancelled
 from .. import importers
 from ..dialogs import show_message
-from ..widgets import ImageCanvas, PolarPlot
+from ..widgets import ImageCanvas, PolarPlot, size_text
 from .base import Panel
 
 #: exposure slider resolution: steps per stop
@@ -247,7 +247,7 @@ class DataPanel(Panel):
         rows = []
         for k, v in info.items():
             if k == "bytes":
-                v = f"{v:,} ({v / 2 ** 20:.1f} MiB)"
+                v = f"{v:,} ({size_text(v)})"
             elif isinstance(v, (list, tuple)):
                 v = ", ".join(map(str, v)) or "(none)"
             rows.append((k, str(v)))
