@@ -157,7 +157,7 @@ class ImportDialog(QDialog):
         names = [f.name for f in self.formats]
         if kind in names:
             self.format.setCurrentIndex(names.index(kind))
-        self.contents.setText(importers.describe_source(path))
+        self.contents.setText(importers.describe_source(path, kind))
         if self.out_path is None:
             p = Path(path)
             self.set_output(p.parent / (p.stem + ".btfd"))

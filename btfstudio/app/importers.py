@@ -67,12 +67,12 @@ def detect_format(src) -> str | None:
         return None
 
 
-def describe_source(src) -> str:
+def describe_source(src, kind: str | None = None) -> str:
     """One line on what ``src`` holds (``btfstudio.core.formats.describe``), or why it cannot be read."""
     from .widgets import size_text
     try:
         from ..core import formats
-        d = formats.describe(src)
+        d = formats.describe(src, kind)
     except InputError as exc:
         return f"cannot be read: {exc}"
     except Exception as exc:      # a reader bug must not break the dialog; the import reports it in full

@@ -32,8 +32,9 @@ def describe(path) -> dict:
         if pred(path):
             return fn(path)
     from ..core import formats
-    if formats.detect(path) is not None:
-        return formats.describe(path)
+    kind = formats.detect(path)
+    if kind is not None:
+        return formats.describe(path, kind)
     raise InputError(path, "a BTF Studio dataset, capture session or model, or a UTIA folder, UBO2003 zip or "
                      "UBO2014 .btf file", "none of these" if path.exists() else "no such file or folder")
 

@@ -67,7 +67,7 @@ def detect(src) -> str | None:
     return None
 
 
-def describe(src) -> dict:
+def describe(src, kind: str | None = None) -> dict:
     """What an exchange-format source holds, without importing it.
 
     The same keys as a dataset's ``info()`` where they apply: ``format``, ``path``, ``views``,
@@ -76,14 +76,15 @@ def describe(src) -> dict:
     views and lights, and ``ignored`` (names that do not follow the format's pattern). The listing is
     validated as an import would validate it (missing or duplicate directions raise
     :class:`~btfstudio.core.errors.FormatError`); only the first image is decoded (UTIA, UBO2003), for
-    its size, and nothing is decoded for UBO2014, whose header holds it.
+    its size, and nothing is decoded for UBO2014, whose header holds it. ``kind`` skips the detection
+    when the caller has already run :func:`detect`.
     """
     from pathlib import Path
 
     import numpy as np
 
     p = Path(src)
-    kind = detect(p)
+    kind = kind or detect(p)
     if kind is None:
         raise InputError(p, "a UTIA folder (tv###_pv### sub-folders), a UBO2003 zip or a UBO2014 .btf file",
                          "none of these" if p.exists() else "no such file or folder")

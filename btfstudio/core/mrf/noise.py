@@ -23,10 +23,6 @@ CACHE_BYTES = 256 * 2**20
 _cache = ArrayLRU(CACHE_BYTES)
 
 
-def _get(key, make):
-    return _cache.get(key, make)
-
-
 def clear() -> None:
     _cache.clear()
 
@@ -34,7 +30,7 @@ def clear() -> None:
 def white_noise(seed: int, shape) -> np.ndarray:
     """Read-only N(0, 1) float32 noise of ``shape`` for ``seed`` (same seed and shape, same array)."""
     shape = tuple(int(s) for s in shape)
-    return _get(("n", int(seed), shape),
+    return _cache.get(("n", int(seed), shape),
                 lambda: np.random.default_rng(int(seed)).standard_normal(shape, dtype=np.float32))
 
 
@@ -53,4 +49,4 @@ def white_spectrum(seed: int, shape) -> np.ndarray:
         if W % 2 == 0:
             z[:, -1] *= np.float32(np.sqrt(2.0))
         return z
-    return _get(("s", int(seed), (H, W)), make)
+    return _cache.get(("s", int(seed), (H, W)), make)
