@@ -4,7 +4,7 @@ import sys
 
 def test_cli_names_the_integrators_of_core():
     from btfstudio.commands.rangemap import METHODS
-    from btfstudio.core.integrate import METHODS as CORE
+    from btfstudio.core.rangemap.integrate import METHODS as CORE
     assert tuple(METHODS) == tuple(CORE)
 
 

@@ -1,11 +1,11 @@
 """The rectification demo stage on a small synthetic session: runs, scores against the truth, shows images."""
 from __future__ import annotations
 
-from btfstudio.core.rectify_sim import write_session
+from btfstudio.core.rectify.sim import write_session
 
 
 def test_demo_stage_rectify(tmp_path):
-    from btfstudio.core.report import Report
+    from btfstudio.demo.report import Report
     from btfstudio.demo import DemoContext
     import btfstudio.demo.stage_25_rectify as stage
 

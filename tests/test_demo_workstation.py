@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from btfstudio.core.geometry import sparse
-from btfstudio.core.report import Report
+from btfstudio.demo.report import Report
 from btfstudio.demo import DemoContext
 from btfstudio.demo import stage_90_workstation as stage
 

@@ -492,7 +492,7 @@ def test_demo_stage_formats(tmp_path):
 @pytest.mark.parametrize("kind", ["utia", "ubo2014"])
 def test_cancelled_import_resumes(tmp_path, rng, kind):
     from btfstudio.core.errors import Cancelled
-    from btfstudio.core.jobs import Progress
+    from btfstudio.core.progress import Progress
     if kind == "utia":
         _write_utia_png(tmp_path / "src", rng)
         src = tmp_path / "src"

@@ -3,14 +3,14 @@ import numpy as np
 import pytest
 
 from btfstudio.core.geometry import Sampling, bonn81
-from btfstudio.core.reflectance import lafortune as lf
+from btfstudio.core.models.reflectance import lafortune as lf
 
 pytestmark = pytest.mark.gl
 
 
 @pytest.fixture(scope="module")
 def ctx():
-    from btfstudio.app.glrender import standalone_context
+    from btfstudio.render.reflectance import standalone_context
     c = standalone_context()
     yield c
     c.release()
@@ -19,7 +19,7 @@ def ctx():
 @pytest.fixture(scope="module")
 def models(tmp_path_factory):
     """LM, PLM and PLM-C fitted to a small dataset of shadowed, tone-mapped lobes (non-trivial mappings)."""
-    from btfstudio.core.reflectance.fitting import fit_model
+    from btfstudio.core.models.reflectance.fitting import fit_model
     from btfstudio.core.store import create_dataset, open_dataset
     rng = np.random.default_rng(11)
     root = tmp_path_factory.mktemp("gl")
@@ -52,7 +52,7 @@ DIRECTIONS = [(0.0, 0.0, 0.0, 0.0), (30.0, 50.0, 45.0, 120.0), (75.0, 200.0, 20.
 
 @pytest.mark.parametrize("kind", ["lm", "plm", "plmc"])
 def test_gpu_render_equals_cpu_model(ctx, models, kind):
-    from btfstudio.app.glrender import GLReflectanceRenderer
+    from btfstudio.render.reflectance import GLReflectanceRenderer
     m = models[kind]
     r = GLReflectanceRenderer(m, ctx)
     try:
@@ -72,8 +72,8 @@ def test_gpu_render_equals_cpu_model(ctx, models, kind):
 
 
 def test_gl_model_tiles_like_the_cpu(ctx, models):
-    from btfstudio.app.glrender import GLModel, GLReflectanceRenderer
-    from btfstudio.core.reflectance.synth import synthesize
+    from btfstudio.render.reflectance import GLModel, GLReflectanceRenderer
+    from btfstudio.core.models.reflectance.synth import synthesize
     m = models["plm"]
     g = GLModel(m, GLReflectanceRenderer(m, ctx))
     a = synthesize(m, 30.0, 40.0, 45.0, 100.0, size=24, tiles=2, seed=3)

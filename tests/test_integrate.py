@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from btfstudio.core import integrate as I
+from btfstudio.core.rangemap import integrate as I
 from btfstudio.core.errors import InputError, NumericalWarning
 
 

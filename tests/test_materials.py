@@ -9,9 +9,7 @@ import pytest
 
 from btfstudio.core.errors import DatasetError, InputError
 from btfstudio.core.geometry import sampling, sph_to_vec_deg
-from btfstudio.core.materials import (PRESETS, Material, directional_albedo, eval_brdf, ground_truth,
-                                      make_material, material_from_dataset, render_image, render_images,
-                                      simulate_dataset)
+from btfstudio.core.materials import PRESETS, Material, directional_albedo, eval_brdf, ground_truth, make_material, material_from_dataset, render_image, render_images, simulate_dataset
 from btfstudio.core.store import open_dataset
 
 

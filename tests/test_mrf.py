@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from btfstudio.core.errors import NumericalWarning
-from btfstudio.core.mrf.car import (CARModel, causal_neighbourhood, fit_car, stabilise, synthesize_car)
-from btfstudio.core.mrf.gmrf import GMRFModel, fit_gmrf, synthesize_gmrf
-from btfstudio.core.mrf.subspace import KINDS, SubspaceModel, fit_subspace
-from btfstudio.core.pyramid import collapse, kl_fit, laplacian_pyramid
-from btfstudio.core.texsim import autocovariance_check, texture_similarity
+from btfstudio.core.models.mrf.car import CARModel, causal_neighbourhood, fit_car, stabilise, synthesize_car
+from btfstudio.core.models.mrf.gmrf import GMRFModel, fit_gmrf, synthesize_gmrf
+from btfstudio.core.models.mrf.subspace import KINDS, SubspaceModel, fit_subspace
+from btfstudio.core.models.pyramid import collapse, kl_fit, laplacian_pyramid
+from btfstudio.core.models.texsim import autocovariance_check, texture_similarity
 
 SKI_TEXTURES = ("brick", "grass", "gravel")
 
@@ -216,7 +216,7 @@ def test_car3d_synthesis_reproduces_the_models_own_autocorrelation_on_presets(pr
     at the support lags; the model's fit to the training image is checked more loosely (fabric's
     regular weave is only approximated by a six-pixel CAR)."""
     from btfstudio.core import materials
-    from btfstudio.core.mrf.car import model_autocorrelation
+    from btfstudio.core.models.mrf.car import model_autocorrelation
     img = materials.render_image(materials.make_material(preset, 64, 0), 45.0, 0.0, 0.0, 0.0).astype(np.float64)
     m = fit_car(img, orders=(1, 2, 3))
     y = synthesize_car(m, (256, 256), seed=1)
@@ -339,7 +339,7 @@ def test_unstable_estimate_from_data_is_regularised_and_reported():
 
 def test_unstable_gmrf_estimate_is_made_valid_and_reported():
     # an invalid GMRF (non-positive spectrum): the fit shrinks it and says so
-    from btfstudio.core.mrf.gmrf import _make_valid
+    from btfstudio.core.models.mrf.gmrf import _make_valid
     m = GMRFModel(np.array([[0, 1], [1, 0]]), np.array([0.4, 0.3]), 1.0, 0.0)
     with pytest.warns(NumericalWarning, match="not a valid GMRF"):
         _make_valid(m, (64, 64), 1e-4)
@@ -452,7 +452,7 @@ def tiny_btf(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def tiny_model(tiny_btf):
-    from btfstudio.core.mrf.model import fit_btf_model
+    from btfstudio.core.models.mrf.model import fit_btf_model
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NumericalWarning)
         return fit_btf_model(tiny_btf, ["car2d", "car3d", "gmrf"], seed=0)
@@ -467,7 +467,7 @@ def test_fit_btf_model_attrs_and_storage(tiny_btf, tiny_model):
     on_disk = sum(f.stat().st_size for f in files)
     # model_bytes is the folder's exact size, meta.json (which records it) included
     assert on_disk == a["model_bytes"], (on_disk, a["model_bytes"])
-    from btfstudio.core.mrf.model import load_btf_model
+    from btfstudio.core.models.mrf.model import load_btf_model
     assert load_btf_model(m.path).attrs["model_bytes"] == on_disk
     assert a["compression"] == pytest.approx(a["raw_bytes_8bit"] / a["model_bytes"])
     assert a["range_map_version"] is not None and m.range_tiles is not None
@@ -502,7 +502,7 @@ def test_relighting_follows_the_light(tiny_model):
 
 
 def test_model_save_load_round_trip(tiny_model):
-    from btfstudio.core.mrf.model import load_btf_model
+    from btfstudio.core.models.mrf.model import load_btf_model
     m2 = load_btf_model(tiny_model.path)
     assert m2.kinds == tiny_model.kinds and np.array_equal(m2.index, tiny_model.index)
     for args in [(45, 0, 0, 0, (32, 32)), (37, 123, 22, 300, (40, 56))]:
@@ -511,7 +511,7 @@ def test_model_save_load_round_trip(tiny_model):
         # the file stores float32 parameters; rounding them moves the render by < 5e-4 of its range
         assert np.abs(a - b).max() <= 5e-4 * np.abs(a).max()
     # what is loaded from disk is exactly what was stored (float32 parameters, no further loss)
-    from btfstudio.core.mrf.model import ProbabilisticBTFModel
+    from btfstudio.core.models.mrf.model import ProbabilisticBTFModel
     mem = ProbabilisticBTFModel.from_arrays(tiny_model.to_arrays(), tiny_model.attrs)
     for args in [(45, 0, 0, 0, (32, 32)), (37, 123, 22, 300, (40, 56))]:
         np.testing.assert_array_equal(mem.render(*args[:4], args[4], seed=3), m2.render(*args[:4], args[4], seed=3))
@@ -553,7 +553,7 @@ def test_array_lru_order_and_oversized_entry():
 
 def test_fit_kind_validation(tiny_btf):
     from btfstudio.core.errors import InputError
-    from btfstudio.core.mrf.model import fit_btf_model
+    from btfstudio.core.models.mrf.model import fit_btf_model
     with pytest.raises(InputError):
         fit_btf_model(tiny_btf, ["car2d", "car2d"], save=False)      # 3 subspaces
     with pytest.raises(InputError):
@@ -562,7 +562,7 @@ def test_fit_kind_validation(tiny_btf):
 
 def test_load_rejects_non_model(tmp_path):
     from btfstudio.core.errors import InputError
-    from btfstudio.core.mrf.model import load_btf_model
+    from btfstudio.core.models.mrf.model import load_btf_model
     with pytest.raises(InputError):
         load_btf_model(tmp_path)
 
@@ -590,7 +590,7 @@ def test_synth_cli_for_mrf_kind(tiny_btf, tiny_model, tmp_path, capsys):
 def test_synthesis_reproduces_each_plane_models_own_autocorrelation_on_real_textures(ski, name, kind):
     """Every pyramid plane's synthesis has the autocorrelation its fitted model implies (CAR: the AR
     spectral density; GMRF: its power spectrum), at the model's support lags, on scikit-image textures."""
-    from btfstudio.core.mrf import car as car_mod, gmrf as gmrf_mod
+    from btfstudio.core.models.mrf import car as car_mod, gmrf as gmrf_mod
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NumericalWarning)
         m = fit_subspace(ski[name], kind, 3, seed=0)

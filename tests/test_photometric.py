@@ -4,8 +4,8 @@ import warnings
 import numpy as np
 import pytest
 
-from btfstudio.core import integrate as I
-from btfstudio.core import photometric as PS
+from btfstudio.core.rangemap import integrate as I
+from btfstudio.core.rangemap import photometric as PS
 from btfstudio.core.errors import InputError, NumericalWarning
 from btfstudio.core.geometry import bonn81, sparse, sph_to_vec_deg
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from btfstudio.cli import main
-from btfstudio.core import integrate as I
-from btfstudio.core import photometric as PS
+from btfstudio.core.rangemap import integrate as I
+from btfstudio.core.rangemap import photometric as PS
 from btfstudio.core.errors import DatasetError
 from btfstudio.core.geometry import sparse
 from btfstudio.core.rangemap import compare_methods, estimate_range_map, range_map_from_dataset

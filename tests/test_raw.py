@@ -7,7 +7,7 @@ import pytest
 import tifffile
 
 from btfstudio.core.errors import InputError
-from btfstudio.core.raw import decode_frame, demosaic_bilinear, load_flat_field, normalise
+from btfstudio.core.rectify.raw import decode_frame, demosaic_bilinear, load_flat_field, normalise
 
 
 def write_test_dng(path, mosaic, black=512, white=16383, exposure=(1, 50), iso=200, wb=(0.5, 1.0, 0.8)):

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from btfstudio.core.errors import InputError
-from btfstudio.core.holder import HolderSpec, render_holder, render_holder_layers
-from btfstudio.core.rectify import RectifyParams, apply_h, rectify_frame, sample_to_output, warp_sample
-from btfstudio.core.rectify_sim import camera_homography, read_journal, render_frame, write_session
+from btfstudio.core.rectify.holder import HolderSpec, render_holder, render_holder_layers
+from btfstudio.core.rectify.frame import RectifyParams, apply_h, rectify_frame, sample_to_output, warp_sample
+from btfstudio.core.rectify.sim import camera_homography, read_journal, render_frame, write_session
 
 W, H, F = 640, 480, 1340.0
 SPEC = HolderSpec()
@@ -159,7 +159,7 @@ def _write_dng(path, rgb, black=256, white=4095):
 
 
 def test_batch_session_flags_resume_and_retake(tmp_path, textures):
-    from btfstudio.core.rectify_batch import rectify_session
+    from btfstudio.core.rectify.batch import rectify_session
     from btfstudio.core.store import open_dataset
 
     sess = tmp_path / "sess"
@@ -228,7 +228,7 @@ def test_residual_flag(textures):
 def test_simulator_dng_frame_rectifies_to_expected_linear_values(tmp_path):
     cam = pytest.importorskip("btfstudio.hardware.sim.camera")
     from btfstudio.core.geometry import sph_to_vec_deg
-    from btfstudio.core.raw import decode_frame
+    from btfstudio.core.rectify.raw import decode_frame
     from btfstudio.hardware.kinematics import Pose
     from btfstudio.hardware.sim.dng import write_dng
 
@@ -255,7 +255,7 @@ def test_simulator_dng_frame_rectifies_to_expected_linear_values(tmp_path):
 def test_follow_rectifies_frames_arriving_during_a_capture(tmp_path):
     import threading
     import time as _time
-    from btfstudio.core.rectify_batch import rectify_session
+    from btfstudio.core.rectify.batch import rectify_session
 
     src = write_session(tmp_path / "full", [(0, 0), (30, 60)], width=W, height=H, focal_px=F, px_per_mm=6.0)
     recs = read_journal(src)
@@ -282,7 +282,7 @@ def test_markerless_session_orientation_is_consistent(tmp_path, nominal):
     """Without markers, the four-fold symmetry of the frame is resolved by the record's nominal
     homography (then exactly the truth's orientation) or, without it, by correlation with the first
     frame: every frame gets the same orientation, none is mis-rotated."""
-    from btfstudio.core.rectify_batch import _rot_mm, rectify_session
+    from btfstudio.core.rectify.batch import _rot_mm, rectify_session
 
     rng = np.random.default_rng(8)
     samp = cv2.GaussianBlur(rng.uniform(0.05, 0.6, (96, 96)).astype(np.float32), (0, 0), 2.5)

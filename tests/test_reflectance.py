@@ -6,10 +6,10 @@ import pytest
 
 from btfstudio.core.errors import InputError
 from btfstudio.core.geometry import Sampling, bonn81
-from btfstudio.core.reflectance import lafortune as lf
-from btfstudio.core.reflectance import plm, plmc
-from btfstudio.core.reflectance.evaluate import codes8, compression_ratio, mae_image, mae_images, raw_bytes
-from btfstudio.core.reflectance.pca import components_for_bytes, pca_bytes, pca_field
+from btfstudio.core.models.reflectance import lafortune as lf
+from btfstudio.core.models.reflectance import plm, plmc
+from btfstudio.core.models.reflectance.evaluate import codes8, compression_ratio, mae_image, mae_images, raw_bytes
+from btfstudio.core.models.reflectance.pca import components_for_bytes, pca_bytes, pca_field
 
 U = bonn81().vectors
 
@@ -207,8 +207,8 @@ def lobe_dataset(tmp_path, rng):
 
 
 def test_fit_model_store_load_render(lobe_dataset):
-    from btfstudio.core.reflectance.fitting import fit_model
-    from btfstudio.core.reflectance.model import load_model
+    from btfstudio.core.models.reflectance.fitting import fit_model
+    from btfstudio.core.models.reflectance.model import load_model
     from btfstudio.core.store import open_dataset
     with open_dataset(lobe_dataset, "a") as ds:
         r_lm = fit_model(ds, "lm")
@@ -235,8 +235,8 @@ def test_fit_model_store_load_render(lobe_dataset):
 
 def test_fit_model_resumes_from_checkpoint(lobe_dataset, monkeypatch):
     from btfstudio.core.errors import Cancelled
-    from btfstudio.core.jobs import Progress
-    from btfstudio.core.reflectance import fitting
+    from btfstudio.core.progress import Progress
+    from btfstudio.core.models.reflectance import fitting
     from btfstudio.core.store import open_dataset
     calls = []
     real = fitting.fit_view
@@ -280,7 +280,7 @@ def test_cli_fit_and_synth(lobe_dataset, tmp_path, capsys):
 
 def test_registry_is_extensible():
     import argparse
-    from btfstudio.core import models_registry as reg
+    from btfstudio.core.models import registry as reg
     from btfstudio.commands import fit as fitcmd
     reg.register_kind("dummy-test", help="a test kind", add_arguments=lambda p: p.add_argument("--x"),
                       fit=lambda path, args, progress=None: {"x": args.x}, load=lambda d: None)
@@ -295,8 +295,8 @@ def test_registry_is_extensible():
 
 
 def test_mapping_bound_is_a_lower_bound_and_exact_for_monotone_distortions():
-    from btfstudio.core.reflectance.evaluate import mapping_bound_images, mae_images
-    from btfstudio.core.reflectance.plm import apply_mappings_field, fit_mappings_field
+    from btfstudio.core.models.reflectance.evaluate import mapping_bound_images, mae_images
+    from btfstudio.core.models.reflectance.plm import apply_mappings_field, fit_mappings_field
     rng = np.random.default_rng(3)
     orig = rng.uniform(0.02, 0.9, (4, 24, 24, 3)).astype(np.float32)
     # an estimate that is a monotone distortion of the original: some mapping undoes it (bound ~0)
@@ -315,7 +315,7 @@ def test_mapping_bound_is_a_lower_bound_and_exact_for_monotone_distortions():
 
 
 def test_vq_floor_is_zero_for_few_distinct_abrdfs_and_falls_with_clusters():
-    from btfstudio.core.reflectance.evaluate import vq_floor_field
+    from btfstudio.core.models.reflectance.evaluate import vq_floor_field
     rng = np.random.default_rng(5)
     proto = rng.uniform(0.05, 0.8, (6, 9, 3)).astype(np.float32)  # 6 distinct ABRDFs over 9 lights
     lab = rng.integers(0, 6, (20, 20))
@@ -338,7 +338,7 @@ def _shadowed_field(rng, H=16, W=16):
 
 
 def test_invert_mappings_round_trip(rng):
-    from btfstudio.core.reflectance.refine import invert_mappings
+    from btfstudio.core.models.reflectance.refine import invert_mappings
     s = rng.uniform(0, 1, (3, 50, 2)).astype(np.float32)
     ident = np.broadcast_to(plm.identity_coef(5), (3, 2, 6)).copy()
     assert np.abs(invert_mappings(ident, s) - s).max() < 1e-3
@@ -355,7 +355,7 @@ def test_invert_mappings_round_trip(rng):
 
 
 def test_refine_plm_lowers_the_error_and_never_raises_it(rng):
-    from btfstudio.core.reflectance.refine import refine_plm
+    from btfstudio.core.models.reflectance.refine import refine_plm
     F, lights = _shadowed_field(rng)
     P, _, _ = lf.fit_reflectance_field(F, lights.angles_deg)
     lm = lf.lafortune_eval(P, lights.vectors)
@@ -373,7 +373,7 @@ def test_refine_plm_lowers_the_error_and_never_raises_it(rng):
 
 
 def test_refine_plm_black_saturated_and_missing_samples(rng):
-    from btfstudio.core.reflectance.refine import refine_plm
+    from btfstudio.core.models.reflectance.refine import refine_plm
     F, lights = _shadowed_field(rng, 8, 8)
     F[:, 0, 0] = 0.0  # a black pixel
     F[:, 1, 1] = 1.0  # a saturated one
@@ -389,7 +389,7 @@ def test_refine_plm_black_saturated_and_missing_samples(rng):
 
 @pytest.mark.parametrize("index_mode", ["rgb", "channel"])
 def test_refine_plmc_keeps_layout_and_lowers_the_error(rng, index_mode):
-    from btfstudio.core.reflectance.refine import refine_plmc
+    from btfstudio.core.models.reflectance.refine import refine_plmc
     F, lights = _shadowed_field(rng)
     idx, table, coef, _ = plmc.fit_plmc_field(F, lights.angles_deg, clusters=12, index_mode=index_mode)
 
@@ -441,7 +441,7 @@ def test_fitter_weights(rng):
 
 
 def test_encoded_weights_follow_the_srgb_slope():
-    from btfstudio.core.reflectance.refine import encoded_weights
+    from btfstudio.core.models.reflectance.refine import encoded_weights
     y = np.array([0.0, 0.002, 0.01, 0.2, 1.0, 3.0])
     w = encoded_weights(y, 1.0, domain="encoded")
     slope = np.array([12.92, 12.92, (1.055 / 2.4) * 0.01 ** (1 / 2.4 - 1), (1.055 / 2.4) * 0.2 ** (1 / 2.4 - 1),
@@ -458,7 +458,7 @@ def test_encoded_weights_follow_the_srgb_slope():
 @pytest.mark.parametrize("domain", ["encoded", "encoded-l1", "both"])
 def test_refine_plm_domains(rng, domain):
     """Every refinement domain keeps the best round; 'both' is at least as good as its two candidates."""
-    from btfstudio.core.reflectance.refine import refine_plm
+    from btfstudio.core.models.reflectance.refine import refine_plm
     F, lights = _shadowed_field(rng)
     F[:, 0, 0] = 0.0
     F[:, 1, 1] = 1.0
@@ -475,7 +475,7 @@ def test_refine_plm_domains(rng, domain):
 
 
 def test_refine_domain_setting_is_checked():
-    from btfstudio.core.reflectance.fitting import settings_for
+    from btfstudio.core.models.reflectance.fitting import settings_for
     assert settings_for("plm")["refine_domain"] == "both"
     assert settings_for("plmc", refine_domain="linear")["refine_domain"] == "linear"
     with pytest.raises(InputError, match="refine_domain"):
@@ -497,7 +497,7 @@ def test_best_mapping_is_the_better_of_both_per_image(rng):
 @pytest.mark.parametrize("kind", ["plm", "plmc"])
 def test_refine_with_best_mapping_is_no_worse_than_alg4(rng, kind):
     """'best' refines with Alg. 4 mappings and chooses per image at the end: never worse than Alg. 4."""
-    from btfstudio.core.reflectance.fitting import fit_view, settings_for
+    from btfstudio.core.models.reflectance.fitting import fit_view, settings_for
     F, lights = _shadowed_field(rng, 12, 12)
     e = {}
     for m in ("histogram", "best"):

@@ -10,7 +10,7 @@ from sklearn.metrics import adjusted_rand_score
 from btfstudio.core import segment as S
 from btfstudio.core.errors import DatasetError, InputError
 from btfstudio.core.geometry import sparse
-from btfstudio.core.segment_synth import GroupBTF
+from btfstudio.core.segment.synth import GroupBTF
 from btfstudio.core.store import create_dataset
 
 
@@ -273,7 +273,7 @@ def test_review_save_keeps_history(ds4):
 
 # ------------------------------------------------------------------ demo stage and pictures
 def test_index_image_and_demo_stage(tmp_path, groups4):
-    from btfstudio.core.report import Report
+    from btfstudio.demo.report import Report
     from btfstudio.demo import DemoContext
     from btfstudio.demo import stage_40_segment as stage
     idx = np.array([[0, 1], [2, 0], [1, 1]])
@@ -308,7 +308,7 @@ def test_bench_runs_small():
 
 def test_exposure_scale_and_cancel(groups4):
     from btfstudio.core.errors import Cancelled
-    from btfstudio.core.jobs import Progress
+    from btfstudio.core.progress import Progress
     f = groups4.field(0)
     assert S.estimate_scale(f) == 1.0  # LDR data is left alone
     hdr = f * 40.0
@@ -332,7 +332,7 @@ def test_exposure_scale_and_cancel(groups4):
 
 def test_feature_cache_and_resume(tmp_path, groups4):
     from btfstudio.core.errors import Cancelled
-    from btfstudio.core.jobs import Progress
+    from btfstudio.core.progress import Progress
     ds = groups4.write(tmp_path / "r.btfd")
     ref = S.dataset_features(ds, pca_window=8, cache=False)
     # an interrupted pass leaves a checkpoint ...

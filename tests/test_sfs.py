@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from btfstudio.core import integrate as I
-from btfstudio.core import photometric as PS
+from btfstudio.core.rangemap import integrate as I
+from btfstudio.core.rangemap import photometric as PS
 from btfstudio.core.errors import InputError, NumericalWarning
-from btfstudio.core.sfs import reflectance_map, shape_from_shading
+from btfstudio.core.rangemap.sfs import reflectance_map, shape_from_shading
 
 
 def _scene(n=48, light=(45.0, 30.0)):

@@ -4,7 +4,7 @@ import itertools
 import numpy as np
 import pytest
 
-from btfstudio.core import tiling
+from btfstudio.core.models import tiling
 from btfstudio.core.errors import InputError
 
 

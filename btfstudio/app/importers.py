@@ -96,7 +96,7 @@ def run_import(name: str, src, out, progress=None, **options):
         A format of :data:`KNOWN_FORMATS`.
     src, out : path
         Source file or folder, and the dataset folder to create.
-    progress : btfstudio.core.jobs.Progress, optional
+    progress : btfstudio.core.progress.Progress, optional
     **options
         Passed to the reader (those it accepts).
     """

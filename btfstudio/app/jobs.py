@@ -1,4 +1,4 @@
-"""Background jobs for the workstation: a Qt runner over :mod:`btfstudio.core.jobs`.
+"""Background jobs for the workstation: a Qt runner over :mod:`btfstudio.core.progress`.
 
 A panel starts a computation with::
 
@@ -8,7 +8,7 @@ A panel starts a computation with::
 ``core_function(arg1, arg2, progress=Progress, lobes=2)`` then runs in a worker thread of a
 :class:`~PySide6.QtCore.QThreadPool`. Its ``progress.update(done, total, message)`` calls reach the GUI
 thread as queued signals (coalesced: the GUI sees the newest report, never a backlog), carrying the fraction, message and ETA; :meth:`Job.cancel` sets
-the job's :class:`~btfstudio.core.jobs.CancelToken`, so the next ``progress.update`` (or
+the job's :class:`~btfstudio.core.progress.CancelToken`, so the next ``progress.update`` (or
 ``progress.check()``) raises :class:`~btfstudio.core.errors.Cancelled` inside the worker.
 
 A function without a ``progress`` parameter (nor ``**kwargs``) is called without it: it cannot report
@@ -37,7 +37,7 @@ from PySide6.QtCore import (QCoreApplication, QEventLoop, QObject, QRunnable, QT
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QProgressBar, QPushButton, QWidget
 
 from ..core.errors import Cancelled
-from ..core.jobs import CancelToken, Progress
+from ..core.progress import CancelToken, Progress
 
 log = logging.getLogger("btfstudio.app.jobs")
 
@@ -273,7 +273,7 @@ class JobRunner(QObject):
         Parameters
         ----------
         fn : callable
-            A core function accepting a ``progress`` keyword (:class:`~btfstudio.core.jobs.Progress`).
+            A core function accepting a ``progress`` keyword (:class:`~btfstudio.core.progress.Progress`).
         *args, **kwargs
             Passed to ``fn``.
         title : str

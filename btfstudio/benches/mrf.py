@@ -15,7 +15,7 @@
   2D CAR model fitted to it through the ordinary ``fit`` path; ``model_bytes`` is the model folder on
   disk and ``compression`` = 6561 × 256² × 3 bytes / model_bytes.
 * ``similarity`` per preset: a 2D CAR model is fitted to one quadrant of a 256² image (view 0°, light
-  45°/0°) and synthesised at 128²; ``right`` is :func:`btfstudio.core.texsim.texture_similarity` between
+  45°/0°) and synthesised at 128²; ``right`` is :func:`btfstudio.core.models.texsim.texture_similarity` between
   the synthesis and the *opposite* quadrant of the same image (no pixel correspondence), ``wrong`` the
   best similarity of that quadrant to a synthesis from any *other* preset's model, so ``right > wrong``
   shows that the measure ranks the right model first.
@@ -69,7 +69,7 @@ def _time_synthesis(models, size, threads, repeats, seed, shared_noise: bool = T
     images stay registered, thesis 7.3.6), so each pyramid plane's white-noise texture is generated
     once per run and shared (the noise texture of 7.5.1). Otherwise every subspace has its own seed.
     The noise cache is cleared before every run, so nothing is carried over between runs."""
-    from ..core.mrf import noise
+    from ..core.models.mrf import noise
 
     def one(k):
         return models[k].synthesize((size, size), seed=seed if shared_noise else seed + k)
@@ -91,7 +91,7 @@ def _time_synthesis(models, size, threads, repeats, seed, shared_noise: bool = T
 
 def _model_size(preset, seed, work: Path, levels):
     from ..core import geometry, materials, segment
-    from ..core.mrf.model import fit_btf_model
+    from ..core.models.mrf.model import fit_btf_model
     from ..core.store import create_dataset
     b81 = geometry.bonn81()
     small = materials.simulate_dataset(preset, 32, b81, b81, work / "seg32.btfd", seed=seed)
@@ -112,8 +112,8 @@ def _model_size(preset, seed, work: Path, levels):
 
 def _similarity(seed, levels):
     from ..core import materials
-    from ..core.mrf.subspace import fit_subspace
-    from ..core.texsim import texture_similarity
+    from ..core.models.mrf.subspace import fit_subspace
+    from ..core.models.texsim import texture_similarity
     size = 128
     origs, synths = {}, {}
     for p in materials.PRESETS:
@@ -131,14 +131,14 @@ def _similarity(seed, levels):
 
 
 def run(args) -> dict:
-    from ..core.mrf.subspace import fit_subspace
+    from ..core.models.mrf.subspace import fit_subspace
     warnings.simplefilter("ignore")
     imgs = _training_images(args.preset, args.images, 256, args.seed)
     import os
     res = {"images": args.images, "size": args.size, "levels": args.levels, "threads": args.threads,
            "preset": args.preset, "thesis_table_7_1_s": THESIS_TABLE_7_1,
            "load_average_at_start": round(os.getloadavg()[0], 2)}
-    from ..core.mrf.car import causal_neighbourhood
+    from ..core.models.mrf.car import causal_neighbourhood
     order = next(o for o in range(1, 9) if len(causal_neighbourhood(o)) >= args.cn_size)
     res["cn_size"] = {"car_eta": len(causal_neighbourhood(order)), "gmrf_lag_pairs": args.cn_size}
     for kind in ("car2d", "car3d", "gmrf"):

@@ -80,11 +80,11 @@ def _timeit(fns: dict, repeats: int) -> dict:
 
 
 def run(args) -> dict:
-    from ..core import integrate as I
+    from ..core.rangemap import integrate as I
     from ..core.errors import NumericalWarning
     from ..core.geometry import bonn81
     from ..core.materials import PRESETS, make_material, render_images
-    from ..core.photometric import angular_error_deg, photometric_stereo
+    from ..core.rangemap.photometric import angular_error_deg, photometric_stereo
     from ..core.rangemap import compare_methods
 
     out: dict = {}

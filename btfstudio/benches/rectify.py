@@ -1,6 +1,6 @@
 """``btfstudio bench rectify``: rectification accuracy and speed on a simulated capture with known homographies.
 
-Frames come from :mod:`btfstudio.core.rectify_sim`: a pinhole camera (2000x1500 px by default, about 6 raw
+Frames come from :mod:`btfstudio.core.rectify.sim`: a pinhole camera (2000x1500 px by default, about 6 raw
 px/mm head-on) looks at the holder from every view direction of the chosen sampling (bonn81: θv up to
 75°), with a random pose error per view (so the truth differs from the nominal model), lens blur, an RGGB
 mosaic with shot and read noise, bilinear demosaicing. Each view is rendered twice: with the printed
@@ -46,7 +46,7 @@ def add_arguments(p):
 
 
 def _reg_err(H_est, H_true, R, pts):
-    from btfstudio.core.rectify import apply_h
+    from btfstudio.core.rectify.frame import apply_h
     q = apply_h(H_true, pts)
     est = apply_h(R @ np.linalg.inv(H_est), q)
     return np.linalg.norm(est - apply_h(R, pts), axis=1)
@@ -58,7 +58,7 @@ def _decode_ms_per_mp(width: int, height: int, repeats: int = 3) -> float:
     from pathlib import Path
 
     import tifffile
-    from btfstudio.core.raw import decode_frame
+    from btfstudio.core.rectify.raw import decode_frame
     rng = np.random.default_rng(0)
     mosaic = rng.integers(256, 4095, size=(height // 2 * 2, width // 2 * 2)).astype(np.uint16)
     tags = [(254, 4, 1, 0, True), (33421, 3, 2, (2, 2), True), (33422, 1, 4, (0, 1, 1, 2), True),
@@ -80,9 +80,9 @@ def _decode_ms_per_mp(width: int, height: int, repeats: int = 3) -> float:
 def run(args) -> dict:
     import cv2
     from btfstudio.core.geometry import sampling
-    from btfstudio.core.holder import HolderSpec, render_holder
-    from btfstudio.core.rectify import RectifyParams, apply_h, rectify_frame, sample_to_output
-    from btfstudio.core.rectify_sim import camera_homography, render_frame
+    from btfstudio.core.rectify.holder import HolderSpec, render_holder
+    from btfstudio.core.rectify.frame import RectifyParams, apply_h, rectify_frame, sample_to_output
+    from btfstudio.core.rectify.sim import camera_homography, render_frame
 
     cv2.setNumThreads(1)
     spec = HolderSpec()

@@ -5,10 +5,10 @@ sampling × bonn81 lights; the presets exactly as :mod:`btfstudio.core.materials
 then LM+PLM and PLM-C are fitted and stored as derived products, and measured:
 
 * ``mae_lm``, ``mae_plm``, ``mae_plmc``: eq. 8.15 on 8-bit sRGB images averaged over the views
-  (:mod:`btfstudio.core.reflectance.evaluate`);
+  (:mod:`btfstudio.core.models.reflectance.evaluate`);
 * ``mae_plm_bound``, ``mae_plmc_bound``: the lowest MAE any per-image, per-channel mapping of the
   8-bit levels of the LM (PLM) or clustered LM (PLM-C) images could reach
-  (:func:`~btfstudio.core.reflectance.evaluate.mapping_bound_images`); ``mean_ratio_bound`` is the
+  (:func:`~btfstudio.core.models.reflectance.evaluate.mapping_bound_images`); ``mean_ratio_bound`` is the
   mean over presets of mae_plm_bound / mae_lm, the level-wise floor of ``mean_ratio_plm_lm``;
 * ``lm_exact_presets``: presets whose LM MAE is under half an 8-bit level (LM is exact there);
   ``mean_ratio_plm_lm_lm_inexact`` / ``mean_ratio_bound_lm_inexact``: the means without them;
@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.reflectance.choices import DOMAINS, MAPPINGS
+from ..core.models.reflectance.choices import DOMAINS, MAPPINGS
 
 STAGE = "reflectance"
 HELP = "LM fitter speed vs scipy; LM/PLM/PLM-C/PCA MAE and compression on the virtual presets"
@@ -108,8 +108,8 @@ def _scipy_fit(Y, U, starts):
 
 def _speed_only(args, preset, views, lights, root):
     from ..core.materials import simulate_dataset
-    from ..core.reflectance.fitting import settings_for
-    from ..core.reflectance.lafortune import _peak_start_py, fit_lafortune, fit_reflectance_field, light_vectors
+    from ..core.models.reflectance.fitting import settings_for
+    from ..core.models.reflectance.lafortune import _peak_start_py, fit_lafortune, fit_reflectance_field, light_vectors
     path = root / f"{preset}_{args.size}_speed.btfd"
     ds = simulate_dataset(preset, args.size, views, lights, path, seed=args.seed)
     fields = [ds.read_reflectance_field(v) for v in range(ds.n_views)]
@@ -151,10 +151,10 @@ def _speed_only(args, preset, views, lights, root):
 def run(args):
     from ..core.geometry import sampling
     from ..core.materials import PRESETS, simulate_dataset
-    from ..core.reflectance.evaluate import mae_images, vq_floor_field
-    from ..core.reflectance.fitting import fit_model, settings_for
-    from ..core.reflectance.lafortune import fit_lafortune, light_vectors, _peak_start_py
-    from ..core.reflectance.pca import components_for_bytes, pca_field
+    from ..core.models.reflectance.evaluate import mae_images, vq_floor_field
+    from ..core.models.reflectance.fitting import fit_model, settings_for
+    from ..core.models.reflectance.lafortune import fit_lafortune, light_vectors, _peak_start_py
+    from ..core.models.reflectance.pca import components_for_bytes, pca_field
     from ..core.store import open_dataset
 
     presets = [p for p in (args.presets.split(",") if args.presets else PRESETS) if p]

@@ -1,6 +1,6 @@
 """``btfstudio bench segment``: segment 81 × 81 images of 256² (thesis ch. 6) against the 30 s target.
 
-The images come from :class:`btfstudio.core.segment_synth.GroupBTF` (procedural appearance groups by
+The images come from :class:`btfstudio.core.segment.synth.GroupBTF` (procedural appearance groups by
 light-elevation ring with elevation shading, a specular lobe and sensor noise), generated one
 reflectance field at a time in memory. ``seconds`` times the segmentation itself: the Lab cumulative
 histogram features of every image, the PCA estimate (eq. 6.6), the splitting estimate (6.2) and the
@@ -50,7 +50,7 @@ def run(args) -> dict:
     from sklearn.metrics import adjusted_rand_score
     from ..core import segment as S
     from ..core.geometry import sampling
-    from ..core.segment_synth import GroupBTF
+    from ..core.segment.synth import GroupBTF
 
     clusters = args.clusters if args.clusters == "auto" else int(args.clusters)
     load0 = _load()

@@ -62,7 +62,7 @@ def _urls(arg):
 
 
 def run(args):
-    from ..core.jobs import terminal_progress
+    from ..core.progress import terminal_progress
     from .. import hardware  # noqa: F401
     from ..hardware.capture import run_capture
     resume = bool(args.resume)

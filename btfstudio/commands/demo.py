@@ -17,7 +17,7 @@ def register(sub):
 
 
 def run(args):
-    from ..core.jobs import terminal_progress
+    from ..core.progress import terminal_progress
     from ..demo import run_demo
     res = run_demo(args.out, seed=args.seed, size=args.size, quick=args.quick, only=args.only,
                    progress=terminal_progress("demo", quiet=args.json))

@@ -50,7 +50,7 @@ def register(sub):
 
 def run(args):
     from ..core.formats import export_dataset
-    from ..core.jobs import terminal_progress
+    from ..core.progress import terminal_progress
     prog = terminal_progress(f"export {args.format}", quiet=args.quiet or args.json)
     kw = {"views": _indices(args.views), "lights": _indices(args.lights), "progress": prog}
     if args.format == "utia":

@@ -1,6 +1,6 @@
 """``btfstudio fit KIND DATASET``: fit a BTF model of any registered kind (lm, plm, plmc, ...).
 
-Kinds come from :mod:`btfstudio.core.models_registry`; a new kind registers itself there and
+Kinds come from :mod:`btfstudio.core.models.registry`; a new kind registers itself there and
 appears here without any edit to this file.
 """
 from __future__ import annotations
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 def register(sub):
     from ..cli import add_json_flag
-    from ..core.models_registry import get_kind, model_kinds
+    from ..core.models.registry import get_kind, model_kinds
     p = sub.add_parser("fit", help="fit a BTF model (lm, plm, plmc, ...) to a dataset")
     kinds = p.add_subparsers(dest="kind", metavar="KIND", required=True)
     for name in model_kinds():
@@ -22,7 +22,7 @@ def register(sub):
 
 def _runner(name):
     def run(args):
-        from ..core.models_registry import get_kind
+        from ..core.models.registry import get_kind
         result = get_kind(name).fit(args.dataset, args)
         if not args.json:
             for key, v in result.items():

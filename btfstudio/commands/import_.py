@@ -32,7 +32,7 @@ def register(sub):
 
 def run(args):
     from ..core.formats import import_dataset
-    from ..core.jobs import terminal_progress
+    from ..core.progress import terminal_progress
     kw = {"size": args.size, "resize": args.resize, "dtype": args.dtype, "material": args.material,
           "overwrite": args.overwrite,
           "progress": terminal_progress(f"import {args.format}", quiet=args.quiet or args.json)}

@@ -42,7 +42,7 @@ def describe(path) -> dict:
 def _load_describers():
     # modules that know other folder kinds add themselves to DESCRIBERS on import
     import importlib
-    for name in ("btfstudio.hardware.capture", "btfstudio.core.models_io"):
+    for name in ("btfstudio.hardware.capture", "btfstudio.core.models.describe"):
         try:
             importlib.import_module(name)
         except ImportError:

@@ -64,7 +64,7 @@ def run(args):
     import warnings
 
     from ..core.errors import NumericalWarning
-    from ..core.jobs import terminal_progress
+    from ..core.progress import terminal_progress
     from ..core.rangemap import range_map_from_dataset
     sat = args.saturation
     if sat not in ("auto", "none"):

@@ -53,9 +53,9 @@ def open_session_any(path):
 
 def run(args):
     from ..core.geometry import sampling
-    from ..core.jobs import terminal_progress
-    from ..core.rectify import RectifyParams
-    from ..core.rectify_batch import rectify_session
+    from ..core.progress import terminal_progress
+    from ..core.rectify.frame import RectifyParams
+    from ..core.rectify.batch import rectify_session
 
     params = RectifyParams(size=args.size, method=args.method, refine=args.refine, min_markers=args.min_markers,
                            max_residual_px=args.max_residual, max_blur_px=args.max_blur,

@@ -67,7 +67,7 @@ def register(sub):
 
 
 def run(args):
-    from ..core.jobs import terminal_progress
+    from ..core.progress import terminal_progress
     from ..core.segment import segment_dataset
     from ..core.store import open_dataset
     clusters = _clusters(args.clusters)

@@ -49,7 +49,7 @@ def run(args):
         raise InputError("simulate --out", "a dataset folder (or --contact-sheet PNG)", "none given")
     from ..core.geometry import sampling
     from ..core.materials.simulate import write_sheet_png
-    from ..core.jobs import terminal_progress
+    from ..core.progress import terminal_progress
     opts = {"shadows": not args.no_shadows, "masking": not args.no_masking, "step_px": args.step_px}
     if args.subsurface != "auto":
         opts["subsurface"] = args.subsurface == "on"

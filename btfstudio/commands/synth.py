@@ -2,7 +2,7 @@
 
 MODEL is a model folder (``DATASET/derived/model-KIND/NNN``), a product folder (latest version) or
 a dataset folder (its latest model; ``--kind`` picks one). The kind is read from the model's
-``meta.json`` and dispatched through :mod:`btfstudio.core.models_registry`.
+``meta.json`` and dispatched through :mod:`btfstudio.core.models.registry`.
 """
 from __future__ import annotations
 
@@ -40,8 +40,8 @@ def register(sub):
 
 
 def model_dir_and_kind(path, kind=None):
-    from ..core.models_registry import kind_of_meta
-    from ..core.reflectance.model import find_model_dir
+    from ..core.models.registry import kind_of_meta
+    from ..core.models.reflectance.model import find_model_dir
     d = find_model_dir(path, kind)
     try:
         meta = json.loads((Path(d) / "meta.json").read_text())
@@ -63,8 +63,8 @@ def run(args):
     if getattr(args, "gpu", False):
         if k.name not in ("lm", "plm", "plmc"):
             raise InputError("--gpu", "a reflectance model (lm, plm or plmc)", f"a {k.name} model")
-        from ..app.glrender import GLModel
-        from ..core.reflectance.synth import synthesize
+        from ..render.reflectance import GLModel
+        from ..core.models.reflectance.synth import synthesize
         g = GLModel(model.model)
         try:
             img = synthesize(g, tl, pl, tv, pv, size=args.size, tiles=args.tiles, seed=args.seed)

@@ -1,8 +1,8 @@
 """A thread-safe least-recently-used cache of numpy arrays, bounded in bytes.
 
 Used where the same large arrays are asked for again and again in an interactive session: the seeded
-white noise of MRF synthesis (:mod:`btfstudio.core.mrf.noise`) and the synthesised subspace images of a
-probabilistic BTF model (:meth:`btfstudio.core.mrf.model.ProbabilisticBTFModel.subspace_image`). An
+white noise of MRF synthesis (:mod:`btfstudio.core.models.mrf.noise`) and the synthesised subspace images of a
+probabilistic BTF model (:meth:`btfstudio.core.models.mrf.model.ProbabilisticBTFModel.subspace_image`). An
 analyst who pages through many sizes and seeds would otherwise keep every image ever made.
 
 The newest entry is always kept, even when it alone is over the bound, so a caller always gets its

@@ -13,8 +13,8 @@ import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..core.jobs import Progress
-from ..core.report import Report
+from ..core.progress import Progress
+from .report import Report
 
 
 @dataclass

@@ -17,7 +17,7 @@ def run(ctx, section):
 
     import numpy as np
 
-    from ..core.raw import read_raw
+    from ..core.rectify.raw import read_raw
     from ..hardware.capture import open_session, run_capture
     from ..hardware.kinematics import load_rig
     from ..hardware.plans import make_plan

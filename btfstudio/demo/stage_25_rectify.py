@@ -8,9 +8,9 @@ REQUIRES = ("session",)
 def run(ctx, section):
     import numpy as np
 
-    from ..core.holder import HolderSpec
-    from ..core.rectify import RectifyParams, apply_h, draw_detection, sample_to_output
-    from ..core.rectify_batch import rectify_session, session_records
+    from ..core.rectify.holder import HolderSpec
+    from ..core.rectify.frame import RectifyParams, apply_h, draw_detection, sample_to_output
+    from ..core.rectify.batch import rectify_session, session_records
     from ..commands.rectify import open_session_any
 
     session = open_session_any(ctx.state["session"])

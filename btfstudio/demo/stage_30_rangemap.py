@@ -17,7 +17,7 @@ def run(ctx, section):
     import numpy as np
 
     from ..core import rangemap as R
-    from ..core.photometric import angular_error_deg
+    from ..core.rangemap.photometric import angular_error_deg
     from ..core.store import open_dataset
 
     t0 = time.perf_counter()

@@ -37,7 +37,7 @@ def curve_plot(curves: dict, width: int = 360, height: int = 160, margin: int = 
 
 def run(ctx, section):
     from ..core.colour import to_srgb8
-    from ..core.reflectance.fitting import fit_model
+    from ..core.models.reflectance.fitting import fit_model
     from ..core.store import open_dataset
 
     path = ctx.state["dataset"]

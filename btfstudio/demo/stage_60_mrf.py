@@ -2,7 +2,7 @@
 
 Fits the multiscale 2D CAR model (K-L colour decorrelation, Gaussian–Laplacian pyramid, one 2D CAR
 per plane and level, support set chosen by D_j) to every subspace of the demo dataset through
-:func:`btfstudio.core.mrf.model.fit_btf_model`, which segments the dataset and estimates its range map
+:func:`btfstudio.core.models.mrf.model.fit_btf_model`, which segments the dataset and estimates its range map
 first when the earlier stages did not. The report shows, for a few (view, light) pairs, the measured
 image beside the synthesis without and with range-map relighting (bump filter) and an enlarged
 synthesis; the model size and compression against the 8-bit raw data; the subspaces with their
@@ -42,10 +42,10 @@ def run(ctx, section):
 
     from ..core import materials
     from ..core.errors import NumericalWarning
-    from ..core.mrf.model import fit_btf_model
-    from ..core.mrf.subspace import fit_subspace
+    from ..core.models.mrf.model import fit_btf_model
+    from ..core.models.mrf.subspace import fit_subspace
     from ..core.store import open_dataset
-    from ..core.texsim import texture_similarity
+    from ..core.models.texsim import texture_similarity
 
     n_levels = 2 if ctx.quick else 3
     orders = (1, 2) if ctx.quick else (1, 2, 3)

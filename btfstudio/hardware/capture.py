@@ -628,7 +628,7 @@ class _SessionLock:
 
 def _sim_camera_model(kin: Rig, frame) -> dict:
     """The simulated camera's nominal model: frame size, intrinsics K and the image up direction."""
-    from ..core.holder import HolderSpec
+    from ..core.rectify.holder import HolderSpec
     from .sim.camera import SensorSpec, intrinsics
     sensor = SensorSpec(width=int(frame[0]), height=int(frame[1]))
     return {"frame": [sensor.width, sensor.height], "K": intrinsics(sensor, HolderSpec(), kin.radius).tolist(),
@@ -648,7 +648,7 @@ def run_capture(out, *, plan="sparse", rig="bonn", sim: bool = True, resume: boo
     changed). ``engine_hook(engine)`` is called once the engine exists (the GUI keeps it to pause/abort).
     Returns the engine summary plus ``describe_session`` figures and driver statistics.
     """
-    from ..core.holder import HolderSpec
+    from ..core.rectify.holder import HolderSpec
     from .sim.camera import SensorSpec
     from .sim.server import RigSimulator
     out = Path(out)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import DeviceError, InputError
-from ..core.holder import HolderSpec
+from ..core.rectify.holder import HolderSpec
 from .capture import CaptureEngine, RigConnection, _sim_camera_model, create_session, is_session, open_session
 from .kinematics import load_rig
 from .plans import make_plan
@@ -35,7 +35,7 @@ def preview_rgb8(path, max_side: int = 640) -> np.ndarray:
     """A display image (uint8 RGB) of a raw frame: bilinear demosaic (half-size for frames over 2 Mpx),
     as-shot white balance, scaled to its 99.5th percentile, sRGB."""
     from ..core.colour import to_srgb8
-    from ..core.raw import read_raw
+    from ..core.rectify.raw import read_raw
     import tifffile
     with tifffile.TiffFile(str(path)) as tf:
         big = tf.pages[0].shape[0] * tf.pages[0].shape[1] > 2_000_000

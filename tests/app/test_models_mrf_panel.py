@@ -120,7 +120,7 @@ def test_fit_per_subspace_kinds_reseed_accept(qtbot, panel):
 
 def test_reopening_shows_latest_stored_model(qtbot, ctx, tmp_path):
     from btfstudio.app.panels.models_mrf import ModelsMRFPanel
-    from btfstudio.core.mrf.model import fit_btf_model
+    from btfstudio.core.models.mrf.model import fit_btf_model
     path = _dataset(tmp_path / "d.btfd")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NumericalWarning)

@@ -15,7 +15,7 @@ pytestmark = pytest.mark.gui
 @pytest.fixture
 def session(tmp_path):
     import tifffile
-    from btfstudio.core.rectify_sim import read_journal, write_session
+    from btfstudio.core.rectify.sim import read_journal, write_session
     import cv2
     rng = np.random.default_rng(4)
     noise = cv2.GaussianBlur(rng.standard_normal((96, 96)).astype(np.float32), (0, 0), 3.0)

@@ -10,7 +10,7 @@ from PySide6.QtWidgets import QApplication
 
 from btfstudio.core import segment as S
 from btfstudio.core.geometry import sparse
-from btfstudio.core.segment_synth import GroupBTF
+from btfstudio.core.segment.synth import GroupBTF
 from _appdata import shot_path
 
 REPO = Path(__file__).resolve().parents[2]

@@ -11,7 +11,7 @@ import pytest
 import rawpy
 
 from btfstudio.core.errors import DeviceError, InputError
-from btfstudio.core.holder import HolderSpec
+from btfstudio.core.rectify.holder import HolderSpec
 from btfstudio.hardware.drivers import Camera, DeviceRefused, Lamp, MotionController
 from btfstudio.hardware.sim.camera import SensorSpec
 from btfstudio.hardware.sim.dng import dng_bytes
@@ -36,7 +36,7 @@ def test_dng_decodes_to_the_written_raw_values(tmp_path):
         assert list(r.black_level_per_channel) == [256] * 4 and r.white_level == 4095
         wb = np.array(r.camera_whitebalance[:3])
         assert np.allclose(wb / wb[1], [2.0, 1.0, 1.25], atol=1e-4)
-    from btfstudio.core.raw import read_raw
+    from btfstudio.core.rectify.raw import read_raw
     fr = read_raw(p)
     assert fr.cfa == "RGGB" and fr.exposure_s == pytest.approx(0.125)
 

@@ -3,11 +3,11 @@
 * **Fit** fits the probabilistic BTF model to the current dataset in a background job (progress,
   cancel) with the model kind chosen *per subspace* in the table (2D CAR, 3D CAR or GMRF; the thesis
   chooses by visual inspection), the pyramid levels, the candidate neighbourhood orders and the seed
-  (:func:`btfstudio.core.mrf.model.fit_btf_model`; the segmentation and range map come from the
+  (:func:`btfstudio.core.models.mrf.model.fit_btf_model`; the segmentation and range map come from the
   dataset, and are estimated and stored first when it has none). The fit is a preview: nothing is
   stored until it is accepted.
 * The **gallery** shows, per subspace, the original representative image beside its synthesis
-  (:meth:`~btfstudio.core.mrf.model.ProbabilisticBTFModel.subspace_image`, or the full render with
+  (:meth:`~btfstudio.core.models.mrf.model.ProbabilisticBTFModel.subspace_image`, or the full render with
   range-map relighting when *relight* is ticked). **Re-seed** draws new syntheses from the same model.
 * The **table** lists every subspace with its representative, the kind (editable), whether an estimate
   was regularised, the finest-level neighbourhood size and the parameter count; the text box below
@@ -17,7 +17,7 @@
   ``model-<kind>`` (``model-mrf`` for mixed kinds) and reports its size and compression; stored
   versions are listed and can be loaded.
 
-All computation is in :mod:`btfstudio.core.mrf`.
+All computation is in :mod:`btfstudio.core.models.mrf`.
 """
 from __future__ import annotations
 
@@ -30,9 +30,9 @@ from PySide6.QtWidgets import (QAbstractItemView, QCheckBox, QComboBox, QHBoxLay
 
 from ...core import display
 from ...core.errors import Cancelled, InputError
-from ...core.mrf.car import CARModel
-from ...core.mrf.model import fit_btf_model, load_btf_model
-from ...core.mrf.subspace import KINDS
+from ...core.models.mrf.car import CARModel
+from ...core.models.mrf.model import fit_btf_model, load_btf_model
+from ...core.models.mrf.subspace import KINDS
 from ..widgets import ImageCanvas, qimage_from_rgb8
 from .base import Panel
 
@@ -66,7 +66,7 @@ def synthesize_subspaces(model, size, seed: int = 0, relight: bool = False, prog
 
 
 def describe_subspace(sub) -> str:
-    """Parameters of one :class:`~btfstudio.core.mrf.subspace.SubspaceModel`, per level and plane."""
+    """Parameters of one :class:`~btfstudio.core.models.mrf.subspace.SubspaceModel`, per level and plane."""
     lines = [f"{KIND_LABELS.get(sub.kind, sub.kind)}, {sub.n_levels} pyramid levels, {sub.channels} channels, "
              f"{sub.n_parameters()} parameters" + (", REGULARISED" if sub.regularised else "")]
     if sub.kl is not None:

@@ -1,13 +1,13 @@
 """The Models panel, reflectance part: fit LM / PLM / PLM-C and compare them with the original (thesis ch. 8).
 
-* **Fit** runs :func:`btfstudio.core.reflectance.fitting.fit_model_path` in a background job (progress,
+* **Fit** runs :func:`btfstudio.core.models.reflectance.fitting.fit_model_path` in a background job (progress,
   ETA, cancel; an interrupted fit resumes) with the chosen kind, clusters, iteration budget and seed.
 * The **MAE curve** over the reflectance fields (thesis fig. 8.5) of every stored model: LM blue,
-  PLM red, PLM-C orange (:func:`~btfstudio.core.reflectance.fitting.stored_curves`).
+  PLM red, PLM-C orange (:func:`~btfstudio.core.models.reflectance.fitting.stored_curves`).
 * **Original and models side by side** for the chosen view and light (or the worst image of the
   chosen view), with the per-image MAE of each model.
 
-All computation is in :mod:`btfstudio.core.reflectance`.
+All computation is in :mod:`btfstudio.core.models.reflectance`.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from PySide6.QtWidgets import (QComboBox, QGridLayout, QGroupBox, QHBoxLayout, Q
                                QSpinBox, QVBoxLayout, QWidget)
 
 from ...core.colour import to_srgb8
-from ...core.reflectance.choices import DOMAINS
+from ...core.models.reflectance.choices import DOMAINS
 from ...core.errors import BTFStudioError, Cancelled
 from ..widgets import ImageCanvas
 from .base import Panel
@@ -200,8 +200,8 @@ class ModelsReflectancePanel(Panel):
         self.reload_models()
 
     def reload_models(self) -> None:
-        from ...core.reflectance.fitting import stored_curves
-        from ...core.reflectance.model import load_model
+        from ...core.models.reflectance.fitting import stored_curves
+        from ...core.models.reflectance.model import load_model
         self.models = {}
         if self.ds is None:
             self.plot.set_curves({})
@@ -227,7 +227,7 @@ class ModelsReflectancePanel(Panel):
     # ------------------------------------------------------------------ fitting
     def run_fit(self, kind: str | None = None, **options):
         """Start a fit of ``kind`` (default: the combo's) as a background job; returns the job."""
-        from ...core.reflectance.fitting import fit_model_path
+        from ...core.models.reflectance.fitting import fit_model_path
         if self.ds is None:
             self.status_label.setText("open a dataset first")
             return None
@@ -272,7 +272,7 @@ class ModelsReflectancePanel(Panel):
 
     # ------------------------------------------------------------------ comparison
     def update_comparison(self) -> None:
-        from ...core.reflectance.evaluate import mae_image
+        from ...core.models.reflectance.evaluate import mae_image
         if self.ds is None or self.view_combo.count() == 0:
             for cv in self.canvases.values():
                 cv.set_image(None)

@@ -26,7 +26,7 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QGridLayout
 from ...core import display
 from ...core import rangemap as R
 from ...core.errors import Cancelled
-from ...core.photometric import angular_error_deg
+from ...core.rangemap.photometric import angular_error_deg
 from ..widgets import ImageCanvas, PolarPlot
 from .base import Panel
 

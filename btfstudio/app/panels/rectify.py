@@ -1,17 +1,17 @@
 """The Rectify panel: raw capture frames -> head-on BTF dataset (thesis sec. 3.3, sub-pixel).
 
 * Choose a capture session and the output dataset, the rectified size and the detection method;
-  **Rectify session** runs :func:`btfstudio.core.rectify_batch.rectify_session` in a background job
+  **Rectify session** runs :func:`btfstudio.core.rectify.batch.rectify_session` in a background job
   (progress, ETA, cancel; a second run continues: only new or re-taken frames are processed).
 * The **frames** list shows every frame of the session with its status (ok / flagged / pending) and
   flags; the **flagged** list only the frames kept out of the dataset.
 * Clicking a frame shows the raw frame with the detected markers (green, with ids) or Hough lines
   (orange) and the sample outline (cyan), and the rectified result beside it, with its statistics
-  (:func:`btfstudio.core.rectify_batch.inspect_frame`).
+  (:func:`btfstudio.core.rectify.batch.inspect_frame`).
 * The **statistics** line summarises the run: frames written and flagged, residual RMSE, predicted
   registration error, blur, methods.
 
-All computation is in :mod:`btfstudio.core.rectify` and :mod:`btfstudio.core.rectify_batch`.
+All computation is in :mod:`btfstudio.core.rectify.frame` and :mod:`btfstudio.core.rectify.batch`.
 """
 from __future__ import annotations
 
@@ -26,8 +26,8 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QGridLayout, Q
 
 from ...core.colour import to_srgb8
 from ...core.errors import BTFStudioError, Cancelled
-from ...core.rectify import RectifyParams
-from ...core.rectify_batch import frame_overview, inspect_frame, rectify_session, session_records
+from ...core.rectify.frame import RectifyParams
+from ...core.rectify.batch import frame_overview, inspect_frame, rectify_session, session_records
 from ..widgets import ImageCanvas
 from .base import Panel
 

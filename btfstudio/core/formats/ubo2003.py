@@ -30,10 +30,9 @@ from .. import atomic
 from ..colour import to_srgb8
 from ..errors import FormatError, InputError
 from ..imageio import decode_image_linear
-from ..jobs import report
+from ..progress import report
 from ..store import create_dataset, open_dataset, provenance_step
-from ._common import (angle_tag, check_finite, check_image_shape, make_sampling, parse_size, resize_image,
-                      public_mode, select, sort_directions, source_key, staged_dataset)
+from ._common import angle_tag, check_finite, check_image_shape, make_sampling, parse_size, resize_image, public_mode, select, sort_directions, source_key, staged_dataset
 
 ENTRY_RE = re.compile(r"^tl(\d{3}) pl(\d{3}) tv(\d{3}) pv(\d{3})\.jpe?g$", re.IGNORECASE)
 MAX_ENTRY_BYTES = 256 << 20

@@ -75,10 +75,9 @@ import numpy as np
 
 from .. import atomic
 from ..errors import FormatError, InputError
-from ..jobs import report
+from ..progress import report
 from ..store import create_dataset, open_dataset, provenance_step
-from ._common import (MAX_SIDE, check_finite, make_sampling, parse_size, public_mode, resize_image, select,
-                      source_key, staged_dataset)
+from ._common import MAX_SIDE, check_finite, make_sampling, parse_size, public_mode, resize_image, select, source_key, staged_dataset
 
 SIGNATURES = {
     # signature: (layout, rotations block, extension flag)

@@ -28,10 +28,9 @@ from .. import atomic
 from ..colour import to_srgb8
 from ..errors import FormatError, InputError
 from ..imageio import decode_image_linear
-from ..jobs import report
+from ..progress import report
 from ..store import create_dataset, open_dataset, provenance_step
-from ._common import (angle_tag, check_finite, check_image_shape, make_sampling, parse_size, resize_image,
-                      public_mode as _public_mode, select, sort_directions, source_key, staged_dataset)
+from ._common import angle_tag, check_finite, check_image_shape, make_sampling, parse_size, resize_image, public_mode as _public_mode, select, sort_directions, source_key, staged_dataset
 from .exr import read_exr, write_exr
 
 VIEW_RE = re.compile(r"^tv(\d{3})_pv(\d{3})$")

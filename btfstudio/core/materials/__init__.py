@@ -16,8 +16,7 @@ from .brdf import directional_albedo, eval_brdf
 from .material import PARAM_NAMES, Material, normals_from_height
 from .presets import DESCRIPTIONS, PRESETS, make_material
 from .render import openness_map, prepare_view, render_image, render_images
-from .simulate import (DEFAULT_SHEET_PAIRS, contact_sheet, ground_truth, material_from_dataset,
-                       simulate_dataset, tone_map)
+from .simulate import DEFAULT_SHEET_PAIRS, contact_sheet, ground_truth, material_from_dataset, simulate_dataset, tone_map
 
 __all__ = ["PRESETS", "DESCRIPTIONS", "PARAM_NAMES", "Material", "make_material", "normals_from_height",
            "render_image", "render_images", "prepare_view", "openness_map", "simulate_dataset",

@@ -481,7 +481,7 @@ def render_images(material: Material, light_angles_deg, view_angles_deg, *, shad
 
     ``light_angles_deg`` and ``view_angles_deg`` are (N, 2) arrays of (θ, φ) in degrees (one row
     of either may be broadcast). Pairs sharing a view reuse that view's ray march. Other options
-    as :func:`render_image`; ``progress`` (a :class:`~btfstudio.core.jobs.Progress`) is updated
+    as :func:`render_image`; ``progress`` (a :class:`~btfstudio.core.progress.Progress`) is updated
     per image and may cancel.
     """
     la = np.atleast_2d(np.asarray(light_angles_deg, np.float64))

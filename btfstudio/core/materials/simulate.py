@@ -78,7 +78,7 @@ def simulate_dataset(preset, size: int, views, lights, out, seed: int = 0, progr
         arrays of (θ, φ) in degrees).
     out : dataset folder to create.
     seed : material seed.
-    progress : optional :class:`~btfstudio.core.jobs.Progress` (cancellable).
+    progress : optional :class:`~btfstudio.core.progress.Progress` (cancellable).
     dtype : 'float32' or 'float16' storage.
     overwrite : replace an existing dataset at ``out`` instead of resuming it.
     **render_options : passed to the renderer (``shadows``, ``masking``, ``subsurface``,

@@ -5,7 +5,7 @@ Image formation, for the rig's actual device positions:
 1. The sample's rectified BTF image for the true (θl, φl, θv, φv) comes from the material renderer
    (:func:`btfstudio.core.materials.render_image`, reflectance-factor units) or any callable with that
    signature.
-2. It is mounted on the printed holder (:mod:`btfstudio.core.holder`): the board is Lambertian, so its
+2. It is mounted on the printed holder (:mod:`btfstudio.core.rectify.holder`): the board is Lambertian, so its
    radiance is ``albedo * cos θl``; the lamp's output level scales everything.
 3. A pinhole camera at ``radius_mm`` along the view direction looks at the sample centre with the world
    +z up in the image. The holder plane maps to the raw frame by the homography
@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from ...core.holder import HolderSpec, render_holder
+from ...core.rectify.holder import HolderSpec, render_holder
 from ..kinematics import Pose
 
 __all__ = ["SensorSpec", "Scene", "intrinsics", "look_at", "camera_matrices", "holder_homography", "render_raw"]

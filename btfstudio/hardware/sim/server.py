@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from ...core.holder import HolderSpec
+from ...core.rectify.holder import HolderSpec
 from ..kinematics import load_rig
 from ..protocol import ProtocolError, frame, parse_line
 from .camera import Scene, SensorSpec, render_raw

@@ -1,0 +1,299 @@
+"""The probabilistic BTF model (thesis fig. 7.1, 7.2): subspaces, one MRF model per subspace,
+range-map relighting, synthesis for any (view, light) at any size.
+
+Fitting
+-------
+1. Subspaces come from the dataset's latest (reviewed) ``segmentation`` (thesis ch. 6, 7.1); the
+   cluster index maps every measured (view, light) to a subspace, represented by its representative
+   image. When the dataset has none, one is computed with the default settings and stored.
+2. The range map is the dataset's latest ``range_map`` derived product (thesis 5.2.3, 7.2); when there
+   is none it is estimated by photometric stereo of the head-on view and stored. Ground truth is never
+   used. The model keeps only a few mutually seamless tiles of it (``range_tiles`` tiles of
+   ``range_tile`` pixels, float16), cut with minimum-error boundaries (:mod:`btfstudio.core.models.tiling`,
+   thesis 8.3.1 / 7.4.3), and lays them out (seeded) to any size at synthesis time.
+3. Each subspace image gets its own model: ``car2d``, ``car3d`` or ``gmrf`` (the choice is per subspace,
+   since the thesis chooses by visual inspection; :func:`fit_btf_model` takes one kind or a list).
+
+Model file
+----------
+A derived product ``model-<kind>`` of the dataset (``model-mrf`` for mixed kinds) whose arrays are only
+parameters: ``params`` (all subspace models packed into one float32 vector, see
+:meth:`SubspaceModel.pack`) with ``params_offsets``, ``index`` (the cluster
+index, uint8), ``views``/``lights`` (float32 directions) and ``range_tiles`` (T, t, t float16). ``model_bytes``
+is the size of the version folder on disk.
+
+Synthesis
+---------
+For a (view, light) pair the nine barycentric image weights (eq. 4.14) are mapped through the cluster
+index to subspace weights; only subspaces with a non-zero weight are synthesised (cached per size and
+seed, all from the same seed so the subspace fields stay registered, 7.3.6), blended, and relit with
+the range map by the bump or displacement filter.
+"""
+from __future__ import annotations
+
+import json
+import time
+import warnings
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from ...errors import DatasetError, InputError, NumericalWarning
+from ...geometry import HemisphereTriangulation, pair_weights, sph_to_vec_deg
+from ...progress import report
+from ...lru import ArrayLRU
+from .relight import bump_filter, displacement_filter
+from .subspace import KINDS, SubspaceModel, fit_subspace
+
+# Synthesised subspace images kept per model: a 1024² float64 RGB image is 24 MiB, so about 21 of them.
+SUBSPACE_CACHE_BYTES = 512 * 2**20
+
+
+@dataclass
+class ProbabilisticBTFModel:
+    kinds: list                 # per subspace
+    subspaces: list             # SubspaceModel per subspace
+    index: np.ndarray           # (V, L) cluster index
+    views: np.ndarray           # (V, 2) degrees
+    lights: np.ndarray          # (L, 2) degrees
+    range_tiles: np.ndarray | None    # (T, t, t) seamless range-map tiles, pixel units
+    attrs: dict = field(default_factory=dict)
+    path: Path | None = None
+    _cache: ArrayLRU = field(default_factory=lambda: ArrayLRU(SUBSPACE_CACHE_BYTES), repr=False)
+
+    @property
+    def n_subspaces(self) -> int:
+        return len(self.subspaces)
+
+    @property
+    def kind(self) -> str:
+        ks = set(self.kinds)
+        return ks.pop() if len(ks) == 1 else "mrf"
+
+    # ---------------------------------------------------------------- synthesis
+    def subspace_image(self, k: int, size, seed: int = 0) -> np.ndarray:
+        """Synthesised image of subspace ``k`` at ``size`` (H, W), cached (read-only; the cache keeps at
+        most ``SUBSPACE_CACHE_BYTES``, least recently used out)."""
+        key = (int(k), tuple(int(s) for s in size), int(seed))
+        return self._cache.get(key, lambda: np.maximum(self.subspaces[k].synthesize(size, seed=seed), 0.0))
+
+    @cached_property
+    def _view_triangulation(self) -> HemisphereTriangulation:
+        return HemisphereTriangulation(sph_to_vec_deg(self.views[:, 0], self.views[:, 1]))
+
+    @cached_property
+    def _light_triangulation(self) -> HemisphereTriangulation:
+        return HemisphereTriangulation(sph_to_vec_deg(self.lights[:, 0], self.lights[:, 1]))
+
+    def subspace_weights(self, view_deg, light_deg) -> dict:
+        """{subspace: weight} for a (view, light) pair (barycentric weights through the cluster index)."""
+        vi, li, w = pair_weights(self._view_triangulation, self._light_triangulation,
+                                 sph_to_vec_deg(*view_deg), sph_to_vec_deg(*light_deg))
+        out: dict = {}
+        for a, b, ww in zip(vi, li, w):
+            if ww > 0:
+                c = int(self.index[a, b])
+                out[c] = out.get(c, 0.0) + float(ww)
+        return out
+
+    def range_map(self, size, seed: int = 0, tiles: int | None = None) -> np.ndarray | None:
+        """The range map at ``size`` (H, W): a seeded arrangement of the stored tiles (at most ``tiles``)."""
+        if self.range_tiles is None:
+            return None
+        T = self.range_tiles.astype(np.float64)
+        if tiles is not None:
+            T = T[: max(1, min(int(tiles), len(T)))]
+        H, W = _size(size)
+        t = T.shape[1]
+        lay = np.random.default_rng(seed).integers(0, len(T), size=(-(-H // t), -(-W // t)))
+        return np.concatenate([np.concatenate([T[k] for k in row], axis=1) for row in lay], axis=0)[:H, :W]
+
+    def render(self, theta_l, phi_l, theta_v, phi_v, size=None, *, seed: int = 0, relight: str | None = None,
+               strength: float | None = None, tiles: int | None = None) -> np.ndarray:
+        """Synthesised BTF image (H, W, 3), linear, for the light and view directions in degrees.
+
+        ``relight`` is 'bump', 'displacement' or 'none' (default: the model's); ``tiles`` limits the
+        range-map tiles used for the enlargement (1–10)."""
+        size = _size(size or self.attrs.get("train_size", 128))
+        relight = relight or self.attrs.get("relight", "bump")
+        strength = self.attrs.get("relight_strength", 1.0) if strength is None else strength
+        img = np.zeros(size + (3,))
+        for k, w in self.subspace_weights((theta_v, phi_v), (theta_l, phi_l)).items():
+            s = self.subspace_image(k, size, seed)
+            img += w * (s if s.shape[2] == 3 else np.repeat(s, 3, axis=2))
+        if self.range_tiles is not None and relight != "none":
+            h = self.range_map(size, seed, tiles)
+            if relight == "displacement":
+                img = displacement_filter(img, h, (theta_l, phi_l), (theta_v, phi_v), strength)
+            else:
+                img = bump_filter(img, h, (theta_l, phi_l), strength)
+        return np.maximum(img, 0.0).astype(np.float32)
+
+    def info(self) -> dict:
+        return {"kind": self.kind, "subspaces": self.n_subspaces, "kinds": list(self.kinds),
+                "parameters": int(sum(s.n_parameters() for s in self.subspaces)),
+                "regularised": [bool(s.regularised) for s in self.subspaces],
+                "model_bytes": self.attrs.get("model_bytes"), "compression": self.attrs.get("compression")}
+
+    # ---------------------------------------------------------------- storage
+    def to_arrays(self) -> dict:
+        packs = [s.pack() for s in self.subspaces]
+        arrays = {"params": np.concatenate(packs).astype(np.float32),
+                  "params_offsets": np.cumsum([0] + [len(p) for p in packs]).astype(np.int32),
+                  "index": self.index.astype(np.uint8 if self.n_subspaces <= 255 else np.uint16),
+                  "views": self.views.astype(np.float32), "lights": self.lights.astype(np.float32)}
+        if self.range_tiles is not None:
+            arrays["range_tiles"] = self.range_tiles.astype(np.float16)
+        return arrays
+
+    @classmethod
+    def from_arrays(cls, arrays: dict, attrs: dict, path=None) -> "ProbabilisticBTFModel":
+        params = np.asarray(arrays["params"])
+        offs = np.asarray(arrays["params_offsets"])
+        subs = [SubspaceModel.unpack(params[offs[k]:offs[k + 1]]) for k in range(len(offs) - 1)]
+        rt = arrays.get("range_tiles")
+        return cls(list(attrs["kinds"]), subs, np.asarray(arrays["index"]).astype(np.int64),
+                   np.asarray(arrays["views"], np.float64), np.asarray(arrays["lights"], np.float64),
+                   None if rt is None else np.asarray(rt, np.float32), dict(attrs), path)
+
+
+def _size(size):
+    if np.isscalar(size):
+        return (int(size), int(size))
+    return (int(size[0]), int(size[1]))
+
+
+def raw_size_bytes(views: int, lights: int, height: int, width: int) -> int:
+    """The 8-bit raw size Bonn distributes: views × lights × H × W × 3 bytes."""
+    return int(views) * int(lights) * int(height) * int(width) * 3
+
+
+def range_map_tiles(height, n_tiles: int = 4, tile: int = 64, *, method: str = "dp", seed: int = 0) -> np.ndarray:
+    """``n_tiles`` mutually seamless (T, t, t) tiles of a range map, zero mean (thesis 8.3.1, 7.4.3)."""
+    from ..tiling import make_tiles
+    h = np.asarray(height, np.float64)
+    t = int(min(tile, (3 * min(h.shape)) // 4))
+    ts = make_tiles(h, n_tiles, tile_size=t, method=method, seed=seed)
+    tiles = np.asarray(ts.apply(h), np.float64)
+    return tiles - tiles.mean()
+
+
+def _range_map(ds, progress=None):
+    """The dataset's range map in pixel units, estimating and storing one when there is none."""
+    from ... import rangemap as rm
+    if not ds.has_derived("range_map"):
+        rm.range_map_from_dataset(ds, view=(0.0, 0.0), save=True, progress=progress)
+    d = ds.load_derived("range_map")
+    h = np.asarray(d["height"], np.float64)
+    spacing = float(d.attrs.get("spacing", 1.0)) or 1.0
+    return h / spacing, d
+
+
+def _segmentation(ds, progress=None):
+    from ... import segment as sg
+    if not ds.has_derived(sg.PRODUCT):
+        sg.segment_dataset(ds, save=True, progress=progress)
+    return sg.load_segmentation(ds)
+
+
+def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3), psis=(1.0,),
+                  gmrf_radius: int = 3, range_tile: int = 64, range_tiles: int = 4, tiling_method: str = "dp",
+                  relight: str = "bump", relight_strength: float = 1.0, seed: int = 0, save: bool = True,
+                  progress=None) -> ProbabilisticBTFModel:
+    """Fit the probabilistic BTF model to a dataset (a path or an open :class:`BTFDataset`).
+
+    ``kind`` is one of ``car2d``, ``car3d``, ``gmrf`` or a list with one kind per subspace.
+    """
+    from ...store import open_dataset, provenance_step
+    own = not hasattr(dataset, "read_image")
+    ds = open_dataset(dataset, "a") if own else dataset
+    try:
+        t0 = time.perf_counter()
+        report(progress, 0, 1, "segmentation")
+        seg, seg_d = _segmentation(ds)
+        D = seg.n_clusters
+        kinds = [kind] * D if isinstance(kind, str) else list(kind)
+        if len(kinds) != D:
+            raise InputError("model kinds", f"one kind or {D} kinds (one per subspace)", f"{len(kinds)}")
+        for k in kinds:
+            if k not in KINDS:
+                raise InputError("model kind", f"one of {KINDS}", repr(k))
+        report(progress, 0.05, 1, "range map")
+        try:
+            height, rm_d = _range_map(ds)
+            tile = range_map_tiles(height, range_tiles, range_tile, method=tiling_method, seed=seed)
+            rm_ref = {"range_map_version": rm_d.version, "range_tiles": int(len(tile)),
+                      "range_tile": int(tile.shape[1])}
+        except (DatasetError, InputError) as exc:
+            warnings.warn(f"{ds.path}: no range map ({exc}); the model will not relight", NumericalWarning)
+            tile, rm_ref = None, {"range_map_version": None, "range_map_error": str(exc)}
+        subs, notes = [], []
+        for k in range(D):
+            report(progress, 0.1 + 0.9 * k / D, 1, f"subspace {k + 1}/{D} ({kinds[k]})")
+            v, l = (int(x) for x in seg.representatives[k])
+            img = ds.read_image(v, l)
+            s = fit_subspace(img, kinds[k], n_levels, orders=orders, psis=psis, gmrf_radius=gmrf_radius,
+                             seed=seed + k)
+            subs.append(s)
+            notes += [f"subspace {k}: {n}" for n in s.notes]
+        attrs = {"kind": kinds[0] if len(set(kinds)) == 1 else "mrf", "kinds": kinds, "subspaces": D,
+                 "n_levels": n_levels, "orders": list(orders), "psis": list(psis), "relight": relight,
+                 "relight_strength": relight_strength, "train_size": [ds.height, ds.width],
+                 "segmentation_version": seg_d.version, **rm_ref, "notes": notes,
+                 "representatives": seg.representatives.tolist(), "fit_seconds": round(time.perf_counter() - t0, 3),
+                 "raw_bytes_8bit": raw_size_bytes(ds.n_views, ds.n_lights, ds.height, ds.width)}
+        model = ProbabilisticBTFModel(kinds, subs, seg.index.astype(np.int64), ds.views.angles_deg,
+                                      ds.lights.angles_deg, tile, attrs)
+        if save:
+            name = f"model-{attrs['kind']}"
+            prov = [provenance_step(f"fit {attrs['kind']}", {k: attrs[k] for k in ("kinds", "n_levels", "orders",
+                                    "psis", "relight")} | {"seed": seed}, inputs=[str(ds.path)])]
+            d = ds.save_derived(name, model.to_arrays(), attrs, prov)
+            _record_model_bytes(d.path, attrs)
+            model.path = d.path
+        report(progress, 1, 1, "done")
+        return model
+    finally:
+        if own:
+            ds.close()
+
+
+def _record_model_bytes(folder: Path, attrs: dict) -> None:
+    """Record the folder's size on disk in its own meta.json (``model_bytes``, ``compression``), exactly.
+
+    meta.json records the size that includes meta.json itself, so the number is a fixed point: the size
+    after writing must equal the size written.  The digits of ``compression`` can make plain iteration
+    oscillate by a byte or two, so once the size stops growing meta.json is padded with trailing
+    whitespace (still valid JSON) up to the recorded size.
+    """
+    from ...atomic import json_default, write_text
+    mf = folder / "meta.json"
+    meta = json.loads(mf.read_text())
+    others = sum(f.stat().st_size for f in folder.iterdir() if f.is_file() and f.name != "meta.json")
+    target = others + mf.stat().st_size
+    for _ in range(16):
+        attrs.update({"model_bytes": int(target), "compression": attrs["raw_bytes_8bit"] / target})
+        meta["attrs"] = attrs
+        text = json.dumps(meta, indent=1, default=json_default) + "\n"
+        size = others + len(text.encode())
+        if size <= target:
+            write_text(mf, text + " " * (target - size))
+            return
+        target = size
+    raise RuntimeError(f"{mf}: model size did not reach a fixed point")
+
+
+def load_btf_model(path) -> ProbabilisticBTFModel:
+    """Load a model from its version folder (``DATASET/derived/model-car2d/001``)."""
+    p = Path(path)
+    mf = p / "meta.json"
+    if not mf.exists():
+        raise InputError(p, "a model folder with meta.json", "no meta.json")
+    meta = json.loads(mf.read_text())
+    attrs = meta.get("attrs", {})
+    if "kinds" not in attrs or "params" not in meta.get("arrays", []):
+        raise InputError(mf, "a probabilistic (MRF) BTF model", f"kind {attrs.get('kind')!r}")
+    arrays = {n: np.load(p / f"{n}.npy", allow_pickle=False) for n in meta["arrays"]}
+    return ProbabilisticBTFModel.from_arrays(arrays, attrs, p)

@@ -1,0 +1,1 @@
+"""OpenGL rendering (moderngl) without Qt: headless on EGL or on the context of a Qt widget. GLSL lives in btfstudio/shaders."""
