@@ -8,10 +8,6 @@ from pathlib import Path
 from ..core.errors import InputError
 
 
-# Other kinds of folder (capture sessions, models) register a describer here: (predicate, function).
-DESCRIBERS: list = []
-
-
 def register(sub):
     from ..cli import add_json_flag
     p = sub.add_parser("info", help="describe a dataset, capture session, model, or a UTIA/UBO2003/UBO2014 "
@@ -27,8 +23,7 @@ def describe(path) -> dict:
     if store.is_dataset(path):
         with store.open_dataset(path) as ds:
             return ds.info()
-    _load_describers()
-    for pred, fn in DESCRIBERS:
+    for pred, fn in describers():
         if pred(path):
             return fn(path)
     from ..core import formats
@@ -39,14 +34,12 @@ def describe(path) -> dict:
                      "UBO2014 .btf file", "none of these" if path.exists() else "no such file or folder")
 
 
-def _load_describers():
-    # modules that know other folder kinds add themselves to DESCRIBERS on import
-    import importlib
-    for name in ("btfstudio.hardware.capture", "btfstudio.core.models.describe"):
-        try:
-            importlib.import_module(name)
-        except ImportError:
-            pass
+def describers() -> list:
+    """The (predicate, describe) pairs of the folder kinds besides datasets, tried in this order: capture
+    sessions, then stored models. Listed here, explicitly: no module registers itself by being imported."""
+    from ..core.models.describe import describe_model, is_model_folder
+    from ..hardware.capture import describe_session, is_session
+    return [(is_session, describe_session), (is_model_folder, describe_model)]
 
 
 def run(args):

@@ -263,15 +263,6 @@ def describe_session(session, verify="auto") -> dict:
             "state": state, "planned_duration_h": s.meta.get("planned_duration", {}).get("total_h")}
 
 
-# register with `btfstudio info`
-try:
-    from ..commands import info as _info
-    if not any(getattr(fn, "__name__", "") == "describe_session" for _, fn in _info.DESCRIBERS):
-        _info.DESCRIBERS.append((is_session, describe_session))
-except ImportError:  # pragma: no cover
-    pass
-
-
 # ---------------------------------------------------------------------- devices
 
 class RigConnection:

@@ -69,13 +69,3 @@ def expected_protocol(driver_cls, dialogue, **kwargs):
     yield drv
     port.assert_done()
 
-
-def run_cli_quietly(argv) -> None:
-    """Run ``btfstudio ARGV`` with stdout/stderr to /dev/null and exit with its status (a process target for
-    crash tests: the process is meant to be killed)."""
-    import os
-    from ..cli import main
-    null = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(null, 1)
-    os.dup2(null, 2)
-    os._exit(main(list(argv)))

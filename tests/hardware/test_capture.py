@@ -80,7 +80,7 @@ def test_sigkill_at_random_moments_then_resume(tmp_path):
     """A sparse capture (32 frames) killed with SIGKILL at 5 random moments, resumed each time with
     `btfstudio capture --resume`, ends with exactly the planned frames, each decodable, none twice."""
     import multiprocessing as mp
-    from btfstudio.hardware.testing import run_cli_quietly
+    from ._cli import run_cli_quietly
     out = tmp_path / "crash"
     planned = 32  # enough that 5 kills (at most 3 frames and 30 ms apart each) cannot use them all up
     base = ["capture", "--sim", "--plan", "sparse", "--subset", str(planned), "--frame", "64x48", "--size", "16",

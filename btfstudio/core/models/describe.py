@@ -1,7 +1,7 @@
 """``btfstudio info MODEL``: describes stored model folders of any registered kind.
 
-Imported by :mod:`btfstudio.commands.info`; it adds a describer for model version folders
-(``DATASET/derived/model-KIND/NNN``) and product folders (``DATASET/derived/model-KIND``). The kind is
+:mod:`btfstudio.commands.info` lists :func:`is_model_folder` / :func:`describe_model` among its describers,
+for model version folders (``DATASET/derived/model-KIND/NNN``) and product folders (``DATASET/derived/model-KIND``). The kind is
 read from ``meta.json`` and looked up in :mod:`btfstudio.core.models.registry`; the description is
 the kind's loaded model ``info()`` (when it has one) plus the size on disk.
 """
@@ -57,11 +57,3 @@ def describe_model(path) -> dict:
         info["compression"] = raw / max(info["bytes"], 1)
     return info
 
-
-def _register():
-    from ...commands import info as info_cmd
-    if not any(fn is describe_model for _, fn in info_cmd.DESCRIBERS):
-        info_cmd.DESCRIBERS.append((is_model_folder, describe_model))
-
-
-_register()
