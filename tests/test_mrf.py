@@ -560,6 +560,40 @@ def test_fit_kind_validation(tiny_btf):
         fit_btf_model(tiny_btf, "ising", save=False)
 
 
+def test_save_btf_model_stores_the_preview_and_refits_only_edited_kinds(tiny_btf):
+    """Accepting a preview stores it as it is; subspaces whose kind was edited since are fitted again, and
+    the result equals fitting the whole model with the edited kinds (the fit is deterministic)."""
+    from btfstudio.core.errors import InputError
+    from btfstudio.core.models.mrf.model import fit_btf_model, load_btf_model, save_btf_model
+    from btfstudio.core.store import open_dataset
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NumericalWarning)
+        preview = fit_btf_model(tiny_btf, "car2d", n_levels=2, seed=3, save=False)
+        assert preview.path is None and preview.fit_settings["seed"] == 3
+        with open_dataset(tiny_btf) as ds:
+            before = ds.derived_versions("model-car2d") if ds.has_derived("model-car2d") else []
+        same = save_btf_model(tiny_btf, preview)
+        assert same.path is not None and same.path.parent.name == "model-car2d" and preview.path is None
+        assert all(a is b for a, b in zip(same.subspaces, preview.subspaces))     # stored as it is
+        stored = load_btf_model(same.path)
+        for a, b in zip(stored.subspaces, preview.subspaces):
+            np.testing.assert_allclose(a.pack(), b.pack(), rtol=1e-6)
+        assert stored.attrs["model_bytes"] == sum(f.stat().st_size for f in same.path.iterdir() if f.is_file())
+        edited = save_btf_model(tiny_btf, preview, ["car2d", "gmrf", "car2d"])
+        full = fit_btf_model(tiny_btf, ["car2d", "gmrf", "car2d"], n_levels=2, seed=3, save=False)
+    assert edited.path.parent.name == "model-mrf" and edited.kinds == ["car2d", "gmrf", "car2d"]
+    assert edited.subspaces[0] is preview.subspaces[0] and edited.subspaces[2] is preview.subspaces[2]
+    assert edited.subspaces[1].kind == "gmrf" and preview.kinds == ["car2d"] * 3     # the preview is unchanged
+    for a, b in zip(edited.subspaces, full.subspaces):
+        np.testing.assert_array_equal(a.pack(), b.pack())
+    with open_dataset(tiny_btf) as ds:
+        assert len(ds.derived_versions("model-car2d")) == len(before) + 1
+    with pytest.raises(InputError):
+        save_btf_model(tiny_btf, stored, ["gmrf", "car2d", "car2d"])       # a loaded model has no fit settings
+    with pytest.raises(InputError):
+        save_btf_model(tiny_btf, preview, ["car2d", "car2d"])
+
+
 def test_load_rejects_non_model(tmp_path):
     from btfstudio.core.errors import InputError
     from btfstudio.core.models.mrf.model import load_btf_model

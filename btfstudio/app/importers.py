@@ -1,14 +1,18 @@
-"""Which dataset importers and exporters of :mod:`btfstudio.core.formats` are installed, and running one.
+"""The dataset formats of :mod:`btfstudio.core.formats` as the File ▸ Import and Export dialogs list them,
+and the job bodies that run one.
 
-The File ▸ Import and Export dialogs list the formats whose module imports and provides the
-function; :func:`run_import` and :func:`run_export` are the job bodies (they only dispatch to core).
+The formats are the ones ``core.formats`` names (:data:`~btfstudio.core.formats.IMPORTERS`,
+:data:`~btfstudio.core.formats.EXPORTERS`), with a label and the kind of source or target for the dialogs;
+:func:`run_import` and :func:`run_export` call the format's :func:`~btfstudio.core.formats.importer` or
+:func:`~btfstudio.core.formats.exporter`, as ``btfstudio import`` and ``btfstudio export`` do, with the
+options it accepts.
 """
 from __future__ import annotations
 
-import importlib
 import inspect
 from dataclasses import dataclass
 
+from ..core import formats
 from ..core.errors import InputError
 
 
@@ -40,29 +44,10 @@ KNOWN_FORMATS = (
     ImportFormat("ubo2014", "UBO2014 .btf (Bonn)", "file", "Bonn BTF files (*.btf);;All files (*)"),
 )
 
-#: Names tried, in order, for a format module's import function ``fn(src, out, progress=...)``.
-_FUNCTION_NAMES = ("import_{name}", "import_dataset", "import_to_dataset", "read_{name}", "import_")
-
-
-def find_importer(name: str):
-    """The import function of ``btfstudio.core.formats.<name>``, or None when it is not installed."""
-    try:
-        mod = importlib.import_module(f"btfstudio.core.formats.{name}")
-    except ImportError:
-        return None
-    for pattern in _FUNCTION_NAMES:
-        fn = getattr(mod, pattern.format(name=name), None)
-        if callable(fn):
-            return fn
-    return None
-
-
 def detect_format(src) -> str | None:
     """The format name of ``src`` by its content (``btfstudio.core.formats.detect``), or None."""
     try:
-        from ..core import formats
-        detect = getattr(formats, "detect", None)
-        return detect(src) if callable(detect) else None
+        return formats.detect(src)
     except Exception:   # an unreadable source is reported by the import itself
         return None
 
@@ -71,7 +56,6 @@ def describe_source(src, kind: str | None = None) -> str:
     """One line on what ``src`` holds (``btfstudio.core.formats.describe``), or why it cannot be read."""
     from .widgets import size_text
     try:
-        from ..core import formats
         d = formats.describe(src, kind)
     except InputError as exc:
         return f"cannot be read: {exc}"
@@ -83,8 +67,8 @@ def describe_source(src, kind: str | None = None) -> str:
 
 
 def available_formats() -> list[ImportFormat]:
-    """The known formats whose reader is installed."""
-    return [f for f in KNOWN_FORMATS if find_importer(f.name) is not None]
+    """The known formats that :mod:`btfstudio.core.formats` imports."""
+    return [f for f in KNOWN_FORMATS if f.name in formats.IMPORTERS]
 
 
 def run_import(name: str, src, out, progress=None, **options):
@@ -98,26 +82,20 @@ def run_import(name: str, src, out, progress=None, **options):
         Source file or folder, and the dataset folder to create.
     progress : btfstudio.core.progress.Progress, optional
     **options
-        Passed to the reader (those it accepts).
+        Passed to the reader, :func:`btfstudio.core.formats.importer` (those it accepts: ``size``,
+        ``resize``, ``dtype``, ...).
     """
-    fn = find_importer(name)
-    if fn is None:
-        raise InputError(f"btfstudio.core.formats.{name}", "an installed reader for this format",
-                         "no such reader")
-    try:
-        params = inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        params = {}
-    kwargs = {k: v for k, v in options.items() if k in params}
-    if "progress" in params:
-        kwargs["progress"] = progress
-    result = fn(src, out, **kwargs)
-    if isinstance(result, dict):      # a summary of the import
-        return str(result.get("dataset") or result.get("path") or out)
-    close = getattr(result, "close", None)   # an open dataset
-    if callable(close):
-        close()
-    return str(getattr(result, "path", None) or out)
+    fn = formats.importer(name)
+    result = fn(src, out, progress=progress, **_accepted(fn, options))
+    return str(result.get("dataset") or out)
+
+
+def _accepted(fn, options: dict) -> dict:
+    """The ``options`` that ``fn`` takes as keywords (all of them when it takes ``**kwargs``)."""
+    params = inspect.signature(fn).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return dict(options)
+    return {k: v for k, v in options.items() if k in params}
 
 
 @dataclass(frozen=True)
@@ -137,36 +115,17 @@ KNOWN_EXPORTS = (
 )
 
 
-def find_exporter(name: str):
-    """The export function ``export_<name>(dataset, dst, ...)`` of the format module, or None."""
-    try:
-        mod = importlib.import_module(f"btfstudio.core.formats.{name}")
-    except ImportError:
-        return None
-    fn = getattr(mod, f"export_{name}", None)
-    return fn if callable(fn) else None
-
-
 def available_exports() -> list[ExportFormat]:
-    return [f for f in KNOWN_EXPORTS if find_exporter(f.name) is not None]
+    """The known formats that :mod:`btfstudio.core.formats` exports."""
+    return [f for f in KNOWN_EXPORTS if f.name in formats.EXPORTERS]
 
 
 def run_export(name: str, dataset_path, dst, progress=None, **options):
     """Export the dataset folder ``dataset_path`` as format ``name`` to ``dst``; returns ``dst``.
 
-    The dataset is opened read-only by the job itself (its own file handles, safe beside the GUI's).
-    Options the writer does not accept are ignored.
+    The dataset is opened read-only by the job itself (its own file handles, safe beside the GUI's);
+    ``options`` go to the writer, :func:`btfstudio.core.formats.exporter` (those it accepts).
     """
-    fn = find_exporter(name)
-    if fn is None:
-        raise InputError(f"btfstudio.core.formats.{name}", "an installed writer for this format",
-                         "no such writer")
-    try:
-        params = inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        params = {}
-    kwargs = {k: v for k, v in options.items() if k in params}
-    if "progress" in params:
-        kwargs["progress"] = progress
-    fn(str(dataset_path), dst, **kwargs)
+    fn = formats.exporter(name)
+    fn(str(dataset_path), dst, progress=progress, **_accepted(fn, options))
     return str(dst)

@@ -17,7 +17,8 @@ progress or be interrupted, but its result still arrives on the GUI thread.
 ``on_done(result)`` and ``on_error(exc)`` are always called on the GUI thread. A cancelled job calls
 ``on_error`` with the :class:`~btfstudio.core.errors.Cancelled` exception (check ``job.state ==
 'cancelled'`` or ``isinstance(exc, Cancelled)`` to tell it from a failure). :class:`JobStatusWidget` is
-the status-bar view of the active job (title, progress bar, ETA, Cancel button).
+the status-bar view of the active job (title, progress bar, ETA, Cancel button); :class:`JobBar` the same view
+inside a panel, of the job that panel started (:meth:`btfstudio.app.panels.base.Panel.run_job`).
 
 Tests use :meth:`Job.wait` / :meth:`JobRunner.wait_all`, which spin the Qt event loop until the job has
 ended and its callbacks have run.
@@ -379,34 +380,30 @@ def _spin_until(cond: Callable[[], bool], timeout: float) -> bool:
     return True
 
 
-class JobStatusWidget(QWidget):
-    """Status-bar view of the active job: title, progress bar, ETA and a Cancel button.
+class JobView(QWidget):
+    """One job's title, progress bar, ETA and Cancel button; hidden while it shows no job.
 
-    Shows the most recently submitted active job (with "+N" when more are queued or running) and
-    hides itself when none is active.
+    :class:`JobStatusWidget` (the status bar) shows the runner's newest job; :class:`JobBar` (inside a
+    panel, :meth:`btfstudio.app.panels.base.Panel.job_bar`) the job its panel started.
     """
 
-    def __init__(self, runner: JobRunner, parent: QWidget | None = None):
+    def __init__(self, parent: QWidget | None = None, bar_width: int = 220):
         super().__init__(parent)
-        self.runner = runner
         self.job: Job | None = None
-        lay = QHBoxLayout(self)
-        lay.setContentsMargins(4, 0, 4, 0)
+        self._lay = QHBoxLayout(self)
+        self._lay.setContentsMargins(4, 0, 4, 0)
         self.title_label = QLabel()
         self.bar = QProgressBar()
         self.bar.setRange(0, 1000)
-        self.bar.setFixedWidth(220)
+        self.bar.setFixedWidth(bar_width)
         self.bar.setTextVisible(True)
         self.eta_label = QLabel()
-        self.more_label = QLabel()
         self.cancel_button = QPushButton("Cancel")
         self.cancel_button.setToolTip("Cancel the running job")
         self.cancel_button.clicked.connect(self.cancel)
-        for w in (self.title_label, self.bar, self.eta_label, self.more_label, self.cancel_button):
-            lay.addWidget(w)
-        runner.job_added.connect(self._refresh)
-        runner.job_ended.connect(self._refresh)
-        self._refresh()
+        for w in (self.title_label, self.bar, self.eta_label, self.cancel_button):
+            self._lay.addWidget(w)
+        self.setVisible(False)
 
     @Slot()
     def cancel(self) -> None:
@@ -415,8 +412,8 @@ class JobStatusWidget(QWidget):
             self.cancel_button.setEnabled(False)
             self.cancel_button.setText("Cancelling…")
 
-    def _refresh(self, *_):
-        job = self.runner.current
+    def show_job(self, job: Job | None) -> None:
+        """Show ``job`` (None: nothing, hidden)."""
         if job is not self.job:
             if self.job is not None:
                 try:
@@ -429,8 +426,6 @@ class JobStatusWidget(QWidget):
                 self.cancel_button.setEnabled(not job.cancel_requested)
                 self.cancel_button.setText("Cancelling…" if job.cancel_requested else "Cancel")
                 self._on_progress(job.fraction, job.message, job.eta)
-        n = len(self.runner.jobs)
-        self.more_label.setText(f"+{n - 1}" if n > 1 else "")
         self.setVisible(job is not None)
 
     @Slot(float, str, object)
@@ -441,3 +436,44 @@ class JobStatusWidget(QWidget):
         self.bar.setValue(int(round(fraction * 1000)))
         self.bar.setFormat(f"{fraction * 100:.0f}%")
         self.eta_label.setText(f"ETA {format_eta(eta)}")
+
+
+class JobStatusWidget(JobView):
+    """Status-bar view of the active job: title, progress bar, ETA and a Cancel button.
+
+    Shows the most recently submitted active job (with "+N" when more are queued or running) and
+    hides itself when none is active.
+    """
+
+    def __init__(self, runner: JobRunner, parent: QWidget | None = None):
+        super().__init__(parent)
+        self.runner = runner
+        self.more_label = QLabel()
+        self._lay.insertWidget(3, self.more_label)
+        runner.job_added.connect(self._refresh)
+        runner.job_ended.connect(self._refresh)
+        self._refresh()
+
+    def _refresh(self, *_):
+        self.show_job(self.runner.current)
+        n = len(self.runner.jobs)
+        self.more_label.setText(f"+{n - 1}" if n > 1 else "")
+
+
+class JobBar(JobView):
+    """A panel's own view of the job it started (progress, ETA, Cancel), hidden once the job has ended."""
+
+    def __init__(self, parent: QWidget | None = None):
+        super().__init__(parent, bar_width=260)
+        self._lay.addStretch(1)              # the bar keeps to the left; the Cancel button its own size
+        self.setObjectName("job_bar")
+
+    def follow(self, job: Job) -> None:
+        """Show ``job`` until it ends (or until another job is followed)."""
+        self.show_job(job)
+        job.ended.connect(self._on_ended)
+
+    @Slot(object)
+    def _on_ended(self, job) -> None:
+        if job is self.job:
+            self.show_job(None)

@@ -10,6 +10,7 @@ Figures:
 * ``motion_h_optimised`` / ``motion_h_naive`` and the saving.
 * ``sim_frames_per_s`` — a sparse subset captured end to end on the simulator (sockets, rendering, DNG,
   journal) at ``--time-scale``, with ``--frame`` raw frames.
+* ``speedup`` — ``bonn81_sequential_naive_h`` over ``bonn81_planned_h`` (the baseline engine over ours).
 """
 from __future__ import annotations
 
@@ -45,7 +46,11 @@ def run(args):
         res = run_capture(f"{d}/s", plan="sparse", subset=args.frames, frame=(w, h), time_scale=args.time_scale,
                           order="nn")
         secs = time.perf_counter() - t0
+    from ._common import speedup
+    seq_h = (dn["sequential_s"] + dn["warmup_s"]) / 3600
     return {
+        "baseline": "the same plan view by view with nothing overlapped (bonn81_sequential_naive_h)",
+        "speedup": speedup(seq_h, db["total_h"]),
         "plan": args.plan, "frames": len(best),
         "bonn81_planned_h": round(db["total_h"], 3),
         "bonn81_naive_order_h": round(dn["total_h"], 3),

@@ -8,7 +8,8 @@
   synthesis runs on ``--threads`` threads (the kernels release the GIL). As in the BTF model, all 15
   subspaces are synthesised from one seed, so each plane's white-noise texture is generated once per
   run (thesis 7.5.1); ``*_distinct_noise_s`` gives every subspace its own noise, and
-  ``*_single_thread_s`` is the same run on one thread (the in-run baselines).
+  ``*_single_thread_s`` is the same run on one thread (the in-run baselines; ``speedup`` is the 2D CAR
+  single-thread time over the threaded one).
 * ``model_bytes`` and ``compression`` for a bonn81 × bonn81 dataset of 256²: the dataset is segmented
   from a 32² rendering of all 6561 images (the segmentation only needs histograms), then a 256² dataset
   holding the representatives and the head-on reflectance field (for the range map) is written and the
@@ -133,11 +134,10 @@ def _similarity(seed, levels):
 def run(args) -> dict:
     from ..core.models.mrf.subspace import fit_subspace
     warnings.simplefilter("ignore")
+    from ._common import speedup
     imgs = _training_images(args.preset, args.images, 256, args.seed)
-    import os
     res = {"images": args.images, "size": args.size, "levels": args.levels, "threads": args.threads,
-           "preset": args.preset, "thesis_table_7_1_s": THESIS_TABLE_7_1,
-           "load_average_at_start": round(os.getloadavg()[0], 2)}
+           "preset": args.preset, "thesis_table_7_1_s": THESIS_TABLE_7_1}
     from ..core.models.mrf.car import causal_neighbourhood
     order = next(o for o in range(1, 9) if len(causal_neighbourhood(o)) >= args.cn_size)
     res["cn_size"] = {"car_eta": len(causal_neighbourhood(order)), "gmrf_lag_pairs": args.cn_size}
@@ -154,6 +154,9 @@ def run(args) -> dict:
         # the same with the neighbourhood the D_j statistic / correlation method choose (larger)
         sel = [fit_subspace(im, kind, args.levels, seed=args.seed + k) for k, im in enumerate(imgs)]
         res[f"{kind}_selected_cn_s"] = round(_time_synthesis(sel, args.size, args.threads, args.repeats, args.seed), 4)
+    res["baseline"] = (f"the same 2D CAR synthesis on one thread (car2d_single_thread_s); the thesis's Table 7.1 "
+                       f"times are in thesis_table_7_1_s")
+    res["speedup"] = speedup(res["car2d_single_thread_s"], res["car2d_s"])
     if not args.skip_size:
         work = Path(tempfile.mkdtemp(prefix="btf-bench-mrf-"))
         try:

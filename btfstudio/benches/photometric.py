@@ -21,8 +21,8 @@ Figures
     Median wall time of one 512² DCT Poisson integration (slopes to heights, default float32
     transforms; ``dct_ms_512_best`` the best run; ``dct_cpu_ms_512`` the median CPU time of the calling
     thread, which other processes on a loaded machine do not inflate), with ``dct_float64_ms_512`` and
-    the Frankot-Chellappa baseline ``fc_ms_512`` timed interleaved in the same run. ``load_average``
-    is the 1-minute load when the timing ran.
+    the Frankot-Chellappa baseline ``fc_ms_512`` timed interleaved in the same run (``speedup`` =
+    ``fc_ms_512`` / ``dct_ms_512``).
 ``lambertian_height_rmse_relative``
     Range maps of the Lambertian preset from the robust normals, per method, RMS error relative to the
     true heights' standard deviation (``fc_central`` uses the central-difference kernel, which is how
@@ -105,9 +105,9 @@ def run(args) -> dict:
     out["dct_cpu_ms_512"] = tm["dct"][2]
     out["dct_float64_ms_512"] = tm["dct_float64"][0]
     out["fc_ms_512"] = tm["fc"][0]
-    import os
-    out["load_average"] = round(os.getloadavg()[0], 2)
-    out["cpu_count"] = os.cpu_count()
+    from ._common import speedup
+    out["baseline"] = "Frankot-Chellappa integration of the same 512² slopes, timed interleaved (fc_ms_512)"
+    out["speedup"] = speedup(out["fc_ms_512"], out["dct_ms_512"])
 
     # ---------------------------------------------------------------- photometric stereo, materials
     S = bonn81()

@@ -17,8 +17,9 @@ Figures
   estimate, flags, warp) per raw megapixel, on one core (OpenCV limited to one thread; process CPU time,
   so other load on a shared machine does not count; ``ms_per_megapixel_wall`` is the wall-clock figure).
 * ``decode_ms_per_megapixel``: for reference, decoding a DNG of the same size (not part of the figure above).
-* Baselines in the same run: the plain thesis method (corners straight from the Hough accumulator,
-  no least-squares refinement) and ArUco corners without refinement.
+* Baselines in the same run (under ``baseline``, an accuracy comparison: ``speedup`` is None): the plain
+  thesis method (corners straight from the Hough accumulator, no least-squares refinement) and ArUco corners
+  without refinement.
 """
 from __future__ import annotations
 
@@ -169,7 +170,10 @@ def run(args) -> dict:
         "registration_estimate_rmse_px": float(np.sqrt(np.nanmean(est[:, 0] ** 2))) if len(est) else float("nan"),
         "failures": failures,
         "flagged_marker_frames": flagged,
+        "speedup": None,
         "baseline": {
+            "what": "the same frames: ArUco corners without refinement, Hough corners without the least-squares "
+                    "refinement (accuracy, not speed)",
             "marker_corner_rmse_px_unrefined": rms(corner_err_none),
             "marker_registration_rmse_px_unrefined": rms(reg_none),
             "hough_registration_rmse_px_no_ls_refinement": rms(hreg_base),

@@ -24,11 +24,11 @@ Speed: ``fits_per_s`` is the number of (pixel, channel) fits of the LM stage of 
 by its wall time (stage-1 fits included in the time, not in the count). ``scipy_fits_per_s`` fits
 ``--scipy-fits`` of the same ABRDFs (drawn with the seed) with ``scipy.optimize.least_squares``
 (Levenberg–Marquardt, the same analytic Jacobian, the same start) in the same run; our fitter refits
-exactly those ABRDFs and ``residual_ours`` / ``residual_scipy`` give the summed squared residuals.
+exactly those ABRDFs and ``residual_ours`` / ``residual_scipy`` give the summed squared residuals;
+``speedup`` is ``speedup_vs_scipy``.
 """
 from __future__ import annotations
 
-import os
 import shutil
 import tempfile
 import time
@@ -37,6 +37,9 @@ from pathlib import Path
 import numpy as np
 
 from ..core.models.reflectance.choices import DOMAINS, MAPPINGS
+
+SCIPY_BASELINE = ("scipy.optimize.least_squares (Levenberg-Marquardt) on --scipy-fits of the same ABRDFs, the same "
+                  "start and analytic Jacobian (scipy_fits_per_s)")
 
 STAGE = "reflectance"
 HELP = "LM fitter speed vs scipy; LM/PLM/PLM-C/PCA MAE and compression on the virtual presets"
@@ -118,9 +121,7 @@ def _speed_only(args, preset, views, lights, root):
     lmo = {k: s[k] for k in ("start_mode", "init_sample", "max_iter", "tol", "retry_rel", "n_max", "n_peak")}
     fit_reflectance_field(fields[0][:, :4, :4], lights.angles_deg, **lmo)  # compile / load the cache
     best = np.inf
-    load = []
     for _ in range(max(1, args.repeat)):
-        load.append(os.getloadavg()[0])
         t0 = time.perf_counter()
         for v, f in enumerate(fields):
             fit_reflectance_field(f, lights.angles_deg, seed=args.seed + v, **lmo)
@@ -143,8 +144,7 @@ def _speed_only(args, preset, views, lights, root):
     out["residual_ours"] = float(cost_ours.sum())
     out["residual_scipy"] = float(cost_sp.sum())
     out["residual_ours_le_scipy_fraction"] = float(np.mean(cost_ours <= cost_sp * (1 + 1e-6) + 1e-12))
-    out["load_avg"] = load + [os.getloadavg()[0]]
-    out["cpus"] = os.cpu_count()
+    out.update(baseline=SCIPY_BASELINE, speedup=out["speedup_vs_scipy"])
     return out
 
 
@@ -171,8 +171,7 @@ def run(args):
     eff = settings_for("plm", mapping=args.mapping, refine=args.refine, refine_domain=args.refine_domain)
     out = {"size": args.size, "views": len(views), "plmc_features": args.plmc_features,
            "plmc_clusters": args.plmc_clusters, "mapping": eff["mapping"], "degree": args.degree,
-           "refine": eff["refine"], "refine_domain": eff["refine_domain"], "lights": len(lights), "presets": presets,
-           "load_avg_start": os.getloadavg()[0]}
+           "refine": eff["refine"], "refine_domain": eff["refine_domain"], "lights": len(lights), "presets": presets}
     mae_lm, mae_plm, mae_plmc, mae_pca, comp_plm, comp_plmc, pca_k = {}, {}, {}, {}, {}, {}, {}
     bound_plm, bound_plmc, vq_floor, sec_plm, sec_plmc = {}, {}, {}, {}, {}
     fit_seconds = 0.0
@@ -275,7 +274,7 @@ def run(args):
     out["ratio_plmc_plm"] = {p: mae_plmc[p] / max(mae_plm[p], 1e-12) for p in presets}
     out["max_ratio_plmc_plm"] = float(max(mae_plmc[p] / max(mae_plm[p], 1e-12) for p in presets))
     out["min_compression_plmc"] = float(min(comp_plmc.values()))
-    out["load_avg_end"] = os.getloadavg()[0]
+    out.update(baseline=SCIPY_BASELINE, speedup=out["speedup_vs_scipy"])
     if not args.work and not args.keep:
         shutil.rmtree(root, ignore_errors=True)
     return out

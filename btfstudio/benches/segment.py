@@ -10,14 +10,14 @@ as are the one-off Numba cache load and scikit-learn import (``seconds_warmup_ex
 
 The baseline, measured in the same run, is the plain numpy feature definition
 (:func:`~btfstudio.core.segment.lab_cumulative_histograms_reference`) on a subset of the images,
-extrapolated to all of them; the agreement of the fast kernel with it is reported too.
+extrapolated to all of them, plus the same clustering (``baseline_seconds``; ``speedup`` = baseline_seconds /
+seconds); the agreement of the fast kernel with it is reported too.
 
 ``cpu_seconds`` is the process CPU time (all threads) of the timed part: on the shared 2-core
 machine the wall time follows the load average, the CPU time much less.
 """
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
@@ -39,21 +39,14 @@ def add_arguments(p):
     p.add_argument("--dataset", default=None, help="segment this dataset instead of generated images")
 
 
-def _load():
-    try:
-        return float(os.getloadavg()[0])
-    except OSError:
-        return None
-
-
 def run(args) -> dict:
     from sklearn.metrics import adjusted_rand_score
     from ..core import segment as S
     from ..core.geometry import sampling
     from ..core.segment.synth import GroupBTF
 
+    from ._common import speedup
     clusters = args.clusters if args.clusters == "auto" else int(args.clusters)
-    load0 = _load()
     # one-off costs outside the timing (reported): Numba cache load, scikit-learn import
     tw = time.perf_counter()
     S.lab_cumulative_histograms(np.zeros((1, 8, 8, 3), np.float32))
@@ -125,11 +118,9 @@ def run(args) -> dict:
                     f"timed on {len(sample)} images and extrapolated, + the same clustering",
         "baseline_seconds": round(base_feat + t_clu, 3),
         "speedup_features": round(base_feat / max(t_feat, 1e-9), 2),
+        "speedup": speedup(base_feat + t_clu, t_feat + t_clu),
         "kernel_vs_reference_max_abs": float(np.abs(fast - ref).max()),
         "source": source,
-        "load_before": load0,
-        "load_after": _load(),
-        "cpus": os.cpu_count(),
     }
     if truth is not None:
         out["ari_vs_truth"] = round(float(adjusted_rand_score(truth, seg.labels)), 4)

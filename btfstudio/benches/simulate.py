@@ -8,7 +8,8 @@ into memory only (the images are discarded) to separate rendering from disk time
 made before the timing starts and the numba kernels are loaded/compiled by a warm-up render.
 
 Baseline (same run): the naive path, one :func:`render_image` call per (view, light) pair, which
-redoes the view ray march for every image; timed on ``--baseline-images`` pairs and extrapolated.
+redoes the view ray march for every image; timed on ``--baseline-images`` pairs and extrapolated
+(``speedup`` = its time per image over ours).
 With ``--limit N`` only the first N images (view-major) are rendered and ``seconds_extrapolated``
 scales the time to the full set. ``single_256_ms_median`` times one 256² image (θl = 60°, θv = 75°;
 median of 5, new directions each time, material and kernels prepared beforehand).
@@ -40,19 +41,11 @@ def add_arguments(p):
     p.add_argument("--tmp", default=None, help="folder for the temporary dataset (default: system temp)")
 
 
-def _load():
-    try:
-        return float(os.getloadavg()[0])
-    except OSError:
-        return None
-
-
 def run(args) -> dict:
     from ..core.geometry import Sampling, sampling
     from ..core.materials import make_material, render_image, simulate_dataset
     from ..core.materials.render import _shade_view, prepare_view
 
-    load0 = _load()
     dirs = sampling(args.directions)
     n_total = len(dirs) ** 2
     mat = make_material(args.preset, args.size, args.seed)
@@ -101,6 +94,7 @@ def run(args) -> dict:
         result.update({"baseline": "render_image per pair (view march redone per image), no writing",
                        "baseline_seconds_extrapolated": round(b * n_total, 1),
                        "speedup_vs_baseline": round(b / per_image, 2) if per_image > 0 else None})
+        result["speedup"] = result["speedup_vs_baseline"]
     # one 256² image (issue: "well under a second"), grazing view, median of 5
     big = make_material(args.preset, 256, args.seed)
     render_image(big, 30, 0, 30, 180)
@@ -110,5 +104,4 @@ def run(args) -> dict:
         render_image(big, 60, 72.0 * k, 75, 90 + 72.0 * k)
         ts.append(time.perf_counter() - t2)
     result["single_256_ms_median"] = round(1e3 * sorted(ts)[2], 1)
-    result.update({"load_before": load0, "load_after": _load(), "cpus": os.cpu_count()})
     return result

@@ -6,7 +6,8 @@ cache warm (the whole file read once before) and, where the kernel lets us drop 
 after dropping the page cache); the peak Python heap during
 the run (tracemalloc) and the process's peak RSS growth, at two dataset sizes, to show memory does not
 grow with the dataset. The Zarr baselines store the same data with the two natural chunkings
-(one image per chunk; one view × 32² tile per chunk) and time the same three reads.
+(one image per chunk; one view × 32² tile per chunk) and time the same three reads; ``speedup`` is the
+smallest, over the three reads, of the faster Zarr chunking's time over ours (None with ``--no-zarr``).
 """
 from __future__ import annotations
 
@@ -164,6 +165,13 @@ def run(args) -> dict:
                                                   (1, len(lights), 32, 32, 3), "tile")
         for k in ("image_ms", "reflectance_field_ms", "abrdf_ms", "write_s"):
             out[k] = ours[k]
+        out["baseline"] = None
+        out["speedup"] = None
+        if not args.no_zarr:
+            from ._common import speedup
+            out["baseline"] = "Zarr v3 arrays of the same data, one image per chunk and one view x 32² tile per chunk"
+            out["speedup"] = min(speedup(min(out["zarr_image_chunks"][k], out["zarr_tile_chunks"][k]), ours[k])
+                                 for k in ("image_ms", "reflectance_field_ms", "abrdf_ms"))
         out["peak_heap_mb"] = max(ours["heap_peak_write_mb"], ours["heap_peak_read_mb"])
         return out
     finally:

@@ -1,7 +1,9 @@
 """``btfstudio bench STAGE --json``: measure a stage against its baseline in the same run.
 
 Each stage is a module in :mod:`btfstudio.benches` defining ``STAGE`` (the name), ``HELP``,
-``add_arguments(parser)`` and ``run(args) -> dict`` (the figures its issue names).
+``add_arguments(parser)`` and ``run(args) -> dict`` (the figures its issue names, with ``baseline`` and
+``speedup``); :func:`btfstudio.benches._common.measure` adds the load average at start and end and the CPU
+count, the vocabulary every bench shares (:mod:`btfstudio.benches._common`).
 """
 from __future__ import annotations
 
@@ -23,7 +25,8 @@ def register(sub):
 
 def _runner(mod):
     def run(args):
-        result = mod.run(args)
+        from ..benches._common import measure
+        result = measure(mod.run, args)
         if not args.json:
             for k, v in result.items():
                 print(f"{k}: {json.dumps(v, default=str)}")

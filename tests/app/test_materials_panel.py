@@ -38,8 +38,9 @@ def test_first_preview_on_activation(qtbot, ctx):
     p.activated()
     assert p.wait_idle(60) and p.image.shape == (24, 24, 3)
     job = p.job
+    assert job is not None and not p.running()
     p.activated()                                   # shown again: the preview is kept, not re-rendered
-    assert p.job is job is None
+    assert p.job is job and not p.running()
 
 
 def test_preview_follows_the_controls(qtbot, panel, tmp_path):

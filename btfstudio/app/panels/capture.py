@@ -18,12 +18,13 @@ import json
 import time
 
 from PySide6.QtCore import QTimer
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFileDialog, QGridLayout, QGroupBox,
-                               QHBoxLayout, QLabel, QLineEdit, QListWidget, QProgressBar, QPushButton, QSpinBox,
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QGridLayout, QGroupBox,
+                               QHBoxLayout, QLabel, QLineEdit, QListWidget, QProgressBar, QPushButton,
                                QSplitter, QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
 from PySide6.QtCore import Qt
 
 from ...core.errors import BTFStudioError, Cancelled
+from ..forms import add_row, spin_box
 from ..jobs import format_eta
 from ..widgets import ImageCanvas
 from .base import Panel
@@ -45,8 +46,7 @@ class CapturePanel(Panel):
     def __init__(self, ctx, parent=None):
         super().__init__(ctx, parent)
         self.controller = None
-        self.job = None
-        self.estimate_job = None
+        self.estimate_job = self.motion_job = None
         self.result: dict | None = None
         self.state = "disconnected"
         self._seen_events = 0
@@ -94,13 +94,8 @@ class CapturePanel(Panel):
         self.frame_edit = QLineEdit("480x360")
         self.frame_edit.setToolTip("simulated raw frame size WxH")
         f.addWidget(self.frame_edit, 1, 2)
-        f.addWidget(QLabel("Time scale"), 2, 0)
-        self.scale_spin = QDoubleSpinBox()
-        self.scale_spin.setDecimals(4)
-        self.scale_spin.setRange(0.0001, 1.0)
-        self.scale_spin.setValue(0.01)
-        self.scale_spin.setToolTip("simulated durations x this factor (1 = real time)")
-        f.addWidget(self.scale_spin, 2, 1)
+        self.scale_spin = add_row(f, "Time scale", spin_box(
+            0.0001, 1.0, 0.01, decimals=4, tooltip="simulated durations x this factor (1 = real time)"), row=2)
         self.faults_edit = QLineEdit("")
         self.faults_edit.setPlaceholderText("faults, e.g. drop=0.05,stall@robot=0.05")
         f.addWidget(self.faults_edit, 2, 2)
@@ -130,10 +125,7 @@ class CapturePanel(Panel):
         self.jog_device = QComboBox()
         self.jog_device.currentTextChanged.connect(self._fill_axes)
         self.jog_axis = QComboBox()
-        self.jog_step = QDoubleSpinBox()
-        self.jog_step.setRange(0.01, 90.0)
-        self.jog_step.setValue(5.0)
-        self.jog_step.setSuffix("°")
+        self.jog_step = spin_box(0.01, 90.0, 5.0, suffix="°")
         self.jog_minus = QPushButton("−")
         self.jog_plus = QPushButton("+")
         self.jog_minus.clicked.connect(lambda: self.jog(-1))
@@ -154,10 +146,7 @@ class CapturePanel(Panel):
         self.plan_combo.addItems(PLANS)
         self.plan_combo.currentTextChanged.connect(lambda *_: self.estimate())
         f.addWidget(self.plan_combo, 0, 1)
-        self.subset_spin = QSpinBox()
-        self.subset_spin.setRange(0, 100000)
-        self.subset_spin.setSpecialValueText("all pairs")
-        self.subset_spin.setToolTip("keep this many pairs of the plan (0: all)")
+        self.subset_spin = spin_box(0, 100000, 0, special="all pairs", tooltip="keep this many pairs of the plan (0: all)")
         self.subset_spin.valueChanged.connect(lambda *_: self.estimate())
         f.addWidget(self.subset_spin, 0, 2)
         self.estimate_label = QLabel("")
@@ -234,7 +223,10 @@ class CapturePanel(Panel):
             self.out_edit.setText(d)
 
     def _running(self) -> bool:
-        return self.job is not None and self.job.state in ("queued", "running")
+        return self.running()
+
+    def update_controls(self) -> None:
+        self._update_buttons()
 
     def _update_buttons(self) -> None:
         conn = self.controller is not None and self.controller.connected
@@ -306,16 +298,17 @@ class CapturePanel(Panel):
         if self.controller is None:
             return None
         dev, ax = self.jog_device.currentText(), self.jog_axis.currentText()
-        return self.submit(self.controller.jog, dev, ax, sign * self.jog_step.value(), title=f"Jog {dev} {ax}",
-                           on_done=lambda pos: self._say(f"{dev}: {_fmt_pos(pos)}"), on_error=self._error)
+        return self.run_job(self.controller.jog, dev, ax, sign * self.jog_step.value(), title=f"Jog {dev} {ax}",
+                            slot="motion_job", bar=False, done=lambda pos: self._say(f"{dev}: {_fmt_pos(pos)}"),
+                            failed=self._error, cancelled=self._error)
 
     def home(self):
         if self.controller is None:
             return None
-        return self.submit(self.controller.home, title="Home the rig",
-                           on_done=lambda pos: self._say("homed: " + "; ".join(f"{d} {_fmt_pos(p)}"
-                                                                               for d, p in pos.items())),
-                           on_error=self._error)
+        return self.run_job(self.controller.home, title="Home the rig", slot="motion_job", bar=False,
+                            done=lambda pos: self._say("homed: " + "; ".join(f"{d} {_fmt_pos(p)}"
+                                                                             for d, p in pos.items())),
+                            failed=self._error, cancelled=self._error)
 
     # ------------------------------------------------------------------ plan
     def estimate(self):
@@ -343,9 +336,8 @@ class CapturePanel(Panel):
         def err(exc):
             if current():
                 self.estimate_label.setText(f"plan: {exc}")
-        self.estimate_job = self.submit(plan_estimate, rig, plan, subset, title=f"Estimate plan {plan}",
-                                        on_done=done, on_error=err)
-        return self.estimate_job
+        return self.run_job(plan_estimate, rig, plan, subset, title=f"Estimate plan {plan}", slot="estimate_job",
+                            bar=False, done=done, failed=err, cancelled=err)
 
     # ------------------------------------------------------------------ capture
     def start(self, resume: bool = False):
@@ -360,12 +352,11 @@ class CapturePanel(Panel):
         self.result = None
         self.state = "running"
         self._say(("resuming" if resume else "starting") + f" capture {plan} into {out}")
-        self.job = self.submit(self.controller.capture, out, plan, resume=resume,
-                               subset=self.subset_spin.value() or None, title=f"Capture {plan}",
-                               on_done=self._capture_done, on_error=self._capture_error)
-        self.job.progressed.connect(self._progressed)
-        self._update_buttons()
-        return self.job
+        job = self.run_job(self.controller.capture, out, plan, resume=resume, subset=self.subset_spin.value() or None,
+                           title=f"Capture {plan}", what="capture", bar=False,   # the panel shows its own progress
+                           done=self._capture_done, failed=self._capture_error, cancelled=self._capture_error)
+        job.progressed.connect(self._progressed)
+        return job
 
     def resume(self):
         return self.start(resume=True)
@@ -392,12 +383,10 @@ class CapturePanel(Panel):
                                     + (f" — {res['reason']}" if res.get("reason") else ""))
         self._say(f"capture {res['state']}: {res['captured']}/{res['planned']} frames"
                   + (f" ({res['reason']})" if res.get("reason") else ""))
-        self._update_buttons()
 
     def _capture_error(self, exc) -> None:
         self.state = "paused"
         self._say(f"capture stopped: {exc}")
-        self._update_buttons()
 
     # ------------------------------------------------------------------ periodic view update
     def _tick(self) -> None:

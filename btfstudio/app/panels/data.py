@@ -54,10 +54,8 @@ class DataPanel(Panel):
         self._abrdf_request = 0
         self._updating = False
         self._build()
-        ctx.dataset_changed.connect(self.on_dataset)
         ctx.recent_files_changed.connect(self._rebuild_recent)
-        if ctx.dataset is not None:
-            self.on_dataset(ctx.dataset)
+        self.follow_dataset()
 
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
@@ -365,12 +363,11 @@ class DataPanel(Panel):
             self._render_abrdf()
 
         def failed(exc, req=req):
-            if req == self._abrdf_request and not isinstance(exc, Cancelled):
+            if req == self._abrdf_request:
                 self.abrdf_title.setText(f"ABRDF: {exc}")
 
-        self.abrdf_job = self.submit(browse.abrdf_image, self.ds, int(y), int(x),
-                                     title=f"ABRDF ({y}, {x})", on_done=done, on_error=failed)
-        return self.abrdf_job
+        return self.run_job(browse.abrdf_image, self.ds, int(y), int(x), title=f"ABRDF ({y}, {x})",
+                            slot="abrdf_job", bar=False, done=done, failed=failed)
 
     def _render_abrdf(self) -> None:
         if self.abrdf is None:

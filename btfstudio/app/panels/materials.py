@@ -16,11 +16,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFileDialog, QGridLayout, QGroupBox,
-                               QHBoxLayout, QLabel, QLineEdit, QPushButton, QSpinBox, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QGridLayout, QGroupBox,
+                               QHBoxLayout, QLabel, QLineEdit, QPushButton, QVBoxLayout, QWidget)
 
 from ...core import display
-from ...core.errors import Cancelled
+from ..forms import SEED_MAX, add_row, combo_box, spin_box
 from ..widgets import ImageCanvas
 from .base import Panel
 
@@ -88,7 +88,7 @@ class MaterialsPanel(Panel):
         self.material = None
         self.image = None
         self.sheet = None
-        self.job = None
+        self.sheet_job = self.simulate_job = None
         self._pending = False
         self._build()
         self.description_label.setText(self._description())
@@ -113,30 +113,13 @@ class MaterialsPanel(Panel):
 
         mat_box = QGroupBox("Material")
         g = QGridLayout(mat_box)
-        self.preset_combo = QComboBox()
-        self.preset_combo.setObjectName("preset_combo")
+        self.preset_combo = add_row(g, "preset", combo_box(PRESETS, name="preset_combo"))
         for i, p in enumerate(PRESETS):
-            self.preset_combo.addItem(p)
             self.preset_combo.setItemData(i, DESCRIPTIONS.get(p, ""), 3)  # Qt.ToolTipRole
-        g.addWidget(QLabel("preset"), 0, 0)
-        g.addWidget(self.preset_combo, 0, 1)
-        self.size_spin = QSpinBox()
-        self.size_spin.setRange(16, 1024)
-        self.size_spin.setValue(128)
-        self.size_spin.setToolTip("pixels per sample width (the same surface at another sampling)")
-        g.addWidget(QLabel("size"), 1, 0)
-        g.addWidget(self.size_spin, 1, 1)
-        self.seed_spin = QSpinBox()
-        self.seed_spin.setRange(0, 2 ** 31 - 1)
-        g.addWidget(QLabel("seed"), 2, 0)
-        g.addWidget(self.seed_spin, 2, 1)
-        self.relief_spin = QDoubleSpinBox()
-        self.relief_spin.setRange(0.0, 5.0)
-        self.relief_spin.setSingleStep(0.25)
-        self.relief_spin.setValue(1.0)
-        self.relief_spin.setToolTip("height multiplier (0: flat)")
-        g.addWidget(QLabel("relief"), 3, 0)
-        g.addWidget(self.relief_spin, 3, 1)
+        self.size_spin = add_row(g, "size", spin_box(
+            16, 1024, 128, tooltip="pixels per sample width (the same surface at another sampling)"))
+        self.seed_spin = add_row(g, "seed", spin_box(0, SEED_MAX, 0))
+        self.relief_spin = add_row(g, "relief", spin_box(0.0, 5.0, 1.0, step=0.25, tooltip="height multiplier (0: flat)"))
         self.description_label = QLabel("")
         self.description_label.setWordWrap(True)
         g.addWidget(self.description_label, 4, 0, 1, 2)
@@ -146,18 +129,8 @@ class MaterialsPanel(Panel):
         d = QGridLayout(dir_box)
         self.angle_spins = {}
         for r, (name, theta, phi) in enumerate((("view", 45.0, 0.0), ("light", 45.0, 90.0))):
-            t = QDoubleSpinBox()
-            t.setRange(0.0, 89.0)
-            t.setValue(theta)
-            p = QDoubleSpinBox()
-            p.setRange(0.0, 360.0)
-            p.setWrapping(True)
-            p.setSingleStep(15.0)
-            p.setValue(phi)
-            d.addWidget(QLabel(f"{name} θ"), r, 0)
-            d.addWidget(t, r, 1)
-            d.addWidget(QLabel("φ"), r, 2)
-            d.addWidget(p, r, 3)
+            t = add_row(d, f"{name} θ", spin_box(0.0, 89.0, theta), row=r)
+            p = add_row(d, "φ", spin_box(0.0, 360.0, phi, step=15.0, wrapping=True), row=r, col=2)
             self.angle_spins[name] = (t, p)
         ll.addWidget(dir_box)
 
@@ -167,27 +140,14 @@ class MaterialsPanel(Panel):
         self.shadows_check.setChecked(True)
         self.masking_check = QCheckBox("masking / parallax")
         self.masking_check.setChecked(True)
-        self.subsurface_combo = QComboBox()
-        self.subsurface_combo.addItems(["auto", "on", "off"])
-        self.subsurface_combo.setToolTip("subsurface blur (auto: on for translucent presets)")
-        self.inter_spin = QDoubleSpinBox()
-        self.inter_spin.setRange(-1.0, 4.0)
-        self.inter_spin.setSingleStep(0.25)
-        self.inter_spin.setValue(-1.0)
-        self.inter_spin.setSpecialValueText("preset")
-        self.inter_spin.setToolTip("cavity inter-reflection strength (preset: the material's own)")
-        self.stops_spin = QDoubleSpinBox()
-        self.stops_spin.setRange(-8.0, 8.0)
-        self.stops_spin.setSingleStep(0.5)
-        self.stops_spin.setToolTip("display exposure in stops")
         o.addWidget(self.shadows_check, 0, 0)
         o.addWidget(self.masking_check, 0, 1)
-        o.addWidget(QLabel("subsurface"), 1, 0)
-        o.addWidget(self.subsurface_combo, 1, 1)
-        o.addWidget(QLabel("inter-reflection"), 2, 0)
-        o.addWidget(self.inter_spin, 2, 1)
-        o.addWidget(QLabel("exposure"), 3, 0)
-        o.addWidget(self.stops_spin, 3, 1)
+        self.subsurface_combo = add_row(o, "subsurface", combo_box(
+            ["auto", "on", "off"], tooltip="subsurface blur (auto: on for translucent presets)"))
+        self.inter_spin = add_row(o, "inter-reflection", spin_box(
+            -1.0, 4.0, -1.0, step=0.25, special="preset",
+            tooltip="cavity inter-reflection strength (preset: the material's own)"))
+        self.stops_spin = add_row(o, "exposure", spin_box(-8.0, 8.0, 0.0, step=0.5, tooltip="display exposure in stops"))
         ll.addWidget(opt_box)
 
         sim_box = QGroupBox("Simulate dataset")
@@ -233,6 +193,7 @@ class MaterialsPanel(Panel):
         self.sheet_canvas = ImageCanvas(min_size=120)
         self.sheet_canvas.placeholder = "no contact sheet"
         cl.addWidget(self.sheet_canvas, 2)
+        cl.addWidget(self.job_bar())
 
         right = QWidget()
         rl = QGridLayout(right)
@@ -285,7 +246,10 @@ class MaterialsPanel(Panel):
         return opts
 
     def _busy(self) -> bool:
-        return self.job is not None and self.job.state in ("queued", "running")
+        return self.running()
+
+    def update_controls(self) -> None:
+        self.simulate_button.setEnabled(not self.running("simulate_job"))
 
     # ------------------------------------------------------------------ actions
     def request_preview(self) -> None:
@@ -296,9 +260,9 @@ class MaterialsPanel(Panel):
             return
         self._pending = False
         mat = self.material if (self.material is not None and self._key_of(self.material) == self.key) else None
-        self.job = self.submit(preview_job, self.key, mat, self.angles, self.render_options(),
-                               title=f"Render {self.key[0]}", on_done=self._preview_done,
-                               on_error=self._job_failed)
+        self.run_job(preview_job, self.key, mat, self.angles, self.render_options(), title=f"Render {self.key[0]}",
+                     what="Materials preview", bar=False, done=self._preview_done, failed=self._job_failed,
+                     cancelled=self._job_failed)
 
     @staticmethod
     def _key_of(material) -> tuple:
@@ -315,7 +279,6 @@ class MaterialsPanel(Panel):
         self.status_label.setText(f"{mat.preset} {mat.size}² seed {mat.seed}: height {lo:.4f} … {hi:.4f} "
                                   f"sample widths; image max {float(self.image.max()):.3f}")
         self._show_image()
-        self.job = None
         if self._pending:
             self.request_preview()
 
@@ -329,10 +292,9 @@ class MaterialsPanel(Panel):
             self.canvas.set_image(display.to_display(self.image, stops=float(self.stops_spin.value())))
 
     def _job_failed(self, exc) -> None:
-        self.job = None
+        from ...core.errors import Cancelled
         if not isinstance(exc, Cancelled):
             self.status_label.setText(f"error: {exc}")
-            self.ctx.log(f"Materials: {exc}", "error")
         if self._pending:
             self.request_preview()
 
@@ -344,8 +306,8 @@ class MaterialsPanel(Panel):
             self.sheet = sheet
             self.sheet_canvas.set_image(sheet)
             self.save_sheet_button.setEnabled(True)
-        return self.submit(sheet_job, self.material, self.render_options(), title="Contact sheet",
-                           on_done=done, on_error=self._job_failed)
+        return self.run_job(sheet_job, self.material, self.render_options(), title="Contact sheet", slot="sheet_job",
+                            done=done, failed=self._job_failed)
 
     def save_sheet(self, path) -> Path:
         from ...core.materials.simulate import write_sheet_png
@@ -374,17 +336,9 @@ class MaterialsPanel(Panel):
         directions = directions or self.directions_combo.currentText().strip()
         mat = self.material if (self.material is not None and self._key_of(self.material) == self.key) \
             else make_material(*self.key[:3], relief=self.key[3])
-        self.simulate_button.setEnabled(False)
-
-        def done(path):
-            self.simulate_button.setEnabled(True)
-            self.ctx.open_dataset(path)
-
-        def failed(exc):
-            self.simulate_button.setEnabled(True)
-            self._job_failed(exc)
-        return self.submit(simulate_job, mat, directions, out, self.render_options(),
-                           title=f"Simulate {mat.preset} ({directions})", on_done=done, on_error=failed)
+        return self.run_job(simulate_job, mat, directions, out, self.render_options(), slot="simulate_job",
+                            title=f"Simulate {mat.preset} ({directions})", done=self.ctx.open_dataset,
+                            failed=self._job_failed)
 
 
 PANEL = MaterialsPanel

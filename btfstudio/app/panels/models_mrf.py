@@ -15,7 +15,9 @@
   for 3D CAR), ψ and D_j, or the GMRF lags, coefficients and σ², and the regularised flag.
 * **Accept** stores the model with the chosen kinds as a new version of the dataset's derived product
   ``model-<kind>`` (``model-mrf`` for mixed kinds) and reports its size and compression; stored
-  versions are listed and can be loaded.
+  versions are listed and can be loaded. A preview fitted with the panel's current settings is stored as
+  it is (:func:`~btfstudio.core.models.mrf.model.save_btf_model`; subspaces whose kind was changed since
+  are fitted again, the others are not); otherwise Accept fits with the current settings and stores.
 
 All computation is in :mod:`btfstudio.core.models.mrf`.
 """
@@ -26,43 +28,19 @@ from PySide6.QtCore import QSize, Qt
 from PySide6.QtGui import QIcon, QPixmap
 from PySide6.QtWidgets import (QAbstractItemView, QCheckBox, QComboBox, QHBoxLayout, QHeaderView, QLabel,
                                QLineEdit, QListView, QListWidget, QListWidgetItem, QPlainTextEdit, QPushButton,
-                               QSpinBox, QSplitter, QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
+                               QSplitter, QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
 
 from ...core import display
-from ...core.errors import Cancelled, InputError
+from ...core.errors import InputError
 from ...core.models.mrf.car import CARModel
-from ...core.models.mrf.model import fit_btf_model, load_btf_model
+from ...core.models.mrf.model import fit_btf_model, load_btf_model, save_btf_model, synthesize_subspaces  # noqa: F401
 from ...core.models.mrf.subspace import KINDS
+from ..forms import SEED_MAX, add_row, combo_box, spin_box
 from ..widgets import ImageCanvas, qimage_from_rgb8
 from .base import Panel
 
 PRODUCTS = tuple(f"model-{k}" for k in KINDS) + ("model-mrf",)
 KIND_LABELS = {"car2d": "2D CAR", "car3d": "3D CAR", "gmrf": "GMRF"}
-
-
-def synthesize_subspaces(model, size, seed: int = 0, relight: bool = False, progress=None) -> list:
-    """Synthesis of every subspace of ``model`` at ``size`` (job body of the gallery).
-
-    Without ``relight`` the smooth subspace images (:meth:`subspace_image`); with it the full render
-    for each representative's (view, light) with the model's range-map filter.
-    """
-    out = []
-    reps = model.attrs.get("representatives") or []
-    D = model.n_subspaces
-    for k in range(D):
-        if progress is not None:
-            progress.update(k, D, f"synthesis of subspace {k + 1}/{D}")
-        if relight and k < len(reps):
-            v, l = (int(x) for x in reps[k])
-            tv, pv = model.views[v]
-            tl, pl = model.lights[l]
-            out.append(model.render(tl, pl, tv, pv, size, seed=seed))
-        else:
-            s = model.subspace_image(k, tuple(size), seed)
-            out.append(s if s.shape[2] == 3 else np.repeat(s, 3, axis=2))
-    if progress is not None:
-        progress.update(D, D, "done")
-    return out
 
 
 def describe_subspace(sub) -> str:
@@ -111,48 +89,34 @@ class ModelsMRFPanel(Panel):
         self.originals: list = []
         self.stops = 0.0
         self._reps: list = []
-        self.job = None
         self.synth_job = None
-        self.busy = False
         self._build()
-        ctx.dataset_changed.connect(self.on_dataset)
-        if ctx.dataset is not None:
-            self.on_dataset(ctx.dataset)
+        self.follow_dataset()
+
+    @property
+    def busy(self) -> bool:
+        """Whether a fit or an accept is running."""
+        return self.running()
 
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
         top = QHBoxLayout()
-        top.addWidget(QLabel("Kind for all"))
-        self.kind_combo = QComboBox()
-        for k in KINDS:
-            self.kind_combo.addItem(KIND_LABELS[k], k)
-        self.kind_combo.setToolTip("set every subspace's kind (each can then be changed in the table)")
+        self.kind_combo = add_row(top, "Kind for all", combo_box(
+            [(k, KIND_LABELS[k]) for k in KINDS],
+            tooltip="set every subspace's kind (each can then be changed in the table)"))
         self.kind_combo.activated.connect(lambda _i: self.set_all_kinds(self.kind_combo.currentData()))
-        top.addWidget(self.kind_combo)
-        top.addWidget(QLabel("Levels"))
-        self.levels_spin = QSpinBox()
-        self.levels_spin.setRange(1, 6)
-        self.levels_spin.setValue(3)
-        self.levels_spin.setToolTip("Gaussian–Laplacian pyramid levels (thesis 7.3.4)")
-        top.addWidget(self.levels_spin)
-        top.addWidget(QLabel("CAR orders"))
-        self.orders_edit = QLineEdit("1,2,3")
+        self.levels_spin = add_row(top, "Levels", spin_box(
+            1, 6, 3, tooltip="Gaussian–Laplacian pyramid levels (thesis 7.3.4)"))
+        self.orders_edit = add_row(top, "CAR orders", QLineEdit("1,2,3"), tooltip=(
+            "candidate causal neighbourhood orders, chosen by D_j (order 3 = 6 pixels)"))
         self.orders_edit.setMaximumWidth(90)
-        self.orders_edit.setToolTip("candidate causal neighbourhood orders, chosen by D_j (order 3 = 6 pixels)")
-        top.addWidget(self.orders_edit)
-        top.addWidget(QLabel("Fit seed"))
-        self.seed_spin = QSpinBox()
-        self.seed_spin.setRange(0, 2 ** 31 - 1)
-        top.addWidget(self.seed_spin)
+        self.seed_spin = add_row(top, "Fit seed", spin_box(0, SEED_MAX, 0))
         self.fit_button = QPushButton("Fit")
         self.fit_button.clicked.connect(lambda: self.fit())
         top.addWidget(self.fit_button)
         top.addSpacing(12)
-        top.addWidget(QLabel("Synthesis seed"))
-        self.synth_seed_spin = QSpinBox()
-        self.synth_seed_spin.setRange(0, 2 ** 31 - 1)
+        self.synth_seed_spin = add_row(top, "Synthesis seed", spin_box(0, SEED_MAX, 0))
         self.synth_seed_spin.valueChanged.connect(lambda _v: self.refresh_syntheses())
-        top.addWidget(self.synth_seed_spin)
         self.reseed_button = QPushButton("Re-seed")
         self.reseed_button.setToolTip("new syntheses from the same model")
         self.reseed_button.clicked.connect(self.reseed)
@@ -243,6 +207,7 @@ class ModelsMRFPanel(Panel):
         lay.addWidget(split, 1)
         lay.addWidget(QLabel("Per subspace: original representative | synthesis"))
         lay.addWidget(self.gallery)
+        lay.addWidget(self.job_bar())
         self._update_buttons()
 
     # ------------------------------------------------------------------ dataset, versions
@@ -336,14 +301,15 @@ class ModelsMRFPanel(Panel):
         except InputError as exc:
             self.ctx.log(f"MRF fit: {exc}", "warning")
             return None
-        self._busy(True)
-        self.job = self.submit(fit_btf_model, str(self.ds.path), kinds, save=False, title="Fit MRF model",
-                               on_done=lambda m: self._on_fitted(m, False), on_error=self._on_failed, **kw)
-        return self.job
+        return self.run_job(fit_btf_model, str(self.ds.path), kinds, save=False, title="Fit MRF model",
+                            what="MRF fit", done=lambda m: self._on_fitted(m, False), **kw)
 
     def accept(self):
-        """Store the model with the chosen kinds as a new version (refits deterministically, same seed and
-        settings as the preview, so the stored parameters are the previewed ones); returns the Job."""
+        """Store the model with the chosen kinds as a new version; returns the Job.
+
+        A preview fitted with the current settings is stored as it is (only subspaces whose kind was changed
+        since are fitted again); otherwise (no preview, a loaded model, settings changed) the model is
+        fitted with the current settings and stored."""
         if self.ds is None or (self.model is None and not self.kinds):
             return None
         try:
@@ -351,13 +317,17 @@ class ModelsMRFPanel(Panel):
         except InputError as exc:
             self.ctx.log(f"MRF accept: {exc}", "warning")
             return None
-        self._busy(True)
-        self.job = self.submit(fit_btf_model, str(self.ds.path), kinds, save=True, title="Accept MRF model",
-                               on_done=lambda m: self._on_fitted(m, True), on_error=self._on_failed, **kw)
-        return self.job
+        m = self.model
+        same = (m is not None and m.fit_settings
+                and all(m.fit_settings.get(k) == (tuple(v) if isinstance(v, (list, tuple)) else v)
+                        for k, v in kw.items()))
+        if same:
+            return self.run_job(save_btf_model, str(self.ds.path), m, kinds, title="Accept MRF model",
+                                what="MRF accept", done=lambda s: self._on_fitted(s, True))
+        return self.run_job(fit_btf_model, str(self.ds.path), kinds, save=True, title="Accept MRF model",
+                            what="MRF fit", done=lambda s: self._on_fitted(s, True), **kw)
 
     def _on_fitted(self, model, accepted: bool) -> None:
-        self._busy(False)
         if accepted:
             a = model.attrs
             self.ctx.log(f"MRF model stored as {model.path.parent.name} v{int(model.path.name)}: "
@@ -372,14 +342,6 @@ class ModelsMRFPanel(Panel):
             if i >= 0:
                 self.version_combo.setCurrentIndex(i)
 
-    def _on_failed(self, exc) -> None:
-        self._busy(False)
-        if not isinstance(exc, Cancelled):
-            self.ctx.log(f"MRF fit failed: {exc}", "error")
-
-    def _busy(self, busy: bool) -> None:
-        self.busy = bool(busy)
-        self._update_buttons()
 
     # ------------------------------------------------------------------ showing
     def _show_model(self, model, accepted: bool) -> None:
@@ -426,10 +388,8 @@ class ModelsMRFPanel(Panel):
         size = (self.ds.height, self.ds.width)
         seed = self.synth_seed_spin.value()
         model = self.model
-        self.synth_job = self.submit(synthesize_subspaces, model, size, seed, self.relight_check.isChecked(),
-                                     title="MRF synthesis", on_done=lambda imgs: self._on_synth(model, imgs),
-                                     on_error=self._on_failed)
-        return self.synth_job
+        return self.run_job(synthesize_subspaces, model, size, seed, self.relight_check.isChecked(),
+                            title="MRF synthesis", slot="synth_job", done=lambda imgs: self._on_synth(model, imgs))
 
     def _on_synth(self, model, imgs) -> None:
         if model is not self.model:
@@ -547,6 +507,9 @@ class ModelsMRFPanel(Panel):
                                       if k < len(self.syntheses) else None)
         self.pair_label.setText(f"subspace {k}: original representative | synthesis (seed "
                                 f"{self.synth_seed_spin.value()}{', relit' if self.relight_check.isChecked() else ''})")
+
+    def update_controls(self) -> None:
+        self._update_buttons()
 
     def _update_buttons(self) -> None:
         self.fit_button.setEnabled(self.ds is not None and not self.busy)

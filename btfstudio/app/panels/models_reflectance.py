@@ -15,11 +15,12 @@ import numpy as np
 from PySide6.QtCore import QPointF, QSize, Qt
 from PySide6.QtGui import QColor, QPainter, QPen
 from PySide6.QtWidgets import (QComboBox, QGridLayout, QGroupBox, QHBoxLayout, QLabel, QPushButton, QSizePolicy,
-                               QSpinBox, QVBoxLayout, QWidget)
+                               QVBoxLayout, QWidget)
 
 from ...core.colour import to_srgb8
 from ...core.models.reflectance.choices import DOMAINS
-from ...core.errors import BTFStudioError, Cancelled
+from ...core.errors import BTFStudioError
+from ..forms import SEED_MAX, add_row, combo_box, spin_box
 from ..widgets import ImageCanvas
 from .base import Panel
 
@@ -84,60 +85,30 @@ class ModelsReflectancePanel(Panel):
     def __init__(self, ctx, parent=None):
         super().__init__(ctx, parent)
         self.ds = None
-        self.job = None
         self.models: dict = {}
         self.last_result: dict | None = None
         self._build()
-        ctx.dataset_changed.connect(self.on_dataset)
-        if ctx.dataset is not None:
-            self.on_dataset(ctx.dataset)
+        self.follow_dataset()
 
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
         top = QHBoxLayout()
-        top.addWidget(QLabel("Model"))
-        self.kind_combo = QComboBox()
-        for k, label in KINDS:
-            self.kind_combo.addItem(label, k)
-        top.addWidget(self.kind_combo)
-        top.addWidget(QLabel("Clusters"))
-        self.clusters_spin = QSpinBox()
-        self.clusters_spin.setRange(2, 4096)
-        self.clusters_spin.setValue(256)
-        self.clusters_spin.setToolTip("PLM-C clusters per reflectance field (thesis: 256)")
-        top.addWidget(self.clusters_spin)
-        top.addWidget(QLabel("Refine"))
-        self.refine_spin = QSpinBox()
-        self.refine_spin.setRange(0, 10)
-        self.refine_spin.setValue(3)
-        self.refine_spin.setToolTip("rounds of joint lobe/mapping refinement for PLM and PLM-C "
-                                    "(0 = the thesis's two-step estimate; each round costs about one LM fit)")
-        top.addWidget(self.refine_spin)
-        top.addWidget(QLabel("in"))
-        self.domain_combo = QComboBox()
+        self.kind_combo = add_row(top, "Model", combo_box(KINDS))
+        self.clusters_spin = add_row(top, "Clusters", spin_box(
+            2, 4096, 256, tooltip="PLM-C clusters per reflectance field (thesis: 256)"))
+        self.refine_spin = add_row(top, "Refine", spin_box(
+            0, 10, 3, tooltip="rounds of joint lobe/mapping refinement for PLM and PLM-C "
+                              "(0 = the thesis's two-step estimate; each round costs about one LM fit)"))
         labels = {"both": "both", "linear": "least squares", "encoded": "8-bit L2", "encoded-l1": "8-bit L1"}
-        for d in sorted(DOMAINS, key=lambda d: d != "both"):  # the default first
-            self.domain_combo.addItem(labels[d], d)
-        self.domain_combo.setToolTip("how refinement refits the lobes: plain least squares (as the LM stage), on "
-                                     "the 8-bit codes the MAE measures (L2 or reweighted L1), or both, keeping the "
-                                     "better per pixel (twice the cost)")
-        top.addWidget(self.domain_combo)
-        top.addWidget(QLabel("LM iterations"))
-        self.iter_spin = QSpinBox()
-        self.iter_spin.setRange(1, 500)
-        self.iter_spin.setValue(40)
-        top.addWidget(self.iter_spin)
-        top.addWidget(QLabel("Seed"))
-        self.seed_spin = QSpinBox()
-        self.seed_spin.setRange(0, 2 ** 31 - 1)
-        top.addWidget(self.seed_spin)
+        self.domain_combo = add_row(top, "in", combo_box(
+            [(d, labels[d]) for d in sorted(DOMAINS, key=lambda d: d != "both")],   # the default first
+            tooltip="how refinement refits the lobes: plain least squares (as the LM stage), on the 8-bit codes "
+                    "the MAE measures (L2 or reweighted L1), or both, keeping the better per pixel (twice the cost)"))
+        self.iter_spin = add_row(top, "LM iterations", spin_box(1, 500, 40))
+        self.seed_spin = add_row(top, "Seed", spin_box(0, SEED_MAX, 0))
         self.fit_button = QPushButton("Fit")
         self.fit_button.clicked.connect(lambda: self.run_fit())
         top.addWidget(self.fit_button)
-        self.cancel_button = QPushButton("Cancel")
-        self.cancel_button.setEnabled(False)
-        self.cancel_button.clicked.connect(self.cancel)
-        top.addWidget(self.cancel_button)
         top.addStretch(1)
 
         self.status_label = QLabel("open a dataset")
@@ -178,6 +149,7 @@ class ModelsReflectancePanel(Panel):
         lay = QVBoxLayout(self)
         lay.addLayout(top)
         lay.addWidget(self.status_label)
+        lay.addWidget(self.job_bar())
         lay.addWidget(QLabel("MAE per reflectance field (eq. 8.15 on 8-bit sRGB; thesis fig. 8.5)"))
         lay.addWidget(self.plot, 1)
         lay.addWidget(cmp_box, 2)
@@ -239,36 +211,24 @@ class ModelsReflectancePanel(Panel):
             opts["refine"] = self.refine_spin.value()
             opts["refine_domain"] = self.domain_combo.currentData()
         opts.update(options)
-        self.fit_button.setEnabled(False)
-        self.cancel_button.setEnabled(True)
         self.status_label.setText(f"fitting {kind}…")
-        self.job = self.submit(fit_model_path, self.ds.path, kind, title=f"fit {kind}", on_done=self._on_done,
-                               on_error=self._on_error, **opts)
-        return self.job
+        return self.run_job(fit_model_path, self.ds.path, kind, title=f"fit {kind}", done=self._on_done,
+                            failed=lambda exc: self.status_label.setText(f"fit failed: {exc}"),
+                            cancelled=lambda _e: self.status_label.setText("fit cancelled (run Fit again to resume)"),
+                            **opts)
 
     def cancel(self) -> None:
-        if self.job is not None:
-            self.job.cancel()
+        self.cancel_job()
+
+    def update_controls(self) -> None:
+        self.fit_button.setEnabled(not self.running())
 
     def _on_done(self, result) -> None:
-        self.fit_button.setEnabled(True)
-        self.cancel_button.setEnabled(False)
-        self.job = None
         result = dict(result)
         result.pop("model", None)
         self.last_result = result
         self.ctx.log(f"fit {result['kind']}: MAE {result['mae']:.4f}, compression {result.get('compression', 0):.1f}")
         self.reload_models()
-
-    def _on_error(self, exc) -> None:
-        self.fit_button.setEnabled(True)
-        self.cancel_button.setEnabled(False)
-        self.job = None
-        if isinstance(exc, Cancelled):
-            self.status_label.setText("fit cancelled (run Fit again to resume)")
-        else:
-            self.status_label.setText(f"fit failed: {exc}")
-            self.ctx.log(f"fit failed: {exc}")
 
     # ------------------------------------------------------------------ comparison
     def update_comparison(self) -> None:

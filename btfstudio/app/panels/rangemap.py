@@ -13,72 +13,26 @@
 * **Compare methods** integrates the current normal map by all three methods and tabulates their
   height error against ground truth (and their times); picking a row shows that method's range map.
 
-All computation is in :mod:`btfstudio.core.rangemap` (and :mod:`.photometric`, :mod:`.integrate`).
+All computation is in :mod:`btfstudio.core.rangemap` (and :mod:`.photometric`, :mod:`.integrate`); the jobs
+and pictures are :mod:`btfstudio.core.rangemap.pictures`.
 """
 from __future__ import annotations
 
 import numpy as np
 from PySide6.QtCore import Qt
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QGridLayout, QGroupBox, QHBoxLayout,
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QGridLayout, QGroupBox, QHBoxLayout,
                                QLabel, QListWidget, QListWidgetItem, QPushButton, QTableWidget,
                                QTableWidgetItem, QVBoxLayout, QWidget)
 
-from ...core import display
 from ...core import rangemap as R
-from ...core.errors import Cancelled
-from ...core.rangemap.photometric import angular_error_deg
+from ...core.rangemap import pictures as P
+from ..forms import add_row, combo_box, spin_box
 from ..widgets import ImageCanvas, PolarPlot
 from .base import Panel
 
-
-def compute_range_map(path, view: int, lights, method: str, robust: bool, fc_kernel: str = "spectral",
-                      relief_exaggeration: float = 3.0, progress=None) -> dict:
-    """Job body: the range map of a view (stored in the dataset) and its display pictures."""
-    from ...core.store import open_dataset
-    res = R.range_map_from_dataset(path, view=int(view), lights=lights, method=method, robust=robust,
-                                   fc_kernel=fc_kernel, progress=progress.sub(0.0, 0.8) if progress else None)
-    with open_dataset(path) as ds:
-        truth = R.load_ground_truth(ds)
-        spacing, units = R.height_spacing(ds)
-    if progress is not None:
-        progress.update(0.85, 1.0, "3-D rendering")
-    pics = _pictures(res.normals, res.albedo, res.height, spacing, truth, relief_exaggeration)
-    return {"result": res, "truth": truth, "spacing": spacing, "units": units, "pictures": pics}
-
-
-def compute_sfs(path, view: int, light: int, lam: float = 0.5, relief_exaggeration: float = 3.0,
-                progress=None) -> dict:
-    """Job body: shape from shading of one image (stored in the dataset) and its display pictures."""
-    from ...core.store import open_dataset
-    res = R.sfs_from_dataset(path, view=int(view), light=int(light), lam=lam,
-                             progress=progress.sub(0.0, 0.8) if progress else None)
-    with open_dataset(path) as ds:
-        truth = R.load_ground_truth(ds)
-        spacing, units = R.height_spacing(ds)
-    pics = _pictures(res.normals, res.albedo, res.height, spacing, truth, relief_exaggeration)
-    return {"result": res, "truth": truth, "spacing": spacing, "units": units, "pictures": pics}
-
-
-def compare_job(normals, spacing: float, truth, fc_kernel: str = "spectral", progress=None) -> dict:
-    """Job body: every integration method on one normal map, with pictures of each range map."""
-    th = truth.get("height") if truth else None
-    cm = R.compare_methods(normals, spacing=spacing, true_height=th, fc_kernel=fc_kernel)
-    for k, v in cm.items():
-        v["picture"] = R.height_gray(v["height"])
-        if progress is not None:
-            progress.update(list(cm).index(k) + 1, len(cm), k)
-    return cm
-
-
-def _pictures(normals, albedo, height, spacing, truth, exaggeration) -> dict:
-    alb = albedo if albedo.shape[-1] == 3 else np.repeat(albedo, 3, axis=-1)
-    pics = {"normals": R.normal_rgb(normals), "albedo": display.to_display(alb),
-            "height": R.height_gray(height),
-            "relief3d": display.to_display(R.relief_3d(height, spacing=spacing, exaggeration=exaggeration)),
-            "hillshade": R.hillshade(height, spacing=spacing, exaggeration=exaggeration)}
-    if truth is not None and "normals" in truth:
-        pics["error"] = R.error_rgb(angular_error_deg(normals, truth["normals"]), vmax=10.0)
-    return pics
+# the panel's jobs, by their former names here
+compute_range_map, compute_sfs, compare_job = (P.range_map_with_pictures, P.sfs_with_pictures,
+                                               P.compare_methods_with_pictures)
 
 
 class RangeMapPanel(Panel):
@@ -96,11 +50,8 @@ class RangeMapPanel(Panel):
         self.spacing = 1.0
         self.units = "pixels"
         self.comparison = None
-        self.job = None
         self._build()
-        ctx.dataset_changed.connect(self.on_dataset)
-        if ctx.dataset is not None:
-            self.on_dataset(ctx.dataset)
+        self.follow_dataset()
 
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
@@ -117,12 +68,7 @@ class RangeMapPanel(Panel):
         self.polar.direction_clicked.connect(self._on_polar)
         ll.addWidget(self.polar)
         lh = QHBoxLayout()
-        lh.addWidget(QLabel("Lights θ ≤"))
-        self.theta_spin = QDoubleSpinBox()
-        self.theta_spin.setRange(0.0, 90.0)
-        self.theta_spin.setValue(90.0)
-        self.theta_spin.setSuffix("°")
-        lh.addWidget(self.theta_spin)
+        self.theta_spin = add_row(lh, "Lights θ ≤", spin_box(0.0, 90.0, 90.0, suffix="°"))
         self.theta_button = QPushButton("Apply")
         self.theta_button.clicked.connect(lambda: self.set_lights_max_theta(self.theta_spin.value()))
         lh.addWidget(self.theta_button)
@@ -134,17 +80,11 @@ class RangeMapPanel(Panel):
 
         opts = QGroupBox("Method")
         og = QGridLayout(opts)
-        og.addWidget(QLabel("Integration"), 0, 0)
-        self.method_combo = QComboBox()
-        for m, label in (("dct", "dct: Poisson, Neumann boundary"), ("fc", "fc: Frankot-Chellappa"),
-                         ("local", "local: four scans (eqs 5.14-5.16)")):
-            self.method_combo.addItem(label, m)
-        og.addWidget(self.method_combo, 0, 1)
-        og.addWidget(QLabel("FC kernel"), 1, 0)
-        self.kernel_combo = QComboBox()
-        self.kernel_combo.addItem("spectral (iω)", "spectral")
-        self.kernel_combo.addItem("central differences", "central")
-        og.addWidget(self.kernel_combo, 1, 1)
+        self.method_combo = add_row(og, "Integration", combo_box(
+            [("dct", "dct: Poisson, Neumann boundary"), ("fc", "fc: Frankot-Chellappa"),
+             ("local", "local: four scans (eqs 5.14-5.16)")]), row=0)
+        self.kernel_combo = add_row(og, "FC kernel", combo_box(
+            [("spectral", "spectral (iω)"), ("central", "central differences")]), row=1)
         self.robust_check = QCheckBox("Robust (reject shadows and highlights)")
         self.robust_check.setChecked(True)
         og.addWidget(self.robust_check, 2, 0, 1, 2)
@@ -155,12 +95,9 @@ class RangeMapPanel(Panel):
         self.compare_button = QPushButton("Compare methods")
         self.compare_button.clicked.connect(lambda: self.compare())
         og.addWidget(self.compare_button, 4, 0, 1, 2)
-        og.addWidget(QLabel("SFS λ"), 5, 0)
-        self.lam_spin = QDoubleSpinBox()
-        self.lam_spin.setRange(0.05, 1000.0)
-        self.lam_spin.setValue(0.5)
-        self.lam_spin.setToolTip("regularisation λ of shape from shading (eq. 5.6): larger = smaller steps")
-        og.addWidget(self.lam_spin, 5, 1)
+        self.lam_spin = add_row(og, "SFS λ", spin_box(
+            0.05, 1000.0, 0.5, tooltip="regularisation λ of shape from shading (eq. 5.6): larger = smaller steps"),
+            row=5)
         self.sfs_button = QPushButton("Shape from shading (first checked light)")
         self.sfs_button.setToolTip("Thesis Alg. 2 on the single image of the first checked light")
         self.sfs_button.clicked.connect(lambda: self.compute_sfs())
@@ -198,6 +135,7 @@ class RangeMapPanel(Panel):
         self.table.setMaximumHeight(130)
         self.table.cellClicked.connect(self._on_table)
         right.addWidget(self.table)
+        right.addWidget(self.job_bar())
 
         main = QHBoxLayout(self)
         left.setMaximumWidth(320)
@@ -243,18 +181,13 @@ class RangeMapPanel(Panel):
 
     def _show_stored(self) -> None:
         """Show the latest stored range map (with its normals and albedo) when the dataset has one."""
-        ds = self.ds
-        try:
-            h = ds.load_derived("range_map")
-            n = ds.load_derived("normal_map")
-            a = ds.load_derived("albedo")
-        except Exception:  # a product without the others: nothing to show yet
+        st = P.stored_pictures(self.ds)
+        if st is None:
             return
-        self.spacing, self.units = R.height_spacing(ds)
-        self.truth = R.load_ground_truth(ds)
-        pics = _pictures(n["normals"], a["albedo"], h["height"], self.spacing, self.truth, 3.0)
-        self._set_pictures(pics)
-        self.stored_normals = n["normals"]
+        self.spacing, self.units, self.truth = st["spacing"], st["units"], st["truth"]
+        self._set_pictures(st["pictures"])
+        self.stored_normals = st["normals"]
+        h = st["range_map"]
         self.summary_label.setText(f"Stored range map v{h.version} ({h.attrs.get('method')}, "
                                    f"{'robust' if h.attrs.get('robust') else 'least squares'}, view "
                                    f"{h.attrs.get('view_deg')}); errors {self._fmt_errors(h.attrs.get('errors', {}))}")
@@ -295,11 +228,14 @@ class RangeMapPanel(Panel):
             it = self.light_list.item(index)
             it.setCheckState(Qt.Unchecked if it.checkState() == Qt.Checked else Qt.Checked)
 
+    def update_controls(self) -> None:
+        self._update_controls()
+
     def _update_controls(self) -> None:
-        ok = self.ds is not None and len(self.checked_lights()) >= 3 and self.job is None
+        ok = self.ds is not None and len(self.checked_lights()) >= 3 and not self.running()
         self.compute_button.setEnabled(ok)
-        self.sfs_button.setEnabled(self.ds is not None and len(self.checked_lights()) >= 1 and self.job is None)
-        self.compare_button.setEnabled(self.job is None and (self.result is not None
+        self.sfs_button.setEnabled(self.ds is not None and len(self.checked_lights()) >= 1 and not self.running())
+        self.compare_button.setEnabled(not self.running() and (self.result is not None
                                                              or getattr(self, "stored_normals", None) is not None))
         if self.ds is not None:
             self.compute_button.setToolTip(f"{len(self.checked_lights())} lights checked (3 or more needed)")
@@ -309,36 +245,29 @@ class RangeMapPanel(Panel):
         """Start the range-map job for the chosen view, lights and method; returns the Job."""
         if self.ds is None:
             return None
-        self.job = self.submit(compute_range_map, str(self.ds.path), self.view, self.checked_lights(),
-                               self.method_combo.currentData(), self.robust_check.isChecked(),
-                               self.kernel_combo.currentData(), title="Range map",
-                               on_done=self._on_done, on_error=self._on_failed)
-        self._update_controls()
-        return self.job
+        return self.run_job(compute_range_map, str(self.ds.path), self.view, self.checked_lights(),
+                            self.method_combo.currentData(), self.robust_check.isChecked(),
+                            self.kernel_combo.currentData(), title="Range map", what="range map",
+                            done=self._on_done, failed=self._on_failed)
 
     def compute_sfs(self):
         """Start shape from shading on the image of the first checked light; returns the Job."""
         lights = self.checked_lights()
         if self.ds is None or not lights:
             return None
-        self.job = self.submit(compute_sfs, str(self.ds.path), self.view, lights[0], self.lam_spin.value(),
-                               title="Shape from shading", on_done=self._on_done, on_error=self._on_failed)
-        self._update_controls()
-        return self.job
+        return self.run_job(compute_sfs, str(self.ds.path), self.view, lights[0], self.lam_spin.value(),
+                            title="Shape from shading", what="range map", done=self._on_done, failed=self._on_failed)
 
     def compare(self):
         """Integrate the current normal map by every method (a job); returns the Job."""
         normals = self.result.normals if self.result is not None else getattr(self, "stored_normals", None)
         if normals is None:
             return None
-        self.job = self.submit(compare_job, normals, self.spacing, self.truth, self.kernel_combo.currentData(),
-                               title="Compare integration methods", on_done=self._on_compared,
-                               on_error=self._on_failed)
-        self._update_controls()
-        return self.job
+        return self.run_job(compare_job, normals, self.spacing, self.truth, self.kernel_combo.currentData(),
+                            title="Compare integration methods", what="range map", done=self._on_compared,
+                            failed=self._on_failed)
 
     def _on_done(self, out: dict) -> None:
-        self.job = None
         self.result, self.truth = out["result"], out["truth"]
         self.spacing, self.units = out["spacing"], out["units"]
         self._set_pictures(out["pictures"])
@@ -354,10 +283,8 @@ class RangeMapPanel(Panel):
             txt += " Warnings: " + "; ".join(w.split(": ", 1)[-1] for w in r.warnings)
         self.summary_label.setText(txt)
         self.ctx.log(f"range map: {txt}")
-        self._update_controls()
 
     def _on_compared(self, cm: dict) -> None:
-        self.job = None
         self.comparison = cm
         sd = float(np.std(self.truth["height"])) if self.truth and "height" in self.truth else None
         self.table.setRowCount(len(cm))
@@ -365,7 +292,6 @@ class RangeMapPanel(Panel):
             rel = "n/a" if v["rmse"] is None or not sd else f"{v['rmse'] / sd:.3f}"
             for col, s in enumerate((m, rel, f"{v['seconds'] * 1000:.1f}")):
                 self.table.setItem(row, col, QTableWidgetItem(s))
-        self._update_controls()
 
     def _on_table(self, row: int, _col: int) -> None:
         if self.comparison is None:
@@ -375,11 +301,7 @@ class RangeMapPanel(Panel):
         self.ctx.log(f"range map shown: {m}")
 
     def _on_failed(self, exc) -> None:
-        self.job = None
-        self._update_controls()
-        if not isinstance(exc, Cancelled):
-            self.summary_label.setText(f"Failed: {exc}")
-            self.ctx.log(f"range map failed: {exc}", "error")
+        self.summary_label.setText(f"Failed: {exc}")
 
     # ------------------------------------------------------------------ pictures
     def _set_pictures(self, pics: dict) -> None:

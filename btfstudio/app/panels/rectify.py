@@ -20,14 +20,14 @@ from pathlib import Path
 import numpy as np
 from PySide6.QtCore import Qt
 from PySide6.QtGui import QColor
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QGridLayout, QHBoxLayout, QLabel, QLineEdit,
-                               QListWidget, QListWidgetItem, QPushButton, QSpinBox, QSplitter, QVBoxLayout,
-                               QWidget)
+from PySide6.QtWidgets import (QCheckBox, QFileDialog, QGridLayout, QHBoxLayout, QLabel, QLineEdit,
+                               QListWidget, QListWidgetItem, QPushButton, QSplitter, QVBoxLayout, QWidget)
 
 from ...core.colour import to_srgb8
 from ...core.errors import BTFStudioError, Cancelled
 from ...core.rectify.frame import RectifyParams
 from ...core.rectify.batch import frame_overview, inspect_frame, rectify_session, session_records
+from ..forms import add_row, combo_box, spin_box
 from ..widgets import ImageCanvas
 from .base import Panel
 
@@ -53,7 +53,6 @@ class RectifyPanel(Panel):
         self.records: list[dict] = []
         self.rows: list[dict] = []
         self.summary: dict | None = None
-        self.job = None
         self.inspect_job = None
         self.inspected: dict | None = None
         self._build()
@@ -78,23 +77,10 @@ class RectifyPanel(Panel):
         form.addWidget(b2, 1, 2)
 
         opts = QHBoxLayout()
-        opts.addWidget(QLabel("Size"))
-        self.size_spin = QSpinBox()
-        self.size_spin.setRange(16, 4096)
-        self.size_spin.setValue(256)
-        self.size_spin.setSuffix(" px")
-        opts.addWidget(self.size_spin)
-        opts.addWidget(QLabel("Method"))
-        self.method_combo = QComboBox()
-        for m, label in (("auto", "markers, else Hough lines"), ("markers", "ArUco markers"),
-                         ("hough", "Hough lines (thesis)")):
-            self.method_combo.addItem(label, m)
-        opts.addWidget(self.method_combo)
-        opts.addWidget(QLabel("Colour"))
-        self.colour_combo = QComboBox()
-        self.colour_combo.addItem("camera raw RGB", "raw")
-        self.colour_combo.addItem("white-balanced", "wb")
-        opts.addWidget(self.colour_combo)
+        self.size_spin = add_row(opts, "Size", spin_box(16, 4096, 256, suffix=" px"))
+        self.method_combo = add_row(opts, "Method", combo_box(
+            [("auto", "markers, else Hough lines"), ("markers", "ArUco markers"), ("hough", "Hough lines (thesis)")]))
+        self.colour_combo = add_row(opts, "Colour", combo_box([("raw", "camera raw RGB"), ("wb", "white-balanced")]))
         self.open_check = QCheckBox("open the dataset when done")
         self.open_check.setChecked(True)
         opts.addWidget(self.open_check)
@@ -152,6 +138,7 @@ class RectifyPanel(Panel):
         lay.addLayout(form)
         lay.addLayout(opts)
         lay.addWidget(self.stats_label)
+        lay.addWidget(self.job_bar())
         lay.addWidget(split, 1)
         if self.session_edit.text():
             self.load_session()
@@ -234,16 +221,16 @@ class RectifyPanel(Panel):
             self.stats_label.setText("<b>Choose an output dataset folder.</b>")
             return None
         self.ctx.settings.setValue("rectify/out", out)
-        self.run_button.setEnabled(False)
         self.stats_label.setText("Rectifying…")
-        self.job = self.submit(rectify_session, _open_session(str(self.root)), out, params=self.params(),
-                               colour=self.colour_combo.currentData(), title="Rectify session",
-                               on_done=self._on_done, on_error=self._on_error)
-        return self.job
+        return self.run_job(rectify_session, _open_session(str(self.root)), out, params=self.params(),
+                            colour=self.colour_combo.currentData(), title="Rectify session", what="rectification",
+                            done=self._on_done, failed=self._on_error, cancelled=self._on_error)
+
+    def update_controls(self) -> None:
+        self.run_button.setEnabled(not self.running())
 
     def _on_done(self, summary: dict) -> None:
         self.summary = summary
-        self.run_button.setEnabled(True)
         st = summary["stats"]
 
         def fmt(d, unit="px"):
@@ -265,7 +252,6 @@ class RectifyPanel(Panel):
                 self.ctx.log(f"could not open {summary['dataset']}: {exc}")
 
     def _on_error(self, exc) -> None:
-        self.run_button.setEnabled(True)
         if isinstance(exc, Cancelled):
             self.stats_label.setText("Cancelled; run again to continue where it stopped.")
         else:
@@ -288,10 +274,9 @@ class RectifyPanel(Panel):
         """Decode and rectify frame ``row`` in a background job and show it; returns the Job."""
         rec = self.records[row]
         self.frame_label.setText(f"frame #{rec.get('index')} {rec['file']}: working…")
-        self.inspect_job = self.submit(inspect_frame, self.root, rec, params=self.params(),
-                                       colour=self.colour_combo.currentData(), title=f"Inspect frame {rec.get('index')}",
-                                       on_done=self._show_inspected, on_error=self._inspect_error)
-        return self.inspect_job
+        return self.run_job(inspect_frame, self.root, rec, params=self.params(), colour=self.colour_combo.currentData(),
+                            title=f"Inspect frame {rec.get('index')}", slot="inspect_job", bar=False,
+                            done=self._show_inspected, failed=self._inspect_error)
 
     def _show_inspected(self, res: dict) -> None:
         self.inspected = res

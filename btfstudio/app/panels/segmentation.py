@@ -24,11 +24,12 @@ from PySide6.QtCore import QSize, Qt
 from PySide6.QtGui import QColor, QIcon, QKeySequence, QPixmap, QShortcut
 from PySide6.QtWidgets import (QComboBox, QFormLayout, QGridLayout, QGroupBox, QHBoxLayout, QLabel,
                                QLineEdit, QListView, QListWidget, QListWidgetItem, QMessageBox,
-                               QPlainTextEdit, QPushButton, QSpinBox, QSplitter, QVBoxLayout, QWidget)
+                               QPlainTextEdit, QPushButton, QSplitter, QVBoxLayout, QWidget)
 
 from ...core import display
 from ...core import segment as S
-from ...core.errors import BTFStudioError, Cancelled
+from ...core.errors import BTFStudioError
+from ..forms import SEED_MAX, add_row, spin_box
 from ..widgets import ImageCanvas, qimage_from_rgb8
 from .base import Panel
 
@@ -52,30 +53,17 @@ class SegmentationPanel(Panel):
         self.hovered: tuple[int, int] | None = None
         self.cell = 4
         self.stops = 0.0
-        self.job = None
         self._thumbs: dict = {}
         self._build()
-        ctx.dataset_changed.connect(self.on_dataset)
-        if ctx.dataset is not None:
-            self.on_dataset(ctx.dataset)
+        self.follow_dataset()
 
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
         top = QHBoxLayout()
-        top.addWidget(QLabel("Clusters (0 = auto)"))
-        self.clusters_spin = QSpinBox()
-        self.clusters_spin.setRange(0, 64)
-        self.clusters_spin.setToolTip("0: D from splitting the cluster of largest inner variance (6.2)")
-        top.addWidget(self.clusters_spin)
-        top.addWidget(QLabel("Bins"))
-        self.bins_spin = QSpinBox()
-        self.bins_spin.setRange(8, 1024)
-        self.bins_spin.setValue(256)
-        top.addWidget(self.bins_spin)
-        top.addWidget(QLabel("Seed"))
-        self.seed_spin = QSpinBox()
-        self.seed_spin.setRange(0, 2 ** 31 - 1)
-        top.addWidget(self.seed_spin)
+        self.clusters_spin = add_row(top, "Clusters (0 = auto)", spin_box(
+            0, 64, 0, tooltip="0: D from splitting the cluster of largest inner variance (6.2)"))
+        self.bins_spin = add_row(top, "Bins", spin_box(8, 1024, 256))
+        self.seed_spin = add_row(top, "Seed", spin_box(0, SEED_MAX, 0))
         self.run_button = QPushButton("Run segmentation")
         self.run_button.clicked.connect(lambda: self.run_segmentation())
         top.addWidget(self.run_button)
@@ -139,13 +127,9 @@ class SegmentationPanel(Panel):
         self.split_button = QPushButton("Split current into")
         self.split_button.clicked.connect(lambda: self.split_cluster())
         g.addWidget(self.split_button, 4, 0)
-        self.split_spin = QSpinBox()
-        self.split_spin.setRange(2, 16)
-        self.split_spin.setSuffix(" parts")
+        self.split_spin = spin_box(2, 16, 2, suffix=" parts")
         g.addWidget(self.split_spin, 4, 1)
-        self.split_seed = QSpinBox()
-        self.split_seed.setRange(0, 2 ** 31 - 1)
-        self.split_seed.setPrefix("seed ")
+        self.split_seed = spin_box(0, SEED_MAX, 0, prefix="seed ")
         g.addWidget(self.split_seed, 4, 2)
         self.rep_button = QPushButton("Make clicked image the representative")
         self.rep_button.clicked.connect(lambda: self.set_representative())
@@ -195,6 +179,7 @@ class SegmentationPanel(Panel):
         lay.addWidget(split, 1)
         lay.addWidget(QLabel("Representatives (image nearest each cluster centre)"))
         lay.addWidget(self.gallery)
+        lay.addWidget(self.job_bar())
 
         for seq, fn in ((QKeySequence.Undo, self.undo), (QKeySequence.Redo, self.redo),
                         (QKeySequence("Ctrl+Shift+Z"), self.redo)):
@@ -273,20 +258,9 @@ class SegmentationPanel(Panel):
         if self.ds is None:
             return None
         k = self.clusters_spin.value() if clusters is None else int(clusters)
-        self.run_button.setEnabled(False)
-        self.job = self.submit(S.segment_path, str(self.ds.path), "auto" if k == 0 else k,
-                               bins=self.bins_spin.value(), seed=self.seed_spin.value(),
-                               title="Segmentation", on_done=self._on_segmented, on_error=self._on_failed)
-        return self.job
-
-    def _on_segmented(self, version: int) -> None:
-        self.run_button.setEnabled(True)
-        self.load_version(version)
-
-    def _on_failed(self, exc) -> None:
-        self.run_button.setEnabled(True)
-        if not isinstance(exc, Cancelled):
-            self.ctx.log(f"segmentation failed: {exc}", "error")
+        return self.run_job(S.segment_path, str(self.ds.path), "auto" if k == 0 else k,
+                            bins=self.bins_spin.value(), seed=self.seed_spin.value(),
+                            title="Segmentation", what="segmentation", done=self.load_version)
 
     # ------------------------------------------------------------------ picture and lists
     def cell_position(self, view: int, light: int):
@@ -405,10 +379,13 @@ class SegmentationPanel(Panel):
         self.preview.set_image(display.to_display(self.ds.read_image(v, l, allow_missing=True), self.stops))
         self.preview_label.setText(self._describe(v, l))
 
+    def update_controls(self) -> None:
+        self._update_buttons()
+
     def _update_buttons(self) -> None:
         r = self.review
         have = r is not None
-        self.run_button.setEnabled(self.ds is not None and (self.job is None or self.job.is_finished))
+        self.run_button.setEnabled(self.ds is not None and not self.running())
         self.reassign_button.setEnabled(have and bool(self.selection))
         self.select_cluster_button.setEnabled(have)
         self.merge_button.setEnabled(have and r.n_clusters > 1)

@@ -20,12 +20,8 @@ IMPORTERS = ("utia", "ubo2003", "ubo2014")
 EXPORTERS = ("utia", "ubo2003", "ubo2014")
 
 
-def import_dataset(kind: str, src, out, **kwargs) -> dict:
-    """Import ``src`` of format ``kind`` ('utia', 'ubo2003', 'ubo2014') into a new dataset ``out``.
-
-    Keyword arguments go to :func:`.utia.import_utia`, :func:`.ubo2003.import_ubo2003` or
-    :func:`.ubo2014.import_ubo2014` (``size``, ``resize``, ``dtype``, ``progress``, ...).
-    """
+def importer(kind: str):
+    """The import function ``fn(src, out, **options)`` of format ``kind`` ('utia', 'ubo2003', 'ubo2014')."""
     if kind == "utia":
         from .utia import import_utia as fn
     elif kind == "ubo2003":
@@ -34,11 +30,11 @@ def import_dataset(kind: str, src, out, **kwargs) -> dict:
         from .ubo2014 import import_ubo2014 as fn
     else:
         raise InputError("import format", f"one of {IMPORTERS}", repr(kind))
-    return fn(src, out, **kwargs)
+    return fn
 
 
-def export_dataset(dataset, kind: str, dst, **kwargs) -> dict:
-    """Export ``dataset`` as format ``kind`` ('utia', 'ubo2003', 'ubo2014') to ``dst``."""
+def exporter(kind: str):
+    """The export function ``fn(dataset, dst, **options)`` of format ``kind`` ('utia', 'ubo2003', 'ubo2014')."""
     if kind == "utia":
         from .utia import export_utia as fn
     elif kind == "ubo2003":
@@ -47,7 +43,21 @@ def export_dataset(dataset, kind: str, dst, **kwargs) -> dict:
         from .ubo2014 import export_ubo2014 as fn
     else:
         raise InputError("export format", f"one of {EXPORTERS}", repr(kind))
-    return fn(dataset, dst, **kwargs)
+    return fn
+
+
+def import_dataset(kind: str, src, out, **kwargs) -> dict:
+    """Import ``src`` of format ``kind`` ('utia', 'ubo2003', 'ubo2014') into a new dataset ``out``.
+
+    Keyword arguments go to :func:`.utia.import_utia`, :func:`.ubo2003.import_ubo2003` or
+    :func:`.ubo2014.import_ubo2014` (``size``, ``resize``, ``dtype``, ``progress``, ...).
+    """
+    return importer(kind)(src, out, **kwargs)
+
+
+def export_dataset(dataset, kind: str, dst, **kwargs) -> dict:
+    """Export ``dataset`` as format ``kind`` ('utia', 'ubo2003', 'ubo2014') to ``dst``."""
+    return exporter(kind)(dataset, dst, **kwargs)
 
 
 def detect(src) -> str | None:

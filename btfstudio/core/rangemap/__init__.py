@@ -33,7 +33,8 @@ from .photometric import PSResult, angular_error_deg, photometric_stereo
 from ..store import BTFDataset, open_dataset, provenance_step
 
 __all__ = ["RangeMapResult", "estimate_range_map", "sfs_from_dataset", "compare_with_truth", "select_lights",
-           "range_map_from_dataset", "compare_methods", "load_ground_truth", "height_spacing"]
+           "range_map_from_dataset", "compare_methods", "load_ground_truth", "height_spacing",
+           "normal_rgb", "height_gray", "hillshade", "error_rgb", "relief_3d"]
 
 
 @dataclass
@@ -310,57 +311,5 @@ def compare_methods(normals, *, methods=_int.METHODS, mask=None, spacing: float 
     return out
 
 
-# --------------------------------------------------------------------------- pictures (report and panel)
-
-def normal_rgb(normals) -> np.ndarray:
-    """uint8 (H, W, 3) picture of a normal map: RGB = (n + 1) / 2 (flat = lavender)."""
-    n = np.nan_to_num(np.asarray(normals, np.float64), nan=0.0)
-    return np.round(np.clip(n * 0.5 + 0.5, 0, 1) * 255).astype(np.uint8)
-
-
-def height_gray(height) -> np.ndarray:
-    """uint8 (H, W, 3) grey picture of a height map, normalised to its range (NaN black)."""
-    h = np.asarray(height, np.float64)
-    fin = np.isfinite(h)
-    out = np.zeros(h.shape)
-    if fin.any():
-        lo, hi = float(h[fin].min()), float(h[fin].max())
-        out[fin] = (h[fin] - lo) / max(hi - lo, 1e-300)
-    return np.repeat(np.round(out * 255).astype(np.uint8)[..., None], 3, axis=2)
-
-
-def hillshade(height, *, spacing: float = 1.0, light_deg=(45.0, 135.0), exaggeration: float = 1.0) -> np.ndarray:
-    """uint8 (H, W, 3) shaded relief of a height map lit from ``light_deg`` (θ, φ), for display."""
-    from ..geometry import sph_to_vec_deg
-    h = np.nan_to_num(np.asarray(height, np.float64), nan=0.0)
-    p, q = _int.heights_to_gradients(h * exaggeration, spacing=spacing)
-    n = _int.gradients_to_normals(p, q)
-    s = np.clip(n @ sph_to_vec_deg(*light_deg), 0, 1)
-    img = 0.15 + 0.85 * s
-    return np.repeat(np.round(img * 255).astype(np.uint8)[..., None], 3, axis=2)
-
-
-def error_rgb(err, vmax: float | None = None) -> np.ndarray:
-    """uint8 (H, W, 3) false-colour picture of a non-negative error map (black → red → yellow → white)."""
-    e = np.nan_to_num(np.asarray(err, np.float64), nan=0.0)
-    vmax = float(np.percentile(e, 99)) if vmax is None else float(vmax)
-    t = np.clip(e / max(vmax, 1e-300), 0, 1)
-    rgb = np.stack([np.clip(3 * t, 0, 1), np.clip(3 * t - 1, 0, 1), np.clip(3 * t - 2, 0, 1)], -1)
-    return np.round(rgb * 255).astype(np.uint8)
-
-
-def relief_3d(height, *, spacing: float = 1.0, view_theta: float = 55.0, view_phi: float = 270.0,
-              exaggeration: float = 3.0, size: int | None = None) -> np.ndarray:
-    """float32 (N, N, 3) oblique 3-D rendering of a height map (the virtual-material renderer).
-
-    The height is turned into a grey Lambertian sample and rendered at the view (θ, φ) with masking
-    and cast shadows under a light at (40°, 300°): a perspective-free "3-D surface" without OpenGL.
-    """
-    from ..materials import Material, render_image
-    h = np.nan_to_num(np.asarray(height, np.float64), nan=0.0)
-    n = min(h.shape) if size is None else int(size)
-    h = h[:n, :n]
-    # heights in sample widths (the renderer's pixel pitch is 1/N)
-    hw = (h - h.mean()) / (spacing * n) * exaggeration
-    mat = Material.from_maps(hw, albedo=0.75)
-    return render_image(mat, 40.0, 300.0, view_theta, view_phi, shadows=True, masking=True)
+# the pictures (report and panel) live in .pictures; re-exported for `R.normal_rgb(...)` callers
+from .pictures import error_rgb, height_gray, hillshade, normal_rgb, relief_3d  # noqa: E402,F401

@@ -61,6 +61,9 @@ class ProbabilisticBTFModel:
     range_tiles: np.ndarray | None    # (T, t, t) seamless range-map tiles, pixel units
     attrs: dict = field(default_factory=dict)
     path: Path | None = None
+    #: the settings :func:`fit_btf_model` used (not stored; empty for a loaded model): what
+    #: :func:`save_btf_model` needs to refit a subspace whose kind was edited
+    fit_settings: dict = field(default_factory=dict, repr=False)
     _cache: ArrayLRU = field(default_factory=lambda: ArrayLRU(SUBSPACE_CACHE_BYTES), repr=False)
 
     @property
@@ -206,7 +209,7 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
 
     ``kind`` is one of ``car2d``, ``car3d``, ``gmrf`` or a list with one kind per subspace.
     """
-    from ...store import open_dataset, provenance_step
+    from ...store import open_dataset
     own = not hasattr(dataset, "read_image")
     ds = open_dataset(dataset, "a") if own else dataset
     try:
@@ -220,6 +223,8 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
         for k in kinds:
             if k not in KINDS:
                 raise InputError("model kind", f"one of {KINDS}", repr(k))
+        settings = {"n_levels": n_levels, "orders": tuple(orders), "psis": tuple(psis), "gmrf_radius": gmrf_radius,
+                    "seed": seed}
         report(progress, 0.05, 1, "range map")
         try:
             height, rm_d = _range_map(ds)
@@ -232,10 +237,7 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
         subs, notes = [], []
         for k in range(D):
             report(progress, 0.1 + 0.9 * k / D, 1, f"subspace {k + 1}/{D} ({kinds[k]})")
-            v, l = (int(x) for x in seg.representatives[k])
-            img = ds.read_image(v, l)
-            s = fit_subspace(img, kinds[k], n_levels, orders=orders, psis=psis, gmrf_radius=gmrf_radius,
-                             seed=seed + k)
+            s = _fit_one(ds, seg.representatives[k], kinds[k], k, settings)
             subs.append(s)
             notes += [f"subspace {k}: {n}" for n in s.notes]
         attrs = {"kind": kinds[0] if len(set(kinds)) == 1 else "mrf", "kinds": kinds, "subspaces": D,
@@ -245,19 +247,108 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
                  "representatives": seg.representatives.tolist(), "fit_seconds": round(time.perf_counter() - t0, 3),
                  "raw_bytes_8bit": raw_size_bytes(ds.n_views, ds.n_lights, ds.height, ds.width)}
         model = ProbabilisticBTFModel(kinds, subs, seg.index.astype(np.int64), ds.views.angles_deg,
-                                      ds.lights.angles_deg, tile, attrs)
+                                      ds.lights.angles_deg, tile, attrs, fit_settings=settings)
         if save:
-            name = f"model-{attrs['kind']}"
-            prov = [provenance_step(f"fit {attrs['kind']}", {k: attrs[k] for k in ("kinds", "n_levels", "orders",
-                                    "psis", "relight")} | {"seed": seed}, inputs=[str(ds.path)])]
-            d = ds.save_derived(name, model.to_arrays(), attrs, prov)
-            _record_model_bytes(d.path, attrs)
-            model.path = d.path
+            _store(ds, model, seed)
         report(progress, 1, 1, "done")
         return model
     finally:
         if own:
             ds.close()
+
+
+def _fit_one(ds, representative, kind: str, k: int, settings: dict) -> SubspaceModel:
+    """The model of subspace ``k``: ``kind`` fitted to its representative image (seed + k)."""
+    v, l = (int(x) for x in representative)
+    img = ds.read_image(v, l)
+    return fit_subspace(img, kind, settings["n_levels"], orders=settings["orders"], psis=settings["psis"],
+                        gmrf_radius=settings["gmrf_radius"], seed=settings["seed"] + k)
+
+
+def _store(ds, model: ProbabilisticBTFModel, seed: int) -> None:
+    """Store ``model`` as a new version of ``model-<kind>`` (provenance, exact size on disk); sets its path."""
+    from ...store import provenance_step
+    attrs = model.attrs
+    name = f"model-{attrs['kind']}"
+    prov = [provenance_step(f"fit {attrs['kind']}", {k: attrs[k] for k in ("kinds", "n_levels", "orders",
+                            "psis", "relight")} | {"seed": seed}, inputs=[str(ds.path)])]
+    d = ds.save_derived(name, model.to_arrays(), attrs, prov)
+    _record_model_bytes(d.path, attrs)
+    model.path = d.path
+
+
+def save_btf_model(dataset, model: ProbabilisticBTFModel, kinds=None, *, progress=None) -> ProbabilisticBTFModel:
+    """Store a fitted (preview) model as a new version of the dataset's ``model-<kind>``; returns the stored model.
+
+    ``kinds`` (one per subspace, default: the model's) may differ from the model's for some subspaces (the
+    kinds edited after the preview): only those subspaces are fitted again, with the settings of the fit
+    that made ``model`` (:attr:`ProbabilisticBTFModel.fit_settings`), and the others are stored as they are,
+    which is what fitting the whole model again with these kinds gives (the fit is deterministic), without
+    redoing it. ``model`` itself is not changed. A model without fit settings (loaded from disk) can be
+    stored only with its own kinds.
+    """
+    from ...store import open_dataset
+    kinds = list(model.kinds) if kinds is None else ([kinds] * model.n_subspaces if isinstance(kinds, str)
+                                                     else list(kinds))
+    if len(kinds) != model.n_subspaces:
+        raise InputError("model kinds", f"one kind or {model.n_subspaces} kinds (one per subspace)", f"{len(kinds)}")
+    for k in kinds:
+        if k not in KINDS:
+            raise InputError("model kind", f"one of {KINDS}", repr(k))
+    changed = [k for k in range(model.n_subspaces) if kinds[k] != model.kinds[k]]
+    settings = model.fit_settings
+    if changed and not settings:
+        raise InputError("model kinds", "the kinds of the fitted model (a loaded model has no fit settings to "
+                         "refit a subspace with)", f"kinds changed for subspaces {changed}")
+    own = not hasattr(dataset, "read_image")
+    ds = open_dataset(dataset, "a") if own else dataset
+    try:
+        reps = model.attrs.get("representatives") or []
+        subs = list(model.subspaces)
+        notes = [n for n in model.attrs.get("notes", []) if int(n.split(":", 1)[0].split()[-1]) not in changed]
+        for i, k in enumerate(changed):
+            report(progress, i, len(changed), f"subspace {k + 1} ({kinds[k]})")
+            subs[k] = _fit_one(ds, reps[k], kinds[k], k, settings)
+            notes += [f"subspace {k}: {n}" for n in subs[k].notes]
+        notes.sort(key=lambda n: int(n.split(":", 1)[0].split()[-1]))
+        attrs = dict(model.attrs)
+        attrs.update({"kind": kinds[0] if len(set(kinds)) == 1 else "mrf", "kinds": kinds, "notes": notes})
+        attrs.pop("model_bytes", None)
+        attrs.pop("compression", None)
+        out = ProbabilisticBTFModel(kinds, subs, model.index, model.views, model.lights, model.range_tiles, attrs,
+                                    fit_settings=dict(settings))
+        if not changed:
+            out._cache = model._cache          # the same subspace models: their syntheses stay valid
+        _store(ds, out, int(settings.get("seed", 0)))
+        report(progress, 1, 1, "stored")
+        return out
+    finally:
+        if own:
+            ds.close()
+
+
+def synthesize_subspaces(model: ProbabilisticBTFModel, size, seed: int = 0, relight: bool = False,
+                         progress=None) -> list:
+    """Synthesis of every subspace of ``model`` at ``size`` (the Models panel's gallery).
+
+    Without ``relight`` the smooth subspace images (:meth:`ProbabilisticBTFModel.subspace_image`, RGB); with
+    it the full render for each representative's (view, light) with the model's range-map filter.
+    """
+    out = []
+    reps = model.attrs.get("representatives") or []
+    D = model.n_subspaces
+    for k in range(D):
+        report(progress, k, D, f"synthesis of subspace {k + 1}/{D}")
+        if relight and k < len(reps):
+            v, l = (int(x) for x in reps[k])
+            tv, pv = model.views[v]
+            tl, pl = model.lights[l]
+            out.append(model.render(tl, pl, tv, pv, size, seed=seed))
+        else:
+            s = model.subspace_image(k, tuple(size), seed)
+            out.append(s if s.shape[2] == 3 else np.repeat(s, 3, axis=2))
+    report(progress, D, D, "done")
+    return out
 
 
 def _record_model_bytes(folder: Path, attrs: dict) -> None:
