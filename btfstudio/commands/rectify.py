@@ -23,7 +23,8 @@ def register(sub):
     p.add_argument("--supersample", type=int, default=0, help="warp supersampling (0 = automatic, area-correct)")
     p.add_argument("--detect-max-side", type=int, default=2400, help="detect on a copy at most this large")
     p.add_argument("--demosaic", choices=("bilinear", "half"), default="bilinear")
-    p.add_argument("--colour", choices=("raw", "wb"), default="raw", help="camera raw RGB or white-balanced")
+    p.add_argument("--colour", choices=("raw", "wb"), default="wb",
+                   help="white-balanced camera RGB (default) or camera raw RGB (the dataset's colour space says which)")
     p.add_argument("--flat", help="flat-field frame (uniform target) to divide by")
     p.add_argument("--dark", help="dark frame to subtract")
     p.add_argument("--no-exposure-normalise", action="store_true",

@@ -102,6 +102,13 @@ def _share_if_identical(new: Path, old: Path, min_bytes: int = 1 << 16) -> bool:
         return False
 
 
+def _file_size(f) -> str:
+    try:
+        return f"{Path(f).stat().st_size} bytes on disk"
+    except OSError as exc:
+        return f"unreadable: {exc.strerror}"
+
+
 @dataclass
 class Derived:
     """One version of a derived product."""
@@ -135,7 +142,11 @@ class Derived:
         if not f.exists():
             raise DatasetError(f, f"array {key!r} of derived product {self.name} v{self.version}",
                                f"only {self.array_names}")
-        return np.load(f, mmap_mode="r" if mmap else None, allow_pickle=False)
+        try:
+            return np.load(f, mmap_mode="r" if mmap else None, allow_pickle=False)
+        except (ValueError, EOFError, OSError) as exc:   # truncated or damaged: name the file
+            raise DatasetError(f, f"a complete .npy array ({self.name} v{self.version})",
+                               f"{type(exc).__name__}: {exc} ({_file_size(f)})") from exc
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: self.array(k) for k in self.array_names}
@@ -499,7 +510,12 @@ class BTFDataset:
         if version not in versions:
             raise DatasetError(self.path, f"version {version} of {name!r}", f"versions {versions}")
         p = self._derived_root() / name / f"{version:03d}"
-        return Derived(name, version, p, json.loads((p / "meta.json").read_text()))
+        try:
+            meta = json.loads((p / "meta.json").read_text())
+        except (OSError, ValueError) as exc:
+            raise DatasetError(p / "meta.json", f"the metadata of {name} v{version} (JSON)",
+                               f"{type(exc).__name__}: {exc}") from exc
+        return Derived(name, version, p, meta)
 
     def has_derived(self, name: str) -> bool:
         return bool(self.derived_versions(name))

@@ -32,7 +32,16 @@ from ..errors import DatasetError, InputError, NumericalWarning
 from .photometric import PSResult, angular_error_deg, photometric_stereo
 from ..store import BTFDataset, open_dataset, provenance_step
 
+#: A range map whose heights span less than this many pixel spacings is *flat*: it carries no relief
+#: (shape from shading under a head-on light gives exactly zero) and must not be used as a model's
+#: macrostructure without the user's say-so.
+FLAT_PTP_PX = 0.01
+#: Shape from shading under a light closer than this to the normal (θ in degrees) sees no slope
+#: direction: its result is flat (or nearly), whatever the surface.
+SFS_MIN_THETA_DEG = 10.0
+
 __all__ = ["RangeMapResult", "estimate_range_map", "sfs_from_dataset", "compare_with_truth", "select_lights",
+           "relief_stats", "range_map_inputs", "sfs_light_problem", "FLAT_PTP_PX", "SFS_MIN_THETA_DEG",
            "range_map_from_dataset", "compare_methods", "load_ground_truth", "height_spacing",
            "normal_rgb", "height_gray", "hillshade", "error_rgb", "relief_3d"]
 
@@ -169,6 +178,46 @@ def select_lights(ds: BTFDataset, view: int, lights=None, *, max_theta: float | 
     return idx
 
 
+def relief_stats(height, spacing: float = 1.0) -> dict:
+    """How much relief a range map holds: ``height_std_px`` and ``height_ptp_px`` (standard deviation and
+    peak-to-peak of the finite heights, in pixel spacings) and ``flat`` (peak-to-peak below
+    :data:`FLAT_PTP_PX`)."""
+    h = np.asarray(height, np.float64)
+    h = h[np.isfinite(h)] / (float(spacing) or 1.0)
+    if h.size == 0:
+        return {"height_std_px": 0.0, "height_ptp_px": 0.0, "flat": True}
+    ptp = float(h.max() - h.min())
+    return {"height_std_px": float(h.std()), "height_ptp_px": ptp, "flat": bool(ptp < FLAT_PTP_PX)}
+
+
+def sfs_light_problem(theta_l_deg: float) -> str:
+    """Why shape from shading under a light at polar angle ``theta_l_deg`` would give a flat range map
+    ('' when it would not)."""
+    if float(theta_l_deg) < SFS_MIN_THETA_DEG:
+        return (f"light at θ = {float(theta_l_deg):g}° (head-on): shading does not tell the slope direction, "
+                f"so shape from shading gives a flat range map; use a light at θ ≥ {SFS_MIN_THETA_DEG:g}°")
+    return ""
+
+
+def range_map_inputs(derived) -> dict:
+    """What a stored range map was made from and whether it is usable, for pickers and provenance:
+    ``version``, ``method``, ``view_index``, ``lights`` (indices, when recorded), ``n_lights``, ``robust`` and
+    :func:`relief_stats` (from its attributes, or computed from the array for versions stored before them)."""
+    a = derived.attrs
+    out = {"version": int(derived.version), "method": a.get("method"), "view_index": a.get("view_index"),
+           "n_lights": a.get("n_lights"), "robust": a.get("robust")}
+    prov = derived.provenance[-1].get("params", {}) if derived.provenance else {}
+    if "lights" in prov:
+        out["lights"] = list(prov["lights"])
+    elif "light" in prov:
+        out["lights"] = [prov["light"]]
+    if "flat" in a and "height_ptp_px" in a:
+        out.update({k: a[k] for k in ("height_std_px", "height_ptp_px", "flat")})
+    else:
+        out.update(relief_stats(derived["height"], float(a.get("spacing", 1.0)) or 1.0))
+    return out
+
+
 def range_map_from_dataset(dataset, *, view=(0.0, 0.0), method: str = "dct", robust: bool = False,
                            lights=None, max_theta: float | None = None, mask=None, save: bool = True,
                            fc_kernel: str = "spectral", progress=None, **ps_options) -> RangeMapResult:
@@ -226,8 +275,11 @@ def range_map_from_dataset(dataset, *, view=(0.0, 0.0), method: str = "dct", rob
             d1 = ds.save_derived("normal_map", {"normals": res.normals, "valid": res.valid}, attrs,
                                  [step])
             d2 = ds.save_derived("albedo", {"albedo": res.albedo}, attrs, [step])
+            relief = relief_stats(res.height, spacing)
+            if relief["flat"]:
+                res.warnings.append(f"{ds.path}: flat range map (heights span {relief['height_ptp_px']:.3g} px)")
             d3 = ds.save_derived("range_map", {"height": res.height},
-                                 dict(attrs, units=units, spacing=spacing), [step])
+                                 dict(attrs, units=units, spacing=spacing, **relief), [step])
             res.saved = {"normal_map": d1.version, "albedo": d2.version, "range_map": d3.version}
         return res
     finally:
@@ -267,6 +319,9 @@ def sfs_from_dataset(dataset, *, view=(0.0, 0.0), light=(45.0, 0.0), lam: float 
             r = shape_from_shading(img, ldeg, lam=lam, max_iter=max_iter, albedo=albedo, spacing=spacing,
                                    progress=progress)
         msgs = [str(w.message) for w in rec]
+        problem = sfs_light_problem(ldeg[0])
+        if problem:
+            msgs.append(f"{ds.path} view {v}, light {l}: {problem}")
         res = RangeMapResult(r.normals.astype(np.float32), np.full(img.shape, r.albedo, np.float32),
                              r.height.astype(np.float32), np.ones(img.shape[:2], bool), "sfs", False,
                              np.array([ldeg]), view_deg=vdeg, view_index=v, light_indices=[l], units=units,
@@ -281,9 +336,13 @@ def sfs_from_dataset(dataset, *, view=(0.0, 0.0), light=(45.0, 0.0), lam: float 
             params = {"view_deg": list(vdeg), "view_index": v, "light": l, "light_deg": list(ldeg),
                       "method": "sfs", "sfs": r.params, "spacing": spacing}
             step = provenance_step("rangemap.sfs", params, inputs=[f"{ds.path}#view{v}/light{l}"])
+            relief = relief_stats(res.height, spacing)
+            if relief["flat"]:
+                res.warnings.append(f"{ds.path}: flat range map (heights span {relief['height_ptp_px']:.3g} px)")
             d = ds.save_derived("range_map", {"height": res.height},
                                 {"view_deg": list(vdeg), "view_index": v, "method": "sfs", "robust": False,
-                                 "n_lights": 1, "errors": res.errors, "units": units, "spacing": spacing},
+                                 "n_lights": 1, "light_index": l, "light_deg": list(ldeg), "errors": res.errors,
+                                 "units": units, "spacing": spacing, **relief},
                                 [step])
             res.saved = {"range_map": d.version}
         return res

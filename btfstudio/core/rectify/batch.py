@@ -43,6 +43,10 @@ __all__ = ["rectify_session", "rectify_records", "samplings_from_records", "sess
 
 STATE_FILE = "rectify_state.json"
 
+#: The dataset's ``colour_space`` for each ``colour`` choice: linear camera RGB, as decoded (``raw``: the CFA
+#: filters' responses) or multiplied by the as-shot white balance (``wb``); never a calibrated sRGB.
+COLOUR_SPACES = {"raw": "linear-camera-raw", "wb": "linear-camera-wb"}
+
 
 def samplings_from_records(records) -> tuple[Sampling, Sampling]:
     """View and light samplings made of the distinct directions found in the records (journal order)."""
@@ -77,7 +81,7 @@ def _record_key(rec, root: Path) -> dict:
 def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams(), spec: HolderSpec | None = None,
                     views: Sampling | None = None, lights: Sampling | None = None, material: str = "",
                     flat=None, dark=None, normalise_exposure: bool = True, demosaic: str = "bilinear",
-                    colour: str = "raw", direction_tol_deg: float = 1.0, dtype: str = "float32",
+                    colour: str = "wb", direction_tol_deg: float = 1.0, dtype: str = "float32",
                     keep_images: int = 0, progress=None, save_every: int = 8,
                     orientation_margin: float = 0.05) -> dict:
     """Rectify frame records into the dataset ``out`` (created, or opened to continue).
@@ -121,18 +125,22 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
     out = Path(out)
     records = [r for r in records if isinstance(r, dict) and "file" in r]
     params.check()
+    session_meta = {}
+    sj = root / "session.json"
+    if sj.exists():
+        try:
+            session_meta = json.loads(sj.read_text())
+        except ValueError:
+            session_meta = {}
     if spec is None:
         spec = HolderSpec()
-        sj = root / "session.json"
-        if sj.exists():
-            try:
-                meta = json.loads(sj.read_text())
-                for d in (meta, meta.get("camera") or {}, meta.get("sim") or {}):
-                    if isinstance(d, dict) and isinstance(d.get("holder"), dict):
-                        spec = HolderSpec.from_dict(d["holder"])
-                        break
-            except ValueError:
-                pass
+        for d in (session_meta, session_meta.get("camera") or {}, session_meta.get("sim") or {}):
+            if isinstance(d, dict) and isinstance(d.get("holder"), dict):
+                spec = HolderSpec.from_dict(d["holder"])
+                break
+    if not material:   # the session knows what was measured
+        sim = session_meta.get("sim") if isinstance(session_meta.get("sim"), dict) else {}
+        material = str(session_meta.get("material") or sim.get("material") or "")
     if flat is not None and not isinstance(flat, np.ndarray):
         flat = load_flat_field(flat, demosaic=demosaic, colour=colour)
     if dark is not None and not isinstance(dark, np.ndarray):
@@ -142,8 +150,15 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
     if is_dataset(out):
         ds = open_dataset(out, "a")
         if ds.height != params.size or ds.width != params.size:
+            ds.close()
             raise DatasetError(out, f"a dataset of {params.size}x{params.size} px to continue",
                                f"{ds.height}x{ds.width}")
+        want = COLOUR_SPACES.get(colour)
+        if ds.colour_space in COLOUR_SPACES.values() and ds.colour_space != want and ds.written.any():
+            have = ds.colour_space
+            ds.close()
+            raise DatasetError(out, f"a dataset in {want} (colour={colour!r}) to continue",
+                               f"{have}: rectify with the colour it was started with, or into a new dataset")
     else:
         if views is None or lights is None:
             if not records:
@@ -152,6 +167,7 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
             views = v2 if views is None else views
             lights = l2 if lights is None else lights
         ds = create_dataset(out, views, lights, params.size, params.size, dtype=dtype, material=material,
+                            colour_space=COLOUR_SPACES.get(colour, "linear-rgb"),
                             units="relative radiance (raw / (exposure_s * gain))" if normalise_exposure
                             else "raw fraction of white level",
                             attrs={"rectification": {"holder": spec.to_dict(), "params": params.to_dict()}})
@@ -490,7 +506,7 @@ def frame_overview(records, out=None) -> list[dict]:
 
 
 def inspect_frame(root, record, *, params: RectifyParams = RectifyParams(), spec: HolderSpec | None = None,
-                  demosaic: str = "bilinear", colour: str = "raw", hint_H=None, max_side: int = 960,
+                  demosaic: str = "bilinear", colour: str = "wb", hint_H=None, max_side: int = 960,
                   progress=None) -> dict:
     """Decode and rectify one frame for display: the raw picture with the detection drawn on it (uint8),
     the rectified image (float, or None when flagged), flags and statistics."""

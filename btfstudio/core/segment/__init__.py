@@ -41,7 +41,7 @@ __all__ = [
     "dataset_features", "features_from_fields", "pca_dimensionality", "inner_variance", "kmeans", "split_clustering",
     "cluster_means", "choose_representatives", "segment", "segment_dataset", "save_segmentation",
     "load_segmentation", "PRODUCT", "PALETTE", "cluster_colours", "index_image", "representative_montage",
-    "segment_path", "save_review", "version_label",
+    "segment_path", "save_review", "version_label", "segmentation_inputs", "default_version",
 ]
 
 #: Name of the derived product.
@@ -955,17 +955,27 @@ class SegmentationReview:
     representative that stops being a member of its cluster is replaced by the member nearest the
     cluster's centre. :meth:`save` stores a new reviewed version; earlier versions stay.
 
+    With ``stable_ids`` (what the Segmentation panel uses) cluster ids never change under an edit: an
+    emptied cluster leaves a gap (it has no members and its representative is (-1, -1); :meth:`live_clusters`
+    lists the others), a new cluster takes the next unused id, and only :meth:`renumber` (an undoable edit,
+    on request) closes the gaps. The stored version is always numbered 0..D-1: :meth:`to_segmentation`
+    renumbers, and :meth:`save` records the mapping.
+
     Parameters
     ----------
     seg : Segmentation
         The segmentation under review (copied, never modified).
     base_version : int, optional
         The stored version it came from (recorded in the history).
+    stable_ids : bool
+        Keep cluster ids across edits (see above); default False: an emptied cluster's id is taken by the
+        last cluster.
     """
 
-    def __init__(self, seg: Segmentation, base_version: int | None = None):
+    def __init__(self, seg: Segmentation, base_version: int | None = None, *, stable_ids: bool = False):
         self.base = seg
         self.base_version = base_version
+        self.stable_ids = bool(stable_ids)
         self.shape = seg.shape
         self._index = seg.index.astype(np.int32).copy()
         self._reps = seg.representatives.astype(np.int32).copy()
@@ -1005,6 +1015,37 @@ class SegmentationReview:
     @property
     def modified(self) -> bool:
         return bool(self._edits)
+
+    def live_clusters(self) -> list[int]:
+        """Ids of the clusters with members, ascending (with ``stable_ids`` there may be gaps)."""
+        return [int(c) for c in np.flatnonzero(self.sizes() > 0)]
+
+    @property
+    def has_gaps(self) -> bool:
+        """Whether some cluster id below the highest has no members (only with ``stable_ids``)."""
+        return len(self.live_clusters()) < self.n_clusters
+
+    def renumber(self) -> dict:
+        """Close the gaps of emptied clusters: the live clusters become 0..D-1 in their order (undoable).
+        Returns the mapping {old id: new id} (empty when there was nothing to renumber)."""
+        live = self.live_clusters()
+        if len(live) == self.n_clusters:
+            return {}
+        self._push()
+        mapping = {int(c): i for i, c in enumerate(live)}
+        self._index, self._reps = self._compacted(mapping)
+        self._edits.append({"op": "renumber", "mapping": {str(k): v for k, v in mapping.items()}})
+        self._changed()
+        return mapping
+
+    def _compacted(self, mapping: dict):
+        remap = np.full(self.n_clusters, -1, np.int32)
+        for old, new in mapping.items():
+            remap[old] = new
+        reps = np.empty((len(mapping), 2), np.int32)
+        for old, new in mapping.items():
+            reps[new] = self._reps[old]
+        return remap[self._index], reps
 
     def sizes(self) -> np.ndarray:
         return np.bincount(self._index.ravel(), minlength=self.n_clusters)
@@ -1050,6 +1091,9 @@ class SegmentationReview:
         hi = self.n_clusters + (1 if allow_new else 0)
         if not 0 <= c < hi:
             raise InputError("cluster", f"a cluster id in [0, {hi})", str(c))
+        if self.stable_ids and c < self.n_clusters and not np.any(self._index == c):
+            raise InputError("cluster", f"a cluster with members (live: {self.live_clusters()})",
+                             f"cluster {c}, emptied by an earlier edit")
         return c
 
     def _cells(self, cells) -> np.ndarray:
@@ -1087,6 +1131,15 @@ class SegmentationReview:
         D = len(self._reps)
         sizes = np.bincount(self._index.ravel(), minlength=D)
         recompute = set(int(c) for c in recompute)
+        if self.stable_ids:
+            for c in range(D):
+                if sizes[c] == 0:
+                    self._reps[c] = (-1, -1)
+                    continue
+                v, l = self._reps[c]
+                if c in recompute or v < 0 or self._index[v, l] != c:
+                    self._reps[c] = self._nearest_member(c)
+            return
         if np.any(sizes == 0):
             remap = np.arange(D, dtype=np.int32)
             alive = list(np.flatnonzero(sizes > 0))
@@ -1186,9 +1239,13 @@ class SegmentationReview:
 
     # ------------------------------------------------------------------ results
     def to_segmentation(self) -> Segmentation:
-        """The reviewed state as a :class:`Segmentation` (statistics recomputed)."""
+        """The reviewed state as a :class:`Segmentation` (statistics recomputed; gaps of emptied clusters
+        closed, the live clusters numbered 0..D-1 in their order)."""
         b = self.base
-        return Segmentation(index=self._index.copy(), representatives=self._reps.copy(), features=b.features,
+        index, reps = self._index.copy(), self._reps.copy()
+        if self.has_gaps:
+            index, reps = self._compacted({int(c): i for i, c in enumerate(self.live_clusters())})
+        return Segmentation(index=index, representatives=reps, features=b.features,
                             mean_lab=b.mean_lab, clusters_pca=b.clusters_pca, clusters_split=b.clusters_split,
                             eigenvalues=b.eigenvalues, params=dict(b.params), attrs=dict(b.attrs))
 
@@ -1209,6 +1266,8 @@ class SegmentationReview:
         when = now_iso()
         entry = {"reviewer": reviewer, "time": when, "note": self.note, "based_on": self.base_version,
                  "edits": self._edits_summary()}
+        if self.has_gaps:   # ids as reviewed -> ids as stored
+            entry["renumbered"] = {str(c): i for i, c in enumerate(self.live_clusters())}
         history = list(self.base.attrs.get("history", [])) + [entry]
         seg.attrs.update({"reviewed": True, "reviewer": reviewer, "review_time": when, "note": self.note,
                           "based_on": self.base_version, "history": history})
@@ -1323,3 +1382,24 @@ def version_label(derived) -> str:
     else:
         s += f", computed {str(derived.meta.get('created', ''))[:16].replace('T', ' ')}"
     return s
+
+
+def segmentation_inputs(derived) -> dict:
+    """What a stored segmentation version is, for pickers and the provenance of what uses it: ``version``,
+    ``clusters``, ``reviewed``, ``reviewer``, ``review_time``, ``based_on`` and ``created``."""
+    a = derived.attrs
+    return {"version": int(derived.version), "clusters": a.get("clusters"), "reviewed": bool(a.get("reviewed")),
+            "reviewer": a.get("reviewer"), "review_time": a.get("review_time"), "based_on": a.get("based_on"),
+            "created": derived.meta.get("created")}
+
+
+def default_version(ds) -> int | None:
+    """The segmentation version a model uses by default: the latest *reviewed* one, else the latest (None
+    when the dataset has none). A newer unreviewed run does not displace a review."""
+    versions = ds.derived_versions(PRODUCT)
+    if not versions:
+        return None
+    for v in reversed(versions):
+        if ds.load_derived(PRODUCT, v).attrs.get("reviewed"):
+            return v
+    return versions[-1]

@@ -21,6 +21,10 @@ def _add_arguments(kind):
                        help="range-map filter used at synthesis (default bump)")
         p.add_argument("--range-tile", type=int, default=64, help="stored range-map tile size (default 64)")
         p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--segmentation-version", type=int, default=None, metavar="N",
+                       help="the stored segmentation version to use (default: the latest reviewed one, else the latest)")
+        p.add_argument("--range-map-version", type=int, default=None, metavar="N",
+                       help="the stored range map version to use (default: the latest)")
         p.add_argument("--quiet", action="store_true", help="no progress bar")
     return add
 
@@ -40,7 +44,8 @@ def _fit(kind):
             progress = terminal_progress(f"fit {kind}", quiet=getattr(args, "quiet", False))
         m = fit_btf_model(dataset_path, kinds, n_levels=args.levels, orders=orders, psis=psis,
                           gmrf_radius=args.gmrf_radius, range_tile=args.range_tile, relight=args.relight,
-                          seed=args.seed, progress=progress)
+                          seed=args.seed, segmentation_version=getattr(args, "segmentation_version", None),
+                          range_map_version=getattr(args, "range_map_version", None), progress=progress)
         out = m.info()
         out["model"] = str(m.path)
         return out

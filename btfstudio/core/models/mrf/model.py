@@ -138,7 +138,8 @@ class ProbabilisticBTFModel:
         return {"kind": self.kind, "subspaces": self.n_subspaces, "kinds": list(self.kinds),
                 "parameters": int(sum(s.n_parameters() for s in self.subspaces)),
                 "regularised": [bool(s.regularised) for s in self.subspaces],
-                "model_bytes": self.attrs.get("model_bytes"), "compression": self.attrs.get("compression")}
+                "model_bytes": self.attrs.get("model_bytes"), "compression": self.attrs.get("compression"),
+                "inputs": self.attrs.get("inputs")}
 
     # ---------------------------------------------------------------- storage
     def to_arrays(self) -> dict:
@@ -183,31 +184,40 @@ def range_map_tiles(height, n_tiles: int = 4, tile: int = 64, *, method: str = "
     return tiles - tiles.mean()
 
 
-def _range_map(ds, progress=None):
-    """The dataset's range map in pixel units, estimating and storing one when there is none."""
+def _range_map(ds, version=None, progress=None):
+    """The dataset's range map ``version`` (default: the latest) in pixel units, estimating and storing one
+    when there is none."""
     from ... import rangemap as rm
     if not ds.has_derived("range_map"):
         rm.range_map_from_dataset(ds, view=(0.0, 0.0), save=True, progress=progress)
-    d = ds.load_derived("range_map")
+    d = ds.load_derived("range_map", None if version is None else int(version))
     h = np.asarray(d["height"], np.float64)
     spacing = float(d.attrs.get("spacing", 1.0)) or 1.0
     return h / spacing, d
 
 
-def _segmentation(ds, progress=None):
+def _segmentation(ds, version=None, progress=None):
+    """The segmentation ``version`` (default: the latest reviewed one, else the latest), computing and
+    storing one when there is none."""
     from ... import segment as sg
     if not ds.has_derived(sg.PRODUCT):
         sg.segment_dataset(ds, save=True, progress=progress)
-    return sg.load_segmentation(ds)
+    return sg.load_segmentation(ds, sg.default_version(ds) if version is None else int(version))
 
 
 def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3), psis=(1.0,),
                   gmrf_radius: int = 3, range_tile: int = 64, range_tiles: int = 4, tiling_method: str = "dp",
                   relight: str = "bump", relight_strength: float = 1.0, seed: int = 0, save: bool = True,
+                  segmentation_version: int | None = None, range_map_version: int | None = None,
                   progress=None) -> ProbabilisticBTFModel:
     """Fit the probabilistic BTF model to a dataset (a path or an open :class:`BTFDataset`).
 
     ``kind`` is one of ``car2d``, ``car3d``, ``gmrf`` or a list with one kind per subspace.
+    ``segmentation_version`` and ``range_map_version`` choose the stored inputs (default: the latest
+    reviewed segmentation, else the latest; the latest range map). What was used is recorded in the
+    model's ``attrs["inputs"]`` (``segmentation``: version, clusters, reviewed, reviewer; ``range_map``:
+    version, method, lights, relief and ``flat``) and shown by ``btfstudio info``; a flat range map is
+    used (it only turns relighting off in effect) with a :class:`NumericalWarning`.
     """
     from ...store import open_dataset
     own = not hasattr(dataset, "read_image")
@@ -215,7 +225,10 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
     try:
         t0 = time.perf_counter()
         report(progress, 0, 1, "segmentation")
-        seg, seg_d = _segmentation(ds)
+        from ... import rangemap as rm
+        from ... import segment as sg
+        seg, seg_d = _segmentation(ds, segmentation_version)
+        inputs = {"segmentation": sg.segmentation_inputs(seg_d)}
         D = seg.n_clusters
         kinds = [kind] * D if isinstance(kind, str) else list(kind)
         if len(kinds) != D:
@@ -227,13 +240,21 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
                     "seed": seed}
         report(progress, 0.05, 1, "range map")
         try:
-            height, rm_d = _range_map(ds)
+            height, rm_d = _range_map(ds, range_map_version)
+            inputs["range_map"] = rm.range_map_inputs(rm_d)
+            if inputs["range_map"]["flat"]:
+                warnings.warn(f"{rm_d.path}: the range map v{rm_d.version} is flat (heights span "
+                              f"{inputs['range_map']['height_ptp_px']:.3g} px): the model will not show relief",
+                              NumericalWarning)
             tile = range_map_tiles(height, range_tiles, range_tile, method=tiling_method, seed=seed)
             rm_ref = {"range_map_version": rm_d.version, "range_tiles": int(len(tile)),
                       "range_tile": int(tile.shape[1])}
         except (DatasetError, InputError) as exc:
+            if range_map_version is not None:   # the one asked for is unusable: say so, do not fall back
+                raise
             warnings.warn(f"{ds.path}: no range map ({exc}); the model will not relight", NumericalWarning)
             tile, rm_ref = None, {"range_map_version": None, "range_map_error": str(exc)}
+            inputs["range_map"] = None
         subs, notes = [], []
         for k in range(D):
             report(progress, 0.1 + 0.9 * k / D, 1, f"subspace {k + 1}/{D} ({kinds[k]})")
@@ -243,7 +264,7 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
         attrs = {"kind": kinds[0] if len(set(kinds)) == 1 else "mrf", "kinds": kinds, "subspaces": D,
                  "n_levels": n_levels, "orders": list(orders), "psis": list(psis), "relight": relight,
                  "relight_strength": relight_strength, "train_size": [ds.height, ds.width],
-                 "segmentation_version": seg_d.version, **rm_ref, "notes": notes,
+                 "segmentation_version": seg_d.version, **rm_ref, "inputs": inputs, "notes": notes,
                  "representatives": seg.representatives.tolist(), "fit_seconds": round(time.perf_counter() - t0, 3),
                  "raw_bytes_8bit": raw_size_bytes(ds.n_views, ds.n_lights, ds.height, ds.width)}
         model = ProbabilisticBTFModel(kinds, subs, seg.index.astype(np.int64), ds.views.angles_deg,
@@ -271,10 +292,16 @@ def _store(ds, model: ProbabilisticBTFModel, seed: int) -> None:
     attrs = model.attrs
     name = f"model-{attrs['kind']}"
     prov = [provenance_step(f"fit {attrs['kind']}", {k: attrs[k] for k in ("kinds", "n_levels", "orders",
-                            "psis", "relight")} | {"seed": seed}, inputs=[str(ds.path)])]
+                            "psis", "relight")} | {"seed": seed}, inputs=[str(ds.path)] + _input_refs(attrs))]
     d = ds.save_derived(name, model.to_arrays(), attrs, prov)
     _record_model_bytes(d.path, attrs)
     model.path = d.path
+
+
+def _input_refs(attrs: dict) -> list:
+    """The derived products a model was fitted from, as provenance input strings ("segmentation v3")."""
+    inp = attrs.get("inputs") or {}
+    return [f"{name} v{d['version']}" for name, d in inp.items() if isinstance(d, dict) and "version" in d]
 
 
 def save_btf_model(dataset, model: ProbabilisticBTFModel, kinds=None, *, progress=None) -> ProbabilisticBTFModel:
