@@ -2,6 +2,14 @@
 
 :class:`AppContext` holds what panels have in common: the job runner, the current dataset (with a
 signal when it changes), the log, settings and the recent-files list. Panels receive it as ``ctx``.
+
+Hand-offs: the result of one workflow step is *offered* to the next (:meth:`AppContext.offer`,
+:meth:`AppContext.offered`, signal :attr:`AppContext.handoff_changed`): the ``material`` previewed in
+Materials (preset, size, seed, relief) to Capture's simulated rig, the ``session`` last captured to
+Rectify, the ``dataset`` last written (rectified, simulated, imported; opening one makes it current too) to
+every analysis panel, the ``model`` last fitted or accepted to whatever shows models. Offers persist in the
+settings, so the next start picks up where the day stopped; a panel fills its paths from them instead of
+keeping a path typed for another session.
 """
 from __future__ import annotations
 
@@ -74,6 +82,10 @@ class AppContext(QObject):
     dataset_changed = Signal(object)
     message_logged = Signal(str, str, float, str)
     recent_files_changed = Signal(list)
+    handoff_changed = Signal(str, object)
+
+    #: What one step offers the next (see the module docstring).
+    HANDOFF_KINDS = ("material", "session", "dataset", "model")
 
     MAX_RECENT = 10
 
@@ -86,8 +98,44 @@ class AppContext(QObject):
         self.records: collections.deque = collections.deque(maxlen=5000)
         self._records_lock = threading.Lock()
         self._handler: QtLogHandler | None = None
+        self._handoffs: dict = {}
         if capture_logging:
             self.attach_logging()
+
+    # ------------------------------------------------------------------ hand-offs
+    def offer(self, kind: str, value) -> None:
+        """Offer ``value`` as the current ``kind`` ('material': dict of preset, size, seed, relief;
+        'session' and 'dataset': a folder path; 'model': dict with ``path``, ``kind``, ``dataset``) to the
+        panels of the next steps; emits :attr:`handoff_changed` when it changed."""
+        if kind not in self.HANDOFF_KINDS:
+            raise ValueError(f"hand-off kind must be one of {self.HANDOFF_KINDS}, not {kind!r}")
+        if isinstance(value, Path):
+            value = str(value.resolve())
+        old = self.offered(kind)
+        self._handoffs[kind] = value
+        import json
+        self.settings.setValue(f"current/{kind}", json.dumps(value, default=str))
+        if value != old:
+            self.handoff_changed.emit(kind, value)
+
+    def offered(self, kind: str, default=None):
+        """The current ``kind`` offered by an earlier step (or kept from the last run), else ``default``."""
+        if kind in self._handoffs:
+            return self._handoffs[kind]
+        raw = self.settings.value(f"current/{kind}")
+        if raw in (None, ""):
+            return default
+        import json
+        try:
+            value = json.loads(raw)
+        except (TypeError, ValueError):
+            return default
+        self._handoffs[kind] = value
+        return value
+
+    def work_dir(self) -> Path:
+        """Where new sessions and datasets go by default (setting ``paths/work``, default ``~/BTF Studio``)."""
+        return Path(str(self.setting("paths/work", str(Path.home() / "BTF Studio"), str))).expanduser()
 
     # ------------------------------------------------------------------ logging
     def log(self, msg: str, level: str = "info") -> None:
@@ -142,6 +190,7 @@ class AppContext(QObject):
             raise
         self.set_dataset(ds)
         self.add_recent_file(path)
+        self.offer("dataset", path)
         info = ds.info()
         self.log(f"opened {path} ({info['views']} views × {info['lights']} lights, "
                  f"{info['height']}×{info['width']} px, {info['material'] or 'unnamed material'})")
@@ -158,6 +207,7 @@ class AppContext(QObject):
         def done(ds):
             self.set_dataset(ds)
             self.add_recent_file(path)
+            self.offer("dataset", path)
             self.log(f"opened {path}")
             if on_done is not None:
                 on_done(ds)
@@ -167,8 +217,9 @@ class AppContext(QObject):
             if on_error is not None:
                 on_error(exc)
 
-        return self.jobs.submit(_open_checked, str(path), title=f"Open {path.name}", on_done=done,
-                                on_error=failed)
+        job = self.jobs.submit(_open_checked, str(path), title=f"Open {path.name}", on_done=done, on_error=failed)
+        job.quiet = True
+        return job
 
     def set_dataset(self, ds: BTFDataset | None) -> None:
         """Make ``ds`` (an open dataset, or None) current and emit :attr:`dataset_changed`."""

@@ -13,9 +13,11 @@ are appended.
 """
 from __future__ import annotations
 
-from PySide6.QtWidgets import QBoxLayout, QComboBox, QDoubleSpinBox, QFormLayout, QGridLayout, QLabel, QSpinBox
+from PySide6.QtCore import Qt
+from PySide6.QtWidgets import (QBoxLayout, QComboBox, QDoubleSpinBox, QFormLayout, QFrame, QGridLayout, QLabel,
+                               QScrollArea, QSizePolicy, QSpinBox, QSplitter)
 
-__all__ = ["spin_box", "combo_box", "add_row", "SEED_MAX"]
+__all__ = ["spin_box", "combo_box", "add_row", "scroll_column", "splitter", "caption", "SEED_MAX"]
 
 #: Largest seed a seed spin box offers.
 SEED_MAX = 2 ** 31 - 1
@@ -86,3 +88,47 @@ def add_row(layout, label, widget, *, tooltip: str = "", row: int | None = None,
     else:
         raise TypeError(f"add_row: a form, grid or box layout, not {type(layout).__name__}")
     return widget
+
+
+def scroll_column(widget, *, min_height: int = 120):
+    """``widget`` (a column of controls) in a frameless vertical scroll area: the column keeps its width and
+    scrolls when the window is shorter than the column, instead of holding the window taller than the screen."""
+    area = QScrollArea()
+    area.setFrameShape(QFrame.NoFrame)
+    area.setWidgetResizable(True)
+    area.setHorizontalScrollBarPolicy(Qt.ScrollBarAlwaysOff)
+    area.setWidget(widget)
+    hint = widget.minimumSizeHint().width()
+    sb = area.verticalScrollBar().sizeHint().width()
+    area.setMinimumWidth(max(hint, widget.minimumWidth()) + sb + 2)
+    area.setMinimumHeight(min_height)
+    area.setSizePolicy(QSizePolicy.Preferred, QSizePolicy.Expanding)
+    return area
+
+
+def splitter(orientation, *widgets, stretch=None, sizes=None, name: str = "") -> QSplitter:
+    """A :class:`QSplitter` of ``widgets`` (none collapsible), with per-widget ``stretch`` factors and
+    initial ``sizes``; the panels save and restore its position (``Panel.save_state``)."""
+    sp = QSplitter(orientation)
+    for w in widgets:
+        sp.addWidget(w)
+    for i in range(len(widgets)):
+        sp.setCollapsible(i, False)
+    for i, f in enumerate(stretch or ()):
+        sp.setStretchFactor(i, int(f))
+    if sizes:
+        sp.setSizes(list(sizes))
+    if name:
+        sp.setObjectName(name)
+    return sp
+
+
+def caption(text: str = "", *, wrap: bool = True, selectable: bool = True) -> QLabel:
+    """A label for a picture or a summary: word-wrapped, selectable, never widening its column."""
+    lab = QLabel(text)
+    lab.setWordWrap(wrap)
+    if selectable:
+        lab.setTextInteractionFlags(Qt.TextSelectableByMouse)
+    if wrap:
+        lab.setSizePolicy(QSizePolicy.Ignored, QSizePolicy.Preferred)
+    return lab

@@ -107,6 +107,8 @@ class Job(QObject):
         self.title = title or getattr(fn, "__name__", "job")
         self.on_done, self.on_error = on_done, on_error
         self.token = CancelToken()
+        #: a quick browsing job (preview, pixel read): the window closes without asking about it
+        self.quiet = False
         self.state = QUEUED
         self.fraction, self.message, self.eta = 0.0, "", None
         self.result: Any = None

@@ -15,9 +15,9 @@ from pathlib import Path
 
 from PySide6.QtCore import QSize, Qt, Slot
 from PySide6.QtGui import QAction, QIcon, QKeySequence
-from PySide6.QtWidgets import (QApplication, QDialog, QDockWidget, QFileDialog, QLabel, QListWidget,
-                               QListWidgetItem, QMainWindow, QMessageBox, QPlainTextEdit, QSplitter,
-                               QStackedWidget)
+from PySide6.QtWidgets import (QApplication, QDialog, QDockWidget, QFileDialog, QFrame, QLabel, QListWidget,
+                               QListWidgetItem, QMainWindow, QMessageBox, QPlainTextEdit, QScrollArea, QSplitter,
+                               QStackedWidget, QVBoxLayout, QWidget)
 
 from .. import __version__
 from ..core.errors import BTFStudioError
@@ -25,6 +25,7 @@ from . import importers
 from .context import AppContext
 from .dialogs import ImportDialog, SettingsDialog, apply_settings_to_context, show_message, start_import
 from .jobs import JobStatusWidget
+from .widgets import MessageBar
 from .panels import available_panels, skipped as skipped_panels
 
 log = logging.getLogger("btfstudio.app")
@@ -39,6 +40,16 @@ def app_icon() -> QIcon:
     return QIcon(str(ICON_PATH)) if ICON_PATH.exists() else QIcon()
 
 
+class _LogView(QPlainTextEdit):
+    """The log text: a few lines by default, so that a laptop screen keeps its height for the panel."""
+
+    def sizeHint(self):
+        return QSize(600, 72)
+
+    def minimumSizeHint(self):
+        return QSize(120, 36)
+
+
 class LogDock(QDockWidget):
     """A dock showing every message of the context log (``ctx.log`` and Python logging)."""
 
@@ -46,7 +57,7 @@ class LogDock(QDockWidget):
         super().__init__("Log", parent)
         self.setObjectName("log_dock")
         self.ctx = ctx
-        self.view = QPlainTextEdit()
+        self.view = _LogView()
         self.view.setReadOnly(True)
         self.view.setMaximumBlockCount(5000)
         self.view.setObjectName("log_view")
@@ -68,6 +79,28 @@ class LogDock(QDockWidget):
 
     def text(self) -> str:
         return self.view.toPlainText()
+
+
+class PanelPage(QWidget):
+    """A panel in the main window's stack: its message bar above it, the panel in a scroll area.
+
+    The scroll area lets the window shrink below a panel's comfortable size (a 1280×720 laptop): the panel
+    is laid out in the space there is down to its minimum size, and scrolls below that instead of holding
+    the whole window larger than the screen."""
+
+    def __init__(self, panel, parent=None):
+        super().__init__(parent)
+        self.panel = panel
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(0, 0, 0, 0)
+        lay.setSpacing(2)
+        lay.addWidget(panel.message_bar)
+        self.scroll = QScrollArea()
+        self.scroll.setObjectName(f"scroll_{type(panel).__name__}")
+        self.scroll.setWidgetResizable(True)
+        self.scroll.setFrameShape(QFrame.NoFrame)
+        self.scroll.setWidget(panel)
+        lay.addWidget(self.scroll, 1)
 
 
 class MainWindow(QMainWindow):
@@ -96,16 +129,24 @@ class MainWindow(QMainWindow):
         self.sidebar.setMaximumWidth(240)
         self.stack = QStackedWidget()
         self.stack.setObjectName("panel_stack")
+        self.message_bar = MessageBar()      # File-menu actions (open, export) report here, non-blocking
+        self.message_bar.setObjectName("window_message_bar")
+        right = QWidget()
+        rl = QVBoxLayout(right)
+        rl.setContentsMargins(0, 0, 0, 0)
+        rl.setSpacing(2)
+        rl.addWidget(self.message_bar)
+        rl.addWidget(self.stack, 1)
         splitter = QSplitter(Qt.Horizontal)
         splitter.addWidget(self.sidebar)
-        splitter.addWidget(self.stack)
+        splitter.addWidget(right)
         splitter.setStretchFactor(1, 1)
         splitter.setSizes([180, 1220])
         self.setCentralWidget(splitter)
 
         self.log_dock = LogDock(self.ctx, self)
         self.addDockWidget(Qt.BottomDockWidgetArea, self.log_dock)
-        self.resizeDocks([self.log_dock], [140], Qt.Vertical)
+        self.resizeDocks([self.log_dock], [96], Qt.Vertical)
         self.job_status = JobStatusWidget(self.ctx.jobs)
         self.statusBar().addPermanentWidget(self.job_status)
         self.dataset_label = QLabel("No dataset")
@@ -115,7 +156,9 @@ class MainWindow(QMainWindow):
         self._build_panels(available_panels() if panels is None else panels)
         self.sidebar.currentRowChanged.connect(self._show_panel)
         if self.sidebar.count():
-            self.sidebar.setCurrentRow(0)
+            last = str(self.ctx.settings.value("window/panel", "") or "")
+            titles = self.panel_titles()
+            self.sidebar.setCurrentRow(titles.index(last) if last in titles else 0)
         else:
             empty = QLabel("No workflow panels are available in this installation.")
             empty.setAlignment(Qt.AlignCenter)
@@ -131,6 +174,17 @@ class MainWindow(QMainWindow):
                 self.restoreGeometry(geom)
             except TypeError:
                 pass
+        state = self.ctx.settings.value("window/state")
+        if state is not None:
+            try:
+                self.restoreState(state)
+            except TypeError:
+                pass
+        for p in self.panels:
+            try:
+                p.restore_state(self.ctx.settings)
+            except Exception as exc:   # stale settings must never stop the workstation
+                log.warning("panel %s: restoring its state failed: %s", p.TITLE, exc)
         for name, reason in skipped_panels.items():
             self.ctx.log(f"panel {name} left out: {reason}", "warning")
         self.ctx.log(f"BTF Studio {__version__} ready: {len(self.panels)} panels "
@@ -145,7 +199,7 @@ class MainWindow(QMainWindow):
                 log.error("panel %s failed to start: %s: %s", getattr(cls, "TITLE", cls), type(exc).__name__, exc)
                 continue
             self.panels.append(panel)
-            self.stack.addWidget(panel)
+            self.stack.addWidget(PanelPage(panel))
             item = QListWidgetItem(cls.TITLE or cls.__name__)
             if getattr(cls, "DESCRIPTION", ""):
                 item.setToolTip(cls.DESCRIPTION)
@@ -161,6 +215,11 @@ class MainWindow(QMainWindow):
                 return p
         raise KeyError(title)
 
+    def current_panel(self):
+        """The panel shown now (None when there is none)."""
+        page = self.stack.currentWidget()
+        return getattr(page, "panel", None)
+
     def show_panel(self, title: str):
         p = self.panel(title)
         self.sidebar.setCurrentRow(self.panels.index(p))
@@ -169,7 +228,8 @@ class MainWindow(QMainWindow):
     @Slot(int)
     def _show_panel(self, row: int) -> None:
         if 0 <= row < len(self.panels):
-            self.stack.setCurrentWidget(self.panels[row])
+            self.stack.setCurrentIndex(row)
+            self.ctx.settings.setValue("window/panel", self.panels[row].TITLE)
             try:
                 self.panels[row].activated()
             except Exception as exc:
@@ -217,6 +277,10 @@ class MainWindow(QMainWindow):
         vm.addAction(self.log_dock.toggleViewAction())
 
         hm = mb.addMenu("&Help")
+        self.act_getting_started = QAction("&Getting started", self)
+        self.act_getting_started.setShortcut(QKeySequence.HelpContents)
+        self.act_getting_started.triggered.connect(self.getting_started)
+        hm.addAction(self.act_getting_started)
         self.act_about = QAction("&About BTF Studio", self)
         self.act_about.triggered.connect(self.about)
         hm.addAction(self.act_about)
@@ -242,11 +306,12 @@ class MainWindow(QMainWindow):
         """Open a dataset folder; on failure show why (and drop it from the recent files)."""
         try:
             self.ctx.open_dataset(path)
+            self.message_bar.clear()
             return True
         except BTFStudioError as exc:
             if str(path) in self.ctx.recent_files() or str(Path(path).resolve()) in self.ctx.recent_files():
                 self.ctx.remove_recent_file(path)
-            show_message(self, "Open dataset", str(exc))
+            self.message_bar.show_message(f"Open dataset failed: {exc}", "error")
             return False
 
     @Slot()
@@ -301,7 +366,7 @@ class MainWindow(QMainWindow):
 
         def failed(exc):
             self.ctx.log(f"export to {dst} failed: {exc}", "error")
-            show_message(self, "Export", str(exc), "error")
+            self.message_bar.show_message(f"Export to {dst} failed: {exc}", "error")
 
         return self.ctx.jobs.submit(importers.run_export, fmt.name, str(ds.path), str(dst),
                                     title=f"Export {fmt.label}", on_error=failed,
@@ -311,6 +376,22 @@ class MainWindow(QMainWindow):
     @Slot()
     def settings_dialog(self) -> None:
         SettingsDialog(self.ctx, self).exec()
+
+    @Slot()
+    def getting_started(self):
+        """Show the getting-started page (the workflow, the panel and command of each step); returns the dialog."""
+        from .help import GettingStartedDialog
+        dlg = getattr(self, "_help_dialog", None)
+        if dlg is None:
+            dlg = self._help_dialog = GettingStartedDialog(self, self.panel_titles())
+            dlg.panel_requested.connect(self._help_panel)
+        dlg.show()
+        dlg.raise_()
+        return dlg
+
+    def _help_panel(self, title: str) -> None:
+        if title in self.panel_titles():
+            self.show_panel(title)
 
     @Slot()
     def about(self) -> None:
@@ -367,8 +448,45 @@ class MainWindow(QMainWindow):
                 started.append(None)
         return started
 
+    def running_jobs(self) -> list:
+        """The work that would stop if the window closed now: queued or running jobs, oldest first, except
+        the quick ones a panel runs for browsing (``job.quiet``: previews, pixel reads, estimates)."""
+        return [j for j in self.ctx.jobs.active if not getattr(j, "quiet", False)]
+
+    def confirm_close(self) -> bool:
+        """With jobs running, ask whether to stop them and close (they resume when run again); True: close."""
+        jobs = self.running_jobs()
+        if not jobs:
+            return True
+        names = "".join(f"<li>{html.escape(j.title)} ({j.fraction * 100:.0f}%)</li>" for j in jobs)
+        box = QMessageBox(QMessageBox.Warning, "Close BTF Studio",
+                          f"<b>{len(jobs)} job{'s are' if len(jobs) > 1 else ' is'} still running:</b><ul>{names}"
+                          "</ul>Closing stops them after their current step. Captures, rectification, "
+                          "simulations and fits keep what they have done and <b>resume</b> where they stopped "
+                          "when you run them again (same session or dataset).",
+                          QMessageBox.Cancel, self)
+        close = box.addButton("Stop and close", QMessageBox.DestructiveRole)
+        box.setDefaultButton(QMessageBox.Cancel)
+        self._close_box = box
+        box.exec()
+        self._close_box = None
+        return box.clickedButton() is close
+
     def closeEvent(self, event) -> None:
+        if not getattr(self, "_closing_confirmed", False) and not self.confirm_close():
+            event.ignore()
+            return
+        jobs = self.running_jobs()
+        if jobs:
+            self.ctx.log(f"closing: stopping {len(jobs)} job(s) ({', '.join(j.title for j in jobs)}); "
+                         "they resume when run again", "warning")
         self.ctx.settings.setValue("window/geometry", self.saveGeometry())
+        self.ctx.settings.setValue("window/state", self.saveState())
+        for p in self.panels:
+            try:
+                p.save_state(self.ctx.settings)
+            except Exception as exc:
+                log.warning("panel %s: saving its state failed: %s", p.TITLE, exc)
         for p in self.panels:
             try:
                 p.shutdown()
@@ -421,5 +539,6 @@ def run_app(argv=None, dataset=None) -> int:
             win.open_dataset(last)
     code = _exec(app)
     if win.isVisible():   # the loop was quit from elsewhere: still save settings and stop the jobs
+        win._closing_confirmed = True
         win.close()
     return code

@@ -67,6 +67,7 @@ def snapshot(out, dataset=None, *, panel: str = "Data", view: int | None = None,
         if dataset is not None:
             ctx.open_dataset(dataset)
             ctx.jobs.wait_all(timeout)
+        win._closing_confirmed = True
         p = win.show_panel(panel)
         if dataset is not None and hasattr(p, "show_pair"):
             ds = ctx.dataset

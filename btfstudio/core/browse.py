@@ -12,7 +12,8 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["direction_label", "direction_labels", "abrdf_image", "ring_boundaries", "read_image_safe"]
+__all__ = ["direction_label", "direction_labels", "abrdf_image", "ring_boundaries", "read_image_safe",
+           "completeness", "index_ranges"]
 
 
 def direction_label(index: int, theta_deg: float, phi_deg: float) -> str:
@@ -69,3 +70,38 @@ def abrdf_image(ds, y: int, x: int, *, cell: int = 1, allow_missing: bool = True
 def read_image_safe(ds, view: int, light: int) -> np.ndarray:
     """``ds.read_image(view, light)`` with unwritten images as NaN (for browsing partial datasets)."""
     return ds.read_image(int(view), int(light), allow_missing=True)
+
+
+def index_ranges(indices) -> str:
+    """``[0, 1, 2, 5, 7, 8]`` as ``"0-2, 5, 7-8"``."""
+    idx = sorted(int(i) for i in indices)
+    parts, start, prev = [], None, None
+    for i in idx + [None]:
+        if start is None:
+            start = prev = i
+            continue
+        if i is not None and i == prev + 1:
+            prev = i
+            continue
+        parts.append(f"{start}" if start == prev else f"{start}-{prev}")
+        start = prev = i
+    return ", ".join(parts)
+
+
+def completeness(ds) -> dict:
+    """How complete a dataset is: ``written``, ``total``, ``missing`` image counts, ``complete``, and the
+    views and lights with missing images (``views_missing``/``lights_missing``: index lists; ``text``: one
+    line for a banner, '' when complete)."""
+    m = np.asarray(ds.written, bool)
+    total, written = int(m.size), int(m.sum())
+    vm = [int(v) for v in np.flatnonzero(~m.all(axis=1))]
+    lm = [int(l) for l in np.flatnonzero(~m.all(axis=0))]
+    text = ""
+    if written < total:
+        empty_views = [int(v) for v in np.flatnonzero(~m.any(axis=1))]
+        text = (f"Partial dataset: {written} of {total} images written, {total - written} missing "
+                f"({len(vm)} of {m.shape[0]} views incomplete: {index_ranges(vm)}"
+                + (f"; no image at all in views {index_ranges(empty_views)}" if empty_views else "")
+                + "). Missing images are shown magenta; steps that need them refuse or skip them.")
+    return {"written": written, "total": total, "missing": total - written, "complete": written == total,
+            "views_missing": vm, "lights_missing": lm, "text": text}

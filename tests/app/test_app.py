@@ -98,7 +98,7 @@ def test_sidebar_lists_only_available_panels(qtbot, ctx, monkeypatch):
     assert "Needs rig" not in titles and "Broken" not in titles
     assert [p.TITLE for p in win.panels] == titles
     win.sidebar.setCurrentRow(titles.index("Data"))
-    assert win.stack.currentWidget() is win.panel("Data")
+    assert win.current_panel() is win.panel("Data")
     assert "left out" in win.log_dock.text()    # the broken probe is reported, not fatal
 
 
@@ -275,16 +275,16 @@ def test_data_panel_browses_image_and_abrdf(qtbot, ctx, tiny_dataset):
     assert panel.image_canvas.image_shape == (6, 8)
 
     # exposure changes the picture, not the data
-    qimg_before = panel.image_canvas._image.copy()
+    pic_before = panel.image_canvas.image_array.copy()
     panel.set_exposure(panel.stops + 2.0)
-    assert panel.image_canvas._image != qimg_before
+    assert not np.array_equal(panel.image_canvas.image_array, pic_before)
     np.testing.assert_array_equal(panel.image, ds.read_image(3, 11))
 
     # click a pixel: its ABRDF is read in a job and shown as the view x light image (fig. 2.4)
     ctx.jobs.wait_all(10)
     y, x = 4, 5
     pos = panel.image_canvas.pixel_to_widget(y, x)
-    qtbot.mouseClick(panel.image_canvas, Qt.LeftButton, pos=QPoint(int(pos.x()), int(pos.y())))
+    qtbot.mouseClick(panel.image_canvas.click_target(), Qt.LeftButton, pos=QPoint(int(pos.x()), int(pos.y())))
     assert panel.pixel == (y, x)
     assert panel.abrdf_job.wait(10) and panel.abrdf_job.state == DONE
     a = panel.abrdf
@@ -297,7 +297,7 @@ def test_data_panel_browses_image_and_abrdf(qtbot, ctx, tiny_dataset):
 
     # a click on the ABRDF picks that (view, light) pair: column = view, row = light
     pos = panel.abrdf_canvas.pixel_to_widget(2, 6)
-    qtbot.mouseClick(panel.abrdf_canvas, Qt.LeftButton, pos=QPoint(int(pos.x()), int(pos.y())))
+    qtbot.mouseClick(panel.abrdf_canvas.click_target(), Qt.LeftButton, pos=QPoint(int(pos.x()), int(pos.y())))
     assert (panel.view, panel.light) == (6, 2)
     assert panel.view_list.currentRow() == 6 and panel.light_list.currentRow() == 2
     np.testing.assert_array_equal(panel.image, ds.read_image(6, 2))

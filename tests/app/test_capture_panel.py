@@ -49,7 +49,7 @@ def test_capture_panel_mid_run(qtbot, ctx, tmp_path):
     p.out_edit.setText(str(out))
     job = p.start()
     assert job is not None and not p.start_btn.isEnabled() and p.pause_btn.isEnabled()
-    qtbot.waitUntil(lambda: p._preview_index is not None and p.progress_bar.value() > 150, timeout=60000)
+    qtbot.waitUntil(lambda: p._preview_index is not None and p.job_bar().bar.value() > 150, timeout=60000)
     qtbot.wait(300)
     shot = shot_path("capture_panel.png")
     shot.parent.mkdir(parents=True, exist_ok=True)

@@ -109,7 +109,9 @@ def test_run_job_failure_is_logged_and_handed_over(qtbot, panel, ctx):
                     cancelled=cancelled.append, done=lambda r: pytest.fail("done after a failure"))
     assert job.wait(30)
     assert len(failed) == 1 and "broke at 2" in str(failed[0]) and cancelled == []
-    assert any(lvl == "error" and "probing failed: broke at 2" in msg for _, lvl, msg, _ in ctx.records)
+    assert any(lvl == "error" and "probing failed: ValueError: broke at 2" in msg for _, lvl, msg, _ in ctx.records)
+    # the failure is shown in the panel, not only in the log (non-blocking)
+    assert p.message_bar.level == "error" and "probing failed: ValueError: broke at 2" in p.message_bar.text
     assert p.button.isEnabled() and not p.job_bar().isVisible()
 
 
@@ -126,6 +128,8 @@ def test_cancel_from_the_panel_job_bar(qtbot, panel, ctx):
     assert len(cancelled) == 1 and failed == [] and job.state == "cancelled"
     assert not any("long probe failed" in msg for _, _, msg, _ in ctx.records)
     assert p.button.isEnabled() and p.job_bar().isHidden()
+    # the panel says it was cancelled (the job bar is gone)
+    assert p.message_bar.level == "info" and "long probe: cancelled" in p.message_bar.text
 
 
 def test_slots_keep_jobs_apart(qtbot, panel):

@@ -40,7 +40,7 @@ def panel(qtbot, ctx, group_dataset):
 
 
 def _click(qtbot, p, v, l, mod=Qt.NoModifier):
-    qtbot.mouseClick(p.index_canvas, Qt.LeftButton, mod, p.cell_position(v, l))
+    qtbot.mouseClick(p.index_canvas.click_target(), Qt.LeftButton, mod, p.cell_position(v, l))
 
 
 def test_panel_is_discovered():
@@ -163,7 +163,7 @@ def test_screenshot_segmentation_panel(qtbot, ctx, tmp_path):
     _click(qtbot, p, 30, 50)
     _click(qtbot, p, 31, 50, Qt.ControlModifier)
     _click(qtbot, p, 32, 50, Qt.ControlModifier)
-    qtbot.mouseMove(p.index_canvas, p.cell_position(30, 50))
+    qtbot.mouseMove(p.index_canvas.click_target(), p.cell_position(30, 50))
     p._on_hover(50 * p.cell + 1, 30 * p.cell + 1)
     QApplication.processEvents()
     out = shot_path("segmentation_panel.png")

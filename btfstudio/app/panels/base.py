@@ -39,9 +39,21 @@ cancellation (``cancelled``) from a failure.
 """
 from __future__ import annotations
 
-from PySide6.QtWidgets import QWidget
+from PySide6.QtWidgets import (QAbstractButton, QComboBox, QDoubleSpinBox, QLineEdit, QSpinBox, QSplitter,
+                               QWidget)
 
-from ...core.errors import Cancelled
+from ...core.errors import BTFStudioError, Cancelled
+from ..widgets import MessageBar
+
+
+def error_text(exc: BaseException, what: str = "") -> str:
+    """The message a panel shows for ``exc``: ours as they are (they name the file or device, what was
+    expected and what was found); others with their type, after ``what`` (the action that failed)."""
+    if isinstance(exc, BTFStudioError):
+        text = str(exc)
+    else:
+        text = f"{type(exc).__name__}: {exc}"
+    return f"{what} failed: {text}" if what else text
 
 
 class Panel(QWidget):
@@ -73,7 +85,10 @@ class Panel(QWidget):
         self.ctx = ctx
         self.job = None            # the panel's latest job (see run_job)
         self._job_bar = None
+        self._persisted: list = []
         self.setObjectName(f"panel_{type(self).__name__}")
+        #: the panel's non-blocking messages (the main window shows it above the panel)
+        self.message_bar = MessageBar(self)
 
     @classmethod
     def available(cls) -> bool:
@@ -120,15 +135,19 @@ class Panel(QWidget):
         return job is not None and job.state in ("queued", "running")
 
     def run_job(self, fn, *args, title: str = "", done=None, failed=None, cancelled=None, what: str = "",
-                slot: str = "job", bar: bool = True, **kwargs):
+                slot: str = "job", bar: bool = True, cancel_note: str = "", **kwargs):
         """Run ``fn(*args, progress=..., **kwargs)`` in the background as this panel's job; returns the Job.
 
         The job becomes ``getattr(self, slot)`` (and stays there after it has ended, until the next job of
         the slot; :meth:`running` tells) and is shown in :meth:`job_bar` (unless ``bar`` is False);
         :meth:`update_controls` is called when it starts and once it has ended. At the end ``done(result)``
-        is called, or for a failure the log gets ``"<what> failed: <error>"`` (``what`` defaults to
-        ``title``) and ``failed(exc)`` is called, or for a cancellation ``cancelled(exc)``.
+        is called, or for a failure the message bar and the log get ``"<what> failed: <error>"`` (``what``
+        defaults to ``title``) and ``failed(exc)`` is called, or for a cancellation ``cancelled(exc)`` (a job
+        shown in the job bar also says "<title>: cancelled" and ``cancel_note``, e.g. how to resume, in the
+        message bar).
         """
+        if bar:
+            self.message_bar.clear()
         def on_done(result):
             try:
                 if done is not None:
@@ -139,16 +158,19 @@ class Panel(QWidget):
         def on_error(exc):
             try:
                 if isinstance(exc, Cancelled):
+                    if bar:
+                        self.show_message(f"{title or what or self.TITLE}: cancelled{cancel_note}", "info")
                     if cancelled is not None:
                         cancelled(exc)
                 else:
-                    self.ctx.log(f"{what or title or self.TITLE} failed: {exc}", "error")
+                    self.show_error(exc, what or title or self.TITLE)
                     if failed is not None:
                         failed(exc)
             finally:
                 self.update_controls()
 
         job = self.submit(fn, *args, title=title, on_done=on_done, on_error=on_error, **kwargs)
+        job.quiet = not bar          # a quick browsing job: closing the window does not ask about it
         setattr(self, slot, job)
         if bar:
             self.job_bar().follow(job)
@@ -164,3 +186,86 @@ class Panel(QWidget):
     def update_controls(self) -> None:
         """Enable or disable the panel's controls for its state; :meth:`run_job` calls it when a job starts
         and ends. Default: nothing."""
+
+    # ------------------------------------------------------------------ messages
+    def show_message(self, text: str, level: str = "error") -> None:
+        """Show ``text`` in the panel's message bar (non-blocking) and log it at ``level``
+        ('error', 'warning', 'info'; 'success' logs as info)."""
+        self.message_bar.show_message(text, level)
+        self.ctx.log(f"{self.TITLE}: {text}", "info" if level == "success" else level)
+
+    def show_error(self, exc: BaseException, what: str = "") -> str:
+        """Show a failure (see :func:`error_text`) in the message bar and the log; returns the text."""
+        text = error_text(exc, what)
+        self.show_message(text, "error")
+        return text
+
+    def clear_message(self) -> None:
+        self.message_bar.clear()
+
+    # ------------------------------------------------------------------ state
+    def persist(self, *widgets) -> None:
+        """Keep the values of these widgets (spin boxes, combo boxes, check boxes, line edits; each with an
+        object name) across sessions: :meth:`save_state` stores them and :meth:`restore_state` sets them."""
+        for w in widgets:
+            if not w.objectName():
+                raise ValueError(f"{type(self).__name__}.persist: {type(w).__name__} needs an object name")
+            self._persisted.append(w)
+
+    def _key(self, name: str) -> str:
+        return f"panels/{type(self).__name__}/{name}"
+
+    def save_state(self, settings) -> None:
+        """Store the splitter positions and the persisted widgets' values under ``panels/<class>/``."""
+        for i, sp in enumerate(self.findChildren(QSplitter)):
+            settings.setValue(self._key(f"splitter{i}"), sp.saveState())
+        for w in self._persisted:
+            key = self._key(w.objectName())
+            if isinstance(w, (QSpinBox, QDoubleSpinBox)):
+                settings.setValue(key, w.value())
+            elif isinstance(w, QComboBox):
+                settings.setValue(key, w.currentText() if w.isEditable() else str(w.currentData()))
+            elif isinstance(w, QAbstractButton):
+                settings.setValue(key, bool(w.isChecked()))
+            elif isinstance(w, QLineEdit):
+                settings.setValue(key, w.text())
+
+    def restore_state(self, settings) -> None:
+        """Set the splitters and persisted widgets from what :meth:`save_state` stored (missing keys: unchanged)."""
+        for i, sp in enumerate(self.findChildren(QSplitter)):
+            v = settings.value(self._key(f"splitter{i}"))
+            if v is not None:
+                try:
+                    sp.restoreState(v)
+                except TypeError:
+                    pass
+        for w in self._persisted:
+            v = settings.value(self._key(w.objectName()))
+            if v is None:
+                continue
+            blocked = w.blockSignals(True)   # no jobs at start-up: restoring is not an edit
+            try:
+                if isinstance(w, QSpinBox):
+                    w.setValue(int(v))
+                elif isinstance(w, QDoubleSpinBox):
+                    w.setValue(float(v))
+                elif isinstance(w, QComboBox):
+                    if w.isEditable():
+                        w.setCurrentText(str(v))
+                    else:
+                        i = next((k for k in range(w.count()) if str(w.itemData(k)) == str(v)), -1)
+                        if i >= 0:
+                            w.setCurrentIndex(i)
+                elif isinstance(w, QAbstractButton):
+                    w.setChecked(v if isinstance(v, bool) else str(v).lower() in ("1", "true"))
+                elif isinstance(w, QLineEdit):
+                    w.setText(str(v))
+            except (TypeError, ValueError):
+                pass
+            finally:
+                w.blockSignals(blocked)
+        self.state_restored()
+
+    def state_restored(self) -> None:
+        """Called after :meth:`restore_state` set the persisted widgets (without their change signals):
+        bring what depends on them up to date. Default: nothing."""

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 from PySide6.QtCore import QTimer
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QGridLayout, QGroupBox,
@@ -24,7 +25,7 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QGridLayout, Q
 from PySide6.QtCore import Qt
 
 from ...core.errors import BTFStudioError, Cancelled
-from ..forms import add_row, spin_box
+from ..forms import SEED_MAX, add_row, caption, scroll_column, spin_box, splitter
 from ..jobs import format_eta
 from ..widgets import ImageCanvas
 from .base import Panel
@@ -69,40 +70,43 @@ class CapturePanel(Panel):
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
         from ...hardware.kinematics import builtin_rigs
-        root = QHBoxLayout(self)
-        left = QVBoxLayout()
+        left = QWidget()
+        lv = QVBoxLayout(left)
+        lv.setContentsMargins(0, 0, 0, 0)
         # connection
         g = QGroupBox("Rig")
         f = QGridLayout(g)
-        f.addWidget(QLabel("Rig"), 0, 0)
-        self.rig_combo = QComboBox()
+        self.rig_combo = add_row(f, "Rig", QComboBox(), row=0)
         self.rig_combo.setEditable(True)
         self.rig_combo.addItems(builtin_rigs())
         self.rig_combo.setCurrentText(str(self.ctx.settings.value("capture/rig", "bonn") or "bonn"))
-        f.addWidget(self.rig_combo, 0, 1)
         self.sim_check = QCheckBox("simulated")
         self.sim_check.setChecked(True)
-        f.addWidget(self.sim_check, 0, 2)
-        f.addWidget(QLabel("Material"), 1, 0)
-        self.material_combo = QComboBox()
+        self.sim_check.setToolTip("run the simulated devices in this process (untick for the real rig at the URLs)")
+        f.addWidget(self.sim_check, 0, 2, 1, 2)
+        self.material_combo = add_row(f, "Material", QComboBox(), row=1, tooltip=(
+            "the simulated sample (a virtual material preset); Materials offers the one it shows"))
         try:
             from ...core.materials import PRESETS
             self.material_combo.addItems(list(PRESETS))
         except ImportError:
             self.material_combo.addItem("leather")
-        f.addWidget(self.material_combo, 1, 1)
-        self.frame_edit = QLineEdit("480x360")
-        self.frame_edit.setToolTip("simulated raw frame size WxH")
-        f.addWidget(self.frame_edit, 1, 2)
+        self.material_size_spin = add_row(f, "size", spin_box(
+            16, 1024, 64, suffix=" px", tooltip="simulated sample texture: pixels per sample width"), row=1, col=2)
+        self.material_seed_spin = add_row(f, "Seed", spin_box(0, SEED_MAX, 0, tooltip="seed of the simulated material"),
+                                          row=2)
+        self.frame_edit = add_row(f, "frame", QLineEdit("480x360"), row=2, col=2,
+                                  tooltip="simulated raw frame size WxH in pixels")
         self.scale_spin = add_row(f, "Time scale", spin_box(
-            0.0001, 1.0, 0.01, decimals=4, tooltip="simulated durations x this factor (1 = real time)"), row=2)
-        self.faults_edit = QLineEdit("")
-        self.faults_edit.setPlaceholderText("faults, e.g. drop=0.05,stall@robot=0.05")
-        f.addWidget(self.faults_edit, 2, 2)
-        f.addWidget(QLabel("URLs"), 3, 0)
-        self.urls_edit = QLineEdit("")
-        self.urls_edit.setPlaceholderText('real devices: {"robot": "/dev/ttyUSB0", ...} (or the rig file [devices])')
-        f.addWidget(self.urls_edit, 3, 1, 1, 2)
+            0.0001, 1.0, 0.01, decimals=4, tooltip="simulated durations x this factor (1 = real time)"), row=3)
+        self.faults_edit = add_row(f, "faults", QLineEdit(""), row=3, col=2,
+                                   tooltip="injected device faults, e.g. drop=0.05,stall@robot=0.05 (empty: none)")
+        self.faults_edit.setPlaceholderText("none")
+        self.urls_edit = add_row(f, "URLs", QLineEdit(""), row=4, span=3,
+                                 tooltip="device URLs of a real rig as JSON (default: the rig file's [devices])")
+        self.urls_edit.setPlaceholderText('real devices: {"robot": "/dev/ttyUSB0", ...}')
+        self.material_label = caption("")
+        f.addWidget(self.material_label, 5, 0, 1, 4)
         row = QHBoxLayout()
         self.connect_btn = QPushButton("Connect")
         self.connect_btn.clicked.connect(self.connect_rig)
@@ -110,8 +114,8 @@ class CapturePanel(Panel):
         self.disconnect_btn.clicked.connect(self.disconnect_rig)
         row.addWidget(self.connect_btn)
         row.addWidget(self.disconnect_btn)
-        f.addLayout(row, 4, 0, 1, 3)
-        left.addWidget(g)
+        f.addLayout(row, 6, 0, 1, 4)
+        lv.addWidget(g)
         # status
         g = QGroupBox("Devices")
         v = QVBoxLayout(g)
@@ -119,13 +123,15 @@ class CapturePanel(Panel):
         self.status_table.setHorizontalHeaderLabels(["device", "state", "position / level"])
         self.status_table.horizontalHeader().setStretchLastSection(True)
         self.status_table.verticalHeader().setVisible(False)
-        self.status_table.setMinimumHeight(150)
+        self.status_table.setMinimumHeight(90)
         v.addWidget(self.status_table)
         jog = QHBoxLayout()
         self.jog_device = QComboBox()
+        self.jog_device.setToolTip("device to jog")
         self.jog_device.currentTextChanged.connect(self._fill_axes)
         self.jog_axis = QComboBox()
-        self.jog_step = spin_box(0.01, 90.0, 5.0, suffix="°")
+        self.jog_axis.setToolTip("axis to jog")
+        self.jog_step = spin_box(0.01, 90.0, 5.0, suffix="°", tooltip="jog step")
         self.jog_minus = QPushButton("−")
         self.jog_plus = QPushButton("+")
         self.jog_minus.clicked.connect(lambda: self.jog(-1))
@@ -136,26 +142,24 @@ class CapturePanel(Panel):
                   self.home_btn):
             jog.addWidget(w)
         v.addLayout(jog)
-        left.addWidget(g)
+        lv.addWidget(g)
         # plan and session
         g = QGroupBox("Plan and session")
         f = QGridLayout(g)
-        f.addWidget(QLabel("Plan"), 0, 0)
-        self.plan_combo = QComboBox()
+        self.plan_combo = add_row(f, "Plan", QComboBox(), row=0)
         self.plan_combo.setEditable(True)
         self.plan_combo.addItems(PLANS)
+        self.plan_combo.setToolTip("bonn81, medium, sparse, rings:θ/n,..., VIEWS:LIGHTS, or a CSV/JSON file")
         self.plan_combo.currentTextChanged.connect(lambda *_: self.estimate())
-        f.addWidget(self.plan_combo, 0, 1)
-        self.subset_spin = spin_box(0, 100000, 0, special="all pairs", tooltip="keep this many pairs of the plan (0: all)")
+        self.subset_spin = spin_box(0, 100000, 0, special="all pairs", prefix="keep ",
+                                    tooltip="keep this many pairs of the plan (all pairs: the whole plan)")
         self.subset_spin.valueChanged.connect(lambda *_: self.estimate())
         f.addWidget(self.subset_spin, 0, 2)
-        self.estimate_label = QLabel("")
-        self.estimate_label.setWordWrap(True)
+        self.estimate_label = caption("")
         f.addWidget(self.estimate_label, 1, 0, 1, 3)
-        f.addWidget(QLabel("Session"), 2, 0)
-        self.out_edit = QLineEdit(str(self.ctx.settings.value("capture/out", "") or ""))
+        self.out_edit = add_row(f, "Session", QLineEdit(str(self.ctx.settings.value("capture/out", "") or "")), row=2)
         self.out_edit.setPlaceholderText("session folder to create (or an existing session to resume)")
-        f.addWidget(self.out_edit, 2, 1)
+        self.out_edit.textEdited.connect(lambda _t: setattr(self, "_out_typed", True))
         b = QPushButton("Browse…")
         b.clicked.connect(self._browse)
         f.addWidget(b, 2, 2)
@@ -163,46 +167,104 @@ class CapturePanel(Panel):
         self.start_btn = QPushButton("Start")
         self.start_btn.clicked.connect(self.start)
         self.pause_btn = QPushButton("Pause")
+        self.pause_btn.setToolTip("stop after the current frame (Resume continues)")
         self.pause_btn.clicked.connect(self.pause)
         self.resume_btn = QPushButton("Resume")
         self.resume_btn.clicked.connect(self.resume)
         self.abort_btn = QPushButton("Abort")
+        self.abort_btn.setToolTip("end the run after the current frame (it can still be resumed later)")
         self.abort_btn.clicked.connect(self.abort)
         for w in (self.start_btn, self.pause_btn, self.resume_btn, self.abort_btn):
             row.addWidget(w)
         f.addLayout(row, 3, 0, 1, 3)
-        self.progress_bar = QProgressBar()
-        self.progress_bar.setRange(0, 1000)
-        f.addWidget(self.progress_bar, 4, 0, 1, 3)
-        self.progress_label = QLabel("not connected")
-        self.progress_label.setWordWrap(True)
-        f.addWidget(self.progress_label, 5, 0, 1, 3)
-        left.addWidget(g)
-        lw = QWidget()
-        lw.setLayout(left)
+        self.progress_label = caption("not connected")
+        f.addWidget(self.progress_label, 4, 0, 1, 3)
+        lv.addWidget(g)
+        lv.addStretch(1)
         # right: preview and messages
-        right = QSplitter(Qt.Vertical)
         pv = QWidget()
         pl = QVBoxLayout(pv)
         pl.setContentsMargins(0, 0, 0, 0)
-        self.preview = ImageCanvas(min_size=240)
-        self.preview_label = QLabel("last frame: none")
+        self.preview = ImageCanvas(min_size=140)
+        self.preview.placeholder = "the last frame captured shows here"
+        self.preview_label = caption("last frame: none")
         pl.addWidget(self.preview_label)
         pl.addWidget(self.preview, 1)
-        right.addWidget(pv)
         mw = QWidget()
         ml = QVBoxLayout(mw)
         ml.setContentsMargins(0, 0, 0, 0)
         ml.addWidget(QLabel("Faults and messages"))
         self.messages = QListWidget()
+        self.messages.setMinimumHeight(50)
         ml.addWidget(self.messages)
-        right.addWidget(mw)
-        right.setSizes([520, 200])
-        split = QSplitter(Qt.Horizontal)
-        split.addWidget(lw)
-        split.addWidget(right)
-        split.setSizes([560, 640])
-        root.addWidget(split)
+        right = splitter(Qt.Vertical, pv, mw, stretch=(3, 1), sizes=(420, 140))
+        split = splitter(Qt.Horizontal, scroll_column(left), right, stretch=(0, 1), sizes=(540, 640))
+        root = QVBoxLayout(self)
+        root.setContentsMargins(4, 4, 4, 4)
+        root.addWidget(split, 1)
+        root.addWidget(self.job_bar())
+        self.persist(*(self._named(w, n) for w, n in (
+            (self.material_combo, "material_combo"), (self.material_size_spin, "material_size_spin"),
+            (self.material_seed_spin, "material_seed_spin"), (self.frame_edit, "frame_edit"),
+            (self.scale_spin, "scale_spin"), (self.plan_combo, "plan_combo"), (self.subset_spin, "subset_spin"))))
+        for w in (self.material_combo,):
+            w.currentTextChanged.connect(lambda _t: self._suggest_out())
+        self.plan_combo.currentTextChanged.connect(lambda _t: self._suggest_out())
+        self.ctx.handoff_changed.connect(self._on_handoff)
+        m = self.ctx.offered("material")
+        if m:
+            self.use_material(m)
+        self._suggest_out()
+
+    @staticmethod
+    def _named(w, name):
+        w.setObjectName(name)
+        return w
+
+    # ------------------------------------------------------------------ hand-offs
+    def _on_handoff(self, kind: str, value) -> None:
+        if kind == "material" and value and not self._connected():
+            self.use_material(value)
+
+    def _connected(self) -> bool:
+        return self.controller is not None and self.controller.connected
+
+    def use_material(self, m: dict) -> None:
+        """Take the simulated material from Materials (preset, size, seed); not while connected."""
+        if self._connected():
+            return
+        i = self.material_combo.findText(str(m.get("preset", "")))
+        if i >= 0:
+            self.material_combo.setCurrentIndex(i)
+        self.material_size_spin.setValue(int(m.get("size", self.material_size_spin.value())))
+        self.material_seed_spin.setValue(int(m.get("seed", self.material_seed_spin.value())))
+        relief = float(m.get("relief", 1.0))
+        self.material_label.setText(f"Material from the Materials panel: {m.get('preset')} {m.get('size')}² seed "
+                                    f"{m.get('seed')}" + (f" (relief {relief:g} there; the rig renders relief 1)"
+                                                          if relief != 1.0 else ""))
+        self._suggest_out()
+
+    def state_restored(self) -> None:
+        m = self.ctx.offered("material")
+        if m:
+            self.use_material(m)
+        self._suggest_out()
+
+    def default_out(self) -> Path:
+        """A new session folder for the material and plan: ``<work>/sessions/<material>-<plan>``, numbered
+        when one exists (an existing session is resumed only when chosen)."""
+        plan = self.plan_combo.currentText().strip() or "plan"
+        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in plan)
+        base = self.ctx.work_dir() / "sessions" / f"{self.material_combo.currentText()}-{safe}"
+        out, n = base, 1
+        while out.exists():
+            n += 1
+            out = base.with_name(f"{base.name}-{n}")
+        return out
+
+    def _suggest_out(self) -> None:
+        if not getattr(self, "_out_typed", False) and not self.running():
+            self.out_edit.setText(str(self.default_out()))
 
     # ------------------------------------------------------------------ helpers
     def _say(self, msg: str) -> None:
@@ -251,19 +313,31 @@ class CapturePanel(Panel):
     # ------------------------------------------------------------------ connection
     def connect_rig(self):
         from ...hardware.control import RigController
+        from ...core.errors import InputError
         try:
-            w, h = (int(x) for x in self.frame_edit.text().lower().split("x"))
-            urls = json.loads(self.urls_edit.text()) if self.urls_edit.text().strip() else None
+            text = self.frame_edit.text().strip()
+            try:
+                w, h = (int(x) for x in text.lower().split("x"))
+            except ValueError:
+                raise InputError("frame size", "WIDTHxHEIGHT in pixels, e.g. 480x360", repr(text)) from None
+            try:
+                urls = json.loads(self.urls_edit.text()) if self.urls_edit.text().strip() else None
+            except ValueError as exc:
+                raise InputError("device URLs", 'a JSON object, e.g. {"robot": "/dev/ttyUSB0"}',
+                                 f"{self.urls_edit.text()!r} ({exc})") from None
             self.controller = RigController(self.rig_combo.currentText(), sim=self.sim_check.isChecked(), urls=urls,
-                                            material=self.material_combo.currentText(), frame=(w, h),
-                                            time_scale=self.scale_spin.value(),
+                                            material=self.material_combo.currentText(),
+                                            size=self.material_size_spin.value(), seed=self.material_seed_spin.value(),
+                                            frame=(w, h), time_scale=self.scale_spin.value(),
                                             faults=self.faults_edit.text().strip() or None)
             urls = self.controller.connect()
-        except (BTFStudioError, ValueError) as exc:
+        except (BTFStudioError, ValueError, OSError) as exc:
             self.controller = None
             self._say(f"connect failed: {exc}")
+            self.show_error(exc, "Connecting the rig")
             self._update_buttons()
             return None
+        self.clear_message()
         self.ctx.settings.setValue("capture/rig", self.rig_combo.currentText())
         self.controller.start_monitor(0.3)
         self.jog_device.clear()
@@ -353,8 +427,9 @@ class CapturePanel(Panel):
         self.state = "running"
         self._say(("resuming" if resume else "starting") + f" capture {plan} into {out}")
         job = self.run_job(self.controller.capture, out, plan, resume=resume, subset=self.subset_spin.value() or None,
-                           title=f"Capture {plan}", what="capture", bar=False,   # the panel shows its own progress
-                           done=self._capture_done, failed=self._capture_error, cancelled=self._capture_error)
+                           title=f"Capture {plan}", what="capture", done=self._capture_done,
+                           failed=self._capture_error, cancelled=self._capture_error,
+                           cancel_note=f" (the frames so far are kept in {out}: Resume continues)")
         job.progressed.connect(self._progressed)
         return job
 
@@ -372,7 +447,6 @@ class CapturePanel(Panel):
             self._say("abort requested: stopping after the current frame")
 
     def _progressed(self, fraction, message, eta) -> None:
-        self.progress_bar.setValue(int(round(1000 * fraction)))
         self.progress_label.setText(f"{fraction * 100:5.1f}%  ETA {format_eta(eta)}  {message}")
 
     def _capture_done(self, res: dict) -> None:
@@ -383,6 +457,15 @@ class CapturePanel(Panel):
                                     + (f" — {res['reason']}" if res.get("reason") else ""))
         self._say(f"capture {res['state']}: {res['captured']}/{res['planned']} frames"
                   + (f" ({res['reason']})" if res.get("reason") else ""))
+        session = str(Path(res.get("session") or self.out_edit.text().strip()).resolve())
+        if res["captured"]:
+            self.ctx.offer("session", session)   # Rectify offers it next
+        if res["state"] == "done":
+            self.show_message(f"Captured {res['captured']} of {res['planned']} frames into {session}: "
+                              "Rectify offers this session now.", "success")
+        elif res["state"] in ("paused", "aborted"):
+            self.show_message(f"Capture {res['state']} at {res['captured']} of {res['planned']} frames "
+                              f"({session}): Resume continues where it stopped.", "info")
 
     def _capture_error(self, exc) -> None:
         self.state = "paused"

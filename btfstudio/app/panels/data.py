@@ -20,14 +20,13 @@ from pathlib import Path
 import numpy as np
 from PySide6.QtCore import Qt, Slot
 from PySide6.QtWidgets import (QAbstractItemView, QFileDialog, QHBoxLayout, QHeaderView, QLabel,
-                               QListWidget, QMenu, QPushButton, QSlider, QSplitter,
+                               QListWidget, QMenu, QPushButton, QSizePolicy, QSlider, QSplitter,
                                QTableWidget, QTableWidgetItem, QToolButton, QVBoxLayout, QWidget, QDialog)
 
 from ...core import browse, display
 from ...core.errors import Cancelled
 from .. import importers
-from ..dialogs import show_message
-from ..widgets import ImageCanvas, PolarPlot, size_text
+from ..widgets import ImageCanvas, MessageBar, PolarPlot, size_text
 from .base import Panel
 
 #: exposure slider resolution: steps per stop
@@ -77,6 +76,19 @@ class DataPanel(Panel):
             top.addWidget(w)
         top.addSpacing(12)
         top.addWidget(self.title_label, 1)
+        # no dataset: where to start; a partial dataset: what is missing
+        self.hint_label = QLabel(
+            "No dataset open. <b>Open</b> a dataset folder (Ctrl+O), <b>import</b> a UTIA, UBO2003 or UBO2014 "
+            "source (Ctrl+I), or make one: <b>Materials</b> ▸ Simulate dataset, or <b>Capture</b> then "
+            "<b>Rectify</b>. The whole workflow, step by step: <a href=\"help:getting-started\">Getting started</a>.")
+        self.hint_label.setObjectName("empty_hint")
+        self.hint_label.setWordWrap(True)
+        self.hint_label.setSizePolicy(QSizePolicy.Ignored, QSizePolicy.Preferred)
+        self.hint_label.setTextInteractionFlags(Qt.TextBrowserInteraction)
+        self.hint_label.linkActivated.connect(self.getting_started)
+        self.partial_banner = MessageBar()
+        self.partial_banner.setObjectName("partial_banner")
+        self.partial_banner.close_button.setVisible(False)
 
         # left: pickers and polar plot
         left = QWidget()
@@ -162,7 +174,19 @@ class DataPanel(Panel):
         split.setSizes([220, 560, 420])
         lay = QVBoxLayout(self)
         lay.addLayout(top)
+        lay.addWidget(self.hint_label)
+        lay.addWidget(self.partial_banner)
         lay.addWidget(split, 1)
+
+    def getting_started(self, *_):
+        """Open the getting-started page (the main window's Help ▸ Getting started)."""
+        win = self.window()
+        if hasattr(win, "getting_started"):
+            return win.getting_started()
+        from ..help import GettingStartedDialog
+        self._help = GettingStartedDialog(self)
+        self._help.show()
+        return self._help
 
     # ----------------------------------------------------------- open / import
     @Slot()
@@ -178,8 +202,8 @@ class DataPanel(Panel):
         return self.ctx.open_dataset_job(path, on_error=self._open_failed)
 
     def _open_failed(self, exc) -> None:
-        if not isinstance(exc, Cancelled) and self.isVisible():
-            show_message(self, "Open dataset", str(exc))
+        if not isinstance(exc, Cancelled):
+            self.show_error(exc, "Open dataset")
 
     @Slot()
     def import_dialog(self) -> None:
@@ -187,7 +211,7 @@ class DataPanel(Panel):
 
         formats = importers.available_formats()
         if not formats:
-            show_message(self, "Import", "No format readers are installed.", "info")
+            self.show_message("Import: no format readers are installed (btfstudio.core.formats).", "info")
             return
         dlg = ImportDialog(self.ctx, formats, self)
         if dlg.exec() == QDialog.Accepted:
@@ -212,6 +236,8 @@ class DataPanel(Panel):
         try:
             self.view_list.clear()
             self.light_list.clear()
+            self.hint_label.setVisible(ds is None)
+            self.partial_banner.clear()
             if ds is None:
                 self.title_label.setText("No dataset open")
                 self.polar.set_directions("view", None)
@@ -230,6 +256,10 @@ class DataPanel(Panel):
             # ABRDF image: rows are lights, columns views; lines mark where a new θ ring starts
             self.abrdf_canvas.set_separators(browse.ring_boundaries(ds.lights), browse.ring_boundaries(ds.views))
             self._fill_info(ds)
+            done = browse.completeness(ds)
+            if not done["complete"]:
+                self.partial_banner.show_message(done["text"], "warning")
+                self.ctx.log(f"{ds.path}: {done['text']}", "warning")
         finally:
             self._updating = False
         self.view = self.light = 0
@@ -253,6 +283,8 @@ class DataPanel(Panel):
         rows.append(("light sampling", f"{ds.lights.name} ({len(ds.lights)})"))
         for k, v in sorted((ds.attrs or {}).items()):
             rows.append((f"attr: {k}", str(v)))
+        for name in ds.derived_names():
+            rows.append((f"derived: {name}", _versions_text(ds, name)))
         prov = ds.provenance or []
         if prov:
             last = prov[-1]
@@ -405,11 +437,41 @@ class DataPanel(Panel):
                 self.save_picture(which, p, cell=1 if which == "image" else 8)
                 self.ctx.log(f"saved {p}")
             except Exception as exc:
-                show_message(self, "Save picture", str(exc), "error")
+                self.show_error(exc, f"Saving {p}")
 
     @Slot(int, int)
     def _on_abrdf_click(self, row: int, col: int) -> None:
         self.show_pair(col, row)     # column = view, row = light
+
+
+def _versions_text(ds, name: str) -> str:
+    """The stored versions of a derived product, newest first, each with what it is or was made from."""
+    from ...core import rangemap as R
+    from ...core import segment as S
+    parts = []
+    for v in reversed(ds.derived_versions(name)):
+        try:
+            d = ds.load_derived(name, v)
+        except Exception as exc:   # a damaged version: say so, keep listing
+            parts.append(f"v{v}: unreadable ({exc})")
+            continue
+        a = d.attrs
+        if name == S.PRODUCT:
+            i = S.segmentation_inputs(d)
+            parts.append(f"v{v}: {i['clusters']} clusters, " + (f"reviewed by {i['reviewer']}" if i["reviewed"]
+                                                                 else "not reviewed"))
+        elif name == "range_map":
+            try:
+                i = R.range_map_inputs(d)
+                parts.append(f"v{v}: {i['method']}" + (", FLAT" if i["flat"] else f", relief {i['height_ptp_px']:.2g} px"))
+            except Exception as exc:
+                parts.append(f"v{v}: unreadable ({exc})")
+        elif isinstance(a.get("inputs"), dict):
+            used = ", ".join(f"{k} v{x['version']}" for k, x in a["inputs"].items() if isinstance(x, dict))
+            parts.append(f"v{v}: from {used}" if used else f"v{v}")
+        else:
+            parts.append(f"v{v}")
+    return "; ".join(parts)
 
 
 PANEL = DataPanel

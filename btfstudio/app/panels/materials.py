@@ -16,15 +16,25 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QGridLayout, QGroupBox,
+from PySide6.QtCore import Qt
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QGridLayout, QGroupBox, QTabWidget,
                                QHBoxLayout, QLabel, QLineEdit, QPushButton, QVBoxLayout, QWidget)
 
 from ...core import display
-from ..forms import SEED_MAX, add_row, combo_box, spin_box
+from ..forms import SEED_MAX, add_row, caption, combo_box, scroll_column, spin_box, splitter
 from ..widgets import ImageCanvas
 from .base import Panel
 
 GT_MAPS = ("height", "normals", "albedo", "specular", "roughness_x", "tangent_deg")
+GT_TABS = {"height": "height", "normals": "normals", "albedo": "albedo", "specular": "specular",
+           "roughness_x": "roughness", "tangent_deg": "tangent"}
+GT_LABELS = {"height": "height", "normals": "normals (RGB = (n + 1) / 2)", "albedo": "albedo (sRGB)",
+             "specular": "specular", "roughness_x": "roughness (x)", "tangent_deg": "tangent azimuth"}
+#: how each scalar ground-truth map is shown: (quantity, units, fixed levels or None for its range, colour map)
+GT_SCALARS = {"height": ("height", "sample widths", None, "viridis"),
+              "specular": ("specular", "", (0.0, 1.0), "inferno"),
+              "roughness_x": ("roughness", "", (0.0, 1.0), "inferno"),
+              "tangent_deg": ("tangent azimuth", "°", (0.0, 180.0), "CET-C2")}
 
 
 def gt_picture(material, name: str) -> np.ndarray:
@@ -59,8 +69,15 @@ def preview_job(key, material, angles, options, progress=None) -> dict:
         progress.update(0.5, 1.0, "rendering")
     tl, pl, tv, pv = angles
     img = render_image(material, tl, pl, tv, pv, **options)
-    return {"key": key, "material": material, "image": img,
-            "gt": {k: gt_picture(material, k) for k in GT_MAPS}}
+    gt = {}
+    for k in GT_MAPS:
+        if k in GT_SCALARS:
+            gt[k] = np.asarray(material.height if k == "height" else material.params[k], np.float32)
+            if k == "tangent_deg":
+                gt[k] = np.mod(gt[k], 180.0)
+        else:
+            gt[k] = gt_picture(material, k)
+    return {"key": key, "material": material, "image": img, "gt": gt}
 
 
 def sheet_job(material, options, progress=None) -> np.ndarray:
@@ -91,6 +108,11 @@ class MaterialsPanel(Panel):
         self.sheet_job = self.simulate_job = None
         self._pending = False
         self._build()
+        for w, name in ((self.size_spin, "size_spin"), (self.seed_spin, "seed_spin"), (self.relief_spin, "relief_spin")):
+            w.setObjectName(name)
+        self.persist(self.preset_combo, self.size_spin, self.seed_spin, self.relief_spin, self.directions_combo)
+        self.directions_combo.currentTextChanged.connect(self._directions_changed)
+        self.out_edit.setText(str(self.default_out()))
         self.description_label.setText(self._description())
         # Nothing is rendered until the panel is first shown (or a control changes): the main window
         # builds every panel at start-up, and a preview nobody looks at should not take a core.
@@ -153,16 +175,22 @@ class MaterialsPanel(Panel):
         sim_box = QGroupBox("Simulate dataset")
         s = QGridLayout(sim_box)
         self.directions_combo = QComboBox()
+        self.directions_combo.setObjectName("directions_combo")
         self.directions_combo.setEditable(True)
         self.directions_combo.addItems(["sparse", "medium", "bonn81"])
         self.directions_combo.setToolTip("view and light sampling (or rings:θ/n,...)")
         s.addWidget(QLabel("directions"), 0, 0)
         s.addWidget(self.directions_combo, 0, 1, 1, 2)
+        s.addWidget(QLabel("dataset"), 1, 0)
         self.out_edit = QLineEdit()
+        self.out_edit.setObjectName("out_edit")
         self.out_edit.setPlaceholderText("dataset folder (.btfd)")
+        self.out_edit.setToolTip("filled in from the material; change it to keep another copy")
+        self.out_edit.textEdited.connect(lambda _t: setattr(self, "_out_typed", True))
         browse = QPushButton("…")
+        browse.setToolTip("choose the parent folder")
         browse.clicked.connect(self._browse_out)
-        s.addWidget(self.out_edit, 1, 0, 1, 2)
+        s.addWidget(self.out_edit, 1, 1)
         s.addWidget(browse, 1, 2)
         self.simulate_button = QPushButton("Simulate dataset")
         self.simulate_button.setObjectName("simulate_button")
@@ -174,14 +202,18 @@ class MaterialsPanel(Panel):
         centre = QWidget()
         cl = QVBoxLayout(centre)
         cl.setContentsMargins(0, 0, 0, 0)
-        self.status_label = QLabel("")
+        self.status_label = caption("")
         cl.addWidget(self.status_label)
-        self.canvas = ImageCanvas(min_size=256)
+        self.canvas = ImageCanvas(min_size=160)
         self.canvas.setObjectName("preview_canvas")
         self.canvas.placeholder = "rendering…"
-        cl.addWidget(self.canvas, 3)
+        cl.addWidget(self.canvas, 1)
+        sheet = QWidget()
+        sl = QVBoxLayout(sheet)
+        sl.setContentsMargins(0, 0, 0, 0)
         row = QHBoxLayout()
         self.sheet_button = QPushButton("Contact sheet")
+        self.sheet_button.setToolTip("render the preset's sheet of (view, light) pairs (captions: θ/φ in degrees)")
         self.sheet_button.clicked.connect(lambda: self.make_sheet())
         self.save_sheet_button = QPushButton("Save sheet…")
         self.save_sheet_button.setEnabled(False)
@@ -189,31 +221,37 @@ class MaterialsPanel(Panel):
         row.addWidget(self.sheet_button)
         row.addWidget(self.save_sheet_button)
         row.addStretch(1)
-        cl.addLayout(row)
-        self.sheet_canvas = ImageCanvas(min_size=120)
+        sl.addLayout(row)
+        self.sheet_canvas = ImageCanvas(min_size=100)
         self.sheet_canvas.placeholder = "no contact sheet"
-        cl.addWidget(self.sheet_canvas, 2)
-        cl.addWidget(self.job_bar())
+        sl.addWidget(self.sheet_canvas, 1)
+        centre_split = splitter(Qt.Vertical, centre, sheet, stretch=(3, 2), sizes=(400, 260))
 
-        right = QWidget()
-        rl = QGridLayout(right)
-        rl.setContentsMargins(0, 0, 0, 0)
+        # ground truth: one tab per map, each at the size of the pane, scalar maps with their colour bar
+        self.gt_tabs = QTabWidget()
+        self.gt_tabs.setObjectName("gt_tabs")
         self.gt_canvases = {}
-        for i, k in enumerate(GT_MAPS):
-            box = QVBoxLayout()
-            box.addWidget(QLabel(f"ground truth: {k}"))
-            c = ImageCanvas(min_size=120)
+        self.gt_captions = {}
+        for k in GT_MAPS:
+            page = QWidget()
+            box = QVBoxLayout(page)
+            box.setContentsMargins(2, 2, 2, 2)
+            cap = caption(f"ground truth: {GT_LABELS[k]}")
+            box.addWidget(cap)
+            c = ImageCanvas(min_size=100)
             c.placeholder = "—"
             box.addWidget(c, 1)
-            w = QWidget()
-            w.setLayout(box)
-            rl.addWidget(w, i // 2, i % 2)
+            self.gt_tabs.addTab(page, GT_TABS[k])
             self.gt_canvases[k] = c
+            self.gt_captions[k] = cap
+        right = self.gt_tabs
 
-        lay = QHBoxLayout(self)
-        lay.addWidget(left, 0)
-        lay.addWidget(centre, 2)
-        lay.addWidget(right, 1)
+        main = splitter(Qt.Horizontal, scroll_column(left), centre_split, right, stretch=(0, 3, 2),
+                        sizes=(300, 520, 420))
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(4, 4, 4, 4)
+        lay.addWidget(main, 1)
+        lay.addWidget(self.job_bar())
 
         for w in (self.preset_combo, self.subsurface_combo):
             w.currentIndexChanged.connect(lambda _i: self.request_preview())
@@ -274,7 +312,21 @@ class MaterialsPanel(Panel):
         self.material = mat
         self.image = res["image"]
         for k, pic in res["gt"].items():
-            self.gt_canvases[k].set_image(pic)
+            if k in GT_SCALARS:
+                label, units, levels, cmap = GT_SCALARS[k]
+                self.gt_canvases[k].set_scalar(pic, label=label, units=units, levels=levels, cmap=cmap)
+            else:
+                self.gt_canvases[k].set_image(pic)
+        p = mat.params
+        iso = bool(np.allclose(p["roughness_x"], p["roughness_y"]))
+        self.gt_captions["tangent_deg"].setText(
+            "ground truth: tangent azimuth" + (" — isotropic material: the tangent has no effect (all 0°)"
+                                               if iso else ""))
+        self.gt_captions["roughness_x"].setText("ground truth: roughness (x)" + ("" if iso else "; y differs (anisotropic)"))
+        self.ctx.offer("material", {"preset": mat.preset, "size": int(mat.size), "seed": int(mat.seed),
+                                    "relief": float(res["key"][3])})
+        if not getattr(self, "_out_typed", False):
+            self.out_edit.setText(str(self.default_out()))
         lo, hi = mat.height_range
         self.status_label.setText(f"{mat.preset} {mat.size}² seed {mat.seed}: height {lo:.4f} … {hi:.4f} "
                                   f"sample widths; image max {float(self.image.max()):.3f}")
@@ -293,7 +345,9 @@ class MaterialsPanel(Panel):
 
     def _job_failed(self, exc) -> None:
         from ...core.errors import Cancelled
-        if not isinstance(exc, Cancelled):
+        if isinstance(exc, Cancelled):
+            self.status_label.setText("cancelled")
+        else:
             self.status_label.setText(f"error: {exc}")
         if self._pending:
             self.request_preview()
@@ -321,10 +375,26 @@ class MaterialsPanel(Panel):
             self.save_sheet(path)
             self.ctx.log(f"wrote {path}")
 
+    def state_restored(self) -> None:
+        self.description_label.setText(self._description())
+        self._directions_changed("")
+
+    def _directions_changed(self, _text) -> None:
+        if not getattr(self, "_out_typed", False):
+            self.out_edit.setText(str(self.default_out()))
+
+    def default_out(self) -> Path:
+        """Where a simulated dataset of the current material and directions goes by default."""
+        preset, size, seed, relief = self.key
+        d = self.directions_combo.currentText().strip().replace(":", "_").replace("/", "_") or "sparse"
+        name = f"{preset}-{size}-s{seed}" + (f"-r{relief:g}" if relief != 1.0 else "") + f"-{d}.btfd"
+        return self.ctx.work_dir() / name
+
     def _browse_out(self) -> None:
-        path = QFileDialog.getExistingDirectory(self, "Parent folder of the new dataset")
+        path = QFileDialog.getExistingDirectory(self, "Parent folder of the new dataset", str(self.ctx.work_dir()))
         if path:
-            self.out_edit.setText(str(Path(path) / f"{self.key[0]}-{self.key[1]}.btfd"))
+            self.out_edit.setText(str(Path(path) / self.default_out().name))
+            self._out_typed = True
 
     def simulate(self, out: str | None = None, directions: str | None = None):
         """Start the dataset simulation job; opens the dataset when it is done. Returns the job."""
@@ -336,9 +406,15 @@ class MaterialsPanel(Panel):
         directions = directions or self.directions_combo.currentText().strip()
         mat = self.material if (self.material is not None and self._key_of(self.material) == self.key) \
             else make_material(*self.key[:3], relief=self.key[3])
+        self.status_label.setText(f"simulating {mat.preset} {mat.size}² ({directions}) into {out}…")
+
+        def done(path):
+            self.status_label.setText(f"simulated {mat.preset} into {path}; opened as the current dataset")
+            self.ctx.open_dataset(path)
         return self.run_job(simulate_job, mat, directions, out, self.render_options(), slot="simulate_job",
-                            title=f"Simulate {mat.preset} ({directions})", done=self.ctx.open_dataset,
-                            failed=self._job_failed)
+                            title=f"Simulate {mat.preset} ({directions})", done=done, failed=self._job_failed,
+                            cancelled=self._job_failed,
+                            cancel_note=f" ({out} keeps the images rendered so far; Simulate again resumes)")
 
 
 PANEL = MaterialsPanel

@@ -27,7 +27,7 @@ from ...core.colour import to_srgb8
 from ...core.errors import BTFStudioError, Cancelled
 from ...core.rectify.frame import RectifyParams
 from ...core.rectify.batch import frame_overview, inspect_frame, rectify_session, session_records
-from ..forms import add_row, combo_box, spin_box
+from ..forms import add_row, caption, combo_box, spin_box, splitter
 from ..widgets import ImageCanvas
 from .base import Panel
 
@@ -60,28 +60,34 @@ class RectifyPanel(Panel):
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
         form = QGridLayout()
-        form.addWidget(QLabel("Session"), 0, 0)
-        self.session_edit = QLineEdit(str(self.ctx.settings.value("rectify/session", "") or ""))
-        self.session_edit.setPlaceholderText("capture session folder (journal.jsonl + frames/)")
-        self.session_edit.editingFinished.connect(self.load_session)
-        form.addWidget(self.session_edit, 0, 1)
+        self.session_edit = add_row(form, "Session", QLineEdit(), row=0)
+        self.session_edit.setPlaceholderText("capture session folder (journal.jsonl + frames/); Capture offers its last")
+        self.session_edit.editingFinished.connect(self._session_typed)
         b = QPushButton("Browse…")
         b.clicked.connect(self._browse_session)
         form.addWidget(b, 0, 2)
-        form.addWidget(QLabel("Output dataset"), 1, 0)
-        self.out_edit = QLineEdit(str(self.ctx.settings.value("rectify/out", "") or ""))
-        self.out_edit.setPlaceholderText("dataset folder to create or continue (*.btfd)")
-        form.addWidget(self.out_edit, 1, 1)
+        self.out_edit = add_row(form, "Output dataset", QLineEdit(), row=1)
+        self.out_edit.setPlaceholderText("dataset folder to create or continue (*.btfd); follows the session")
+        self.out_edit.textEdited.connect(self._out_typed)
+        self.out_edit.editingFinished.connect(self._refresh_rows)
         b2 = QPushButton("Browse…")
         b2.clicked.connect(self._browse_out)
         form.addWidget(b2, 1, 2)
+        self.offer_label = caption("")
+        self.offer_label.setObjectName("offer_label")
+        form.addWidget(self.offer_label, 2, 0, 1, 3)
 
         opts = QHBoxLayout()
-        self.size_spin = add_row(opts, "Size", spin_box(16, 4096, 256, suffix=" px"))
+        self.size_spin = add_row(opts, "Size", spin_box(16, 4096, 256, suffix=" px", name="size_spin"))
         self.method_combo = add_row(opts, "Method", combo_box(
-            [("auto", "markers, else Hough lines"), ("markers", "ArUco markers"), ("hough", "Hough lines (thesis)")]))
-        self.colour_combo = add_row(opts, "Colour", combo_box([("raw", "camera raw RGB"), ("wb", "white-balanced")]))
+            [("auto", "markers, else Hough lines"), ("markers", "ArUco markers"), ("hough", "Hough lines (thesis)")],
+            name="method_combo"))
+        self.colour_combo = add_row(opts, "Colour", combo_box(
+            [("wb", "white-balanced"), ("raw", "camera raw RGB")], current="wb", name="colour_combo",
+            tooltip="white-balanced: the as-shot white balance applied (neutral greys look grey); camera raw: the "
+                    "sensor's own RGB (looks green-yellow). The dataset records which (its colour space)."))
         self.open_check = QCheckBox("open the dataset when done")
+        self.open_check.setObjectName("open_check")
         self.open_check.setChecked(True)
         opts.addWidget(self.open_check)
         opts.addStretch(1)
@@ -89,28 +95,28 @@ class RectifyPanel(Panel):
         self.run_button.setObjectName("run_button")
         self.run_button.clicked.connect(lambda: self.run_rectify())
         opts.addWidget(self.run_button)
+        self.persist(self.size_spin, self.method_combo, self.colour_combo, self.open_check)
 
-        self.stats_label = QLabel("No session")
+        self.stats_label = caption("No session")
         self.stats_label.setObjectName("stats_label")
-        self.stats_label.setWordWrap(True)
-        self.stats_label.setTextInteractionFlags(Qt.TextSelectableByMouse)
 
         # images
-        self.raw_canvas = ImageCanvas(min_size=280)
+        self.raw_canvas = ImageCanvas(min_size=140)
         self.raw_canvas.placeholder = "click a frame"
-        self.rect_canvas = ImageCanvas(min_size=220)
+        self.rect_canvas = ImageCanvas(min_size=120)
         self.rect_canvas.placeholder = "rectified result"
-        self.frame_label = QLabel(" ")
-        self.frame_label.setWordWrap(True)
+        self.frame_label = caption(" ")
         imgs = QWidget()
         il = QGridLayout(imgs)
         il.setContentsMargins(0, 0, 0, 0)
-        il.addWidget(QLabel("Raw frame with the detected holder"), 0, 0)
-        il.addWidget(QLabel("Rectified (head-on, +x right, +y up)"), 0, 1)
+        il.addWidget(caption("Raw frame with the detected holder (markers green, Hough lines orange, outline cyan)"),
+                     0, 0)
+        il.addWidget(caption("Rectified (head-on, +x right, +y up)"), 0, 1)
         il.addWidget(self.raw_canvas, 1, 0)
         il.addWidget(self.rect_canvas, 1, 1)
         il.setColumnStretch(0, 3)
         il.setColumnStretch(1, 2)
+        il.setRowStretch(1, 1)
         il.addWidget(self.frame_label, 2, 0, 1, 2)
 
         # lists
@@ -127,21 +133,48 @@ class RectifyPanel(Panel):
         self.flag_list.setObjectName("flag_list")
         self.flag_list.currentRowChanged.connect(self._on_flag_row)
         ll.addWidget(self.flag_list, 2)
-        lists.setMinimumWidth(300)
+        lists.setMinimumWidth(220)
 
-        split = QSplitter(Qt.Horizontal)
-        split.addWidget(imgs)
-        split.addWidget(lists)
-        split.setStretchFactor(0, 3)
-        split.setStretchFactor(1, 1)
+        split = splitter(Qt.Horizontal, imgs, lists, stretch=(3, 1), sizes=(820, 320))
         lay = QVBoxLayout(self)
+        lay.setContentsMargins(4, 4, 4, 4)
         lay.addLayout(form)
         lay.addLayout(opts)
         lay.addWidget(self.stats_label)
         lay.addWidget(self.job_bar())
         lay.addWidget(split, 1)
-        if self.session_edit.text():
-            self.load_session()
+        self.ctx.handoff_changed.connect(self._on_handoff)
+        start = self.ctx.offered("session") or str(self.ctx.settings.value("rectify/session", "") or "")
+        if start:
+            self.set_session(start, self._remembered_out(start))
+
+    # ------------------------------------------------------------------ hand-offs
+    def _on_handoff(self, kind: str, value) -> None:
+        if kind == "session" and value and not self.running():
+            self.set_session(value)
+            self.offer_label.setText(f"Session offered by Capture: {value}")
+
+    def default_out(self, session) -> Path:
+        """The dataset a session is rectified into by default: ``<session>-rectified.btfd`` beside it."""
+        p = Path(session)
+        return p.with_name(p.name + "-rectified.btfd")
+
+    def _remembered_out(self, session) -> str | None:
+        """The output the user chose for this session before (None: the default)."""
+        try:
+            key = "rectify/out_for/" + str(Path(session).resolve()).replace("/", "|")
+        except OSError:
+            return None
+        v = self.ctx.settings.value(key)
+        return str(v) if v else None
+
+    def _out_typed(self, _text) -> None:
+        self._out_user = True
+
+    def _session_typed(self) -> None:
+        text = self.session_edit.text().strip()
+        if text and (self.root is None or Path(text).resolve() != self.root.resolve()):
+            self.set_session(text)
 
     def _browse_session(self) -> None:
         d = QFileDialog.getExistingDirectory(self, "Capture session", self.session_edit.text())
@@ -153,14 +186,21 @@ class RectifyPanel(Panel):
         d = QFileDialog.getSaveFileName(self, "Output dataset", self.out_edit.text() or "rectified.btfd")[0]
         if d:
             self.out_edit.setText(d)
+            self._out_user = True
             self._refresh_rows()
+            if self.root is not None:
+                self._describe_out()
 
     # ------------------------------------------------------------------ session
     def set_session(self, session, out=None) -> None:
-        """Point the panel at a session folder (and optionally the output dataset)."""
+        """Point the panel at a session folder and its output dataset: ``out`` when given, else the one
+        chosen for this session before, else ``<session>-rectified.btfd``. The output always follows the
+        session (a dataset of another session is never kept)."""
         self.session_edit.setText(str(session))
-        if out is not None:
-            self.out_edit.setText(str(out))
+        out = out or self._remembered_out(session) or self.default_out(session)
+        self.out_edit.setText(str(out))
+        self._out_user = False
+        self.summary = None
         self.load_session()
 
     def load_session(self) -> None:
@@ -172,16 +212,27 @@ class RectifyPanel(Panel):
         except BTFStudioError as exc:
             self.root, self.records = None, []
             self.stats_label.setText(f"<b>Cannot read the session:</b> {exc}")
+            self.show_error(exc, "Reading the session")
             self.frame_list.clear()
             self.flag_list.clear()
+            self._update_controls()
             return
+        self.clear_message()
         self.ctx.settings.setValue("rectify/session", text)
         if not self.out_edit.text().strip():
-            self.out_edit.setText(str(Path(text).with_name(Path(text).name + "-rectified.btfd")))
+            self.out_edit.setText(str(self.default_out(text)))
         self._refresh_rows()
         if self.summary is None:
-            self.stats_label.setText(f"{len(self.records)} frames in {self.root.name}; "
-                                     f"{sum(r['status'] == 'ok' for r in self.rows)} already rectified")
+            self._describe_out()
+        self._update_controls()
+
+    def _describe_out(self) -> None:
+        """What the output folder holds for this session: new, or how many of its frames it already has."""
+        out = Path(self.out_edit.text().strip()) if self.out_edit.text().strip() else None
+        done = sum(r["status"] == "ok" for r in self.rows)
+        where = "a new dataset" if out is None or not out.exists() else f"{out.name}"
+        self.stats_label.setText(f"{len(self.records)} frames in {self.root.name}; output {where}"
+                                 + (f": {done} of them already rectified there (Rectify continues)" if done else ""))
 
     def _refresh_rows(self) -> None:
         out = self.out_edit.text().strip() or None
@@ -221,13 +272,18 @@ class RectifyPanel(Panel):
             self.stats_label.setText("<b>Choose an output dataset folder.</b>")
             return None
         self.ctx.settings.setValue("rectify/out", out)
+        self.ctx.settings.setValue("rectify/out_for/" + str(self.root.resolve()).replace("/", "|"), out)
         self.stats_label.setText("Rectifying…")
         return self.run_job(rectify_session, _open_session(str(self.root)), out, params=self.params(),
                             colour=self.colour_combo.currentData(), title="Rectify session", what="rectification",
-                            done=self._on_done, failed=self._on_error, cancelled=self._on_error)
+                            done=self._on_done, failed=self._on_error, cancelled=self._on_error,
+                            cancel_note=" (the images written so far are kept: Rectify again continues)")
 
     def update_controls(self) -> None:
-        self.run_button.setEnabled(not self.running())
+        self._update_controls()
+
+    def _update_controls(self) -> None:
+        self.run_button.setEnabled(not self.running() and self.root is not None)
 
     def _on_done(self, summary: dict) -> None:
         self.summary = summary
@@ -245,15 +301,17 @@ class RectifyPanel(Panel):
         self._refresh_rows()
         self.ctx.log(f"rectified {summary['written']} images into {summary['dataset']}, "
                      f"{len(summary['flagged'])} frames flagged")
+        self.ctx.offer("dataset", summary["dataset"])
         if self.open_check.isChecked():
             try:
                 self.ctx.open_dataset(summary["dataset"])
             except BTFStudioError as exc:
-                self.ctx.log(f"could not open {summary['dataset']}: {exc}")
+                self.show_error(exc, f"Opening {summary['dataset']}")
 
     def _on_error(self, exc) -> None:
         if isinstance(exc, Cancelled):
-            self.stats_label.setText("Cancelled; run again to continue where it stopped.")
+            self.stats_label.setText("Cancelled: the images written so far are kept; Rectify again continues "
+                                     "where it stopped.")
         else:
             self.stats_label.setText(f"<b>Rectification failed:</b> {exc}")
         self._refresh_rows()

@@ -191,13 +191,20 @@ def contact_sheet(material: Material, pairs=DEFAULT_SHEET_PAIRS, *, columns: int
     columns : tiles per row; gap : pixels between tiles.
     exposure : linear scale before the sRGB encoding; knee : start of the highlight roll-off
         (:func:`tone_map`; 1 disables it).
-    labels : print "view θ/φ  light θ/φ" (degrees) under each tile.
+    labels : print "view θ/φ" and "light θ/φ" (degrees), one per line, under each tile, as large as the
+        tile's width allows (two short lines stay readable under 64-pixel tiles, where one long line did not).
     """
     from ..colour import to_srgb8
     H, W = material.shape
-    lab = 14 if labels else 0
+    line = int(np.clip(round(W * 0.16), 12, 18))   # text line height for the font scale below
+    lab = 2 * line + 4 if labels else 0
     rows = int(np.ceil(len(pairs) / columns))
     sheet = np.full((rows * (H + lab) + (rows + 1) * gap, columns * W + (columns + 1) * gap, 3), 24, np.uint8)
+    # one font scale for the sheet, fitting its longest caption line into a tile
+    # (FONT_HERSHEY_SIMPLEX: about 19 px per character and 22 px of height at scale 1)
+    longest = max([len(f"light {tl:g}/{pl:g}") for _, _, tl, pl in pairs]
+                  + [len(f"view {tv:g}/{pv:g}") for tv, pv, _, _ in pairs] + [1])
+    scale = min(0.5, 0.95 * W / (longest * 19.0), (line - 3) / 22.0) if labels else 0.0
     for k, (tv, pv, tl, pl) in enumerate(pairs):
         img = render_image(material, tl, pl, tv, pv, **render_options)
         tile = to_srgb8(tone_map(img, exposure, knee) if knee < 1 else img * exposure)
@@ -206,10 +213,10 @@ def contact_sheet(material: Material, pairs=DEFAULT_SHEET_PAIRS, *, columns: int
         sheet[y0:y0 + H, x0:x0 + W] = tile
         if labels:
             import cv2
-            txt = f"view {tv:g}/{pv:g}  light {tl:g}/{pl:g}"
-            scale = min(0.4, 0.95 * W / (len(txt) * 19.0))
-            cv2.putText(sheet, txt, (x0 + 1, y0 + H + lab - 4), cv2.FONT_HERSHEY_SIMPLEX, scale, (235, 235, 235),
-                        1, cv2.LINE_AA)
+            texts = (f"view {tv:g}/{pv:g}", f"light {tl:g}/{pl:g}")
+            for i, txt in enumerate(texts):
+                cv2.putText(sheet, txt, (x0 + 1, y0 + H + (i + 1) * line), cv2.FONT_HERSHEY_SIMPLEX, scale,
+                            (235, 235, 235), 1, cv2.LINE_AA)
     return sheet
 
 
