@@ -35,7 +35,8 @@ from .errors import InputError
 __all__ = [
     "sph_to_vec", "vec_to_sph", "sph_to_vec_deg", "vec_to_sph_deg", "angular_distance",
     "Sampling", "bonn81", "sparse", "sampling", "SAMPLINGS",
-    "triangle_frames", "local_angles", "HemisphereTriangulation", "pair_weights",
+    "triangle_frames", "local_angles", "tangent_frames", "frame_angles", "HemisphereTriangulation",
+    "pair_weights",
 ]
 
 
@@ -221,13 +222,36 @@ def local_angles(v1, v2, v3, t1, t2, t3, light_pos, camera_pos, *, directional_l
     camera_pos = np.asarray(camera_pos, dtype=np.float64)
     i = light_pos if directional_light else light_pos - centre
     v = camera_pos - centre
-    out = []
-    for d in (i, v):
-        d = np.broadcast_to(d, n.shape)
-        loc = np.stack([np.sum(d * x, -1), np.sum(d * y, -1), np.sum(d * n, -1)], axis=-1)
-        t, p = vec_to_sph(loc)
-        out += [t, p]
-    return tuple(out)
+    return frame_angles(i, n, x, y) + frame_angles(v, n, x, y)
+
+
+def tangent_frames(normal, tangent, handedness=1.0):
+    """Per-point texture frames from interpolated vertex normals and tangents (per fragment, not per polygon).
+
+    Parameters
+    ----------
+    normal : (..., 3) surface normals (need not be unit length).
+    tangent : (..., 3) directions of increasing texture u (need not be unit or orthogonal to the normal).
+    handedness : (...) +1 or -1: the sign of the bitangent, so that y follows increasing texture v
+        also on mirrored mappings.
+
+    Returns
+    -------
+    n, x, y : (..., 3) the unit normal, the tangent made orthogonal to it (Gram–Schmidt) and
+        y = handedness · (n × x). Degenerate inputs give zero vectors.
+    """
+    n = _normalise(np.asarray(normal, dtype=np.float64))
+    t = np.asarray(tangent, dtype=np.float64)
+    x = _normalise(t - np.sum(t * n, axis=-1, keepdims=True) * n)
+    y = np.asarray(handedness, dtype=np.float64)[..., None] * np.cross(n, x)
+    return n, x, y
+
+
+def frame_angles(direction, n, x, y):
+    """(θ, φ) in radians of world directions (..., 3) in the frames (n, x, y) (eqs 4.4, 4.10 by atan2)."""
+    d = np.broadcast_to(np.asarray(direction, dtype=np.float64), np.broadcast_shapes(np.shape(direction), np.shape(n)))
+    loc = np.stack([np.sum(d * x, -1), np.sum(d * y, -1), np.sum(d * n, -1)], axis=-1)
+    return vec_to_sph(loc)
 
 
 def _normalise(v):

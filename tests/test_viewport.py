@@ -1,0 +1,318 @@
+"""The scene viewport (issue 15): meshes, scenes, the per-fragment angle pass, the direction lookup, the
+sources on GL against their CPU reference, and the bad-input errors. llvmpipe renders stay ≤ 128²."""
+import json
+
+import numpy as np
+import pytest
+
+from btfstudio.core.errors import InputError
+from btfstudio.core.geometry import HemisphereTriangulation, bonn81, sampling, sparse, sph_to_vec
+from btfstudio.render import mesh as M
+from btfstudio.render.scene import Camera, Light, Material, Scene, SceneObject
+
+
+# --------------------------------------------------------------------------- fixtures
+
+def _synthetic_btf(path, views, lights, H=32, W=32, seed=3):
+    """A small dataset whose images depend strongly on both directions (so wrong weights show)."""
+    from btfstudio.core.store import create_dataset
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:H, 0:W] / H
+    alb = 0.35 + 0.25 * np.sin(2 * np.pi * (2 * xx + yy))[..., None] * np.array([1.0, 0.7, 0.4]) \
+        + 0.1 * rng.standard_normal((H, W, 3)) ** 2
+    hx = 0.6 * np.cos(2 * np.pi * 3 * xx)
+    hy = 0.6 * np.sin(2 * np.pi * 2 * yy)
+    n = np.stack([-hx, -hy, np.ones_like(hx)], -1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    ds = create_dataset(path, views, lights, H, W, material="synthetic")
+    for v in range(len(views)):
+        dv = views.vectors[v]
+        for l in range(len(lights)):
+            dl = lights.vectors[l]
+            shade = 0.1 + np.maximum(n @ dl, 0)
+            spec = np.maximum(n @ ((dv + dl) / np.linalg.norm(dv + dl)), 0) ** 12
+            tint = np.array([1.0 + 0.3 * dv[0], 1.0 + 0.3 * dl[1], 1.0 - 0.2 * dv[2]])
+            ds.write_image(v, l, (alb * shade[..., None] * tint + 0.3 * spec[..., None]).astype(np.float32))
+    ds.flush()
+    ds.close()
+    return path
+
+
+@pytest.fixture(scope="module")
+def btf(tmp_path_factory):
+    root = tmp_path_factory.mktemp("viewport")
+    return _synthetic_btf(root / "synthetic.btfd", sparse(), sparse())
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    from btfstudio.render import Renderer
+    r = Renderer()
+    yield r
+    r.release()
+
+
+def _display_diff(a, b):
+    from btfstudio.render.renderer import _encode
+    return np.abs(_encode(a) - _encode(b)).max(-1) * 255
+
+
+# --------------------------------------------------------------------------- meshes and scenes
+
+@pytest.mark.parametrize("name", sorted(M.SHAPES))
+def test_shapes_have_frames_and_mm_uvs(name):
+    m = M.SHAPES[name]()
+    assert m.n_faces > 0 and np.isfinite(m.positions).all()
+    np.testing.assert_allclose(np.linalg.norm(m.normals, axis=1), 1, atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(m.tangents[:, :3], axis=1), 1, atol=1e-5)
+    assert np.abs(np.sum(m.tangents[:, :3] * m.normals, 1)).max() < 1e-4
+    p = m.positions.astype(float)
+    f = m.faces.astype(int)
+    fn = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
+    assert (np.sum(fn * m.normals[f].mean(1), 1) >= 0).mean() > 0.999   # counter-clockwise from outside
+    # the tangent follows increasing u and n × t increasing v (per face, where the UVs are not degenerate)
+    t = m.uvs.astype(float)
+    e1, e2 = p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]]
+    d1, d2 = t[f[:, 1]] - t[f[:, 0]], t[f[:, 2]] - t[f[:, 0]]
+    det = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
+    ok = (np.abs(det) > 1e-6) & (np.linalg.norm(np.cross(e1, e2), axis=1) > 1e-6)
+    du = (d2[ok, 1:2] * e1[ok] - d1[ok, 1:2] * e2[ok]) / det[ok, None]
+    assert (np.sum(du * m.tangents[f[ok], :3].mean(1), 1) > 0).mean() > 0.99
+
+
+def test_uvs_are_true_scale():
+    s = M.sphere(radius=40.0)
+    assert s.uvs[:, 0].max() == pytest.approx(2 * np.pi * 40, rel=1e-5)   # equator length
+    assert s.uvs[:, 1].max() == pytest.approx(np.pi * 40, rel=1e-5)       # meridian length
+    a = M.armrest(length=280.0)
+    spine = a.uvs[:, 0].max()
+    assert 280.0 < spine < 300.0                                           # arc length of a curved spine
+    p = M.plane(80.0, 60.0)
+    assert tuple(p.uvs.max(0)) == (80.0, 60.0)
+
+
+def test_armrest_curvature_varies():
+    a = M.armrest()
+    top = a.positions[np.argsort(-a.positions[:, 2])]
+    z = a.positions.reshape(a.source["rings"] + 1, a.source["segments"] + 1, 3)[..., 2].max(0)
+    curv = np.diff(z, 2)
+    assert curv.max() > 0 and curv.min() < 0 and np.ptp(curv) > 0.1   # bends both ways, unevenly
+    assert top.shape[0] == a.n_vertices
+
+
+def test_mesh_files_through_trimesh(tmp_path):
+    obj = tmp_path / "quad.obj"
+    obj.write_text("v 0 0 0\nv 10 0 0\nv 10 10 0\nv 0 10 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+                   "f 1/1 2/2 3/3\nf 1/1 3/3 4/4\n")
+    m = M.load_mesh(obj)
+    assert m.n_faces == 2 and m.source["uvs"] == "file"
+    np.testing.assert_allclose(m.tangents[:, :3], [[1, 0, 0]] * m.n_vertices, atol=1e-6)
+    assert m.uvs.max() == pytest.approx(10.0)     # unit UVs scaled to the mesh's extent
+    ply = tmp_path / "tet.ply"
+    ply.write_text("ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+                   "element face 4\nproperty list uchar int vertex_indices\nend_header\n"
+                   "0 0 0\n20 0 0\n0 20 0\n0 0 20\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n")
+    t = M.load_mesh(ply)
+    assert t.source["uvs"] == "box" and t.n_faces == 4 and np.isfinite(t.tangents).all()
+
+
+def test_bad_mesh_files_name_the_file(tmp_path):
+    nofaces = tmp_path / "points.obj"
+    nofaces.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
+    with pytest.raises(InputError, match="points.obj.*triangular faces.*no faces"):
+        M.load_mesh(nofaces)
+    nan = tmp_path / "nan.obj"
+    nan.write_text("v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n")
+    with pytest.raises(InputError, match="nan.obj.*finite vertex.*1 of 3"):
+        M.load_mesh(nan)
+    with pytest.raises(InputError, match="missing.obj.*no such file"):
+        M.load_mesh(tmp_path / "missing.obj")
+    with pytest.raises(InputError, match="mesh"):
+        M.make_mesh("teapot")
+
+
+def test_scene_json_round_trip(tmp_path, btf):
+    sc = Scene([SceneObject("armrest", "orig"), SceneObject({"kind": "sphere", "radius": 30.0}, "orig",
+                                                            position=(100.0, 0.0, 0.0))],
+               {"orig": Material("original", "synthetic.btfd", {"tiles": 2})},
+               Camera(60, 200, 500, fov_deg=25), Light(30, 45, 700, 2.0, True), exposure=1.5)
+    p = sc.save(tmp_path / "a.scene.json")
+    d = json.loads(p.read_text())
+    assert d["format"] == "btfstudio-scene" and d["light"]["directional"] is True
+    back = Scene.load(p)
+    assert back.to_dict() == sc.to_dict()
+    assert back.resolve("synthetic.btfd") == tmp_path / "synthetic.btfd"
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"format": "btfstudio-scene", "objects": [{"mesh": "sphere", "material": "nope"}]}))
+    with pytest.raises(InputError, match="nope"):
+        Scene.load(bad)
+    with pytest.raises(InputError, match="source"):
+        Material("photo")
+
+
+def test_camera_conventions():
+    c = Camera(0.0, 270.0, 100.0)
+    r, u, b = c.basis()
+    np.testing.assert_allclose([r, u, b], np.eye(3), atol=1e-12)   # head-on: +x right, +y up
+    c = Camera(60.0, 30.0, 100.0)
+    np.testing.assert_allclose(c.position, 100 * sph_to_vec(np.radians(60), np.radians(30)))
+    V = c.view_matrix()
+    np.testing.assert_allclose(V @ np.r_[c.target, 1.0], [0, 0, -100, 1], atol=1e-9)
+
+
+# --------------------------------------------------------------------------- the direction lookup (no GL)
+
+@pytest.mark.parametrize("name", ["bonn81", "sparse", "rings:0/1,30/3,60/3"])
+def test_lookup_equals_pair_weights(name):
+    from btfstudio.render.lookup import DirectionLookup
+    s = sampling(name)
+    tri = HemisphereTriangulation(s.vectors)
+    lut = DirectionLookup(tri, 256)
+    rng = np.random.default_rng(5)
+    n = 40000
+    th = np.concatenate([np.arccos(1 - rng.uniform(0, 1.3, n)), np.radians(s.theta_deg), np.full(500, np.radians(89.5))])
+    ph = np.concatenate([rng.uniform(0, 2 * np.pi, n), np.radians(s.phi_deg), rng.uniform(0, 2 * np.pi, 500)])
+    d = sph_to_vec(th, ph)
+    i1, w1 = tri.weights(d)
+    i2, w2, steps = lut.weights(d, return_steps=True)
+    def dense(i, w):
+        out = np.zeros((len(i), len(tri)))
+        for k in range(3):
+            np.add.at(out, (np.arange(len(i)), i[:, k]), w[:, k])
+        return out
+    err = np.abs(dense(i1, w1) - dense(i2, w2)).max(1)
+    assert err.max() < 2e-5, (name, err.max())
+    assert steps.mean() < 0.05 and steps.max() <= 6   # a lookup, not a search
+    # exact at the sample directions
+    idx, w = lut.weights(s.vectors)
+    assert np.all(w.max(1) == 1.0) and np.all(idx[np.arange(len(s)), w.argmax(1)] == np.arange(len(s)))
+
+
+def test_lookup_needs_the_pole_inside():
+    from btfstudio.render.lookup import DirectionLookup
+    ring = sph_to_vec(np.radians([30, 30, 30]), np.radians([0, 120, 240]))
+    outside = sph_to_vec(np.radians([40, 60, 50]), np.radians([10, 20, 40]))
+    DirectionLookup(ring, 64)
+    with pytest.raises(InputError, match="normal"):
+        DirectionLookup(outside, 64)
+
+
+# --------------------------------------------------------------------------- GL: context, angles
+
+pytestgl = pytest.mark.gl
+
+
+@pytestgl
+def test_missing_context_names_the_backend(monkeypatch):
+    import moderngl
+    from btfstudio.render import Renderer
+    from btfstudio.render.renderer import require_context
+
+    def boom(*a, **k):
+        raise Exception("eglGetDisplay failed")
+    monkeypatch.setattr(moderngl, "create_standalone_context", boom)
+    with pytest.raises(InputError, match=r"OpenGL \(EGL standalone context\).*eglGetDisplay failed"):
+        Renderer()
+    with pytest.raises(InputError, match="OpenGL context.*moderngl.Context.*None"):
+        require_context(None)
+
+
+@pytestgl
+@pytest.mark.parametrize("mesh,cam,light", [
+    ("sphere", Camera(50, 250, 300), Light(40, 130, 400)),
+    ("armrest", Camera(55, 250, 500), Light(60, 30, 500)),
+    ("armrest", Camera(75, 200, 380), Light(30, 300, 300, directional=True)),
+])
+def test_fragment_angles_match_core_geometry(renderer, mesh, cam, light):
+    from btfstudio.render.cpu import reference_angles
+    sc = Scene([SceneObject(mesh, "x")], {}, cam, light)
+    fd = renderer.fragment_data(sc, (112, 84))
+    (tv, pv, tl, pl), sel = reference_angles(renderer, sc, fd)
+    assert sel.size > 1500
+    gl = [fd.theta_v[sel], fd.phi_v[sel], fd.theta_l[sel], fd.phi_l[sel]]
+
+    def dphi(a, b):
+        d = np.abs(a - b) % (2 * np.pi)
+        return np.minimum(d, 2 * np.pi - d)
+    err_t = np.degrees(np.maximum(np.abs(gl[0] - tv), np.abs(gl[2] - tl)))
+    err_p = np.degrees(np.maximum(np.where(tv > np.radians(0.5), dphi(gl[1], pv), 0),
+                                  np.where(tl > np.radians(0.5), dphi(gl[3], pl), 0)))
+    assert err_t.max() <= 0.05 and err_p.max() <= 0.05, (err_t.max(), err_p.max())
+    assert np.ptp(np.degrees(tv)) > 40 and np.ptp(np.degrees(tl)) > 40   # the directions really vary
+    # uv in mm and a level of detail per fragment
+    assert np.isfinite(fd.lod_mm[sel]).all() and fd.u[sel].max() > 50
+
+
+# --------------------------------------------------------------------------- GL: the original source
+
+def _covered_agreement(renderer, sc, source=None, size=(96, 72)):
+    img, mask = renderer.read_linear(sc, source, size)
+    ref, rmask, fd = renderer.reference(sc, source, size)
+    both = mask & rmask
+    assert both.sum() > 0.9 * max(mask.sum(), 1) and both.sum() > 500
+    d = _display_diff(img, ref)[both]
+    return d, img, ref, both
+
+
+@pytestgl
+@pytest.mark.parametrize("mesh", ["sphere", "armrest"])
+def test_original_gl_equals_cpu_reference(renderer, btf, mesh):
+    sc = Scene([SceneObject(mesh, "o")], {"o": Material("original", str(btf))}, Camera(55, 240, 320 if mesh == "sphere" else 520),
+               Light(35, 150, 400), exposure=1.0)
+    d, img, ref, both = _covered_agreement(renderer, sc)
+    assert np.mean(d <= 1.0) >= 0.999, np.percentile(d, [50, 99, 99.9, 100])
+    assert img[both].std() > 0.02          # a real picture
+    # a wrong blend (nearest image only) would not pass: the check can fail
+    src = renderer.source(sc, "o")
+    fd = renderer.fragment_data(sc, (96, 72))
+    sel = np.flatnonzero(fd.mask)
+    from btfstudio.render.cpu import light_factor
+    vi, vw = src.view_tri.weights(fd.view_vectors(sel))
+    li, lw = src.light_tri.weights(fd.light_vectors(sel))
+    nearest = src.atlas.sample(vi[np.arange(len(sel)), vw.argmax(1)] * src.n_lights + li[np.arange(len(sel)), lw.argmax(1)],
+                               np.stack([fd.u[sel], fd.v[sel]], 1) * src.tpm, fd.lod_mm[sel] + np.log2(src.tpm))[:, :3]
+    nearest *= light_factor(sc, fd.pos[sel], fd.theta_l[sel])[:, None]
+    dn = _display_diff(nearest, img.reshape(-1, 3)[sel])
+    assert np.mean(dn <= 1.0) < 0.9
+
+
+@pytestgl
+def test_plane_head_on_shows_the_head_on_image_exactly(renderer, btf):
+    from btfstudio.core.colour import to_srgb8
+    from btfstudio.core.store import open_dataset
+    with open_dataset(btf) as ds:
+        H, W = ds.height, ds.width
+        v0, l0 = ds.views.index_of(0, 0), ds.lights.index_of(0, 0)
+        head_on = ds.read_image(v0, l0)
+    mm = 50.0
+    sc = Scene([SceneObject({"kind": "plane", "width": mm, "height": mm}, "o")],
+               {"o": Material("original", str(btf), {"tiles": 0, "sample_mm": mm, "precision": "f32"})},
+               Camera(0.0, 270.0, 200.0, ortho=True, ortho_height=mm), Light(0.0, 0.0, 1000.0, 1.0, directional=True))
+    img, mask = renderer.read_linear(sc, None, (W, H))
+    assert mask.all()
+    np.testing.assert_array_equal(to_srgb8(img), to_srgb8(head_on))
+    np.testing.assert_allclose(img, head_on, rtol=1e-4, atol=1e-5)
+
+
+@pytestgl
+def test_halfway_direction_blends_with_pair_weights(renderer, btf):
+    from btfstudio.core.geometry import pair_weights
+    from btfstudio.core.store import open_dataset
+    mm = 50.0
+    with open_dataset(btf) as ds:
+        H, W = ds.height, ds.width
+        vt, lt = ds.view_triangulation(), ds.light_triangulation()
+        # halfway between the head-on light and the first light of the 30° ring; view head-on
+        a, b = ds.lights.vectors[0], ds.lights.vectors[1]
+        half = (a + b) / np.linalg.norm(a + b)
+        vi, li, w = pair_weights(vt, lt, np.array([0.0, 0.0, 1.0]), half)
+        expect = sum(w[k] * ds.read_image(int(vi[k]), int(li[k])) for k in range(9) if w[k] > 0)
+        ends = [ds.read_image(0, 0), ds.read_image(0, 1)]
+    assert np.sort(w)[-2:] == pytest.approx([0.5, 0.5], abs=1e-9)   # two measured lights, half each
+    th, ph = np.degrees(np.arccos(half[2])), np.degrees(np.arctan2(half[1], half[0])) % 360
+    sc = Scene([SceneObject({"kind": "plane", "width": mm}, "o")],
+               {"o": Material("original", str(btf), {"tiles": 0, "sample_mm": mm})},
+               Camera(0.0, 270.0, 200.0, ortho=True, ortho_height=mm), Light(th, ph, 1000.0, 1.0, directional=True))
+    img, mask = renderer.read_linear(sc, None, (W, H))
+    np.testing.assert_allclose(img, expect, rtol=1e-4, atol=1e-5)
+    assert min(np.abs(img - e).max() for e in ends) > 0.02     # really a blend, not one of the two
