@@ -316,3 +316,180 @@ def test_halfway_direction_blends_with_pair_weights(renderer, btf):
     img, mask = renderer.read_linear(sc, None, (W, H))
     np.testing.assert_allclose(img, expect, rtol=1e-4, atol=1e-5)
     assert min(np.abs(img - e).max() for e in ends) > 0.02     # really a blend, not one of the two
+
+
+# --------------------------------------------------------------------------- models (made directly, not fitted)
+
+def _save_models(path, seed=7, K=6):
+    """LM, PLM, PLM-C and an MRF (car2d) model of the dataset at ``path``, with random but plausible
+    parameters (non-trivial mappings, some identities), stored as derived products like fitted ones."""
+    import warnings
+    from btfstudio.core.models.mrf.model import ProbabilisticBTFModel, range_map_tiles
+    from btfstudio.core.models.mrf.subspace import fit_subspace
+    from btfstudio.core.models.reflectance.plm import identity_coef
+    from btfstudio.core.store import open_dataset
+    rng = np.random.default_rng(seed)
+    out = {}
+    with open_dataset(path, "a") as ds:
+        V, L, H, W = ds.n_views, ds.n_lights, ds.height, ds.width
+        yy, xx = np.mgrid[0:H, 0:W] / H
+        smooth = lambda a, b: a + (b - a) * (0.5 + 0.5 * np.sin(2 * np.pi * (xx * rng.integers(1, 4) + yy * rng.integers(1, 4)) + rng.uniform(0, 6)))
+        P = np.zeros((V, H, W, 3, 5), np.float32)
+        for v in range(V):
+            for c in range(3):
+                P[v, ..., c, 0] = smooth(0.05, 0.6)
+                P[v, ..., c, 1] = smooth(-0.4, 0.4)
+                P[v, ..., c, 2] = smooth(-0.4, 0.4)
+                P[v, ..., c, 3] = smooth(0.8, 1.3)
+                P[v, ..., c, 4] = smooth(1.0, 6.0)
+        coef = np.tile(identity_coef(K - 1), (V, L, 3, 1))
+        coef[..., 0] += rng.uniform(-0.05, 0.05, (V, L, 3))
+        coef[..., 1] *= rng.uniform(0.8, 1.2, (V, L, 3))
+        coef[..., 2] += rng.uniform(-0.08, 0.08, (V, L, 3))
+        coef[..., 3] += rng.uniform(-0.03, 0.03, (V, L, 3))
+        coef[rng.uniform(size=(V, L, 3)) < 0.3] = identity_coef(K - 1)
+        base = {"views": ds.views.angles_deg.tolist(), "lights": ds.lights.angles_deg.tolist(), "white": 1.0,
+                "degree": K - 1}
+        for kind, arrays in (("lm", {"params": P}), ("plm", {"params": P, "coef": coef.astype(np.float32)})):
+            out[kind] = ds.save_derived(f"model-{kind}", arrays, {"kind": kind, **base}).path
+        M_ = 8
+        table = np.stack([P[v].reshape(-1, 3, 5)[rng.choice(H * W, M_, replace=False)] for v in range(V)])
+        index = rng.integers(0, M_, (V, H, W)).astype(np.uint8)
+        out["plmc"] = ds.save_derived("model-plmc", {"index": index, "table": table, "coef": coef.astype(np.float16)},
+                                      {"kind": "plmc", **base}).path
+        lt = ds.lights.theta_deg
+        reps = [(0, int(np.flatnonzero(lt == t)[0])) for t in (0, 30, 60)]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            subs = [fit_subspace(ds.read_image(v, l), "car2d", 2, orders=(1,), seed=k) for k, (v, l) in enumerate(reps)]
+        index = np.tile(np.searchsorted([0, 30, 60], lt)[None], (V, 1))
+        index[ds.views.theta_deg >= 60] = (index[ds.views.theta_deg >= 60] + 1) % 3
+        h = 1.5 * np.sin(2 * np.pi * 3 * xx) + 1.2 * np.cos(2 * np.pi * 2 * yy)
+        attrs = {"kind": "car2d", "kinds": ["car2d"] * 3, "subspaces": 3, "n_levels": 2, "relight": "bump",
+                 "relight_strength": 1.0, "train_size": [H, W]}
+        m = ProbabilisticBTFModel(["car2d"] * 3, subs, index, ds.views.angles_deg, ds.lights.angles_deg,
+                                  range_map_tiles(h, 2, 16, seed=0), attrs)
+        out["mrf"] = ds.save_derived("model-car2d", m.to_arrays(), attrs).path
+    return out
+
+
+@pytest.fixture(scope="module")
+def models(btf):
+    return _save_models(btf)
+
+
+SCENES = {"sphere": (Camera(50, 250, 300), Light(40, 130, 400)),
+          "armrest": (Camera(55, 250, 500), Light(60, 30, 500))}
+
+
+@pytestgl
+@pytest.mark.parametrize("kind", ["lm", "plm", "plmc"])
+@pytest.mark.parametrize("mesh", ["sphere", "armrest"])
+def test_reflectance_gl_equals_cpu_reference(renderer, btf, models, kind, mesh):
+    cam, light = SCENES[mesh]
+    sc = Scene([SceneObject(mesh, "m")], {"m": Material(kind, str(btf))}, cam, light)
+    d, img, ref, both = _covered_agreement(renderer, sc)
+    assert np.mean(d <= 1.0) >= 0.999, np.percentile(d, [50, 99, 99.9, 100])
+    assert img[both].std() > 0.01
+    src = renderer.source(sc, "m")
+    assert src.kind == kind and src.path == models[kind]
+    assert src.fetches == (16 if kind == "lm" else 25)
+    if kind != "lm":   # the mappings matter: without them the picture differs
+        lm = renderer.read_linear(Scene(sc.objects, {"m": Material("lm", str(btf))}, cam, light), None, (96, 72))[0]
+        assert np.mean(_display_diff(lm, img)[both] > 1.0) > 0.2
+
+
+@pytestgl
+@pytest.mark.parametrize("relight", ["parallax", "bump", "displacement", "none"])
+def test_mrf_gl_equals_cpu_reference(renderer, btf, models, relight):
+    for mesh in ("sphere", "armrest"):
+        cam, light = SCENES[mesh]
+        sc = Scene([SceneObject(mesh, "m")], {"m": Material("mrf", str(btf), {"relight": relight})}, cam, light)
+        d, img, ref, both = _covered_agreement(renderer, sc)
+        assert np.mean(d <= 1.0) >= 0.999, (mesh, np.percentile(d, [50, 99, 99.9, 100]))
+        assert img[both].std() > 0.01
+
+
+@pytestgl
+def test_mrf_relighting_changes_the_picture(renderer, btf, models):
+    cam, light = SCENES["armrest"]
+    pics = {}
+    for relight in ("none", "bump", "parallax"):
+        sc = Scene([SceneObject("armrest", "m")], {"m": Material("mrf", str(btf), {"relight": relight})}, cam, light)
+        pics[relight], mask = renderer.read_linear(sc, None, (96, 72))
+    assert np.mean(_display_diff(pics["none"], pics["bump"])[mask] > 1) > 0.3
+    assert np.mean(_display_diff(pics["bump"], pics["parallax"])[mask] > 1) > 0.05
+
+
+@pytestgl
+def test_model_of_another_dataset_size_is_refused(renderer, btf, models, tmp_path):
+    other = _synthetic_btf(tmp_path / "other.btfd", sparse(), sparse(), H=24, W=24)
+    for kind in ("plm", "mrf"):
+        with pytest.raises(InputError, match=r"model-.*expected a model of .*other.btfd's size 24x24, found a model of 32x32"):
+            renderer.source(None, Material(kind, str(models[kind]), {"dataset": str(other)}))
+    renderer.source(None, Material("plm", str(models["plm"]), {"dataset": str(btf)}))   # the right one is fine
+
+
+# --------------------------------------------------------------------------- presentation (what the panel shows)
+
+@pytestgl
+def test_present_split_and_difference(renderer, btf, models):
+    from btfstudio.core.colour import to_srgb8
+    from btfstudio.render.renderer import colormap
+    cam, light = SCENES["armrest"]
+    sc = Scene([SceneObject("armrest", "o")], {"o": Material("original", str(btf)), "p": Material("plm", str(btf))},
+               cam, light, background=(0.0, 0.0, 0.0))
+    a = renderer.draw(sc, "o", (96, 64))
+    b = renderer.draw(sc, "p", (96, 64))
+    la, ma = a.read()
+    lb, mb = b.read()
+    pa = renderer.present(a, background=(0, 0, 0))
+    assert pa.shape == (64, 96, 3) and pa.dtype == np.uint8
+    assert np.abs(pa[ma].astype(int) - to_srgb8(la[ma]).astype(int)).max() <= 1
+    assert np.all(pa[~ma] == 0)
+    sp = renderer.present_split(a, b, 0.5, background=(0, 0, 0))
+    pb = renderer.present(b, background=(0, 0, 0))
+    assert np.array_equal(sp[:, :40], pa[:, :40]) and np.array_equal(sp[:, 56:], pb[:, 56:])
+    assert np.all(sp[:, 47:49].max(axis=(0, 2)) == 255)         # the split line
+    gain = 4.0
+    df = renderer.present_difference(a, b, gain, background=(0, 0, 0), colorbar=False)
+    both = ma & mb
+    enc = lambda x: np.clip(to_srgb8(x).astype(float) / 255, 0, 1)
+    d = np.clip(np.abs(enc(la) - enc(lb)).max(-1) * gain, 0, 1)
+    cm = colormap(256).astype(float)
+    expect = cm[np.round(d * 255).astype(int)]
+    assert np.percentile(np.abs(df[both] - expect[both]).max(-1), 99) <= 6
+    assert np.all(df[~both] == 0)
+    same = renderer.present_difference(a, a, gain, background=(0, 0, 0), colorbar=True)
+    assert np.all(same[both & (np.arange(96) < 80)[None, :]] == cm[0].astype(np.uint8))
+    assert np.abs(same[:, -8:].astype(int) - cm[np.linspace(255, 0, 64).round().astype(int)][:, None]).max() <= 12
+
+
+@pytestgl
+def test_present_into_a_caller_framebuffer_upsamples(renderer, btf):
+    ctx = renderer.ctx
+    cam, light = SCENES["sphere"]
+    sc = Scene([SceneObject("sphere", "o")], {"o": Material("original", str(btf))}, cam, light)
+    full = renderer.render(sc, "o", (96, 96))
+    col = ctx.texture((96, 96), 4)
+    fbo = ctx.framebuffer([col])
+    fbo.clear(1.0, 0.0, 0.0, 1.0)
+    small = renderer.draw(sc, "o", (96, 96), scale=0.5)
+    assert small.size == (48, 48) and small.ms > 0
+    assert renderer.present(small, fbo, (0, 0, 96, 96), background=sc.background) is None
+    up = np.frombuffer(col.read(), np.uint8).reshape(96, 96, 4)[::-1, :, :3]
+    assert not np.any(np.all(up == [255, 0, 0], -1))              # the whole viewport was drawn
+    assert np.mean(np.abs(up.astype(int) - full.astype(int))) < 12   # the same picture at half resolution
+    fbo.release(); col.release()
+
+
+def test_adaptive_resolution_meets_the_budget():
+    from btfstudio.render.renderer import AdaptiveResolution
+    ar = AdaptiveResolution(target_ms=80.0, min_scale=0.2)
+    cost = lambda s: 2.0 + 400.0 * s * s          # a 400 ms full-resolution frame
+    s = ar.scale(True)
+    for _ in range(6):
+        ar.update(cost(s), s, fixed_ms=2.0)
+        s = ar.scale(True)
+    assert cost(s) <= 85.0 and s > 0.4
+    assert ar.scale(False) == 1.0

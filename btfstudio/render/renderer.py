@@ -340,9 +340,6 @@ class Renderer:
     def fragment_data(self, scene: Scene, size, source=None) -> FragmentData:
         """The fragment-data pass at ``size`` = (W, H) (with ``source``'s vertex stage: displacement)."""
         W, H = (int(size[0]), int(size[1]))
-        src = None if source is None else self.source(scene, source)
-        vdef = (("DISPLACE", 1),) if src is not None and src.displacement else ()
-        prog = self._program(["common.glsl", "fragdata.frag"], (), vdef)
         t = self._target((W, H), "fragdata")
         fbo = t[0]
         fbo.use()
@@ -350,8 +347,12 @@ class Renderer:
         fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         self.ctx.enable(self.ctx.DEPTH_TEST)
         self.ctx.disable(self.ctx.BLEND)
-        self._frame_uniforms(prog, scene, (W, H))
         for i, o in enumerate(scene.objects):
+            which = source if source is not None else (o.material if o.material in scene.materials else None)
+            src = None if which is None else self.source(scene, which)
+            vdef = (("DISPLACE", 1),) if src is not None and src.displacement else ()
+            prog = self._program(["common.glsl", "fragdata.frag"], (), vdef)
+            self._frame_uniforms(prog, scene, (W, H))
             if vdef:
                 src.upload(self.ctx)
                 src.bind(prog, 0, self._set)

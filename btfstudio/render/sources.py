@@ -61,10 +61,29 @@ def sample_width_mm(ds) -> float:
 def dataset_of_model(path) -> Path | None:
     """The dataset folder a model version folder lives in (``DATASET/derived/NAME/NNN``), if any."""
     p = Path(path).resolve()
-    for q in (p.parents[2] if len(p.parents) > 2 else None,):
-        if q is not None and (q / "btf.json").exists():
+    try:
+        q = Path(json.loads((p / "meta.json").read_text())["dataset"]["path"])
+        if (q / "btf.json").exists():
             return q
-    return None
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    q = p.parents[2] if len(p.parents) > 2 else None
+    return q if q is not None and (q / "btf.json").exists() else None
+
+
+def _check_dataset(src, dataset) -> None:
+    """A model source compared against ``dataset`` must be a model of that dataset's sample size."""
+    if dataset is None:
+        return
+    from ..core.store import open_dataset
+    with open_dataset(dataset) as ds:
+        want = (ds.height, ds.width)
+        dpath = ds.path
+    if tuple(src.sample_shape) != want:
+        own = f" (fitted to {src.dataset})" if src.dataset is not None else ""
+        raise InputError(src.path or f"{src.kind} model", f"a model of {dpath}'s size {want[0]}x{want[1]}",
+                         f"a model of {src.sample_shape[0]}x{src.sample_shape[1]}{own}")
+    src.dataset = Path(dpath)
 
 
 def _precision(precision: str, nbytes_f32: int) -> str:
@@ -356,7 +375,7 @@ class ReflectanceSource(Source):
     uses_lookup = True
 
     def __init__(self, model, *, tiles: int = 4, grid: int = 2, seed: int = 0, precision: str = "auto",
-                 max_levels: int = 4, sample_mm: float | None = None):
+                 max_levels: int = 4, sample_mm: float | None = None, dataset=None):
         super().__init__()
         from ..core.models.reflectance.model import ReflectanceModel, load_model
         m = model if isinstance(model, ReflectanceModel) else load_model(model)
@@ -366,6 +385,7 @@ class ReflectanceSource(Source):
         self.dataset = None if self.path is None else dataset_of_model(self.path)
         H, W = m.shape
         self.sample_shape = (int(H), int(W))
+        _check_dataset(self, dataset)
         if sample_mm is None and self.dataset is not None:
             from ..core.store import open_dataset
             with open_dataset(self.dataset) as ds:
@@ -514,7 +534,7 @@ class MRFSource(Source):
 
     def __init__(self, model, *, size: int | None = None, seed: int = 0, relight: str = "parallax",
                  strength: float | None = None, ambient: float = 0.15, precision: str = "auto",
-                 max_levels: int = 4, sample_mm: float | None = None):
+                 max_levels: int = 4, sample_mm: float | None = None, dataset=None):
         super().__init__()
         from ..core.models.mrf.model import ProbabilisticBTFModel, load_btf_model
         from ..core.models.mrf.relight import height_normals
@@ -526,6 +546,7 @@ class MRFSource(Source):
         self.dataset = None if self.path is None else dataset_of_model(self.path)
         th, tw = (int(x) for x in m.attrs.get("train_size", (128, 128)))
         self.sample_shape = (th, tw)
+        _check_dataset(self, dataset)
         if sample_mm is None and self.dataset is not None:
             from ..core.store import open_dataset
             with open_dataset(self.dataset) as ds:
@@ -569,7 +590,7 @@ class MRFSource(Source):
         c = idx[:, cv]                                            # (V, cells, 3)
         self.cidx = (c[..., 0] | (c[..., 1] << 10) | (c[..., 2] << 20)).astype(np.uint32)
         # mean shading per light over the projected disc (the bump filter's normalisation)
-        self.norm_n = 64
+        self.norm_n = 256
         g = -np.pi / 2 + (np.arange(self.norm_n) + 0.5) * np.pi / self.norm_n
         X, Y = np.meshgrid(g, g)
         th_ = np.minimum(np.hypot(X, Y), np.pi / 2)

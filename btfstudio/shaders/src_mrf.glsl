@@ -33,11 +33,11 @@ vec3 shade(Frag F) {
     float ws[9];
     int n = 0;
     for (int i = 0; i < 3; ++i) {
-        uint packed = texelFetch(cidx_tex, ivec2(L.cell, int(V.idx[i])), 0).r;
+        uint cids = texelFetch(cidx_tex, ivec2(L.cell, int(V.idx[i])), 0).r;
         for (int j = 0; j < 3; ++j) {
             float w = V.w[i] * L.w[j];
             if (w <= 0.0) continue;
-            int c = int((packed >> uint(10 * j)) & 1023u);
+            int c = int((cids >> uint(10 * j)) & 1023u);
             bool found = false;
             for (int m = 0; m < n; ++m) {
                 if (ids[m] == c) { ws[m] += w; found = true; }
