@@ -66,9 +66,10 @@ class DirectionLookup:
             raise InputError("sample directions", "at most 1024 directions for the GL lookup", f"{len(tri)}")
         D = tri._tri
         pts = tri.points
-        if D.find_simplex(np.zeros((1, 2)))[0] < 0:
-            raise InputError("sample directions", "a sampled cap that contains the normal (θ = 0)",
-                             "directions that leave the pole outside their triangulation")
+        ring = 1e-6 * np.stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)], 1)
+        if np.any(D.find_simplex(np.concatenate([np.zeros((1, 2)), ring])) < 0):
+            raise InputError("sample directions", "a sampled cap that contains the normal (θ = 0) strictly inside",
+                             "directions that leave the pole outside or on the edge of their triangulation")
         self.triangulation = tri
         self.size = int(size)
         simp = D.simplices.astype(np.int64)

@@ -182,7 +182,7 @@ def plane(width: float = 100.0, height: float | None = None, segments: int = 1) 
                    {"kind": "plane", "width": width, "height": height, "segments": s})
 
 
-def sphere(radius: float = 50.0, segments: int = 96, rings: int = 48) -> Mesh:
+def sphere(radius: float = 50.0, segments: int = 72, rings: int = 36) -> Mesh:
     """A UV sphere; u = radius · longitude (true scale on the equator), v = radius · latitude from the
     south pole (true scale along meridians). Tangents are the analytic dP/du (east)."""
     nu, nv = max(3, int(segments)), max(2, int(rings))
@@ -250,8 +250,8 @@ def torus(major: float = 50.0, minor: float = 18.0, segments: int = 96, rings: i
                    {"kind": "torus", "major": major, "minor": minor, "segments": nu, "rings": nv})
 
 
-def armrest(length: float = 280.0, width: float = 70.0, height: float = 45.0, segments: int = 160,
-            rings: int = 48) -> Mesh:
+def armrest(length: float = 280.0, width: float = 70.0, height: float = 45.0, segments: int = 112,
+            rings: int = 36) -> Mesh:
     """A car-armrest-like part: a rounded (superelliptic) profile swept along a curved spine.
 
     The spine runs along x in the x–z plane and bends up at the front (a grip) and slightly down at the

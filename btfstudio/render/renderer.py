@@ -142,7 +142,7 @@ class AdaptiveResolution:
     Use: ``s = ar.scale(moving)``; draw at ``s``; ``ar.update(frame_ms, s)``.
     """
 
-    def __init__(self, target_ms: float = 80.0, min_scale: float = 0.2):
+    def __init__(self, target_ms: float = 80.0, min_scale: float = 0.125):
         self.target_ms = float(target_ms)
         self.min_scale = float(min_scale)
         self._full_ms = None   # predicted frame time at scale 1
@@ -194,6 +194,11 @@ class Renderer:
             vbo.release(); ibo.release()
         for p in self._programs.values():
             p.release()
+        if self._present:
+            for v in self._present.values():
+                for x in (v if isinstance(v, tuple) else (v,)):
+                    x.release()
+            self._present = None
         self._programs.clear(); self._meshes.clear(); self._buffers_gl.clear(); self._vaos.clear(); self._sources.clear(); self._targets.clear()
         if self._own_ctx:
             self.ctx.release()
@@ -277,8 +282,10 @@ class Renderer:
                 cols = [self.ctx.texture(size, 4, dtype="f4") for _ in range(4)]
                 depth = self.ctx.depth_renderbuffer(size)
                 t = (self.ctx.framebuffer(cols, depth), *cols, depth)
-            else:  # display
+            else:  # display (8-bit, linear filtering for the upsampling pass)
                 col = self.ctx.texture(size, 4)
+                col.filter = (self._mgl().LINEAR, self._mgl().LINEAR)
+                col.repeat_x = col.repeat_y = False
                 t = (self.ctx.framebuffer([col]), col)
             self._targets[key] = t
         return t
@@ -376,6 +383,14 @@ class Renderer:
         the frame's real time)."""
         W = max(1, int(round(size[0] * scale)))
         H = max(1, int(round(size[1] * scale)))
+        tp = time.perf_counter()
+        jobs = []
+        for o in scene.objects:   # sources, uploads and programs first: not part of the frame time
+            src = self.source(scene, source if source is not None else o.material)
+            src.upload(self.ctx)
+            prog = self._source_program(src)
+            jobs.append((o, src, prog, self._vao(prog, self.mesh(o.mesh))))
+        self.timings["prepare_ms"] = (time.perf_counter() - tp) * 1e3
         t0 = time.perf_counter()
         fbo, col, _ = self._target((W, H), "linear")
         fbo.use()
@@ -384,14 +399,11 @@ class Renderer:
         self.ctx.enable(self.ctx.DEPTH_TEST)
         self.ctx.disable(self.ctx.BLEND)
         kinds = set()
-        for o in scene.objects:
-            src = self.source(scene, source if source is not None else o.material)
-            src.upload(self.ctx)
-            prog = self._source_program(src)
+        for o, src, prog, vao in jobs:
             self._frame_uniforms(prog, scene, (W, H))
             src.bind(prog, 0, self._set)
             self._object_uniforms(prog, o)
-            self._vao(prog, self.mesh(o.mesh)).render(self.ctx.TRIANGLES)
+            vao.render(self.ctx.TRIANGLES)
             kinds.add(src.kind)
         self.ctx.disable(self.ctx.DEPTH_TEST)
         if sync:
@@ -405,50 +417,67 @@ class Renderer:
         return self.draw(scene, source, size).read()
 
     # ------------------------------------------------------------------ presentation
-    def _present_program(self):
+    def _present_program(self, mode: int):
         if self._present is None:
-            prog = self.ctx.program(vertex_shader=_shader("present.vert"), fragment_shader=_shader("present.frag"))
             cm = colormap(256)
             tex = self.ctx.texture((256, 1), 3, np.ascontiguousarray(cm).tobytes())
             tex.filter = (self._mgl().LINEAR, self._mgl().LINEAR)
             tex.repeat_x = False
-            self._present = (prog, self.ctx.vertex_array(prog, []), tex)
-        return self._present
+            blit = self.ctx.program(vertex_shader=_shader("present.vert"), fragment_shader=_shader("blit.frag"))
+            self._present = {"cmap": tex, "blit": (blit, self.ctx.vertex_array(blit, []))}
+        if mode not in self._present:
+            fs = GLSL_VERSION + f"#define MODE {int(mode)}\n" + _shader("present.frag")
+            prog = self.ctx.program(vertex_shader=_shader("present.vert"), fragment_shader=fs)
+            self._present[mode] = (prog, self.ctx.vertex_array(prog, []))
+        return self._present[mode]
 
     def _composite(self, mode, a: Frame, b: Frame | None, fbo, viewport, exposure, background, split=0.5,
                    gain=4.0, colorbar=True):
-        prog, vao, cm = self._present_program()
+        """Display ``a`` (and ``b``) at the frame's resolution; upsample into ``viewport`` when it is larger."""
+        prog, vao = self._present_program(mode)
         t0 = time.perf_counter()
-        out = None
+        W, H = a.size
+        ret = fbo is None
         if fbo is None:
-            W, H = a.size
-            t = self._target((W, H), "display")
-            fbo = t[0]
             viewport = (0, 0, W, H)
-            out = t
-        if viewport is None:
+        elif viewport is None:
             viewport = (0, 0) + tuple(fbo.size)
-        fbo.use()
-        fbo.viewport = tuple(int(x) for x in viewport)
+        viewport = tuple(int(x) for x in viewport)
+        direct = not ret and tuple(viewport[2:]) == (W, H)
+        if direct:
+            target, vp = fbo, viewport
+        else:
+            t = self._target((W, H), "display")
+            target, vp = t[0], (0, 0, W, H)
+        target.use()
+        target.viewport = vp
         self.ctx.disable(self.ctx.DEPTH_TEST)
         self.ctx.disable(self.ctx.BLEND)
         a.texture.use(location=0)
         (b or a).texture.use(location=1)
-        cm.use(location=2)
+        self._present["cmap"].use(location=2)
         s = self._set
         s(prog, "tex_a", 0); s(prog, "tex_b", 1); s(prog, "cmap", 2)
-        s(prog, "mode", int(mode)); s(prog, "split", float(split)); s(prog, "gain", float(gain))
+        s(prog, "split", float(split)); s(prog, "gain", float(gain))
         s(prog, "scale", float(2.0 ** float(exposure)))
         s(prog, "bg", tuple(float(x) for x in _encode(background)))
-        s(prog, "vp", tuple(float(x) for x in viewport))
+        s(prog, "vp", tuple(float(x) for x in vp))
         s(prog, "colorbar", int(bool(colorbar)))
         vao.render(self.ctx.TRIANGLES, vertices=3)
+        out = None
+        if ret:
+            img = np.frombuffer(t[1].read(), np.uint8).reshape(H, W, 4)[::-1, :, :3]
+            out = np.ascontiguousarray(img)
+        elif not direct:   # adaptive resolution: a bilinear upsampling pass into the caller's viewport
+            bp, bvao = self._present["blit"]
+            fbo.use()
+            fbo.viewport = viewport
+            t[1].use(location=0)
+            s(bp, "tex", 0)
+            s(bp, "vp", tuple(float(x) for x in viewport))
+            bvao.render(self.ctx.TRIANGLES, vertices=3)
         self.timings["present_ms"] = (time.perf_counter() - t0) * 1e3
-        if out is not None:
-            W, H = a.size
-            img = np.frombuffer(out[1].read(), np.uint8).reshape(H, W, 4)[::-1, :, :3]
-            return np.ascontiguousarray(img)
-        return None
+        return out
 
     def present(self, frame: Frame, fbo=None, viewport=None, *, exposure: float = 0.0,
                 background=(0.08, 0.08, 0.09)):

@@ -251,3 +251,95 @@ def parse_size(text, what: str = "--size"):
     if w <= 0 or h <= 0 or w > 16384 or h > 16384:
         raise InputError(what, "a size between 1x1 and 16384x16384", repr(text))
     return w, h
+
+
+# --------------------------------------------------------------------------- options (CLI, panel, demo)
+
+@dataclass
+class ViewOptions:
+    """Defaults of a viewport picture, shared by ``btfstudio render``, the Compare panel and the demo."""
+
+    mesh: object = "armrest"
+    mesh_unit_mm: float = 1.0
+    camera: tuple = (55.0, 250.0, 0.0)     # θ, φ (degrees), distance (mm; 0 = fit the mesh in the picture)
+    light: tuple = (40.0, 130.0, 600.0)    # θ, φ (degrees), distance (mm)
+    directional: bool = False
+    intensity: float = 1.0
+    size: tuple = (800, 600)               # W, H pixels
+    exposure: float = 0.0                  # stops
+    fov_deg: float = 30.0
+    relight: str = "parallax"              # MRF: parallax | bump | displacement | none
+    tiles: int = 4                         # tiles cut for the enlargement (0: none)
+    seed: int = 0
+    background: tuple = (0.08, 0.08, 0.09)
+
+
+#: default compare panes (issue 15: original | PLM | PLM-C | MRF)
+COMPARE_SOURCES = ("original", "plm", "plmc", "mrf")
+
+
+def _mesh_spec(opts: ViewOptions):
+    m = opts.mesh
+    if isinstance(m, str) and Path(m).suffix and float(opts.mesh_unit_mm) != 1.0:
+        return {"kind": "file", "path": m, "unit_mm": float(opts.mesh_unit_mm)}
+    return m
+
+
+def material_options(source: str, opts: ViewOptions, dataset=None) -> dict:
+    """The source options a :class:`ViewOptions` implies."""
+    o: dict = {}
+    if source in ("original", "lm", "plm", "plmc"):
+        o["tiles"] = int(opts.tiles)
+        o["seed"] = int(opts.seed)
+    if source == "mrf":
+        o["relight"] = opts.relight
+        o["seed"] = int(opts.seed)
+    if dataset is not None and source in ("lm", "plm", "plmc", "mrf"):
+        o["dataset"] = str(dataset)
+    return o
+
+
+def build_scene(materials: dict, opts: ViewOptions | None = None, material: str | None = None) -> Scene:
+    """A one-object scene wearing ``material`` (default: the first of ``materials``) set up by ``opts``;
+    a camera distance of 0 fits the mesh in the picture."""
+    from .mesh import make_mesh
+    opts = opts or ViewOptions()
+    spec = _mesh_spec(opts)
+    th, ph, dist = (float(x) for x in opts.camera)
+    if dist <= 0:
+        m = make_mesh(spec)
+        centre = m.bounds().mean(0)
+        r_, u_, b_ = Camera(th, ph, 1.0).basis()
+        q = m.positions.astype(np.float64) - centre
+        x, y, z = np.abs(q @ r_).max(), np.abs(q @ u_).max(), np.abs(q @ b_).max()
+        tv = np.tan(np.radians(opts.fov_deg) / 2)
+        th_ = tv * opts.size[0] / opts.size[1]
+        dist = 1.1 * (max(x / th_, y / tv) + z)
+        centre = tuple(float(c) for c in centre)
+    else:
+        centre = (0.0, 0.0, 0.0)
+    cam = Camera(th, ph, dist, centre, float(opts.fov_deg))
+    lt, lp, ld = (float(x) for x in opts.light)
+    light = Light(lt, lp, ld, float(opts.intensity), bool(opts.directional))
+    name = material or next(iter(materials), "original")
+    return Scene([SceneObject(spec, name)], dict(materials), cam, light, tuple(opts.background), float(opts.exposure))
+
+
+def compare_scene(dataset, sources=COMPARE_SOURCES, opts: ViewOptions | None = None) -> tuple[Scene, list]:
+    """A scene whose materials are ``sources`` of one dataset (its latest model of each kind), each model
+    checked against the dataset's size. Returns (scene, [(source, reason) skipped for want of a model])."""
+    from .sources import _model_dir
+    opts = opts or ViewOptions()
+    ds = Path(dataset)
+    mats, skipped = {}, []
+    for s in sources:
+        if s in ("original", "plain"):
+            mats[s] = Material(s, str(ds), material_options(s, opts))
+            continue
+        try:
+            d = _model_dir(ds, s)
+        except InputError as exc:
+            skipped.append((s, str(exc)))
+            continue
+        mats[s] = Material(s, str(d), material_options(s, opts, ds))
+    return build_scene(mats, opts), skipped

@@ -7,15 +7,15 @@ the CPU side (:meth:`Source.shade_cpu`) evaluates the same quantity from the cor
 mappings, the MRF model's cluster index and relighting) at the fragment data read back from GL, and is
 the reference the tests hold the GL images to.
 
-========  =====================================================  =========================================
-source    what                                                   nominal texture fetches per fragment
-========  =====================================================  =========================================
+========  =====================================================  ==========================================
+source    what                                                   nominal fetches per fragment (integer)
+========  =====================================================  ==========================================
 plain     the dataset's head-on image, no BTF                    1
-original  measured images, tiled (thesis 8.3.1), 3 × 3 blend     4 lookup + 9 images = 13
-lm        one-lobe Lafortune per view, 3 views                   4 lookup + 3 × 4 parameter pages = 16
+original  measured images, tiled (thesis 8.3.1), 3 × 3 blend     4 lookup (4) + 9 images = 13
+lm        one-lobe Lafortune per view, 3 views                   4 lookup (4) + 3 × 4 parameter pages = 16
 plm/plmc  + mapping polynomials of the 3 nearest lights          16 + 3 × 3 mapping tables = 25
-mrf       subspace images via the cluster index, relit           4 + 3 index + ≤ 9 images + 2 relief + 1 = ≤ 19
-========  =====================================================  =========================================
+mrf       subspace images via the cluster index, relit           4 (4) + 3 index (3) + 9 images + 3 relief = 19
+========  =====================================================  ==========================================
 
 (the lookup walk adds a few fetches for fragments within a lookup texel of a cell boundary, ~1 %).
 
@@ -31,7 +31,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..core.geometry import HemisphereTriangulation, pair_weights, sph_to_vec, sph_to_vec_deg
-from .lookup import DirectionLookup
+from .lookup import MAX_WALK, DirectionLookup
 from .scene import Material
 from .textures import Atlas, gaussian_chain, mip_levels_for, sample_nearest_rows
 
@@ -108,13 +108,26 @@ def _triangulation(dirs_deg, what) -> HemisphereTriangulation:
         raise InputError(what, "at least three directions spanning the hemisphere (for interpolation)", exc.found) from exc
 
 
+def _lookup(tri, what) -> DirectionLookup:
+    try:
+        return DirectionLookup(tri)
+    except InputError as exc:
+        raise InputError(what, exc.expected, exc.found) from exc
+
+
 class Source:
     """Base class. Subclasses set :attr:`kind`, :attr:`glsl`, :attr:`fetches` and implement
-    :meth:`_upload`, :meth:`bind` and :meth:`shade_cpu`."""
+    :meth:`_upload`, :meth:`bind` and :meth:`shade_cpu`. :attr:`fetch_mix` splits the nominal fetches
+    into filtered texture fetches and integer lookups (texelFetch), for the fetch-matched baseline."""
 
     kind = "source"
     glsl = ""
     fetches = 0
+    int_fetches = 0
+
+    @property
+    def fetch_mix(self) -> dict:
+        return {"texture": self.fetches - self.int_fetches, "integer": self.int_fetches}
     uses_lookup = False
     displacement = False
 
@@ -186,6 +199,7 @@ def _bind_lookups(prog, set_uniform, gl, view_lut, light_lut, unit):
             set_uniform(prog, pre + k, unit)
             unit += 1
         set_uniform(prog, pre + "lut_n", lut.size)
+    set_uniform(prog, "max_walk", MAX_WALK)
     return unit
 
 
@@ -227,6 +241,7 @@ class OriginalSource(Source):
     kind = "original"
     glsl = "src_original.glsl"
     fetches = 13
+    int_fetches = 4
     uses_lookup = True
 
     def __init__(self, dataset, *, tiles: int = 4, grid: int = 2, seed: int = 0, precision: str = "auto",
@@ -267,8 +282,8 @@ class OriginalSource(Source):
         levels = mip_levels_for(*self.page_shape, max_levels)
         dt = _precision(precision, V * L * imgs.shape[2] * imgs.shape[3] * 16)
         self.atlas = Atlas([gaussian_chain(_to_gl(imgs[v, l]), levels) for v in range(V) for l in range(L)], levels, dt)
-        self.view_lut = DirectionLookup(self.view_tri)
-        self.light_lut = DirectionLookup(self.light_tri)
+        self.view_lut = _lookup(self.view_tri, f"{self.path} views")
+        self.light_lut = _lookup(self.light_tri, f"{self.path} lights")
 
     def _upload(self, ctx):
         self._gl["img"] = self.atlas.upload(ctx)
@@ -292,17 +307,30 @@ class OriginalSource(Source):
 
 class PlainSource(Source):
     """One texture fetch per fragment: the dataset's head-on image (view and light nearest θ = 0),
-    mip-mapped, no direction dependence; with ``fetches`` > 1 the fetch-matched baseline."""
+    mip-mapped, no direction dependence. With ``fetches`` > 1 and ``like`` a source, the fetch-matched
+    baseline of that source (:func:`FetchSource`)."""
 
     kind = "plain"
     glsl = "src_plain.glsl"
 
     def __init__(self, dataset=None, *, fetches: int = 1, image=None, sample_mm: float | None = None,
-                 max_levels: int = 4, precision: str = "auto"):
+                 max_levels: int = 4, precision: str = "auto", like: Source | None = None):
         super().__init__()
-        self.fetches = int(fetches)
-        if self.fetches < 1:
+        self.tex_fetches = int(fetches)
+        if self.tex_fetches < 1:
             raise InputError("fetches", "at least one texture fetch", str(fetches))
+        self.stride = 0.0
+        self.int_fetches = 0
+        if like is not None:   # the source's own atlas, fetches spread over its pages
+            mix = like.fetch_mix
+            self.tex_fetches, self.int_fetches = int(mix["texture"]), int(mix["integer"])
+            self.fetches = self.tex_fetches + self.int_fetches
+            self.atlas, self.tpm, self.sample_mm = like.atlas, like.tpm, like.sample_mm
+            self.sample_shape, self.path, self.dataset = like.sample_shape, like.path, like.dataset
+            n = like.atlas.n_pages
+            self.stride = float(max(1, n // max(1, self.tex_fetches)) if n > 1 else 0)
+            return
+        self.fetches = self.tex_fetches
         if image is None:
             if dataset is None:
                 y, x = np.mgrid[0:64, 0:64]
@@ -331,28 +359,41 @@ class PlainSource(Source):
 
     @property
     def defines(self):
-        return {"FETCHES": self.fetches}
+        return {"FETCHES": self.tex_fetches, "IFETCHES": self.int_fetches}
 
     def _upload(self, ctx):
+        import moderngl
         self._gl["tex0"] = self.atlas.upload(ctx)
+        if self.int_fetches:
+            rnd = np.random.default_rng(0).integers(0, 2**31, (512, 512, 4)).astype(np.uint32)
+            t = ctx.texture((512, 512), 4, rnd.tobytes(), dtype="u4")
+            t.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            self._gl["itex"] = t
 
     def bind(self, prog, unit, set_uniform):
+        if self.int_fetches:
+            self._gl["itex"].use(location=unit)
+            set_uniform(prog, "itex", unit)
+            unit += 1
+        set_uniform(prog, "page_stride", self.stride)
+        set_uniform(prog, "n_pages", float(self.atlas.n_pages))
         return self._bind_atlas(prog, set_uniform, "tex0", self.atlas, self._gl["tex0"], unit, self.tpm)
 
     def shade_cpu(self, fd, sel):
         st, lod = _st(fd, sel, self.tpm), _lod(fd, sel, self.tpm)
         out = np.zeros((len(st), 3))
-        for k in range(self.fetches):
-            out += self.atlas.sample(np.zeros(len(st), np.int64), st + [7.0 * k, 3.0 * k], lod)[:, :3]
-        return out / self.fetches
+        for k in range(self.tex_fetches):
+            page = np.full(len(st), int((k * self.stride) % self.atlas.n_pages))
+            out += self.atlas.sample(page, st + [7.0 * k, 3.0 * k], lod)[:, :3]
+        return out / self.tex_fetches
 
 
 def FetchSource(n: int, like: Source | None = None) -> PlainSource:
-    """The fetch-matched baseline of a source: a trivial shader making ``n`` texture fetches per fragment
-    from a texture of the same page size (the head-on image when ``like`` has a dataset)."""
-    if like is not None and getattr(like, "dataset", None) is not None:
-        return PlainSource(like.dataset, fetches=n)
-    return PlainSource(None, fetches=n)
+    """The fetch-matched baseline: a trivial shader making as many fetches per fragment as ``like`` does
+    (its :attr:`~Source.fetch_mix`: filtered fetches from the source's own atlas, spread over its pages so
+    that memory traffic is alike, and integer ``texelFetch`` lookups from a 512² table), with no
+    arithmetic beyond the addressing; ``n`` filtered fetches of a 64² checker without ``like``."""
+    return PlainSource(None, fetches=n, like=like)
 
 
 # --------------------------------------------------------------------------- reflectance models
@@ -412,10 +453,11 @@ class ReflectanceSource(Source):
                       np.concatenate([D[:, :, 2], np.zeros(D.shape[:2] + (1,))], -1)]
         dt = _precision(precision, len(pages) * planes[0].shape[0] * planes[0].shape[1] * 16)
         self.atlas = Atlas([gaussian_chain(_to_gl(p), levels) for p in pages], levels, dt)
-        self.view_lut = DirectionLookup(self.view_tri)
-        self.light_lut = DirectionLookup(self.light_tri)
+        self.view_lut = _lookup(self.view_tri, f"{self.path} views")
+        self.light_lut = _lookup(self.light_tri, f"{self.path} lights")
         self.mapped = m.coef(0) is not None
         self.fetches = 4 + 3 * 4 + (9 if self.mapped else 0)
+        self.int_fetches = 4
         if self.mapped:
             self._build_tables()
 
@@ -580,8 +622,8 @@ class MRFSource(Source):
             self.h_mean = 0.0
         self.relief = Atlas([gaussian_chain(_to_gl(relief), levels)], levels, "f4")
         self.normals0 = self.relief.chains[0][0][..., :3].reshape(-1, 3).astype(np.float64)
-        self.view_lut = DirectionLookup(self.view_tri)
-        self.light_lut = DirectionLookup(self.light_tri)
+        self.view_lut = _lookup(self.view_tri, f"{self.path} views")
+        self.light_lut = _lookup(self.light_tri, f"{self.path} lights")
         # cluster index per (view, light cell): the cell's three lights
         idx = np.asarray(m.index, np.int64)
         if idx.max() >= 1024:
@@ -597,6 +639,7 @@ class MRFSource(Source):
         ph_ = np.arctan2(Y, X)
         self.norm_table = self._mean_shading(sph_to_vec(th_.ravel(), ph_.ravel())).reshape(self.norm_n, self.norm_n)
         self.fetches = 4 + 3 + 9 + {"none": 0, "bump": 2, "parallax": 3, "displacement": 2}[self.relight]
+        self.int_fetches = 4 + 3
         self.displacement = self.relight == "displacement"
 
     def _mean_shading(self, l) -> np.ndarray:

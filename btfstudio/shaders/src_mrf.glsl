@@ -1,6 +1,6 @@
 // The probabilistic (MRF) BTF model per fragment (thesis 7.5): the nine (view, light) pairs' cluster
-// indices (one fetch per view: the three lights of the fragment's light cell) give subspace weights;
-// each distinct subspace image is fetched once (mip-mapped pages), then the range map relights it:
+// indices (one fetch per view: the three lights of the fragment's light cell) pick the subspace images
+// (mip-mapped pages) blended with the pair weights, then the range map relights the blend:
 // parallax (texture coordinates shifted by h tan(theta_v) towards the view azimuth, 7.5.3) and bump
 // shading ambient + max(0, n.l) normalised by its mean over the range map for that light (relight.py).
 uniform sampler2D sub_tex;
@@ -29,25 +29,16 @@ vec3 shade(Frag F) {
         float tv = min(atan(r, F.v.z), radians(80.0));
         if (r > 0.0) st += (tan(tv) * (h - h_mean) / r) * F.v.xy;
     }
-    int ids[9];
-    float ws[9];
-    int n = 0;
+    // the nine pairs' subspaces: one fetch per view gives the cluster ids of the cell's three lights.
+    // Every pair is fetched (a SIMD renderer runs skipped fetches masked anyway); equal subspaces of
+    // different pairs read the same texels, so the cache, not the shader, merges them.
+    vec3 col = vec3(0.0);
     for (int i = 0; i < 3; ++i) {
         uint cids = texelFetch(cidx_tex, ivec2(L.cell, int(V.idx[i])), 0).r;
+        vec3 pages = vec3(float(cids & 1023u), float((cids >> 10) & 1023u), float((cids >> 20) & 1023u));
         for (int j = 0; j < 3; ++j) {
-            float w = V.w[i] * L.w[j];
-            if (w <= 0.0) continue;
-            int c = int((cids >> uint(10 * j)) & 1023u);
-            bool found = false;
-            for (int m = 0; m < n; ++m) {
-                if (ids[m] == c) { ws[m] += w; found = true; }
-            }
-            if (!found) { ids[n] = c; ws[n] = w; n += 1; }
+            col += (V.w[i] * L.w[j]) * atlas_lod(sub_tex, sub_g0, sub_g1, sub_maxlod, pages[j], st, lod).rgb;
         }
-    }
-    vec3 col = vec3(0.0);
-    for (int m = 0; m < n; ++m) {
-        col += ws[m] * atlas_lod(sub_tex, sub_g0, sub_g1, sub_maxlod, float(ids[m]), st, lod).rgb;
     }
     if (relight > 0) {
         vec3 nr = atlas_lod(rel_tex, rel_g0, rel_g1, rel_maxlod, 0.0, st, lod).xyz;

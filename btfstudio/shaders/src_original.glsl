@@ -11,11 +11,12 @@ vec3 shade(Frag F) {
     DirW L = light_weights(F);
     vec2 st = F.uv * img_tpm;
     float lod = F.lod_mm + log2(img_tpm);
+    vec3 pv = vec3(V.idx) * float(n_lights);
+    vec3 pl = vec3(L.idx);
     vec3 c = vec3(0.0);
     for (int i = 0; i < 3; ++i) {
         for (int j = 0; j < 3; ++j) {
-            float page = float(int(V.idx[i]) * n_lights + int(L.idx[j]));
-            c += (V.w[i] * L.w[j]) * atlas_lod(img_tex, img_g0, img_g1, img_maxlod, page, st, lod).rgb;
+            c += (V.w[i] * L.w[j]) * atlas_lod(img_tex, img_g0, img_g1, img_maxlod, pv[i] + pl[j], st, lod).rgb;
         }
     }
     return c;
