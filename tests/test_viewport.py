@@ -493,3 +493,45 @@ def test_adaptive_resolution_meets_the_budget():
         s = ar.scale(True)
     assert cost(s) <= 85.0 and s > 0.4
     assert ar.scale(False) == 1.0
+
+
+# --------------------------------------------------------------------------- the command line
+
+@pytestgl
+def test_cli_render_png_carries_its_scene(btf, models, tmp_path):
+    from btfstudio.cli import main
+    from btfstudio.render.snapshot import read_png_metadata, read_png_scene
+    out = tmp_path / "a.png"
+    args = ["render", str(btf), "--source", "plm", "--mesh", "sphere", "--camera", "50,240", "--light", "40,120,400",
+            "--size", "96x72", "--out", str(out), "--save-scene", str(tmp_path / "a.json"), "--json"]
+    assert main(args) == 0
+    meta = read_png_metadata(out)
+    assert meta["btfstudio-render"]["source"] == "plm" and meta["btfstudio-render"]["fetches"] == {"plm": 25}
+    sc = read_png_scene(out)
+    assert sc.camera.theta == 50.0 and sc.light.distance == 400.0
+    assert sc.materials["plm"].options["dataset"] == str(btf.resolve())
+    from PIL import Image
+    a = np.asarray(Image.open(out))
+    assert a.shape == (72, 96, 3) and a.std() > 5
+    # the snapshot renders again, identically
+    out2 = tmp_path / "b.png"
+    assert main(["render", "--scene", str(out), "--size", "96x72", "--out", str(out2)]) == 0
+    assert np.array_equal(np.asarray(Image.open(out2)), a)
+    assert main(["render", "--scene", str(tmp_path / "a.json"), "--size", "96x72", "--out", str(tmp_path / "c.png")]) == 0
+    assert np.array_equal(np.asarray(Image.open(tmp_path / "c.png")), a)
+
+
+@pytestgl
+def test_cli_render_bad_inputs_are_named(btf, models, tmp_path, capsys):
+    from btfstudio.cli import main
+    nofaces = tmp_path / "empty.obj"
+    nofaces.write_text("v 0 0 0\nv 1 0 0\n")
+    assert main(["render", str(btf), "--mesh", str(nofaces), "--size", "32x32", "--out", str(tmp_path / "x.png")]) == 2
+    assert "empty.obj" in capsys.readouterr().err
+    other = _synthetic_btf(tmp_path / "small.btfd", sparse(), sparse(), H=16, W=16)
+    assert main(["render", str(other), "--source", "plm", "--model", str(models["plm"]), "--size", "32x32",
+                 "--out", str(tmp_path / "y.png")]) == 2
+    err = capsys.readouterr().err
+    assert "model-plm" in err and "small.btfd's size 16x16" in err and "32x32" in err
+    assert main(["render", str(btf), "--camera", "abc", "--out", str(tmp_path / "z.png")]) == 2
+    assert "--camera" in capsys.readouterr().err
