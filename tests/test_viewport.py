@@ -114,6 +114,12 @@ def test_mesh_files_through_trimesh(tmp_path):
                    "0 0 0\n20 0 0\n0 20 0\n0 0 20\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n")
     t = M.load_mesh(ply)
     assert t.source["uvs"] == "box" and t.n_faces == 4 and np.isfinite(t.tangents).all()
+    import trimesh
+    glb = tmp_path / "box.glb"
+    trimesh.creation.box(extents=(30, 20, 10)).export(glb)
+    b = M.load_mesh(glb, unit_mm=2.0)
+    assert b.n_faces == 12 and np.ptp(b.positions[:, 0]) == pytest.approx(60.0)
+    assert np.isfinite(b.uvs).all() and np.isfinite(b.tangents).all()
 
 
 def test_bad_mesh_files_name_the_file(tmp_path):
@@ -316,6 +322,20 @@ def test_halfway_direction_blends_with_pair_weights(renderer, btf):
     img, mask = renderer.read_linear(sc, None, (W, H))
     np.testing.assert_allclose(img, expect, rtol=1e-4, atol=1e-5)
     assert min(np.abs(img - e).max() for e in ends) > 0.02     # really a blend, not one of the two
+
+
+@pytestgl
+def test_two_objects_wear_their_own_materials(renderer, btf):
+    sc = Scene([SceneObject({"kind": "sphere", "radius": 35.0}, "a", position=(-45.0, 0.0, 0.0)),
+                SceneObject({"kind": "torus", "major": 30.0, "minor": 12.0}, "b", position=(50.0, 0.0, 0.0),
+                            rotation_deg=(60.0, 0.0, 0.0))],
+               {"a": Material("original", str(btf)), "b": Material("original", str(btf), {"tiles": 0})},
+               Camera(60, 250, 420), Light(40, 120, 500))
+    d, img, ref, both = _covered_agreement(renderer, sc, size=(112, 64))
+    assert np.mean(d <= 1.0) >= 0.999
+    fd = renderer.fragment_data(sc, (112, 64))
+    assert set(np.unique(fd.obj[fd.mask])) == {0, 1}
+    assert renderer.source(sc, "a") is not renderer.source(sc, "b")
 
 
 # --------------------------------------------------------------------------- models (made directly, not fitted)

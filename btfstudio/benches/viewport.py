@@ -112,8 +112,9 @@ def run(args) -> dict:
                  "gl_version": r.ctx.info.get("GL_VERSION"), "load_average_at_start": round(load0, 2),
                  "skipped": skipped,
                  "baseline": "fetch-matched: the same armrest drawn by a trivial shader making the source's nominal "
-                             "number of texture fetches per fragment (shaders/src_plain.glsl with FETCHES=n), "
-                             "interleaved frame by frame with the source"}
+                             "fetches per fragment (fetch_mix: filtered fetches from the source's own atlas spread "
+                             "over its pages, integer texelFetch lookups; shaders/src_plain.glsl), interleaved "
+                             "frame by frame with the source"}
     try:
         names = [s for s in SOURCES if s in scene.materials]
         plain = PlainSource(ds)
