@@ -23,16 +23,21 @@ def write_png_srgb(path, image, exposure: float = 1.0) -> Path:
 
 def write_png8(path, array) -> Path:
     """Write uint8 RGB (H, W, 3) or gray (H, W) as PNG, atomically."""
+    atomic.write_bytes(path, encode_png8(array, path), durable=False)
+    return Path(path)
+
+
+def encode_png8(array, name="<image>") -> bytes:
+    """PNG bytes of uint8/uint16 RGB (H, W, 3) or gray (H, W) pixels."""
     a = np.asarray(array)
     if a.dtype != np.uint8 and a.dtype != np.uint16:
-        raise InputError(path, "uint8 or uint16 pixels", str(a.dtype))
+        raise InputError(name, "uint8 or uint16 pixels", str(a.dtype))
     if a.ndim == 3:
         a = cv2.cvtColor(np.ascontiguousarray(a[..., :3]), cv2.COLOR_RGB2BGR)
     ok, buf = cv2.imencode(".png", a)
     if not ok:
-        raise InputError(path, "an image OpenCV can encode as PNG", f"shape {a.shape}")
-    atomic.write_bytes(path, buf.tobytes(), durable=False)
-    return Path(path)
+        raise InputError(name, "an image OpenCV can encode as PNG", f"shape {a.shape}")
+    return buf.tobytes()
 
 
 def encode_png_srgb(image, exposure: float = 1.0) -> bytes:
