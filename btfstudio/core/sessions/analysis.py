@@ -6,12 +6,13 @@
   of 3 or more for the grossly wrong stimulus), side bias on identical pairs, **agreement with the
   rest** (the share of answers that pick the condition the others' scale ranks higher, from a
   leave-one-out Thurstone fit; the exact one-sided p-value that it is no better than chance; the
-  p-value that it is below what the others' scale predicts for an observer like them; the mean
+  z-score of their log-likelihood against an observer like the others; the mean
   log-likelihood of the answers under the others' scale, box-plot outliers marked as pwcmp does), the
   median response time, and whether the observer is **flagged** and why: more than ``catch_fail_max``
-  of the catch trials failed, or an agreement both no better than chance and below the prediction
-  (an honest but noisy observer is better than chance; where nothing differs, nobody is below the
-  prediction, so nobody is flagged for answering at chance).
+  of the catch trials failed, or (:func:`likelihood_flags`) the others' scale explains the answers
+  worse than coin flips *and* their log-likelihood is significantly below that of an observer who
+  answers like the others (an honest but noisy observer still beats coin flips; where nothing
+  differs, the expected log-likelihood is that of chance, so nobody is flagged for answering at chance).
 * ``groups``: per material × scene, per condition: JOD (Thurstone Case V, maximum likelihood, the
   reference at 0) with the percentile 95 % interval of a bootstrap over observers, the Bradley–Terry
   score of ``choix`` in JOD-equivalents as a cross-check, the share of comparisons won with its exact
@@ -122,17 +123,21 @@ def agreement(X) -> dict:
     Q = np.maximum(P, 1 - P)
     win = X * (D > 1e-9)
     ax = (-2, -1)
+    M = 0.5 * (X + np.swapaxes(X, -1, -2))                          # answers per ordered pair, halved
+    lp, lq = special.log_ndtr(D), special.log_ndtr(-D)
     return {"agree": win.sum(axis=ax), "informative": (X * inf).sum(axis=ax), "expected": (X * Q * inf).sum(axis=ax),
-            "var": (X * Q * (1 - Q) * inf).sum(axis=ax), "loglik": (X * special.log_ndtr(D)).sum(axis=ax),
-            "answers": X.sum(axis=ax)}
+            "var": (X * Q * (1 - Q) * inf).sum(axis=ax), "loglik": (X * lp).sum(axis=ax),
+            "loglik_expected": (M * (P * lp + (1 - P) * lq)).sum(axis=ax),
+            "loglik_var": (M * P * (1 - P) * (lp - lq) ** 2).sum(axis=ax), "answers": X.sum(axis=ax)}
 
 
-def _p_below(k, mean, var) -> float:
-    """P(count ≤ k) for a sum of Bernoulli trials of the given mean and variance (normal approximation
-    with continuity correction)."""
-    if var <= 0:
-        return 1.0 if k >= mean else 0.0
-    return float(special.ndtr((k + 0.5 - mean) / np.sqrt(var)))
+def likelihood_flags(a: dict, alpha: float):
+    """From :func:`agreement`'s result: (z, log-likelihood ratio to chance, flagged). Flagged = the others'
+    scale explains the answers worse than coin flips (ratio < 0) and the log-likelihood is below what an
+    observer answering like the others gets (z < Φ⁻¹(alpha))."""
+    z = (a["loglik"] - a["loglik_expected"]) / np.sqrt(np.maximum(a["loglik_var"], 1e-12))
+    lr = a["loglik"] - a["answers"] * np.log(0.5)
+    return z, lr, (lr < 0) & (z < special.ndtri(alpha)) & (a["answers"] > 0)
 
 
 def screen_observers(design, responses, observers: list[str], opts: AnalysisOptions) -> list[dict]:
@@ -158,8 +163,10 @@ def screen_observers(design, responses, observers: list[str], opts: AnalysisOpti
     agree = np.zeros(O)
     informative = np.zeros(O)
     expected = np.zeros(O)
-    var = np.zeros(O)
     ll = np.zeros(O)
+    tot = {k: np.zeros(O) for k in ("agree", "informative", "expected", "var", "loglik", "loglik_expected",
+                                     "loglik_var", "answers")}
+    z = lr = lflag = np.zeros(O)
     n_ans = np.zeros(O)
     corr = np.full(O, np.nan)
     corr_p = np.full(O, np.nan)
@@ -188,12 +195,11 @@ def screen_observers(design, responses, observers: list[str], opts: AnalysisOpti
             if X.sum() == 0:
                 continue
             a = agreement(X)
-            agree += a["agree"]
-            informative += a["informative"]
-            expected += a["expected"]
-            var += a["var"]
-            ll += a["loglik"]
-            n_ans += a["answers"]
+            for key in tot:
+                tot[key] += a[key]
+        agree, informative, expected, ll, n_ans = (tot[k] for k in ("agree", "informative", "expected", "loglik",
+                                                                    "answers"))
+        z, lr, lflag = likelihood_flags(tot, opts.alpha)
     out = []
     mean_ll = np.where(n_ans > 0, ll / np.maximum(n_ans, 1), np.nan)
     q1, q3 = (np.nanpercentile(mean_ll, [25, 75]) if np.isfinite(mean_ll).sum() >= 4 else (np.nan, np.nan))
@@ -217,13 +223,14 @@ def screen_observers(design, responses, observers: list[str], opts: AnalysisOpti
             ag = float(agree[k] / ni) if ni else None
             e = float(expected[k] / ni) if ni else None
             p = binomial_p_greater(int(agree[k]), ni, 0.5) if ni else None
-            pb = _p_below(agree[k], expected[k], var[k]) if ni else None
-            d.update(agreement=ag, expected_agreement=e, p_chance=p, p_below_expected=pb,
+            d.update(agreement=ag, expected_agreement=e, p_chance=p,
                      mean_loglik=None if np.isnan(mean_ll[k]) else float(mean_ll[k]),
+                     loglik_z=float(z[k]) if n_ans[k] else None, loglik_ratio_chance=float(lr[k]) if n_ans[k] else None,
                      ll_outlier=bool(np.isfinite(q1) and mean_ll[k] < q1 - 1.5 * (q3 - q1)))
-            if p is not None and p > opts.alpha and pb < opts.alpha:
-                reasons.append(f"agreement with the others {ag:.2f} is no better than chance (p = {p:.2f}) and "
-                               f"below the {e:.2f} their scale predicts (p = {pb:.3f})")
+            if lflag[k]:
+                reasons.append(f"the others' scale explains the answers worse than chance (log-likelihood ratio "
+                               f"{lr[k]:.1f}) and below an observer like them (z = {z[k]:.2f}); agreement {ag:.2f} "
+                               f"against {e:.2f} expected")
         d["flagged"] = bool(reasons)
         d["reasons"] = reasons
         out.append(d)

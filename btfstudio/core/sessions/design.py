@@ -480,3 +480,38 @@ def plan_trials(design: Design, observer: str) -> list[Trial]:
             item, swap = next(it)
             main.append(make_trial(design, observer, idx, "main", item, swap))
     return trials + main
+
+
+def dataset_sources(dataset_path) -> list[dict]:
+    """The sources a dataset offers a session: its original and the latest version of every stored model
+    of a registered kind (``derived/model-*``), as design source entries."""
+    from ..models.registry import kind_of_meta
+    from ..store import open_dataset
+    out = [{"id": "original", "kind": "original", "label": "original (measured)"}]
+    with open_dataset(dataset_path) as ds:
+        for name in ds.derived_names():
+            if not name.startswith("model-"):
+                continue
+            versions = ds.derived_versions(name)
+            if not versions:
+                continue
+            d = ds.load_derived(name, versions[-1])
+            k = kind_of_meta(d.meta)
+            if k is None:
+                continue
+            out.append({"id": name[len("model-"):], "kind": "model", "model": str(d.path),
+                        "label": f"{name} v{versions[-1]} ({k.name})"})
+    return out
+
+
+def design_for_dataset(dataset_path, sources: list[dict], options: DesignOptions, *, view=(0.0, 0.0),
+                       light=(45.0, 0.0), name: str = "session", material: str | None = None,
+                       instructions: str = "") -> dict:
+    """A design dict over one dataset and one flat-sample scene (what the Sessions panel builds)."""
+    d = asdict(options)
+    d.update(name=name, instructions=instructions,
+             materials=[{"id": material or Path(dataset_path).stem, "dataset": str(Path(dataset_path).resolve()),
+                         "sources": [{k: v for k, v in s.items() if k != "label"} for s in sources]}],
+             scenes=[{"id": "s0", "view": [float(view[0]), float(view[1])],
+                      "light": [float(light[0]), float(light[1])]}])
+    return d

@@ -200,3 +200,25 @@ def simulate_session(store: SessionStore | str, population: ObserverPopulation, 
     finally:
         if own:
             st.close()
+
+
+def new_session(design, out, *, renderer: str | None = None, overwrite: bool = False,
+                progress: Progress | None = None) -> dict:
+    """``btfstudio session new`` as one call: ``design`` a :class:`Design`, a dict or a JSON path; returns
+    the new file's :meth:`~.store.SessionStore.info` with the renderer and its total render time."""
+    from pathlib import Path
+    from .design import design_from_dict, load_design
+    if isinstance(design, dict):
+        design = design_from_dict(design)
+    elif not isinstance(design, Design):
+        design = load_design(design)
+    r = get_renderer(renderer or design.options.renderer)
+    st = create_session(design, out, renderer=r, overwrite=overwrite, progress=progress)
+    try:
+        info = st.info()
+        info["renderer"] = r.name
+        info["render_ms"] = round(sum(s["render_ms"] or 0 for s in st.stimuli()), 1)
+    finally:
+        st.close()
+    info["path"] = str(Path(out))
+    return info

@@ -1,0 +1,436 @@
+"""The Sessions panel: design a blind comparison session, run it, see the analysis (issue 16).
+
+* **Design** (over the open dataset): the protocol, the sources (the original and every stored model,
+  :func:`~btfstudio.core.sessions.design.dataset_sources`), one flat-sample scene (view, light), trials,
+  catch and practice trials, balanced or active pairs, seed, blank and time limit. **Save design…**
+  writes the JSON that ``btfstudio session new`` reads; **Create session…** renders the stimuli ahead
+  in a background job (:func:`~btfstudio.core.sessions.runner.new_session`) and opens the new file.
+* **Run**: an observer id, the screen, **Start observer window** (full screen, :mod:`btfstudio.app.observer`;
+  the same as ``btfstudio session run S --observer ID``); **Simulate…** answers with the simulated
+  observers of a JSON file in a job (``--simulate``).
+* **Analysis**: **Analyse** runs :func:`~btfstudio.core.sessions.report.analyse_session` in a job, writes
+  the report beside the session file (``NAME.report/``) and shows it; **Export CSV…** writes the answers.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from PySide6.QtCore import Qt, QUrl
+from PySide6.QtGui import QGuiApplication
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QFormLayout, QGroupBox, QHBoxLayout, QLabel,
+                               QLineEdit, QListWidget, QListWidgetItem, QPushButton, QSpinBox, QSplitter, QTextBrowser,
+                               QVBoxLayout, QWidget)
+
+from ...core.errors import BTFStudioError, Cancelled, InputError
+from ...core.sessions.analysis import AnalysisOptions
+from ...core.sessions.design import PAIR_MODES, PROTOCOLS, DesignOptions, dataset_sources, design_for_dataset
+from .base import Panel
+
+PROTOCOL_LABELS = {"2afc-reference": "2AFC with reference", "2afc-noreference": "2AFC without reference (which is real?)",
+                   "rating": "rating 1–5 against the reference"}
+
+
+def _angles(text: str, what: str) -> tuple[float, float]:
+    try:
+        a, b = (float(x) for x in text.split(","))
+    except ValueError:
+        raise InputError(what, "θ,φ in degrees", repr(text)) from None
+    return a, b
+
+
+def report_dir(session_path) -> Path:
+    p = Path(session_path)
+    return p.with_name(p.stem + ".report")
+
+
+class SessionsPanel(Panel):
+    """Design, run and analyse blind comparison sessions."""
+
+    TITLE = "Sessions"
+    ORDER = 70
+    DESCRIPTION = "Blind comparison sessions: design, observer window, simulated observers, JOD analysis"
+
+    def __init__(self, ctx, parent=None):
+        super().__init__(ctx, parent)
+        self.session_path: Path | None = None
+        self.analysis: dict | None = None
+        self.observer_window = None
+        self.job = None
+        self._build()
+        ctx.dataset_changed.connect(self.on_dataset)
+        self.on_dataset(ctx.dataset)
+
+    # ------------------------------------------------------------------ layout
+    def _build(self) -> None:
+        d = DesignOptions()
+        design = QGroupBox("Design (over the open dataset)")
+        f = QFormLayout(design)
+        self.name_edit = QLineEdit("session")
+        f.addRow("Name", self.name_edit)
+        self.protocol_combo = QComboBox()
+        for p in PROTOCOLS:
+            self.protocol_combo.addItem(PROTOCOL_LABELS[p], p)
+        f.addRow("Protocol", self.protocol_combo)
+        self.sources_list = QListWidget()
+        self.sources_list.setObjectName("sources_list")
+        self.sources_list.setMaximumHeight(110)
+        f.addRow("Sources", self.sources_list)
+        self.view_edit = QLineEdit("0,0")
+        self.view_edit.setToolTip("view direction θ,φ in degrees")
+        self.light_edit = QLineEdit("45,0")
+        self.light_edit.setToolTip("light direction θ,φ in degrees")
+        row = QHBoxLayout()
+        row.addWidget(QLabel("view"))
+        row.addWidget(self.view_edit)
+        row.addWidget(QLabel("light"))
+        row.addWidget(self.light_edit)
+        f.addRow("Scene", row)
+        self.trials_spin = self._spin(1, 10000, d.trials)
+        self.catch_spin = self._spin(0, 1000, d.catch)
+        self.practice_spin = self._spin(0, 100, d.practice)
+        row = QHBoxLayout()
+        for lab, w in (("trials", self.trials_spin), ("catch", self.catch_spin), ("practice", self.practice_spin)):
+            row.addWidget(QLabel(lab))
+            row.addWidget(w)
+        f.addRow("Per observer", row)
+        self.pairs_combo = QComboBox()
+        for p in PAIR_MODES:
+            self.pairs_combo.addItem({"balanced": "balanced pairs", "asap": "active selection (ASAP-style)"}[p], p)
+        self.seed_spin = self._spin(0, 2 ** 31 - 1, d.seed)
+        row = QHBoxLayout()
+        row.addWidget(self.pairs_combo)
+        row.addWidget(QLabel("seed"))
+        row.addWidget(self.seed_spin)
+        f.addRow("Pairs", row)
+        self.blank_spin = self._spin(0, 10000, d.blank_ms)
+        self.limit_spin = self._spin(0, 600000, 0)
+        self.limit_spin.setToolTip("presentation time limit in ms (0: until the answer)")
+        row = QHBoxLayout()
+        row.addWidget(QLabel("blank ms"))
+        row.addWidget(self.blank_spin)
+        row.addWidget(QLabel("time limit ms"))
+        row.addWidget(self.limit_spin)
+        f.addRow("Timing", row)
+        row = QHBoxLayout()
+        self.save_design_button = QPushButton("Save design…")
+        self.save_design_button.clicked.connect(lambda: self.save_design_dialog())
+        self.create_button = QPushButton("Create session…")
+        self.create_button.setToolTip("render every stimulus ahead (headless) and write a session file")
+        self.create_button.clicked.connect(lambda: self.create_dialog())
+        row.addWidget(self.save_design_button)
+        row.addWidget(self.create_button)
+        f.addRow(row)
+        self.design_hint = QLabel("")
+        self.design_hint.setWordWrap(True)
+        f.addRow(self.design_hint)
+
+        run = QGroupBox("Session and run")
+        g = QFormLayout(run)
+        self.session_label = QLabel("No session open")
+        self.session_label.setWordWrap(True)
+        self.session_label.setTextInteractionFlags(Qt.TextSelectableByMouse)
+        open_button = QPushButton("Open…")
+        open_button.clicked.connect(lambda: self.open_dialog())
+        g.addRow(self.session_label)
+        g.addRow("Session file", open_button)
+        self.observer_edit = QLineEdit()
+        self.observer_edit.setPlaceholderText("an id, e.g. P01 (no name)")
+        g.addRow("Observer", self.observer_edit)
+        self.screen_combo = QComboBox()
+        for k, s in enumerate(QGuiApplication.screens()):
+            self.screen_combo.addItem(f"{k}: {s.name()} {s.size().width()}×{s.size().height()}", k)
+        self.windowed_check = QCheckBox("windowed")
+        row = QHBoxLayout()
+        row.addWidget(self.screen_combo, 1)
+        row.addWidget(self.windowed_check)
+        g.addRow("Screen", row)
+        row = QHBoxLayout()
+        self.run_button = QPushButton("Start observer window")
+        self.run_button.clicked.connect(lambda: self.start_observer())
+        self.simulate_button = QPushButton("Simulate…")
+        self.simulate_button.setToolTip("answer with the simulated observers of a JSON file")
+        self.simulate_button.clicked.connect(lambda: self.simulate_dialog())
+        row.addWidget(self.run_button)
+        row.addWidget(self.simulate_button)
+        g.addRow(row)
+        row = QHBoxLayout()
+        self.bootstrap_spin = self._spin(10, 100000, AnalysisOptions().bootstrap)
+        self.keep_flagged_check = QCheckBox("keep flagged observers")
+        row.addWidget(QLabel("bootstrap"))
+        row.addWidget(self.bootstrap_spin)
+        row.addWidget(self.keep_flagged_check)
+        g.addRow("Analysis", row)
+        row = QHBoxLayout()
+        self.analyse_button = QPushButton("Analyse")
+        self.analyse_button.clicked.connect(lambda: self.analyse())
+        self.export_button = QPushButton("Export CSV…")
+        self.export_button.clicked.connect(lambda: self.export_dialog())
+        row.addWidget(self.analyse_button)
+        row.addWidget(self.export_button)
+        g.addRow(row)
+        self.summary_label = QLabel("")
+        self.summary_label.setWordWrap(True)
+        self.summary_label.setObjectName("summary_label")
+        g.addRow(self.summary_label)
+
+        left = QWidget()
+        ll = QVBoxLayout(left)
+        ll.setContentsMargins(0, 0, 0, 0)
+        ll.addWidget(design)
+        ll.addWidget(run)
+        ll.addStretch(1)
+        self.report_view = QTextBrowser()
+        self.report_view.setObjectName("report_view")
+        self.report_view.setOpenExternalLinks(False)
+        self.report_view.setPlaceholderText("Analyse a session to see its report here.")
+        split = QSplitter(Qt.Horizontal)
+        split.addWidget(left)
+        split.addWidget(self.report_view)
+        split.setStretchFactor(0, 0)
+        split.setStretchFactor(1, 1)
+        split.setSizes([430, 900])
+        lay = QVBoxLayout(self)
+        lay.addWidget(split)
+        self._update_buttons()
+
+    @staticmethod
+    def _spin(lo, hi, v):
+        s = QSpinBox()
+        s.setRange(lo, hi)
+        s.setValue(int(v))
+        return s
+
+    # ------------------------------------------------------------------ design
+    def on_dataset(self, ds) -> None:
+        self.sources_list.clear()
+        self.ds_path = None if ds is None else Path(ds.path)
+        if ds is None:
+            self.design_hint.setText("Open a dataset to design a session over it (or open a session file).")
+        else:
+            try:
+                sources = dataset_sources(ds.path)
+            except BTFStudioError as exc:
+                sources = [{"id": "original", "kind": "original", "label": "original (measured)"}]
+                self.ctx.log(f"Sessions: {exc}", "warning")
+            for s in sources:
+                it = QListWidgetItem(s["label"])
+                it.setData(Qt.UserRole, s)
+                it.setFlags(it.flags() | Qt.ItemIsUserCheckable)
+                it.setCheckState(Qt.Checked)
+                if s["kind"] == "original":
+                    it.setFlags(it.flags() & ~Qt.ItemIsUserCheckable)   # the reference is always in
+                self.sources_list.addItem(it)
+            self.name_edit.setText(f"{ds.material or Path(ds.path).stem} models")
+            n = len(sources) - 1
+            self.design_hint.setText(f"{n} stored model(s) of {Path(ds.path).name}" if n else
+                                     "This dataset has no stored model yet: fit one (Models panels) to compare it.")
+        self._update_buttons()
+
+    def design_dict(self) -> dict:
+        """The design the controls describe (raises InputError for bad angles or too few sources)."""
+        if self.ds_path is None:
+            raise InputError("Sessions panel", "an open dataset to design over", "none")
+        sources = [self.sources_list.item(k).data(Qt.UserRole) for k in range(self.sources_list.count())
+                   if self.sources_list.item(k).checkState() == Qt.Checked]
+        if len(sources) < 2:
+            raise InputError("sources", "the original and at least one model", f"{len(sources)} source(s)")
+        opts = DesignOptions(protocol=self.protocol_combo.currentData(), trials=self.trials_spin.value(),
+                             pairs=self.pairs_combo.currentData(), catch=self.catch_spin.value(),
+                             practice=self.practice_spin.value(), seed=self.seed_spin.value(),
+                             blank_ms=self.blank_spin.value(), time_limit_ms=self.limit_spin.value() or None)
+        return design_for_dataset(self.ds_path, sources, opts, view=_angles(self.view_edit.text(), "view"),
+                                  light=_angles(self.light_edit.text(), "light"), name=self.name_edit.text())
+
+    def save_design(self, path) -> Path:
+        import json
+        from ...core import atomic
+        atomic.write_text(path, json.dumps(self.design_dict(), indent=1))
+        self.ctx.log(f"design written to {path} (btfstudio session new {path} --out S.sqlite)")
+        return Path(path)
+
+    def save_design_dialog(self):
+        p, _ = QFileDialog.getSaveFileName(self, "Save session design", "design.json", "JSON (*.json)")
+        if p:
+            try:
+                self.save_design(p)
+            except BTFStudioError as exc:
+                self.ctx.log(f"Sessions: {exc}", "error")
+
+    def create(self, out, overwrite: bool = False):
+        """Create a session file from the controls in a job (stimuli rendered ahead); returns the Job."""
+        from ...core.sessions.runner import new_session
+        try:
+            d = self.design_dict()
+        except BTFStudioError as exc:
+            self.ctx.log(f"Sessions: {exc}", "error")
+            self.design_hint.setText(str(exc))
+            return None
+        self._busy(True)
+        self.job = self.submit(new_session, d, str(out), overwrite=overwrite, title="Render session stimuli",
+                               on_done=self._on_created, on_error=self._on_failed)
+        return self.job
+
+    def create_dialog(self):
+        p, _ = QFileDialog.getSaveFileName(self, "New session file", "session.sqlite", "Session (*.sqlite)")
+        if p:
+            return self.create(p, overwrite=Path(p).exists())
+        return None
+
+    def _on_created(self, info) -> None:
+        self._busy(False)
+        self.design_hint.setText(f"created {Path(info['path']).name}")
+        self.ctx.log(f"session {info['path']}: {info['conditions']} conditions, {info['stimuli']} stimuli rendered "
+                     f"in {info['render_ms']:.0f} ms")
+        self.open_session(info["path"])
+
+    # ------------------------------------------------------------------ session file
+    def open_session(self, path) -> bool:
+        from ...core.sessions.store import open_session
+        try:
+            with open_session(path) as st:
+                info = st.info()
+                n_ans = {o["id"]: st.n_answered(o["id"]) for o in st.observers()}
+        except BTFStudioError as exc:
+            self.ctx.log(f"Sessions: {exc}", "error")
+            return False
+        self.session_path = Path(path)
+        self.session_label.setText(f"{Path(path).name}: “{info['name']}”, {info['protocol']}, {info['conditions']} "
+                                   f"conditions, {info['observers']} observers, {info['responses']} answers")
+        self.session_label.setToolTip("\n".join(f"{k}: {v} answers" for k, v in n_ans.items()) or str(path))
+        rep = report_dir(path) / "index.html"
+        if rep.exists():
+            self.show_report(rep)
+        self._update_buttons()
+        return True
+
+    def open_dialog(self):
+        p, _ = QFileDialog.getOpenFileName(self, "Open session", "", "Session (*.sqlite);;All files (*)")
+        if p:
+            self.open_session(p)
+
+    # ------------------------------------------------------------------ run
+    def start_observer(self, observer: str | None = None, fullscreen: bool | None = None):
+        """Open the observer window for ``observer`` (default: the id typed); returns the window."""
+        from ..observer import ObserverWindow
+        obs = (observer or self.observer_edit.text()).strip()
+        if self.session_path is None or not obs:
+            self.ctx.log("Sessions: open a session and type an observer id first", "warning")
+            return None
+        full = (not self.windowed_check.isChecked()) if fullscreen is None else fullscreen
+        try:
+            w = ObserverWindow(self.session_path, obs, screen=self.screen_combo.currentData(), fullscreen=full)
+        except BTFStudioError as exc:
+            self.ctx.log(f"Sessions: {exc}", "error")
+            return None
+        w.setAttribute(Qt.WA_DeleteOnClose)
+        w.finished.connect(self._on_observer_done)
+        self.observer_window = w
+        w.open()
+        return w
+
+    def _on_observer_done(self, res) -> None:
+        self.observer_window = None
+        self.ctx.log(f"observer {res['observer']}: {res['answered']} of {res['total']} trials answered")
+        if self.session_path is not None:
+            self.open_session(self.session_path)
+
+    def simulate(self, observers_json):
+        """Answer the session with the simulated observers of ``observers_json`` in a job; returns the Job."""
+        from ...core.sessions.runner import simulate_session
+        from ...core.sessions.simulate import load_observers
+        if self.session_path is None:
+            return None
+        try:
+            pop = load_observers(observers_json)
+        except BTFStudioError as exc:
+            self.ctx.log(f"Sessions: {exc}", "error")
+            return None
+        self._busy(True)
+        self.job = self.submit(simulate_session, str(self.session_path), pop, title="Simulated observers",
+                               on_done=self._on_simulated, on_error=self._on_failed)
+        return self.job
+
+    def simulate_dialog(self):
+        p, _ = QFileDialog.getOpenFileName(self, "Simulated observers", "", "JSON (*.json)")
+        if p:
+            return self.simulate(p)
+        return None
+
+    def _on_simulated(self, res) -> None:
+        self._busy(False)
+        self.ctx.log(f"{res['observers']} simulated observers: {res['responses']} answers stored")
+        self.open_session(self.session_path)
+
+    # ------------------------------------------------------------------ analysis
+    def analyse(self):
+        """Analyse the open session in a job and show the report; returns the Job."""
+        from ...core.sessions.report import analyse_session
+        if self.session_path is None:
+            return None
+        opts = AnalysisOptions(bootstrap=self.bootstrap_spin.value(),
+                               exclude_flagged=not self.keep_flagged_check.isChecked())
+        self._busy(True)
+        self.job = self.submit(analyse_session, str(self.session_path), str(report_dir(self.session_path)), opts,
+                               title="Analyse session", on_done=self._on_analysed, on_error=self._on_failed)
+        return self.job
+
+    def _on_analysed(self, res) -> None:
+        self._busy(False)
+        self.analysis = res
+        parts = [f"{len(res['observers'])} observers, {res['main_responses']} answers; flagged: "
+                 f"{', '.join(res['flagged']) or 'none'}"]
+        m = res["metrics"]
+        if m.get("spearman_score_texsim") is not None:
+            parts.append(f"Spearman {res['score'].upper()} vs texture similarity {m['spearman_score_texsim']:.2f}")
+        self.summary_label.setText("; ".join(parts))
+        self.show_report(res["report"])
+        self.ctx.log(f"session analysed: report {res['report']}")
+
+    def show_report(self, index_html) -> None:
+        p = Path(index_html).resolve()
+        self.report_view.setSearchPaths([str(p.parent)])
+        self.report_view.setSource(QUrl.fromLocalFile(str(p)))
+
+    def export(self, out) -> dict:
+        from ...core.sessions.report import export_csv
+        from ...core.sessions.store import open_session
+        with open_session(self.session_path) as st:
+            res = export_csv(st, out)
+        self.ctx.log(f"{res['rows']} answers written to {out}")
+        return res
+
+    def export_dialog(self):
+        if self.session_path is None:
+            return
+        p, _ = QFileDialog.getSaveFileName(self, "Export answers", str(self.session_path.with_suffix(".csv")),
+                                           "CSV (*.csv)")
+        if p:
+            self.export(p)
+
+    # ------------------------------------------------------------------ state
+    def _on_failed(self, exc) -> None:
+        self._busy(False)
+        if not isinstance(exc, Cancelled):
+            self.ctx.log(f"Sessions: {exc}", "error")
+            self.summary_label.setText(str(exc))
+
+    def _busy(self, b: bool) -> None:
+        self.busy = bool(b)
+        self._update_buttons()
+
+    def _update_buttons(self) -> None:
+        busy = getattr(self, "busy", False)
+        has_ds = getattr(self, "ds_path", None) is not None
+        n_src = self.sources_list.count()
+        self.create_button.setEnabled(has_ds and n_src >= 2 and not busy)
+        self.save_design_button.setEnabled(has_ds and n_src >= 2)
+        has = self.session_path is not None
+        for b in (self.run_button, self.simulate_button, self.analyse_button, self.export_button):
+            b.setEnabled(has and not busy)
+
+    def shutdown(self) -> None:
+        if self.observer_window is not None:
+            self.observer_window.close()
+
+
+PANEL = SessionsPanel
