@@ -35,7 +35,7 @@ from scipy import special, stats
 from ..errors import InputError
 from ..progress import Progress, report
 from .scaling import (SIGMA_JOD, binomial_p_greater, binomial_p_less, bootstrap_observers, bradley_terry,
-                      clopper_pearson, thurstone_fit)
+                      clopper_pearson, corrected_percentiles, thurstone_fit)
 
 __all__ = ["AnalysisOptions", "analyse", "observer_counts", "screen_observers", "spearman"]
 
@@ -278,8 +278,8 @@ def _bootstrap_means(S, N, n_boot, seed, level):
     with np.errstate(invalid="ignore", divide="ignore"):
         samples = bs / bn
         mos = S.sum(0) / N.sum(0)
-    a = (1 - level) / 2
-    lo, hi = np.nanquantile(samples, [a, 1 - a], axis=0)
+    samples = np.where(np.isfinite(samples), samples, mos[None])
+    lo, hi = corrected_percentiles(samples, mos, O, level)
     return mos, lo, hi
 
 

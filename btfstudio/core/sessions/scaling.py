@@ -17,7 +17,7 @@ from scipy import special, stats
 
 from ..errors import InputError
 
-__all__ = ["SIGMA_JOD", "clopper_pearson", "binomial_p_greater", "binomial_p_less", "thurstone_fit",
+__all__ = ["SIGMA_JOD", "corrected_percentiles", "clopper_pearson", "binomial_p_greater", "binomial_p_less", "thurstone_fit",
            "thurstone_probability", "bootstrap_observers", "bradley_terry", "LOGIT_75"]
 
 #: σ of Thurstone Case V in JOD units: Φ(1/σ) = 0.75
@@ -156,7 +156,7 @@ def bootstrap_observers(observer_counts, anchor: int = 0, *, n_boot: int = 500, 
     Returns
     -------
     dict with ``scale`` (..., n) the fit to all observers, ``lower``, ``upper`` (..., n) the
-    percentile interval and ``samples`` (..., n_boot, n).
+    percentile interval (:func:`corrected_percentiles`) and ``samples`` (..., n_boot, n).
     """
     X = np.asarray(observer_counts, float)
     if X.ndim < 3:
@@ -172,10 +172,20 @@ def bootstrap_observers(observer_counts, anchor: int = 0, *, n_boot: int = 500, 
     Cb = np.einsum("sbo,sok->sbk", M, Xf).reshape(S, n_boot, n, n)
     samples = thurstone_fit(Cb, anchor, prior_sd=prior_sd)
     full = thurstone_fit(Xf.sum(axis=1).reshape(S, n, n), anchor, prior_sd=prior_sd)
-    a = (1.0 - level) / 2.0
-    lo, hi = np.quantile(samples, [a, 1.0 - a], axis=1)
+    lo, hi = corrected_percentiles(samples, full, O, level)
     return {"scale": full.reshape(lead + (n,)), "lower": lo.reshape(lead + (n,)), "upper": hi.reshape(lead + (n,)),
             "samples": samples.reshape(lead + (n_boot, n))}
+
+
+def corrected_percentiles(samples, estimate, n_units: int, level: float = 0.95):
+    """Percentile interval of bootstrap ``samples`` (S, B, n) around ``estimate`` (S, n), its deviations
+    from the estimate widened by √(N/(N−1)) for N resampled units: resampling N of N units gives a
+    bootstrap variance (N−1)/N of the sampling variance (Efron & Tibshirani 1993, ch. 5), which matters
+    with the 10–30 observers of a session."""
+    a = (1.0 - level) / 2.0
+    q_lo, q_hi = np.quantile(samples, [a, 1.0 - a], axis=-2)
+    f = np.sqrt(n_units / (n_units - 1.0)) if n_units > 1 else 1.0
+    return estimate + f * (q_lo - estimate), estimate + f * (q_hi - estimate)
 
 
 def bradley_terry(counts, anchor: int = 0, alpha: float = 0.01) -> np.ndarray:
