@@ -40,8 +40,9 @@ class Section:
 
     def image(self, name: str, image, caption: str = "", *, srgb: bool = True, exposure: float = 1.0,
               width: int | None = None) -> Path:
-        """Add an image: float linear RGB (encoded to sRGB), uint8 or a path to an existing PNG."""
-        fname = f"{_slug(self.title)}-{_slug(name)}.png"
+        """Add an image: float linear RGB (encoded to sRGB), uint8 or a path to an existing PNG or SVG."""
+        ext = ".svg" if isinstance(image, (str, Path)) and Path(image).suffix.lower() == ".svg" else ".png"
+        fname = f"{_slug(self.title)}-{_slug(name)}{ext}"
         path = self.report.out / "img" / fname
         if isinstance(image, (str, Path)):
             data = Path(image).read_bytes()

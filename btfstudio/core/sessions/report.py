@@ -148,7 +148,7 @@ def write_report(store, analysis: dict, out) -> Path:
                                         [c["correct_lower"] for c in models], [c["correct_upper"] for c in models],
                                         title=f"Original picked as the real one, {gid}",
                                         ylabel="correct-pick rate, Clopper–Pearson 95 %",
-                                        hlines=[(thr, f"{thr:.0%} threshold"), (0.5, "chance")], legend="rate")
+                                        hlines=[(thr, f"{thr:.0%}"), (0.5, "chance")], legend="rate")
             dname = f"detect-{slug}.svg"
             atomic.write_text(out / dname, det, durable=False)
             parts.append(f"<p><img src='{dname}'></p>")
