@@ -298,9 +298,13 @@ class ObserverWindow(QWidget):
             tag = "Practice" if self.trial.block == "practice" else \
                 f"{self.runner.answered() + 1} / {self.runner.total}"
             p.drawText(QRect(0, self.height() - 40, self.width() - 20, 30), Qt.AlignRight | Qt.AlignVCenter, tag)
-            if "reference" in lay and self.design.protocol == "2afc-reference" and self.state == STIMULUS:
+            if "reference" in lay and self.state == STIMULUS:
                 r = lay["reference"]
-                p.drawText(QRect(r.right() + 12, r.top(), 200, 30), Qt.AlignLeft | Qt.AlignTop, "reference")
+                if self.design.protocol == "2afc-reference":
+                    p.drawText(QRect(r.right() + 12, r.top(), 200, 30), Qt.AlignLeft | Qt.AlignTop, "reference")
+                else:
+                    p.drawText(QRect(r.left(), r.top() - 34, r.width(), 30), Qt.AlignHCenter | Qt.AlignBottom,
+                               "reference")
         p.end()
 
     def closeEvent(self, ev) -> None:
@@ -315,6 +319,11 @@ class ObserverWindow(QWidget):
         super().closeEvent(ev)
 
 
+def _exec(app) -> int:
+    """Run the event loop (a seam for tests, as :func:`btfstudio.app.main._exec`)."""
+    return int(app.exec())
+
+
 def run_observer_window(session_path, observer: str, *, name: str | None = None, screen: int | None = None,
                         fullscreen: bool = True) -> dict:
     """Open the observer window and run the Qt event loop until it closes; returns its summary."""
@@ -323,5 +332,5 @@ def run_observer_window(session_path, observer: str, *, name: str | None = None,
     out = {}
     win.finished.connect(out.update)
     win.open()
-    app.exec()
+    _exec(app)
     return out or {"observer": observer, "answered": 0, "total": 0, "done": False}

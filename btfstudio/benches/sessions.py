@@ -56,13 +56,6 @@ def add_arguments(p):
     p.add_argument("--baseline-fits", type=int, default=200, help="scipy fits timed for the baseline (extrapolated)")
 
 
-def _load():
-    try:
-        return float(os.getloadavg()[0])
-    except OSError:
-        return None
-
-
 def bench_design(repeats: int = 4, catch: int = 4, practice: int = 2, seed: int = 0, size: int = 48) -> dict:
     srcs = [{"id": "original"}] + [{"id": f"{name}{k + 1}", "kind": "distorted", "distortion": name, "strength": s}
                                    for k, (name, s) in enumerate(DISTORTIONS)]
@@ -298,8 +291,8 @@ def kill_run(work, *, kills: int = 10, seed: int = 0, observers: int = 3, trials
 
 
 def run(args) -> dict:
-    load0 = _load()
-    out = {"stage": STAGE, "load_before": load0, "cpus": os.cpu_count()}
+    from ._common import speedup
+    out = {"stage": STAGE}
     with tempfile.TemporaryDirectory(prefix="btf-bench-sessions-") as tmp:
         tmp = Path(tmp)
         out.update(pipeline_session(tmp, args))
@@ -309,12 +302,11 @@ def run(args) -> dict:
         base = per * cov["fits"]
         out.update(baseline=f"each bootstrap replicate fitted alone with scipy.optimize.minimize (L-BFGS-B, analytic "
                             f"gradient), {args.baseline_fits} fits timed and extrapolated to {cov['fits']}",
-                   baseline_seconds=round(base, 3), speedup=round(base / max(cov["seconds"], 1e-9), 1),
+                   baseline_seconds=round(base, 3), speedup=speedup(base, cov["seconds"], 1),
                    baseline_max_abs_difference=round(dev, 6))
         if args.kills:
             k = kill_run(tmp / "kill", kills=args.kills, seed=args.seed)
             runs = k.pop("kill_runs")
             out.update(k)
             out["kill_stored_per_run"] = [r["stored"] for r in runs]
-    out["load_after"] = _load()
     return out

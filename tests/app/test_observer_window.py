@@ -157,3 +157,30 @@ def test_rating_keys_and_large_screenshot(qtbot, tmp_path):
     assert [x["answer"] for x in st.responses()] == ["4", "1"] and all(x["chosen"] is None for x in st.responses())
     st.close()
     w.close()
+
+
+def test_cli_session_run_opens_the_window(qtbot, tmp_path, monkeypatch, capsys):
+    """`btfstudio session run S --observer ID --windowed` opens the observer window (the event loop is
+    replaced by a scripted observer: start, one answer, close)."""
+    import btfstudio.app.observer as obs_mod
+    from btfstudio.cli import main
+    from btfstudio.core.sessions.store import open_session
+    path = _session(tmp_path, trials=2, catch=0, practice=0, blank_ms=0)
+    seen = {}
+
+    def fake_exec(app):
+        from PySide6.QtWidgets import QApplication
+        w = next(x for x in QApplication.topLevelWidgets() if isinstance(x, obs_mod.ObserverWindow) and x.isVisible())
+        seen["fullscreen"] = w.isFullScreen()
+        w.start()
+        qtbot.waitUntil(lambda: w.state == "stimulus", timeout=3000)
+        w.answer("right")
+        w.close()
+        return 0
+
+    monkeypatch.setattr(obs_mod, "_exec", fake_exec)
+    assert main(["session", "run", str(path), "--observer", "P9", "--windowed"]) == 0
+    assert "1 of 2 trials answered" in capsys.readouterr().out and seen["fullscreen"] is False
+    with open_session(path) as st:
+        assert [r["answer"] for r in st.responses("P9")] == ["right"]
+        assert st.observers()[0]["kind"] == "person" and st.observers()[0]["name"] is None

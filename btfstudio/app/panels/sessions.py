@@ -18,12 +18,13 @@ from pathlib import Path
 from PySide6.QtCore import Qt, QUrl
 from PySide6.QtGui import QGuiApplication
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QFormLayout, QGroupBox, QHBoxLayout, QLabel,
-                               QLineEdit, QListWidget, QListWidgetItem, QPushButton, QSpinBox, QSplitter, QTextBrowser,
+                               QLineEdit, QListWidget, QListWidgetItem, QPushButton, QSplitter, QTextBrowser,
                                QVBoxLayout, QWidget)
 
-from ...core.errors import BTFStudioError, Cancelled, InputError
+from ...core.errors import BTFStudioError, InputError
 from ...core.sessions.analysis import AnalysisOptions
 from ...core.sessions.design import PAIR_MODES, PROTOCOLS, DesignOptions, dataset_sources, design_for_dataset
+from ..forms import SEED_MAX, add_row, combo_box, spin_box
 from .base import Panel
 
 PROTOCOL_LABELS = {"2afc-reference": "2AFC with reference", "2afc-noreference": "2AFC without reference (which is real?)",
@@ -55,61 +56,44 @@ class SessionsPanel(Panel):
         self.session_path: Path | None = None
         self.analysis: dict | None = None
         self.observer_window = None
-        self.job = None
+        self.ds_path: Path | None = None
         self._build()
-        ctx.dataset_changed.connect(self.on_dataset)
-        self.on_dataset(ctx.dataset)
+        self.follow_dataset()
+        if ctx.dataset is None:
+            self.on_dataset(None)
 
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
         d = DesignOptions()
         design = QGroupBox("Design (over the open dataset)")
         f = QFormLayout(design)
-        self.name_edit = QLineEdit("session")
-        f.addRow("Name", self.name_edit)
-        self.protocol_combo = QComboBox()
-        for p in PROTOCOLS:
-            self.protocol_combo.addItem(PROTOCOL_LABELS[p], p)
-        f.addRow("Protocol", self.protocol_combo)
+        self.name_edit = add_row(f, "Name", QLineEdit("session"))
+        self.protocol_combo = add_row(f, "Protocol", combo_box([(p, PROTOCOL_LABELS[p]) for p in PROTOCOLS],
+                                                               d.protocol))
         self.sources_list = QListWidget()
         self.sources_list.setObjectName("sources_list")
         self.sources_list.setMaximumHeight(110)
-        f.addRow("Sources", self.sources_list)
-        self.view_edit = QLineEdit("0,0")
-        self.view_edit.setToolTip("view direction θ,φ in degrees")
-        self.light_edit = QLineEdit("45,0")
-        self.light_edit.setToolTip("light direction θ,φ in degrees")
+        add_row(f, "Sources", self.sources_list, tooltip="the original (the reference) and the stored models")
         row = QHBoxLayout()
-        row.addWidget(QLabel("view"))
-        row.addWidget(self.view_edit)
-        row.addWidget(QLabel("light"))
-        row.addWidget(self.light_edit)
+        self.view_edit = add_row(row, "view", QLineEdit("0,0"), tooltip="view direction θ,φ in degrees")
+        self.light_edit = add_row(row, "light", QLineEdit("45,0"), tooltip="light direction θ,φ in degrees")
         f.addRow("Scene", row)
-        self.trials_spin = self._spin(1, 10000, d.trials)
-        self.catch_spin = self._spin(0, 1000, d.catch)
-        self.practice_spin = self._spin(0, 100, d.practice)
         row = QHBoxLayout()
-        for lab, w in (("trials", self.trials_spin), ("catch", self.catch_spin), ("practice", self.practice_spin)):
-            row.addWidget(QLabel(lab))
-            row.addWidget(w)
+        self.trials_spin = add_row(row, "trials", spin_box(1, 10000, d.trials, tooltip="test trials per observer"))
+        self.catch_spin = add_row(row, "catch", spin_box(0, 1000, d.catch, tooltip="catch trials per observer"))
+        self.practice_spin = add_row(row, "practice", spin_box(0, 100, d.practice, tooltip="practice trials"))
         f.addRow("Per observer", row)
-        self.pairs_combo = QComboBox()
-        for p in PAIR_MODES:
-            self.pairs_combo.addItem({"balanced": "balanced pairs", "asap": "active selection (ASAP-style)"}[p], p)
-        self.seed_spin = self._spin(0, 2 ** 31 - 1, d.seed)
         row = QHBoxLayout()
+        self.pairs_combo = combo_box([(p, {"balanced": "balanced pairs", "asap": "active selection (ASAP-style)"}[p])
+                                      for p in PAIR_MODES], d.pairs)
         row.addWidget(self.pairs_combo)
-        row.addWidget(QLabel("seed"))
-        row.addWidget(self.seed_spin)
+        self.seed_spin = add_row(row, "seed", spin_box(0, SEED_MAX, d.seed))
         f.addRow("Pairs", row)
-        self.blank_spin = self._spin(0, 10000, d.blank_ms)
-        self.limit_spin = self._spin(0, 600000, 0)
-        self.limit_spin.setToolTip("presentation time limit in ms (0: until the answer)")
         row = QHBoxLayout()
-        row.addWidget(QLabel("blank ms"))
-        row.addWidget(self.blank_spin)
-        row.addWidget(QLabel("time limit ms"))
-        row.addWidget(self.limit_spin)
+        self.blank_spin = add_row(row, "blank ms", spin_box(0, 10000, d.blank_ms))
+        self.limit_spin = add_row(row, "time limit ms", spin_box(0, 600000, 0, special="none",
+                                                                 tooltip="presentation time limit (none: until "
+                                                                         "the answer)"))
         f.addRow("Timing", row)
         row = QHBoxLayout()
         self.save_design_button = QPushButton("Save design…")
@@ -133,14 +117,12 @@ class SessionsPanel(Panel):
         open_button.clicked.connect(lambda: self.open_dialog())
         g.addRow(self.session_label)
         g.addRow("Session file", open_button)
-        self.observer_edit = QLineEdit()
+        self.observer_edit = add_row(g, "Observer", QLineEdit())
         self.observer_edit.setPlaceholderText("an id, e.g. P01 (no name)")
-        g.addRow("Observer", self.observer_edit)
-        self.screen_combo = QComboBox()
-        for k, s in enumerate(QGuiApplication.screens()):
-            self.screen_combo.addItem(f"{k}: {s.name()} {s.size().width()}×{s.size().height()}", k)
-        self.windowed_check = QCheckBox("windowed")
         row = QHBoxLayout()
+        self.screen_combo = combo_box([(k, f"{k}: {sc.name()} {sc.size().width()}×{sc.size().height()}")
+                                       for k, sc in enumerate(QGuiApplication.screens())])
+        self.windowed_check = QCheckBox("windowed")
         row.addWidget(self.screen_combo, 1)
         row.addWidget(self.windowed_check)
         g.addRow("Screen", row)
@@ -154,10 +136,9 @@ class SessionsPanel(Panel):
         row.addWidget(self.simulate_button)
         g.addRow(row)
         row = QHBoxLayout()
-        self.bootstrap_spin = self._spin(10, 100000, AnalysisOptions().bootstrap)
+        self.bootstrap_spin = add_row(row, "bootstrap", spin_box(10, 100000, AnalysisOptions().bootstrap,
+                                                                 tooltip="replicates of the bootstrap over observers"))
         self.keep_flagged_check = QCheckBox("keep flagged observers")
-        row.addWidget(QLabel("bootstrap"))
-        row.addWidget(self.bootstrap_spin)
         row.addWidget(self.keep_flagged_check)
         g.addRow("Analysis", row)
         row = QHBoxLayout()
@@ -190,15 +171,9 @@ class SessionsPanel(Panel):
         split.setStretchFactor(1, 1)
         split.setSizes([430, 900])
         lay = QVBoxLayout(self)
-        lay.addWidget(split)
-        self._update_buttons()
-
-    @staticmethod
-    def _spin(lo, hi, v):
-        s = QSpinBox()
-        s.setRange(lo, hi)
-        s.setValue(int(v))
-        return s
+        lay.addWidget(split, 1)
+        lay.addWidget(self.job_bar())
+        self.update_controls()
 
     # ------------------------------------------------------------------ design
     def on_dataset(self, ds) -> None:
@@ -224,7 +199,7 @@ class SessionsPanel(Panel):
             n = len(sources) - 1
             self.design_hint.setText(f"{n} stored model(s) of {Path(ds.path).name}" if n else
                                      "This dataset has no stored model yet: fit one (Models panels) to compare it.")
-        self._update_buttons()
+        self.update_controls()
 
     def design_dict(self) -> dict:
         """The design the controls describe (raises InputError for bad angles or too few sources)."""
@@ -265,10 +240,8 @@ class SessionsPanel(Panel):
             self.ctx.log(f"Sessions: {exc}", "error")
             self.design_hint.setText(str(exc))
             return None
-        self._busy(True)
-        self.job = self.submit(new_session, d, str(out), overwrite=overwrite, title="Render session stimuli",
-                               on_done=self._on_created, on_error=self._on_failed)
-        return self.job
+        return self.run_job(new_session, d, str(out), overwrite=overwrite, title="Render session stimuli",
+                            done=self._on_created, failed=self._on_failed)
 
     def create_dialog(self):
         p, _ = QFileDialog.getSaveFileName(self, "New session file", "session.sqlite", "Session (*.sqlite)")
@@ -277,7 +250,6 @@ class SessionsPanel(Panel):
         return None
 
     def _on_created(self, info) -> None:
-        self._busy(False)
         self.design_hint.setText(f"created {Path(info['path']).name}")
         self.ctx.log(f"session {info['path']}: {info['conditions']} conditions, {info['stimuli']} stimuli rendered "
                      f"in {info['render_ms']:.0f} ms")
@@ -300,7 +272,7 @@ class SessionsPanel(Panel):
         rep = report_dir(path) / "index.html"
         if rep.exists():
             self.show_report(rep)
-        self._update_buttons()
+        self.update_controls()
         return True
 
     def open_dialog(self):
@@ -345,10 +317,8 @@ class SessionsPanel(Panel):
         except BTFStudioError as exc:
             self.ctx.log(f"Sessions: {exc}", "error")
             return None
-        self._busy(True)
-        self.job = self.submit(simulate_session, str(self.session_path), pop, title="Simulated observers",
-                               on_done=self._on_simulated, on_error=self._on_failed)
-        return self.job
+        return self.run_job(simulate_session, str(self.session_path), pop, title="Simulated observers",
+                            done=self._on_simulated, failed=self._on_failed)
 
     def simulate_dialog(self):
         p, _ = QFileDialog.getOpenFileName(self, "Simulated observers", "", "JSON (*.json)")
@@ -357,7 +327,6 @@ class SessionsPanel(Panel):
         return None
 
     def _on_simulated(self, res) -> None:
-        self._busy(False)
         self.ctx.log(f"{res['observers']} simulated observers: {res['responses']} answers stored")
         self.open_session(self.session_path)
 
@@ -369,13 +338,10 @@ class SessionsPanel(Panel):
             return None
         opts = AnalysisOptions(bootstrap=self.bootstrap_spin.value(),
                                exclude_flagged=not self.keep_flagged_check.isChecked())
-        self._busy(True)
-        self.job = self.submit(analyse_session, str(self.session_path), str(report_dir(self.session_path)), opts,
-                               title="Analyse session", on_done=self._on_analysed, on_error=self._on_failed)
-        return self.job
+        return self.run_job(analyse_session, str(self.session_path), str(report_dir(self.session_path)), opts,
+                            title="Analyse session", done=self._on_analysed, failed=self._on_failed)
 
     def _on_analysed(self, res) -> None:
-        self._busy(False)
         self.analysis = res
         parts = [f"{len(res['observers'])} observers, {res['main_responses']} answers; flagged: "
                  f"{', '.join(res['flagged']) or 'none'}"]
@@ -409,18 +375,11 @@ class SessionsPanel(Panel):
 
     # ------------------------------------------------------------------ state
     def _on_failed(self, exc) -> None:
-        self._busy(False)
-        if not isinstance(exc, Cancelled):
-            self.ctx.log(f"Sessions: {exc}", "error")
-            self.summary_label.setText(str(exc))
+        self.summary_label.setText(str(exc))
 
-    def _busy(self, b: bool) -> None:
-        self.busy = bool(b)
-        self._update_buttons()
-
-    def _update_buttons(self) -> None:
-        busy = getattr(self, "busy", False)
-        has_ds = getattr(self, "ds_path", None) is not None
+    def update_controls(self) -> None:
+        busy = self.running()
+        has_ds = self.ds_path is not None
         n_src = self.sources_list.count()
         self.create_button.setEnabled(has_ds and n_src >= 2 and not busy)
         self.save_design_button.setEnabled(has_ds and n_src >= 2)

@@ -11,8 +11,9 @@ today: the measured image of a dataset (the sampled (view, light) itself, or the
 the nine nearest images, thesis eq. 4.14), the ground-truth render of a procedural material, and any
 fitted model through the model registry (:mod:`btfstudio.core.models.registry`: LM/PLM/PLM-C by
 parametric synthesis, the MRF models by their render at the scene's view and light). A scene renderer
-that draws meshes (the viewport's) registers itself with :func:`register_renderer` from a module named
-in :data:`PROVIDER_MODULES`; the design's ``renderer`` option picks it.
+that draws meshes (the viewport's, in ``btfstudio.render``, which core never imports) is registered with
+:func:`register_renderer` by the layer that offers it (the command line, the workstation); the design's
+``renderer`` option picks it, and :func:`create_session` also takes any renderer object directly.
 
 Distortions (:data:`DISTORTIONS`) are applied after the renderer, to make the grossly wrong catch
 stimuli and graded test conditions (blur, noise, ...) from any source.
@@ -24,7 +25,6 @@ SHA-256 of its shape and pixels.
 from __future__ import annotations
 
 import hashlib
-import importlib
 import json
 import time
 from collections import OrderedDict
@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import InputError
 
 __all__ = ["StimulusRenderer", "SampleRenderer", "register_renderer", "get_renderer", "renderer_names",
-           "DISTORTIONS", "distort", "render_condition", "stimulus_hash", "RenderedStimulus", "PROVIDER_MODULES"]
+           "DISTORTIONS", "distort", "render_condition", "stimulus_hash", "RenderedStimulus"]
 
 
 class StimulusRenderer(Protocol):
@@ -47,10 +47,7 @@ class StimulusRenderer(Protocol):
     def __call__(self, settings: dict) -> np.ndarray: ...
 
 
-#: modules that may register more renderers when imported (missing ones are skipped)
-PROVIDER_MODULES = ("btfstudio.render.stimuli",)
 _RENDERERS: dict[str, Callable[[], StimulusRenderer]] = {}
-_providers_loaded = False
 
 
 def register_renderer(name: str, factory: Callable[[], StimulusRenderer]) -> None:
@@ -58,26 +55,12 @@ def register_renderer(name: str, factory: Callable[[], StimulusRenderer]) -> Non
     _RENDERERS[name] = factory
 
 
-def _load_providers():
-    global _providers_loaded
-    if _providers_loaded:
-        return
-    _providers_loaded = True
-    for mod in PROVIDER_MODULES:
-        try:
-            importlib.import_module(mod)
-        except ImportError:
-            continue
-
-
 def renderer_names() -> list[str]:
-    _load_providers()
     return list(_RENDERERS)
 
 
 def get_renderer(name: str = "sample") -> StimulusRenderer:
     """A new renderer instance of the registered ``name``."""
-    _load_providers()
     if name not in _RENDERERS:
         raise InputError("stimulus renderer", f"one of {sorted(_RENDERERS)}", repr(name))
     return _RENDERERS[name]()
