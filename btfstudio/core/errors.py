@@ -57,3 +57,7 @@ class Cancelled(BTFStudioError):
 class NumericalWarning(UserWarning):
     """A computation met ill-conditioned input (grazing angles, black or saturated pixels, ...)
     and returned a finite but degraded result."""
+
+
+class ColourEncodingWarning(UserWarning):
+    """Image data was declared with an unlikely colour encoding (8-bit data declared linear, ...)."""

@@ -92,7 +92,8 @@ def describe(src, kind: str | None = None) -> dict:
     if kind == "utia":
         from .utia import _read, scan_utia
         sc = scan_utia(p)
-        first = _read(sc["files"][(0, 0)], sc["ext"])
+        first, finfo = _read(sc["files"][(0, 0)], sc["ext"])
+        extra["source_encoding"] = finfo["encoding"]
         views, lights, (h, w) = sc["views"], sc["lights"], first.shape[:2]
         images, ignored = len(sc["files"]), len(sc["ignored"])
         extra["image_format"] = sc["ext"]
@@ -102,7 +103,8 @@ def describe(src, kind: str | None = None) -> dict:
         from .ubo2003 import MAX_ENTRY_BYTES, _read_entry, scan_ubo2003
         sc = scan_ubo2003(p)
         with zipfile.ZipFile(p) as zf:
-            first = _read_entry(zf, sc["entries"][(0, 0)], p, MAX_ENTRY_BYTES)
+            first, finfo = _read_entry(zf, sc["entries"][(0, 0)], p, MAX_ENTRY_BYTES, "auto", True)
+        extra["source_encoding"] = finfo["encoding"]
         views, lights, (h, w) = sc["views"], sc["lights"], first.shape[:2]
         images, ignored = len(sc["entries"]), len(sc["ignored"])
         extra["image_format"] = "jpeg"

@@ -200,3 +200,53 @@ def public_mode(path) -> None:
     mask = os.umask(0)
     os.umask(mask)
     os.chmod(path, (0o777 if Path(path).is_dir() else 0o666) & ~mask)
+
+
+class EncodingTally:
+    """What encoding each imported file was decoded with, and the warnings that raised (once per import).
+
+    ``decode(fn, *args)`` calls a decoder returning ``(image, info)`` (:func:`btfstudio.core.imageio.decode_image`),
+    counts ``info['encoding']`` and swallows the per-file :class:`ColourEncodingWarning`; :meth:`finish`
+    re-issues one warning for the whole import and gives the summary keys ``source_encoding`` (the single
+    label, or 'mixed'), ``source_encodings`` ({label: files}) and ``warnings``.
+    """
+
+    def __init__(self, source, encoding: str):
+        from ..imageio import check_encoding
+        self.source = str(source)
+        self.encoding = check_encoding(encoding)
+        self.counts: dict[str, int] = {}
+        self.linear8 = 0
+
+    def decode(self, fn, *args, **kw):
+        import warnings
+
+        from ..errors import ColourEncodingWarning
+        with warnings.catch_warnings(record=True) as rec:
+            warnings.simplefilter("always", ColourEncodingWarning)
+            img, info = fn(*args, **kw)
+        for w in rec:
+            if issubclass(w.category, ColourEncodingWarning):
+                self.linear8 += 1
+            else:
+                warnings.warn(w.message, w.category, stacklevel=2)
+        self.add(info["encoding"])
+        return img
+
+    def add(self, label: str, n: int = 1) -> None:
+        self.counts[label] = self.counts.get(label, 0) + int(n)
+
+    def label(self) -> str:
+        return next(iter(self.counts)) if len(self.counts) == 1 else ("mixed" if self.counts else "none")
+
+    def finish(self) -> dict:
+        import warnings
+
+        from ..errors import ColourEncodingWarning
+        msgs = []
+        if self.linear8:
+            msgs.append(f"{self.source}: {self.linear8} 8-bit file(s) declared linear (--encoding linear); 8 bits "
+                        f"are too few for linear radiance and such files are nearly always sRGB")
+            warnings.warn(msgs[-1], ColourEncodingWarning, stacklevel=3)
+        return {"encoding": self.encoding, "source_encoding": self.label(), "source_encodings": dict(self.counts),
+                "warnings": msgs}

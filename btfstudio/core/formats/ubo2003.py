@@ -29,10 +29,10 @@ import numpy as np
 from .. import atomic
 from ..colour import to_srgb8
 from ..errors import FormatError, InputError
-from ..imageio import decode_image_linear
+from ..imageio import decode_image
 from ..progress import report
 from ..store import create_dataset, open_dataset, provenance_step
-from ._common import angle_tag, check_finite, check_image_shape, make_sampling, parse_size, resize_image, public_mode, select, sort_directions, source_key, staged_dataset
+from ._common import EncodingTally, angle_tag, check_finite, check_image_shape, make_sampling, parse_size, resize_image, public_mode, select, sort_directions, source_key, staged_dataset
 
 ENTRY_RE = re.compile(r"^tl(\d{3}) pl(\d{3}) tv(\d{3}) pv(\d{3})\.jpe?g$", re.IGNORECASE)
 MAX_ENTRY_BYTES = 256 << 20
@@ -105,7 +105,8 @@ def scan_ubo2003(src, *, max_entry_bytes: int = MAX_ENTRY_BYTES) -> dict:
     return {"views": views, "lights": lights, "entries": entries, "ignored": ignored}
 
 
-def _read_entry(zf: zipfile.ZipFile, info: zipfile.ZipInfo, src, max_entry_bytes: int) -> np.ndarray:
+def _read_entry(zf: zipfile.ZipFile, info: zipfile.ZipInfo, src, max_entry_bytes: int, encoding: str = "auto",
+                with_info: bool = False):
     try:
         with zf.open(info) as fh:
             data = fh.read(max_entry_bytes + 1)
@@ -114,17 +115,19 @@ def _read_entry(zf: zipfile.ZipFile, info: zipfile.ZipInfo, src, max_entry_bytes
     if len(data) > max_entry_bytes:
         raise FormatError(src, f"entries of at most {max_entry_bytes} bytes", f"more in {info.filename!r}")
     try:
-        return decode_image_linear(data, f"{src}:{info.filename}")
+        img, meta = decode_image(data, f"{src}:{info.filename}", encoding)
+        return (img, meta) if with_info else img
     except InputError as exc:
         raise FormatError(f"{src}:{info.filename}", exc.expected, exc.found) from exc
 
 
 def import_ubo2003(src, out, *, size=None, resize: str = "area", dtype: str = "float32", material: str | None = None,
-                   overwrite: bool = False, max_entry_bytes: int = MAX_ENTRY_BYTES, progress=None) -> dict:
+                   encoding: str = "auto", overwrite: bool = False, max_entry_bytes: int = MAX_ENTRY_BYTES,
+                   progress=None) -> dict:
     """Import a UBO2003 zip into a new dataset, decoding one JPEG at a time.
 
-    Parameters are those of :func:`btfstudio.core.formats.utia.import_utia`, plus ``max_entry_bytes``
-    (largest accepted entry, a guard against zip bombs).
+    Parameters are those of :func:`btfstudio.core.formats.utia.import_utia` (``encoding`` 'auto' takes
+    the 8-bit JPEGs as sRGB), plus ``max_entry_bytes`` (largest accepted entry, a guard against zip bombs).
     """
     src = Path(src)
     idx = scan_ubo2003(src, max_entry_bytes=max_entry_bytes)
@@ -134,19 +137,26 @@ def import_ubo2003(src, out, *, size=None, resize: str = "area", dtype: str = "f
         zf = zipfile.ZipFile(src)
     except (zipfile.BadZipFile, OSError) as exc:  # pragma: no cover - scanned just before
         raise FormatError(src, "a zip archive", str(exc)) from exc
+    tally = EncodingTally(src, encoding)
+
+    def read(info):
+        return tally.decode(_read_entry, zf, info, src, max_entry_bytes, encoding, True)
     with zf:
-        img0 = _read_entry(zf, idx["entries"][(0, 0)], src, max_entry_bytes)
+        img0 = read(idx["entries"][(0, 0)])
         H0, W0 = check_image_shape(img0, None, src, idx["entries"][(0, 0)].filename)
         H, W = resize_image(np.zeros((H0, W0, 3), np.float32), target, resize).shape[:2] if target else (H0, W0)
         prov = provenance_step("import", {"format": "ubo2003", "size": list(target) if target else None,
-                                          "resize": resize, "dtype": dtype}, [str(src.resolve())])
+                                          "resize": resize, "dtype": dtype, "encoding": encoding},
+                               [str(src.resolve())])
         name = material or re.sub(r"\.zip$", "", src.name, flags=re.IGNORECASE)
-        key = source_key(src, "ubo2003", {"size": target, "resize": resize, "dtype": dtype, "material": material})
+        key = source_key(src, "ubo2003", {"size": target, "resize": resize, "dtype": dtype, "material": material,
+                                          "encoding": encoding})
         with staged_dataset(out, overwrite=overwrite, resume_key=key) as stage:
             ds = stage.open(lambda p: create_dataset(
                 p, make_sampling("ubo2003-views", idx["views"]), make_sampling("ubo2003-lights", idx["lights"]),
                 H, W, dtype=dtype, material=name, provenance=prov,
-                attrs={"source_format": "ubo2003", "source_encoding": "jpeg-srgb8", "source_size": [H0, W0]}))
+                attrs={"source_format": "ubo2003", "source_encoding": tally.label(), "encoding": encoding,
+                       "source_size": [H0, W0]}))
             with ds:
                 done = 0
                 written = ds.written
@@ -156,13 +166,15 @@ def import_ubo2003(src, out, *, size=None, resize: str = "area", dtype: str = "f
                         if written[v, l]:
                             continue
                         info = idx["entries"][(v, l)]
-                        img = img0 if (v, l) == (0, 0) else _read_entry(zf, info, src, max_entry_bytes)
+                        img = img0 if (v, l) == (0, 0) else read(info)
                         check_image_shape(img, (H0, W0), f"{src}:{info.filename}", "this view and light")
                         check_finite(img, src, info.filename)
                         ds.write_image(v, l, resize_image(img, target, resize))
                         report(progress, done, nv * nl, info.filename)
+                enc = tally.finish()
+                ds.attrs.update(source_encoding=enc["source_encoding"], source_encodings=enc["source_encodings"])
     return {"dataset": str(out), "format": "ubo2003", "views": nv, "lights": nl, "height": H, "width": W,
-            "images": nv * nl, "source_size": [H0, W0], "ignored": len(idx["ignored"])}
+            "images": nv * nl, **enc, "source_size": [H0, W0], "ignored": len(idx["ignored"])}
 
 
 def export_ubo2003(dataset, dst, *, quality: int = 95, views=None, lights=None, exposure: float = 1.0,

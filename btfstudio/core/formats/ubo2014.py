@@ -621,8 +621,8 @@ def _bdi_to_cube(f: UBO2014File, cube_path: Path, progress=None) -> np.memmap:
 
 def import_ubo2014(src, out, *, size=None, resize: str = "area", dtype: str = "float32", material: str | None = None,
                    quality: float = 1.0, remove_cosine: bool = True, min_cos: float = 1e-3,
-                   apply_rgb_scale: bool = False, light_batch: int = 16, overwrite: bool = False,
-                   progress=None) -> dict:
+                   apply_rgb_scale: bool = False, light_batch: int = 16, encoding: str = "auto",
+                   overwrite: bool = False, progress=None) -> dict:
     """Import a UBO2014 ``.btf`` file into a new dataset by reconstructing every image.
 
     Parameters
@@ -639,14 +639,20 @@ def import_ubo2014(src, out, *, size=None, resize: str = "area", dtype: str = "f
         Multiply by the header's RGB scale factor (btflib does not; recorded in attrs either way).
     light_batch : int
         Lights reconstructed together per matrix product (memory ≈ light_batch·H·W·12 bytes).
+    encoding : {'auto', 'srgb', 'linear'}
+        The stored values are floating point: 'auto' and 'linear' take them as linear radiance, 'srgb'
+        decodes them with the sRGB transfer function (for files made from sRGB photographs).
     """
+    from ..imageio import apply_encoding_float, check_encoding
+    check_encoding(encoding)
     src = Path(src)
     f = read_header(src)
     target = parse_size(size)
     H0, W0 = f.height, f.width
     H, W = resize_image(np.zeros((H0, W0, 3), np.float32), target, resize).shape[:2] if target else (H0, W0)
     nv, nl = f.n_views, f.n_lights
-    attrs = {"source_format": "ubo2014", "source_encoding": f"{f.layout.lower()}-f{8 * f.scalar_size}",
+    label = f"{f.layout.lower()}-{'srgb' if encoding == 'srgb' else 'linear'}-f{8 * f.scalar_size}"
+    attrs = {"source_format": "ubo2014", "source_encoding": label, "encoding": encoding,
              "source_size": [H0, W0], "ubo2014": f.summary(), "measurement_setup": f.measurement_setup,
              "image_sensor": f.image_sensor, "light_source": f.light_source, "ppmm": f.ppmm,
              "rgb_scale_factor": list(f.rgb_scale),
@@ -654,7 +660,8 @@ def import_ubo2014(src, out, *, size=None, resize: str = "area", dtype: str = "f
     prov = provenance_step("import", {"format": "ubo2014", "size": list(target) if target else None,
                                       "resize": resize, "dtype": dtype, "quality": quality,
                                       "remove_cosine": remove_cosine, "min_cos": min_cos,
-                                      "apply_rgb_scale": apply_rgb_scale}, [str(src.resolve())])
+                                      "apply_rgb_scale": apply_rgb_scale, "encoding": encoding},
+                           [str(src.resolve())])
     name = material or src.stem
     key = source_key(src, "ubo2014", {**prov["params"], "material": material, "light_batch": int(light_batch)})
     with staged_dataset(out, overwrite=overwrite, resume_key=key) as stage:
@@ -683,6 +690,7 @@ def import_ubo2014(src, out, *, size=None, resize: str = "area", dtype: str = "f
                     rgb = _to_rgb(get(v, ls), f, ls, remove_cosine=remove_cosine, min_cos=min_cos,
                                   apply_rgb_scale=apply_rgb_scale)
                     check_finite(rgb, src, f"the reconstructed images of view {v}")
+                    rgb = apply_encoding_float(rgb, encoding)
                     for i, l in enumerate(ls):
                         ds.write_image(v, l, resize_image(rgb[i], target, resize))
                     if progress is not None:
@@ -692,6 +700,7 @@ def import_ubo2014(src, out, *, size=None, resize: str = "area", dtype: str = "f
                 (stage.path.parent / "bdi-cube.npy").unlink(missing_ok=True)
     return {"dataset": str(out), "format": "ubo2014", "layout": f.layout, "signature": f.signature,
             "views": nv, "lights": nl, "height": H, "width": W, "images": nv * nl, "source_size": [H0, W0],
+            "encoding": encoding, "source_encoding": label, "source_encodings": {label: nv * nl}, "warnings": [],
             "components": f.components if f.layout != "PVF" else [min(f.components), max(f.components)],
             "colour_model": COLOUR_MODELS.get(f.colour_model)}
 

@@ -27,10 +27,10 @@ import numpy as np
 from .. import atomic
 from ..colour import to_srgb8
 from ..errors import FormatError, InputError
-from ..imageio import decode_image_linear
+from ..imageio import ENCODING_DOC, decode_image
 from ..progress import report
 from ..store import create_dataset, open_dataset, provenance_step
-from ._common import angle_tag, check_finite, check_image_shape, make_sampling, parse_size, resize_image, public_mode as _public_mode, select, sort_directions, source_key, staged_dataset
+from ._common import EncodingTally, angle_tag, check_finite, check_image_shape, make_sampling, parse_size, resize_image, public_mode as _public_mode, select, sort_directions, source_key, staged_dataset
 from .exr import read_exr, write_exr
 
 VIEW_RE = re.compile(r"^tv(\d{3})_pv(\d{3})$")
@@ -112,21 +112,24 @@ def scan_utia(src) -> dict:
     return {"views": views, "lights": all_lights, "files": files, "ext": exts.pop(), "ignored": ignored}
 
 
-def _read(path: Path, ext: str) -> np.ndarray:
+def _read(path: Path, ext: str, encoding: str = "auto"):
+    """(image, info) of one UTIA image file under ``encoding`` (see :func:`btfstudio.core.imageio.decode_image`)."""
     if ext == "exr":
-        return read_exr(path)
+        from ..imageio import apply_encoding_float, encoding_label
+        return apply_encoding_float(read_exr(path), encoding), {
+            "encoding": "exr-half" if encoding != "srgb" else encoding_label("exr", "half", True)}
     try:
         data = path.read_bytes()
     except OSError as exc:
         raise FormatError(path, "a readable image file", str(exc)) from exc
     try:
-        return decode_image_linear(data, str(path))
+        return decode_image(data, str(path), encoding)
     except InputError as exc:
         raise FormatError(path, exc.expected, exc.found) from exc
 
 
 def import_utia(src, out, *, size=None, resize: str = "area", dtype: str = "float32", material: str | None = None,
-                overwrite: bool = False, progress=None) -> dict:
+                encoding: str = "auto", overwrite: bool = False, progress=None) -> dict:
     """Import a UTIA folder into a new dataset, one image at a time.
 
     Parameters
@@ -144,6 +147,10 @@ def import_utia(src, out, *, size=None, resize: str = "area", dtype: str = "floa
         Storage precision of the dataset.
     material : str, optional
         Material name (default: the folder name).
+    encoding : {'auto', 'srgb', 'linear'}
+        How code values become linear radiance, decided per file with 'auto' (8-bit sRGB, 16-bit and
+        EXR linear); see :data:`btfstudio.core.imageio.ENCODING_DOC`. What was applied is reported per
+        file (``source_encodings``).
     overwrite : bool
         Replace an existing dataset at ``out`` (only once the new one is complete).
     progress : Progress, optional
@@ -159,18 +166,21 @@ def import_utia(src, out, *, size=None, resize: str = "area", dtype: str = "floa
     target = parse_size(size)
     nv, nl = len(idx["views"]), len(idx["lights"])
     first = idx["files"][(0, 0)]
-    img0 = _read(first, idx["ext"])
+    tally = EncodingTally(src, encoding)
+    img0 = tally.decode(_read, first, idx["ext"], encoding)
     H0, W0 = check_image_shape(img0, None, first, "the first image")
     H, W = resize_image(np.zeros((H0, W0, 3), np.float32), target, resize).shape[:2] if target else (H0, W0)
-    encoding = "png-srgb8" if idx["ext"] == "png" else "exr-half"
+    first_label = tally.label()
     prov = provenance_step("import", {"format": "utia", "size": list(target) if target else None, "resize": resize,
-                                      "dtype": dtype}, [str(src.resolve())])
-    key = source_key(src, "utia", {"size": target, "resize": resize, "dtype": dtype, "material": material})
+                                      "dtype": dtype, "encoding": encoding}, [str(src.resolve())])
+    key = source_key(src, "utia", {"size": target, "resize": resize, "dtype": dtype, "material": material,
+                                   "encoding": encoding})
     with staged_dataset(out, overwrite=overwrite, resume_key=key) as stage:
         ds = stage.open(lambda p: create_dataset(
             p, make_sampling("utia-views", idx["views"]), make_sampling("utia-lights", idx["lights"]), H, W,
             dtype=dtype, material=material or src.name, provenance=prov,
-            attrs={"source_format": "utia", "source_encoding": encoding, "source_size": [H0, W0]}))
+            attrs={"source_format": "utia", "source_encoding": first_label, "encoding": encoding,
+                   "source_size": [H0, W0]}))
         with ds:
             total = nv * nl
             done = 0
@@ -181,13 +191,15 @@ def import_utia(src, out, *, size=None, resize: str = "area", dtype: str = "floa
                     if written[v, l]:
                         continue
                     f = idx["files"][(v, l)]
-                    img = img0 if (v, l) == (0, 0) else _read(f, idx["ext"])
+                    img = img0 if (v, l) == (0, 0) else tally.decode(_read, f, idx["ext"], encoding)
                     check_image_shape(img, (H0, W0), f, "this view and light")
                     check_finite(img, f, "the image")
                     ds.write_image(v, l, resize_image(img, target, resize))
                     report(progress, done, total, f"{f.parent.name}/{f.name}")
-    return {"dataset": str(out), "format": "utia", "views": nv, "lights": nl, "height": H, "width": W,
-            "images": nv * nl, "source_encoding": encoding, "source_size": [H0, W0], "ignored": len(idx["ignored"])}
+            enc = tally.finish()
+            ds.attrs.update(source_encoding=enc["source_encoding"], source_encodings=enc["source_encodings"])
+    return {"dataset": str(out), "format": "utia", "views": nv, "lights": nl, "height": H,
+            "width": W, "images": nv * nl, **enc, "source_size": [H0, W0], "ignored": len(idx["ignored"])}
 
 
 def export_utia(dataset, dst, *, encoding: str | None = None, views=None, lights=None, exposure: float = 1.0,
