@@ -24,12 +24,13 @@ def _indices(s):
 
 def register(sub):
     from ..cli import add_json_flag
-    p = sub.add_parser("export", help="export a dataset as a UTIA folder, UBO2003 zip or UBO2014 .btf file",
+    p = sub.add_parser("export", help="export a dataset as a UTIA folder, UBO2003 zip, UBO2014 .btf file or "
+                                      "DiLiGenT photometric-stereo folder",
                        description="Write a dataset (or some of its views and lights) in an exchange format. "
                                    "The output is built under a temporary name and renamed at the end.")
     p.add_argument("dataset", help="dataset folder")
-    p.add_argument("--format", required=True, choices=("utia", "ubo2003", "ubo2014"))
-    p.add_argument("--out", required=True, help="folder (utia), .zip (ubo2003) or .btf (ubo2014) to write")
+    p.add_argument("--format", required=True, choices=("utia", "ubo2003", "ubo2014", "diligent"))
+    p.add_argument("--out", required=True, help="folder (utia, diligent), .zip (ubo2003) or .btf (ubo2014) to write")
     p.add_argument("--views", help="view indices to export, e.g. 0,2,5-9 (default: all)")
     p.add_argument("--lights", help="light indices to export (default: all)")
     p.add_argument("--exposure", type=float, default=1.0, help="scale before 8-bit encoding (utia png, ubo2003)")
@@ -42,7 +43,12 @@ def register(sub):
     p.add_argument("--components", type=int, help="ubo2014 dfmf: components per channel (default: full rank, at most 128)")
     p.add_argument("--colour-model", type=int, choices=(0, 1), default=0, help="ubo2014 dfmf: 0 RGB, 1 YUV")
     p.add_argument("--scalar-bytes", type=int, choices=(2, 4), default=2, help="ubo2014 dfmf: half or float32")
-    p.add_argument("--seed", type=int, default=0, help="ubo2014 dfmf: seed of the randomised SVD")
+    p.add_argument("--seed", type=int, default=0, help="ubo2014 dfmf: seed of the randomised SVD; diligent: seed "
+                   "of --intensities random")
+    p.add_argument("--view", type=int, default=0, help="diligent: the view index exported (default 0)")
+    p.add_argument("--intensities", choices=("unit", "random"), default="unit",
+                   help="diligent: light intensities multiplied into the images and written to "
+                        "light_intensities.txt (random: 0.5..1.5 per light and channel)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_json_flag(p)
     p.set_defaults(func=run)
@@ -53,7 +59,10 @@ def run(args):
     from ..core.progress import terminal_progress
     prog = terminal_progress(f"export {args.format}", quiet=args.quiet or args.json)
     kw = {"views": _indices(args.views), "lights": _indices(args.lights), "progress": prog}
-    if args.format == "utia":
+    if args.format == "diligent":
+        kw = {"progress": prog, "view": args.view, "seed": args.seed, "overwrite": args.overwrite,
+              "intensities": "random" if args.intensities == "random" else None}
+    elif args.format == "utia":
         kw.update(encoding=args.encoding, exposure=args.exposure, overwrite=args.overwrite)
     elif args.format == "ubo2003":
         kw.update(quality=args.jpeg_quality, exposure=args.exposure, folder=args.folder)

@@ -1,16 +1,18 @@
-"""``btfstudio import {utia,ubo2003,ubo2014} SRC --out DATASET``: bring a measured BTF into a dataset."""
+"""``btfstudio import {utia,ubo2003,ubo2014,photometric} SRC --out DATASET``: bring a measured BTF or a
+photometric-stereo set into a dataset."""
 from __future__ import annotations
 
 
 def register(sub):
     from ..cli import add_json_flag
-    p = sub.add_parser("import", help="import a UTIA folder, UBO2003 zip or UBO2014 .btf file into a dataset",
+    p = sub.add_parser("import", help="import a UTIA folder, UBO2003 zip, UBO2014 .btf file or photometric-stereo "
+                                      "set (DiLiGenT, Seitz, CSV) into a dataset",
                        description="Import a BTF in an exchange format into a new BTF Studio dataset, one image at "
                                    "a time. The dataset is built in a hidden folder beside --out and renamed at the "
                                    "end: a failed import (bad input) leaves nothing behind; an interrupted one "
                                    "(Ctrl-C) is resumed by running the same command again.")
-    p.add_argument("format", choices=("utia", "ubo2003", "ubo2014"), help="source format")
-    p.add_argument("src", help="UTIA folder, UBO2003 .zip or UBO2014 .btf")
+    p.add_argument("format", choices=("utia", "ubo2003", "ubo2014", "photometric"), help="source format")
+    p.add_argument("src", help="UTIA folder, UBO2003 .zip, UBO2014 .btf or photometric-stereo folder")
     p.add_argument("--out", required=True, help="dataset folder to create")
     p.add_argument("--size", help="bring images to N or HxW pixels (default: keep the source size)")
     p.add_argument("--resize", choices=("area", "crop"), default="area",
@@ -18,6 +20,19 @@ def register(sub):
     p.add_argument("--dtype", choices=("float32", "float16"), default="float32", help="storage precision")
     p.add_argument("--material", help="material name (default: the source's name)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset once the new one is done")
+    p.add_argument("--encoding", choices=("auto", "srgb", "linear"), default="auto",
+                   help="how code values become linear radiance. auto (default), per file: 8-bit files (PNG, JPEG, "
+                        "TGA) are sRGB, 16-bit files (PNG, TIFF) and float files (EXR, UBO2014) linear; srgb: every "
+                        "file sRGB-encoded; linear: every file linear (8-bit data declared linear warns). The "
+                        "encoding applied is reported per file (source_encodings)")
+    g = p.add_argument_group("photometric options")
+    g.add_argument("--layout", choices=("diligent", "seitz", "csv"), default=None,
+                   help="photometric layout (default: detected from the folder's files)")
+    g.add_argument("--light-y", choices=("up", "down"), default="up",
+                   help="direction of the light vectors' y axis in the image (default up: x right, y up, z "
+                        "towards the viewer, as DiLiGenT)")
+    g.add_argument("--keep-intensities", action="store_true",
+                   help="do not divide the images by the light intensities (they are recorded either way)")
     g = p.add_argument_group("UBO2014 options")
     g.add_argument("--quality", type=float, default=1.0,
                    help="fraction of the stored components to use (1 = all; lower is faster and coarser)")
@@ -34,13 +49,17 @@ def run(args):
     from ..core.formats import import_dataset
     from ..core.progress import terminal_progress
     kw = {"size": args.size, "resize": args.resize, "dtype": args.dtype, "material": args.material,
-          "overwrite": args.overwrite,
+          "overwrite": args.overwrite, "encoding": args.encoding,
           "progress": terminal_progress(f"import {args.format}", quiet=args.quiet or args.json)}
     if args.format == "ubo2014":
         kw.update(quality=args.quality, remove_cosine=not args.keep_cosine, apply_rgb_scale=args.apply_rgb_scale,
                   light_batch=args.light_batch)
+    if args.format == "photometric":
+        kw.update(layout=args.layout, y_axis=args.light_y, divide_intensities=not args.keep_intensities)
     res = import_dataset(args.format, args.src, args.out, **kw)
     if not args.json:
         print(f"imported {res['views']} views x {res['lights']} lights of {res['height']}x{res['width']} "
-              f"into {res['dataset']}")
+              f"into {res['dataset']} (encoding {res.get('source_encoding')})")
+        for k, v in (res.get("saved_paths") or {}).items():
+            print(f"{k}: {v}")
     return res

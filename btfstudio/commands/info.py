@@ -1,5 +1,5 @@
 """``btfstudio info PATH``: what a dataset, capture session, model or exchange-format source (UTIA folder,
-UBO2003 zip, UBO2014 ``.btf``, before it is imported) holds."""
+UBO2003 zip, UBO2014 ``.btf``, photometric-stereo folder, before it is imported) holds."""
 from __future__ import annotations
 
 import json
@@ -14,8 +14,8 @@ DESCRIBERS: list = []
 
 def register(sub):
     from ..cli import add_json_flag
-    p = sub.add_parser("info", help="describe a dataset, capture session, model, or a UTIA/UBO2003/UBO2014 "
-                                    "source before import")
+    p = sub.add_parser("info", help="describe a dataset, capture session, model, or a UTIA/UBO2003/UBO2014/"
+                                    "photometric-stereo source before import")
     p.add_argument("path")
     add_json_flag(p)
     p.set_defaults(func=run)
@@ -35,8 +35,8 @@ def describe(path) -> dict:
     kind = formats.detect(path)
     if kind is not None:
         return formats.describe(path, kind)
-    raise InputError(path, "a BTF Studio dataset, capture session or model, or a UTIA folder, UBO2003 zip or "
-                     "UBO2014 .btf file", "none of these" if path.exists() else "no such file or folder")
+    raise InputError(path, "a BTF Studio dataset, capture session or model, or a UTIA folder, UBO2003 zip, "
+                     "UBO2014 .btf file or photometric-stereo folder (DiLiGenT, Seitz, CSV)", "none of these" if path.exists() else "no such file or folder")
 
 
 def _load_describers():

@@ -54,6 +54,9 @@ def register(sub):
     p.add_argument("--saturation", default="auto",
                    help="readings at or above this are clipped and unused ('auto', 'none' or a number)")
     p.add_argument("--iterations", type=int, default=6, help="robust reweighting passes (default 6)")
+    p.add_argument("--mask", default="dataset",
+                   help="pixels solved, integrated and compared: 'dataset' (default: the dataset's stored mask, if "
+                        "any), 'none' (every pixel) or a mask file (image, non-zero inside, or .npy)")
     p.add_argument("--no-save", action="store_true", help="compute and report only, store nothing")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_json_flag(p)
@@ -86,6 +89,7 @@ def run(args):
                                          robust=args.robust,
                                          lights=_indices(args.lights) if args.lights else None,
                                          max_theta=args.max_theta, save=not args.no_save, saturation=sat,
+                                         mask=args.mask,
                                          iterations=args.iterations, fc_kernel=args.fc_kernel,
                                          progress=terminal_progress("rangemap", quiet=args.quiet or args.json))
     out = res.summary()

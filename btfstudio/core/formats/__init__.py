@@ -1,4 +1,5 @@
-"""Exchange formats: UTIA folders, UBO2003 zips, UBO2014 ``.btf`` files.
+"""Exchange formats: UTIA folders, UBO2003 zips, UBO2014 ``.btf`` files, photometric-stereo sets
+(DiLiGenT, Seitz/psmImages and a generic CSV layout; :mod:`.photometric`).
 
 Every importer streams one image at a time into a new dataset built in a hidden folder that is
 renamed at the end (a failed import leaves nothing behind; a cancelled one is resumed by the same
@@ -16,15 +17,16 @@ from __future__ import annotations
 
 from ..errors import InputError
 
-IMPORTERS = ("utia", "ubo2003", "ubo2014")
-EXPORTERS = ("utia", "ubo2003", "ubo2014")
+IMPORTERS = ("utia", "ubo2003", "ubo2014", "photometric")
+EXPORTERS = ("utia", "ubo2003", "ubo2014", "diligent")
 
 
 def import_dataset(kind: str, src, out, **kwargs) -> dict:
-    """Import ``src`` of format ``kind`` ('utia', 'ubo2003', 'ubo2014') into a new dataset ``out``.
+    """Import ``src`` of format ``kind`` (one of :data:`IMPORTERS`) into a new dataset ``out``.
 
-    Keyword arguments go to :func:`.utia.import_utia`, :func:`.ubo2003.import_ubo2003` or
-    :func:`.ubo2014.import_ubo2014` (``size``, ``resize``, ``dtype``, ``progress``, ...).
+    Keyword arguments go to :func:`.utia.import_utia`, :func:`.ubo2003.import_ubo2003`,
+    :func:`.ubo2014.import_ubo2014` or :func:`.photometric.import_photometric` (``size``, ``resize``,
+    ``dtype``, ``encoding``, ``progress``, ...).
     """
     if kind == "utia":
         from .utia import import_utia as fn
@@ -32,31 +34,38 @@ def import_dataset(kind: str, src, out, **kwargs) -> dict:
         from .ubo2003 import import_ubo2003 as fn
     elif kind == "ubo2014":
         from .ubo2014 import import_ubo2014 as fn
+    elif kind == "photometric":
+        from .photometric import import_photometric as fn
     else:
         raise InputError("import format", f"one of {IMPORTERS}", repr(kind))
     return fn(src, out, **kwargs)
 
 
 def export_dataset(dataset, kind: str, dst, **kwargs) -> dict:
-    """Export ``dataset`` as format ``kind`` ('utia', 'ubo2003', 'ubo2014') to ``dst``."""
+    """Export ``dataset`` as format ``kind`` (one of :data:`EXPORTERS`) to ``dst``."""
     if kind == "utia":
         from .utia import export_utia as fn
     elif kind == "ubo2003":
         from .ubo2003 import export_ubo2003 as fn
     elif kind == "ubo2014":
         from .ubo2014 import export_ubo2014 as fn
+    elif kind == "diligent":
+        from .photometric import export_diligent as fn
     else:
         raise InputError("export format", f"one of {EXPORTERS}", repr(kind))
     return fn(dataset, dst, **kwargs)
 
 
 def detect(src) -> str | None:
-    """Guess the format of ``src`` ('utia' folder, 'ubo2003' zip, 'ubo2014' file) or None."""
+    """Guess the format of ``src`` ('utia' folder, 'ubo2003' zip, 'ubo2014' file, 'photometric' folder) or None."""
     from pathlib import Path
     p = Path(src)
     if p.is_dir():
         from .utia import VIEW_RE
-        return "utia" if any(VIEW_RE.match(c.name) for c in p.iterdir()) else None
+        if any(VIEW_RE.match(c.name) for c in p.iterdir()):
+            return "utia"
+        from .photometric import detect_photometric
+        return "photometric" if detect_photometric(p) else None
     if p.is_file():
         with open(p, "rb") as fh:
             head = fh.read(10)
@@ -86,8 +95,12 @@ def describe(src, kind: str | None = None) -> dict:
     p = Path(src)
     kind = kind or detect(p)
     if kind is None:
-        raise InputError(p, "a UTIA folder (tv###_pv### sub-folders), a UBO2003 zip or a UBO2014 .btf file",
+        raise InputError(p, "a UTIA folder (tv###_pv### sub-folders), a UBO2003 zip, a UBO2014 .btf file or a "
+                         "photometric-stereo folder (DiLiGenT, Seitz, CSV)",
                          "none of these" if p.exists() else "no such file or folder")
+    if kind == "photometric":
+        from .photometric import describe_photometric
+        return describe_photometric(p)
     extra: dict = {}
     if kind == "utia":
         from .utia import _read, scan_utia

@@ -11,14 +11,23 @@ has one (simulated datasets carry a ``ground_truth`` derived product with ``heig
 ``albedo``      array ``albedo`` (H, W, 3) float32
 ``range_map``   array ``height`` (H, W) float32, zero mean, in ``attrs['units']``
 
+Masks
+-----
+``mask`` (default ``"dataset"``: the dataset's stored ``mask`` product, see :mod:`btfstudio.core.masks`)
+limits everything to the object: photometric stereo solves only the pixels inside, the integration is
+the least-squares Poisson problem on the masked grid graph (:func:`~.integrate.poisson_masked`, natural
+boundaries along the mask's border; NaN heights outside), and the errors below are computed inside it.
+
 How errors are computed
 -----------------------
-``mean_angular_error_deg`` is the mean angle between the estimated and true normals over *all*
-pixels of the image, cast-shadowed and masked ones included (they are in every reflectance field;
-the robust estimator is meant to cope with them); ``mean_angular_error_valid_deg`` restricts it to the
-pixels the estimator flagged valid. ``height_rmse`` is the RMS difference after removing both means
-(heights are defined up to a constant), in the range map's units; ``height_rmse_relative`` divides it
-by the true heights' standard deviation.
+``normal_error_deg`` ``{"mean", "median", "pixels"}`` (also as ``mean_angular_error_deg`` and
+``median_angular_error_deg``) is the angle between the estimated and true normals over the pixels
+inside the mask (all pixels without one) where the truth is known (a zero true normal, the background
+of a measured set, is unknown), cast-shadowed and masked ones included (they are in every reflectance
+field; the robust estimator is meant to cope with them); ``mean_angular_error_valid_deg`` restricts it
+to the pixels the estimator flagged valid. ``height_rmse`` is the RMS difference inside the mask after
+removing both means (heights are defined up to a constant), in the range map's units;
+``height_rmse_relative`` divides it by the true heights' standard deviation there.
 """
 from __future__ import annotations
 
@@ -56,13 +65,23 @@ class RangeMapResult:
     errors: dict = field(default_factory=dict)
     saved: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
+    saved_paths: dict = field(default_factory=dict)
+    mask: np.ndarray | None = None
+    mask_source: str = "none"
 
     def summary(self) -> dict:
-        return {"method": self.method, "robust": self.robust, "view_deg": list(self.view_deg),
-                "view_index": self.view_index, "n_lights": int(len(self.lights_deg)),
-                "units": self.units, "valid_fraction": float(np.mean(self.valid)),
-                "height_range": [float(np.nanmin(self.height)), float(np.nanmax(self.height))],
-                "errors": self.errors, "saved": self.saved, "warnings": self.warnings}
+        inside = self.valid if self.mask is None else self.valid[self.mask]
+        out = {"method": self.method, "robust": self.robust, "view_deg": list(self.view_deg),
+               "view_index": self.view_index, "n_lights": int(len(self.lights_deg)),
+               "units": self.units, "valid_fraction": float(np.mean(inside)) if inside.size else 0.0,
+               "height_range": [float(np.nanmin(self.height)), float(np.nanmax(self.height))],
+               "mask": self.mask_source, "mask_pixels": None if self.mask is None else int(self.mask.sum()),
+               "errors": self.errors, "saved": self.saved, "paths": self.saved_paths, "warnings": self.warnings}
+        if "normal_error_deg" in self.errors:
+            out["normal_error_deg"] = self.errors["normal_error_deg"]
+        if "height_rmse" in self.errors:
+            out["height_rmse"] = self.errors["height_rmse"]
+        return out
 
 
 def estimate_range_map(images, lights, *, method: str = "dct", robust: bool = False, mask=None,
@@ -110,25 +129,35 @@ def estimate_range_map(images, lights, *, method: str = "dct", robust: bool = Fa
                           la, ps=ps, spacing=float(spacing), warnings=msgs)
 
 
-def compare_with_truth(normals, height, truth: dict, *, valid=None, albedo=None) -> dict:
-    """Errors against ground truth (see the module docstring for how each is computed)."""
+def compare_with_truth(normals, height, truth: dict, *, valid=None, albedo=None, mask=None) -> dict:
+    """Errors against ground truth inside ``mask`` (see the module docstring for how each is computed)."""
     out = {}
+    inside = np.ones(np.shape(normals)[:2], bool) if mask is None else np.asarray(mask, bool)
     if "normals" in truth:
-        e = angular_error_deg(normals, truth["normals"])
-        out["mean_angular_error_deg"] = float(np.nanmean(e))
-        out["median_angular_error_deg"] = float(np.nanmedian(e))
-        if valid is not None and np.any(valid):
-            out["mean_angular_error_valid_deg"] = float(np.nanmean(e[np.asarray(valid, bool)]))
+        tn = np.asarray(truth["normals"], np.float64)
+        known = inside & np.isfinite(tn).all(axis=-1) & (np.linalg.norm(np.nan_to_num(tn), axis=-1) > 1e-6)
+        e = angular_error_deg(normals, tn)[known]
+        if e.size:
+            out["normal_error_deg"] = {"mean": float(np.nanmean(e)), "median": float(np.nanmedian(e)),
+                                       "pixels": int(e.size)}
+            out["mean_angular_error_deg"] = out["normal_error_deg"]["mean"]
+            out["median_angular_error_deg"] = out["normal_error_deg"]["median"]
+            if valid is not None:
+                ev = angular_error_deg(normals, tn)[known & np.asarray(valid, bool)]
+                if ev.size:
+                    out["mean_angular_error_valid_deg"] = float(np.nanmean(ev))
     if "height" in truth and height is not None:
         t = np.asarray(truth["height"], np.float64)
-        out["height_rmse"] = _int.height_rmse(height, t)
-        sd = float(np.std(t))
-        out["height_rmse_relative"] = out["height_rmse"] / sd if sd > 0 else float("nan")
+        m = inside & np.isfinite(t) & np.isfinite(np.asarray(height, np.float64))
+        if m.any():
+            out["height_rmse"] = _int.height_rmse(height, t, m)
+            sd = float(np.std(t[m]))
+            out["height_rmse_relative"] = out["height_rmse"] / sd if sd > 0 else float("nan")
     if "albedo" in truth and albedo is not None:
         a = np.asarray(albedo, np.float64)
         t = np.asarray(truth["albedo"], np.float64)
         if a.shape == t.shape:
-            out["albedo_mae"] = float(np.mean(np.abs(a - t)))
+            out["albedo_mae"] = float(np.mean(np.abs(a - t)[inside]))
     return out
 
 
@@ -169,7 +198,7 @@ def select_lights(ds: BTFDataset, view: int, lights=None, *, max_theta: float | 
 
 
 def range_map_from_dataset(dataset, *, view=(0.0, 0.0), method: str = "dct", robust: bool = False,
-                           lights=None, max_theta: float | None = None, mask=None, save: bool = True,
+                           lights=None, max_theta: float | None = None, mask="dataset", save: bool = True,
                            fc_kernel: str = "spectral", progress=None, **ps_options) -> RangeMapResult:
     """Range map of one view of a dataset, stored as derived products (see the module docstring).
 
@@ -185,9 +214,11 @@ def range_map_from_dataset(dataset, *, view=(0.0, 0.0), method: str = "dct", rob
         Light indices to use (default: every written image of the view).
     max_theta : float, optional
         Leave out lights beyond this polar angle.
-    mask : bool (H, W), optional
+    mask : 'dataset' (default), 'none', a file or bool (H, W)
+        The pixels solved, integrated and compared (see :func:`btfstudio.core.masks.resolve_mask`).
     save : bool, default True
-        Store ``normal_map``, ``albedo`` and ``range_map`` (new versions) with provenance.
+        Store ``normal_map``, ``albedo`` and ``range_map`` (new versions) with provenance; their folders
+        are in ``RangeMapResult.saved_paths``.
     fc_kernel : {"spectral", "central"}, default "spectral"
     progress : Progress, optional
     **ps_options
@@ -203,6 +234,8 @@ def range_map_from_dataset(dataset, *, view=(0.0, 0.0), method: str = "dct", rob
             v = int(ds.views.nearest(float(view[0]), float(view[1])))
         vdeg = (float(ds.views.theta_deg[v]), float(ds.views.phi_deg[v]))
         idx = select_lights(ds, v, lights, max_theta=max_theta)
+        from ..masks import resolve_mask
+        mask, mask_source = resolve_mask(ds, mask)
         rf = ds.read_reflectance_field(v, allow_missing=True)[idx]
         spacing, units = height_spacing(ds)
         ps_options.setdefault("view", vdeg)               # enables the specular fallback of robust PS
@@ -210,24 +243,30 @@ def range_map_from_dataset(dataset, *, view=(0.0, 0.0), method: str = "dct", rob
                                  spacing=spacing, fc_kernel=fc_kernel, progress=progress,
                                  source=f"{ds.path} view {v}", **ps_options)
         res.view_deg, res.view_index, res.light_indices, res.units = vdeg, v, idx, units
+        res.mask = mask
+        res.mask_source = mask_source
         truth = load_ground_truth(ds)
         if truth is not None:
-            res.errors = compare_with_truth(res.normals, res.height, truth, valid=res.valid, albedo=res.albedo)
-            res.errors["pixels"] = "all (cast shadows and masking included)"
+            res.errors = compare_with_truth(res.normals, res.height, truth, valid=res.valid, albedo=res.albedo,
+                                            mask=mask)
+            res.errors["pixels"] = ("all (cast shadows and masking included)" if mask is None else
+                                    f"inside the mask ({int(mask.sum())} pixels; cast shadows included)")
         if save:
             params = {"view_deg": list(vdeg), "view_index": v, "lights": idx, "method": method,
                       "robust": bool(robust), "max_theta": max_theta, "spacing": spacing,
-                      "fc_kernel": fc_kernel,
+                      "fc_kernel": fc_kernel, "mask": mask_source,
                       "photometric_stereo": res.ps.params if res.ps else {}}
             step = provenance_step("rangemap", params, inputs=[f"{ds.path}#view{v}"])
             attrs = {"view_deg": list(vdeg), "view_index": v, "method": method, "robust": bool(robust),
-                     "n_lights": len(idx), "errors": res.errors}
+                     "n_lights": len(idx), "errors": res.errors, "mask": mask_source,
+                     "mask_pixels": None if mask is None else int(mask.sum())}
             d1 = ds.save_derived("normal_map", {"normals": res.normals, "valid": res.valid}, attrs,
                                  [step])
             d2 = ds.save_derived("albedo", {"albedo": res.albedo}, attrs, [step])
             d3 = ds.save_derived("range_map", {"height": res.height},
                                  dict(attrs, units=units, spacing=spacing), [step])
             res.saved = {"normal_map": d1.version, "albedo": d2.version, "range_map": d3.version}
+            res.saved_paths = {"normal_map": str(d1.path), "albedo": str(d2.path), "range_map": str(d3.path)}
         return res
     finally:
         if own:
@@ -285,6 +324,7 @@ def sfs_from_dataset(dataset, *, view=(0.0, 0.0), light=(45.0, 0.0), lam: float 
                                  "n_lights": 1, "errors": res.errors, "units": units, "spacing": spacing},
                                 [step])
             res.saved = {"range_map": d.version}
+            res.saved_paths = {"range_map": str(d.path)}
         return res
     finally:
         if own:
