@@ -87,7 +87,7 @@ def write_seitz(root: Path, sc, name: str = "cap") -> Path:
     for k in range(len(I)):
         Image.fromarray(to_srgb8(I[k] * s)).save(folder / f"{name}.{k}.tga")
     Image.fromarray(sc["mask"].astype(np.uint8) * 255).save(folder / f"{name}.mask.tga")
-    v = sc["lights"] * grey[:, None]
+    v = sc["lights"] * (grey * s)[:, None]          # length = the intensity as recorded
     (root / "lights.txt").write_text(f"{len(v)}\n" + "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in v.tolist()))
     return folder
 

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from . import atomic
-from .colour import srgb8_to_linear, to_srgb8
+from .colour import srgb8_to_linear, srgb_to_linear, to_srgb8
 from .errors import InputError
 
 
