@@ -19,6 +19,14 @@ Figures
 * ``decode_ms_per_megapixel``: for reference, decoding a DNG of the same size (not part of the figure above).
 * Baselines in the same run: the plain thesis method (corners straight from the Hough accumulator,
   no least-squares refinement) and ArUco corners without refinement.
+* Lens distortion (``--distortion k1,k2,p1,p2``, default −0.25, 0.1, 0.001, 0.001; ``none`` skips it):
+  the lens is first calibrated from ``--calibration-views`` simulated ChArUco views taken through it
+  (:func:`btfstudio.core.rectify.lens.calibrate_charuco`; ``lens_calibration`` gives its RMS and the
+  largest error of the calibrated model over the frame), then every view's marker frame is rendered
+  through the distorting lens and rectified twice: undistorted with the calibrated model before the
+  homography (``registration_rmse_px_distorted``) and as it is (``baseline.registration_rmse_px_distorted_
+  no_undistortion``). The error is measured against the true lens: a sample point's true raw position
+  is the distorted projection of the true homography.
 """
 from __future__ import annotations
 
@@ -43,6 +51,9 @@ def add_arguments(p):
     p.add_argument("--no-cfa", action="store_true", help="skip the Bayer mosaic")
     p.add_argument("--limit", type=int, default=0, help="use only the first N views (0 = all)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--distortion", default="-0.25,0.1,0.001,0.001",
+                   help="simulated lens k1,k2,p1,p2[,k3] for the distorted runs ('none' to skip)")
+    p.add_argument("--calibration-views", type=int, default=12, help="simulated ChArUco views for the calibration")
 
 
 def _reg_err(H_est, H_true, R, pts):
@@ -106,6 +117,31 @@ def run(args) -> dict:
     mp = args.width * args.height / 1e6
     worst = {"markers": 0.0, "hough": 0.0}
     t0 = time.perf_counter()
+    from btfstudio.core.rectify.lens import (CharucoBoardSpec, LensModel, calibrate_charuco,
+                                              charuco_view_homographies, parse_distortion)
+    from btfstudio.core.rectify.sim import camera_matrix
+    dist = parse_distortion(args.distortion)
+    lens_true = lens_est = None
+    lens_info = None
+    reg_dist, reg_dist_none, dist_fail = [], [], {"undistorted": 0, "as_is": 0}
+    if any(dist):
+        Kc = camera_matrix(args.width, args.height, args.focal)
+        lens_true = LensModel.from_matrix(Kc, dist, args.width, args.height, source="simulated lens")
+        board = CharucoBoardSpec()
+        btex, bT = board.texture(8.0)
+        cal = [render_frame(btex, bT, Hc, width=args.width, height=args.height, psf_px=args.psf,
+                            full_well=args.full_well, read_noise=args.read_noise, illumination=0.9,
+                            seed=args.seed * 104729 + k, cfa=not args.no_cfa, lens=lens_true)
+               for k, Hc in enumerate(charuco_view_homographies(args.calibration_views, Kc, args.width, args.height,
+                                                                board, seed=args.seed))]
+        lens_est = calibrate_charuco(cal, board, source="simulated ChArUco views")
+        gg = np.stack(np.meshgrid(np.linspace(0, args.width - 1, 41), np.linspace(0, args.height - 1, 31)), -1)
+        gg = gg.reshape(-1, 2)
+        model_err = np.linalg.norm(lens_est.undistort_points(lens_true.distort_points(gg)) - gg, axis=1)
+        lens_info = {"true": lens_true.to_dict(), "calibrated": lens_est.to_dict(), "views": lens_est.views,
+                     "rms_px": lens_est.rms_px, "max_displacement_px": lens_true.max_displacement_px(),
+                     "model_error_px_max": float(model_err.max()),
+                     "model_error_px_rms": float(np.sqrt(np.mean(model_err ** 2)))}
     for i, (tv, pv) in enumerate(views):
         Hn = camera_homography(tv, pv, width=args.width, height=args.height, focal_px=args.focal)
         Ht = camera_homography(tv, pv, width=args.width, height=args.height, focal_px=args.focal,
@@ -145,6 +181,21 @@ def run(args) -> dict:
             failures["hough_baseline"] += 1
         else:
             hreg_base.append(_reg_err(rb.H, Ht, R, grid))
+        if lens_true is not None:
+            img_d = render_frame(tex_m, T, Ht, seed=args.seed * 7919 + 2 * i, lens=lens_true, **kw)
+            true_raw = lens_true.distort_points(apply_h(Ht, grid))          # where the lens puts each point
+            ru = rectify_frame(img_d, spec=spec, params=P, warp=False, lens=lens_est)
+            if ru.H is None:
+                dist_fail["undistorted"] += 1
+            else:
+                est_pts = apply_h(R @ np.linalg.inv(ru.H), lens_est.undistort_points(true_raw))
+                reg_dist.append(np.linalg.norm(est_pts - apply_h(R, grid), axis=1))
+            ra = rectify_frame(img_d, spec=spec, params=P, warp=False)
+            if ra.H is None:
+                dist_fail["as_is"] += 1
+            else:
+                est_pts = apply_h(R @ np.linalg.inv(ra.H), true_raw)
+                reg_dist_none.append(np.linalg.norm(est_pts - apply_h(R, grid), axis=1))
 
     decode_ms = _decode_ms_per_mp(args.width, args.height)
 
@@ -167,15 +218,19 @@ def run(args) -> dict:
         "decode_ms_per_megapixel": decode_ms,
         "worst_view_registration_rmse_px": worst,
         "registration_estimate_rmse_px": float(np.sqrt(np.nanmean(est[:, 0] ** 2))) if len(est) else float("nan"),
-        "failures": failures,
+        "registration_rmse_px_distorted": rms(reg_dist) if lens_true is not None else None,
+        "lens_calibration": lens_info,
+        "failures": {**failures, **({f"distorted_{k}": v for k, v in dist_fail.items()} if lens_true is not None
+                                    else {})},
         "flagged_marker_frames": flagged,
         "baseline": {
             "marker_corner_rmse_px_unrefined": rms(corner_err_none),
             "marker_registration_rmse_px_unrefined": rms(reg_none),
             "hough_registration_rmse_px_no_ls_refinement": rms(hreg_base),
+            "registration_rmse_px_distorted_no_undistortion": rms(reg_dist_none) if lens_true is not None else None,
             "thesis_bonn_px": "< 5 (Bonn), < 3 (extended), at 256 and 800 px rectified",
         },
         "targets": {"corner_rmse_px": 0.2, "registration_rmse_px": 0.25, "hough_registration_rmse_px": 1.0,
-                    "ms_per_megapixel": 30.0},
+                    "ms_per_megapixel": 30.0, "registration_rmse_px_distorted": 0.25},
         "seconds": time.perf_counter() - t0,
     }

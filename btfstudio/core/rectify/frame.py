@@ -745,7 +745,7 @@ def _print_check(gray: np.ndarray, H: np.ndarray, spec: HolderSpec, n: int = 24)
 
 def rectify_frame(image: np.ndarray, *, spec: HolderSpec = HolderSpec(), params: RectifyParams = RectifyParams(),
                   saturated: np.ndarray | None = None, hint_H: np.ndarray | None = None,
-                  warp: bool = True) -> FrameResult:
+                  warp: bool = True, lens=None) -> FrameResult:
     """Detect the holder, fit the homography, estimate the error, flag problems and warp one frame.
 
     Parameters
@@ -760,6 +760,10 @@ def rectify_frame(image: np.ndarray, *, spec: HolderSpec = HolderSpec(), params:
         Rough homography fixing the corner order for the Hough method (see :func:`detect_hough`).
     warp : bool
         Produce the rectified image (for ok frames).
+    lens : LensModel, optional
+        The camera's lens distortion (:mod:`btfstudio.core.rectify.lens`): the frame (and ``saturated``)
+        is undistorted first, so detection, the homography (holder mm -> *ideal* raw px) and the warp
+        see straight edges.
 
     Returns
     -------
@@ -772,9 +776,14 @@ def rectify_frame(image: np.ndarray, *, spec: HolderSpec = HolderSpec(), params:
     img = np.asarray(image, np.float32)
     if img.ndim not in (2, 3) or img.shape[0] < 8 or img.shape[1] < 8:
         raise InputError("frame", "an (H, W, 3) image of at least 8x8 px", f"shape {img.shape}")
+    undistorted = lens is not None and not lens.identity
+    if undistorted:
+        img = lens.undistort_image(img)
+        if saturated is not None:
+            saturated = lens.undistort_image(np.asarray(saturated, bool))
     gray = to_gray(img)
     flags: list[str] = []
-    stats: dict = {"raw_height": int(gray.shape[0]), "raw_width": int(gray.shape[1])}
+    stats: dict = {"raw_height": int(gray.shape[0]), "raw_width": int(gray.shape[1]), "undistorted": undistorted}
     signal = float(np.percentile(_subsample(gray, 256), 99.9))
     stats["signal"] = signal
     if not np.isfinite(signal) or signal < params.min_signal:

@@ -21,7 +21,12 @@ import numpy as np
 from .. import atomic
 from .holder import HolderSpec, render_holder
 
-__all__ = ["camera_homography", "render_frame", "write_session", "read_journal"]
+__all__ = ["camera_homography", "render_frame", "write_session", "read_journal", "camera_matrix"]
+
+
+def camera_matrix(width: int = 2000, height: int = 1500, focal_px: float = 4200.0) -> np.ndarray:
+    """The synthetic camera's intrinsics K (the ones :func:`camera_homography` uses)."""
+    return np.array([[focal_px, 0, width / 2 - 0.5], [0, focal_px, height / 2 - 0.5], [0, 0, 1]])
 
 
 def camera_homography(theta_v_deg: float, phi_v_deg: float, *, width: int = 2000, height: int = 1500,
@@ -52,7 +57,7 @@ def camera_homography(theta_v_deg: float, phi_v_deg: float, *, width: int = 2000
 def render_frame(texture: np.ndarray, T: np.ndarray, H: np.ndarray, *, width: int = 2000, height: int = 1500,
                  supersample: int = 2, psf_px: float = 0.5, read_noise: float = 0.002, full_well: float = 4000.0,
                  illumination: float = 1.0, background: float = 0.02, seed: int = 0, cfa: bool = False,
-                 channel_gains=(0.55, 1.0, 0.75)) -> np.ndarray:
+                 channel_gains=(0.55, 1.0, 0.75), lens=None) -> np.ndarray:
     """Render one raw frame (H, W, 3) float32 in [0, 1] (clipped at 1 = saturation).
 
     Parameters
@@ -74,6 +79,10 @@ def render_frame(texture: np.ndarray, T: np.ndarray, H: np.ndarray, *, width: in
     cfa : bool
         Sample through an RGGB Bayer mosaic with ``channel_gains`` (noise per photosite) and demosaic it
         again with :func:`btfstudio.core.rectify.raw.demosaic_bilinear`, as a decoded raw frame would be.
+    lens : LensModel, optional
+        Radial and tangential lens distortion (:mod:`btfstudio.core.rectify.lens`): ``H`` maps to the
+        ideal pinhole pixels, and each raw pixel shows what the ideal camera sees at its undistorted
+        position (the holder's straight edges come out bent).
     """
     rng = np.random.default_rng(seed)
     tex = np.asarray(texture, np.float32)
@@ -83,6 +92,11 @@ def render_frame(texture: np.ndarray, T: np.ndarray, H: np.ndarray, *, width: in
     edge = np.array([[-0.5, -0.5], [n_tex - 0.5, -0.5], [n_tex - 0.5, n_tex - 0.5], [-0.5, n_tex - 0.5]])
     from .frame import apply_h
     quad = apply_h(H @ Tinv, edge)
+    distorted = lens is not None and not lens.identity
+    if distorted:   # the bounding box of the bent outline: distort points along the texture's edges
+        t = np.linspace(0, 1, 33)[:, None]
+        ring = np.concatenate([edge[i] + t * (edge[(i + 1) % 4] - edge[i]) for i in range(4)])
+        quad = lens.distort_points(apply_h(H @ Tinv, ring))
     x0 = int(max(0, math.floor(quad[:, 0].min()) - 4))
     y0 = int(max(0, math.floor(quad[:, 1].min()) - 4))
     x1 = int(min(width, math.ceil(quad[:, 0].max()) + 5))
@@ -101,8 +115,19 @@ def render_frame(texture: np.ndarray, T: np.ndarray, H: np.ndarray, *, width: in
         minif = scale / ss
         if minif > 1.0:
             tex = cv2.GaussianBlur(tex, (0, 0), 0.5 * math.sqrt(minif ** 2 - 1))
-        big = cv2.warpPerspective(tex, M, (bw * ss, bh * ss), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                  borderMode=cv2.BORDER_CONSTANT, borderValue=(background,) * 4)
+        if distorted:
+            from .lens import distorted_sample_map
+            mx, my = distorted_sample_map(lens, x0, y0, bw, bh, ss)
+            # ideal raw px -> texture px
+            Mt = T @ np.linalg.inv(H)
+            den = Mt[2, 0] * mx + Mt[2, 1] * my + Mt[2, 2]
+            tx = ((Mt[0, 0] * mx + Mt[0, 1] * my + Mt[0, 2]) / den).astype(np.float32)
+            ty = ((Mt[1, 0] * mx + Mt[1, 1] * my + Mt[1, 2]) / den).astype(np.float32)
+            big = cv2.remap(tex, tx, ty, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                            borderValue=(background,) * 4)
+        else:
+            big = cv2.warpPerspective(tex, M, (bw * ss, bh * ss), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                      borderMode=cv2.BORDER_CONSTANT, borderValue=(background,) * 4)
         img[y0:y1, x0:x1] = cv2.resize(big, (bw, bh), interpolation=cv2.INTER_AREA) if ss > 1 else big
     if img.ndim == 2:
         img = img[..., None]
