@@ -135,13 +135,11 @@ def run(args) -> dict:
                for k, Hc in enumerate(charuco_view_homographies(args.calibration_views, Kc, args.width, args.height,
                                                                 board, seed=args.seed))]
         lens_est = calibrate_charuco(cal, board, source="simulated ChArUco views")
-        gg = np.stack(np.meshgrid(np.linspace(0, args.width - 1, 41), np.linspace(0, args.height - 1, 31)), -1)
-        gg = gg.reshape(-1, 2)
-        model_err = np.linalg.norm(lens_est.undistort_points(lens_true.distort_points(gg)) - gg, axis=1)
+        from btfstudio.core.rectify.lens import model_error_px
+        me = model_error_px(lens_est, lens_true)
         lens_info = {"true": lens_true.to_dict(), "calibrated": lens_est.to_dict(), "views": lens_est.views,
                      "rms_px": lens_est.rms_px, "max_displacement_px": lens_true.max_displacement_px(),
-                     "model_error_px_max": float(model_err.max()),
-                     "model_error_px_rms": float(np.sqrt(np.mean(model_err ** 2)))}
+                     "model_error_px_max": me["max"], "model_error_px_rms": me["rms"]}
     for i, (tv, pv) in enumerate(views):
         Hn = camera_homography(tv, pv, width=args.width, height=args.height, focal_px=args.focal)
         Ht = camera_homography(tv, pv, width=args.width, height=args.height, focal_px=args.focal,

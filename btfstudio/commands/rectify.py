@@ -34,6 +34,10 @@ def register(sub):
     p.add_argument("--material", default="")
     p.add_argument("--follow", type=float, default=0.0,
                    help="keep rectifying new frames of a running capture until none came for this many s")
+    p.add_argument("--lens", default="session",
+                   help="lens distortion undone before the homography: a rig TOML with a [lens] table "
+                        "(btfstudio calibrate lens), 'session' (default: the session's rig.toml [lens], if any) "
+                        "or 'none'")
     p.add_argument("--quiet", action="store_true")
     add_json_flag(p)
     p.set_defaults(func=run)
@@ -70,7 +74,8 @@ def run(args):
     res = rectify_session(session, args.out, params=params, flat=args.flat, dark=args.dark,
                           normalise_exposure=not args.no_exposure_normalise, demosaic=args.demosaic,
                           colour=args.colour, dtype=args.dtype, material=args.material, follow=args.follow,
-                          progress=terminal_progress("rectify", quiet=args.quiet or args.json), **kw)
+                          progress=terminal_progress("rectify", quiet=args.quiet or args.json),
+                          lens=None if args.lens == "none" else args.lens, **kw)
     if not args.json:
         print(f"rectified {res['written']}/{res['planned_slots']} slots into {res['dataset']} "
               f"({res['processed']} processed, {res['skipped']} unchanged, {len(res['flagged'])} flagged)",

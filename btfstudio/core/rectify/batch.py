@@ -79,7 +79,7 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
                     flat=None, dark=None, normalise_exposure: bool = True, demosaic: str = "bilinear",
                     colour: str = "raw", direction_tol_deg: float = 1.0, dtype: str = "float32",
                     keep_images: int = 0, progress=None, save_every: int = 8,
-                    orientation_margin: float = 0.05) -> dict:
+                    orientation_margin: float = 0.05, lens="session") -> dict:
     """Rectify frame records into the dataset ``out`` (created, or opened to continue).
 
     Parameters
@@ -108,6 +108,10 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
         this much (normalised cross-correlation), else the frame is flagged ``orientation``.
     keep_images : int
         Return this many (raw, rectified) previews per status in the summary (for reports and the GUI).
+    lens : LensModel, path, 'session' or None
+        Lens distortion undone before the homography (:mod:`btfstudio.core.rectify.lens`): a model, a rig
+        TOML/JSON file with a ``[lens]`` table, or 'session' (default): the ``[lens]`` table of the session's
+        ``rig.toml`` when it has one. None: no undistortion.
     progress : Progress, optional
 
     Returns
@@ -133,6 +137,14 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
                         break
             except ValueError:
                 pass
+    from .lens import LensModel, load_lens
+    if isinstance(lens, str) and lens == "session":
+        lens = load_lens(root / "rig.toml") if (root / "rig.toml").exists() else None
+    elif lens is not None and not isinstance(lens, LensModel):
+        src_lens = lens
+        lens = load_lens(lens)
+        if lens is None:
+            raise InputError(src_lens, "a rig file with a [lens] table (btfstudio calibrate lens --rig)", "no [lens]")
     if flat is not None and not isinstance(flat, np.ndarray):
         flat = load_flat_field(flat, demosaic=demosaic, colour=colour)
     if dark is not None and not isinstance(dark, np.ndarray):
@@ -214,7 +226,7 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
                 hint = None
                 if rec.get("nominal_homography") is not None:
                     hint = np.asarray(rec["nominal_homography"], float)
-                res = rectify_frame(img, spec=spec, params=params, saturated=fr.saturated, hint_H=hint)
+                res = rectify_frame(img, spec=spec, params=params, saturated=fr.saturated, hint_H=hint, lens=lens)
                 if res.ok and res.method == "hough":
                     if reference is None:
                         res.stats["orientation"] = ("from the nominal homography" if hint is not None else
@@ -261,6 +273,7 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
         progress.update(len(todo), max(1, len(todo)), "done")
 
     summary = _summarise(ds, state, unplaced)
+    summary["lens"] = None if lens is None else {"source": lens.source, "rms_px": lens.to_dict()["rms_px"]}
     summary.update(frames=len(records), processed=processed, skipped=skipped,
                    seconds=time.perf_counter() - t_start, dataset=str(out), state=str(state_path))
     # derived product with the per-slot geometry and flags
@@ -286,7 +299,8 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
         ds.save_derived("rectification", {"homography": Hs, "residual_rmse_px": resid,
                                           "registration_estimate_px": reg, "flags": flagbits},
                         attrs={"flag_bits": list(FLAG_NAMES) + ["other"], "flagged": summary["flagged"],
-                               "stats": summary["stats"], "holder": spec.to_dict(), "params": params.to_dict()},
+                               "stats": summary["stats"], "holder": spec.to_dict(), "params": params.to_dict(),
+                               "lens": None if lens is None else lens.to_dict()},
                         provenance=provenance_step("rectify", params.to_dict(), [str(root)]))
         ds.add_provenance(provenance_step("rectify", {**params.to_dict(), "processed": processed},
                                           [str(root)]))

@@ -377,3 +377,21 @@ def charuco_view_homographies(n: int, K, width: int, height: int, spec: CharucoB
         H = K @ np.column_stack([R[:, 0], R[:, 1], t])
         out.append(H / H[2, 2])
     return out
+
+
+def model_error_px(estimated: LensModel, true: LensModel, n: int = 41) -> dict:
+    """How far undistorting with ``estimated`` what ``true`` distorted is from a perspective image, over a
+    grid of the frame: max and RMS residual (px) after the best homography. Intrinsics that differ only
+    by a homography (focal length, principal point) do not count: the holder homography absorbs them."""
+    w, h = true.width or estimated.width, true.height or estimated.height
+    g = np.stack(np.meshgrid(np.linspace(0, w - 1, n), np.linspace(0, h - 1, max(2, n * h // max(w, 1)))), -1)
+    g = g.reshape(-1, 2)
+    u = estimated.undistort_points(true.distort_points(g))
+    Hm, _ = cv2.findHomography(g, u, 0)
+    r = np.linalg.norm(apply_h3(Hm, g) - u, axis=1)
+    return {"max": float(r.max()), "rms": float(np.sqrt(np.mean(r ** 2)))}
+
+
+def apply_h3(H, pts) -> np.ndarray:
+    p = np.c_[np.asarray(pts, np.float64), np.ones(len(pts))] @ np.asarray(H, np.float64).T
+    return p[:, :2] / p[:, 2:3]

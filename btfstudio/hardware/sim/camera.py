@@ -11,6 +11,10 @@ Image formation, for the rig's actual device positions:
    +z up in the image. The holder plane maps to the raw frame by the homography
    ``H = K [r1 r2 t]`` (holder mm -> raw px, OpenCV pixel centres), recorded as the frame's truth.
    The texture is warped with ``supersample``-times oversampling, then area-averaged.
+   With ``distortion`` (k1, k2, p1, p2, k3; OpenCV's Brown-Conrady model, :mod:`btfstudio.core.rectify.lens`)
+   the lens bends the image: each raw pixel shows what the ideal pinhole camera sees at its undistorted
+   position, so the holder's straight edges come out curved (the truth homography stays the ideal one,
+   and the truth records the distortion).
 4. Vignetting: natural cos⁴ fall-off of the off-axis angle, scaled by ``vignetting`` (0 = none).
 5. Sensor: per-filter gains (native camera RGB = ``diag(channel_gains)`` x linear RGB), RGGB Bayer
    mosaic, electrons = signal x exposure x ``sensitivity``, Poisson shot noise, Gaussian read noise
@@ -58,6 +62,9 @@ class SensorSpec:
         Oversampling of the warp (anti-aliasing; 1 is fastest).
     background : float
         Radiance of the dark surroundings.
+    distortion : tuple
+        Lens distortion (k1, k2, p1, p2, k3) in OpenCV's model, in the normalised coordinates of the
+        camera matrix :func:`intrinsics` (all zero: an ideal pinhole).
     """
 
     width: int = 480
@@ -73,6 +80,7 @@ class SensorSpec:
     fill: float = 0.85
     supersample: int = 2
     background: float = 0.005
+    distortion: tuple = (0.0, 0.0, 0.0, 0.0, 0.0)
 
     def __post_init__(self):
         if self.width % 2 or self.height % 2 or self.width < 8 or self.height < 8:
@@ -82,6 +90,7 @@ class SensorSpec:
         from dataclasses import asdict
         d = asdict(self)
         d["channel_gains"] = list(self.channel_gains)
+        d["distortion"] = [float(v) for v in self.distortion]
         return d
 
 
@@ -198,8 +207,19 @@ def render_raw(scene: Scene, pose: Pose, angles, *, lamp_level: float = 1.0, exp
         Tinv = np.linalg.inv(scene.T)
         S = np.array([[ss, 0, (ss - 1) / 2.0], [0, ss, (ss - 1) / 2.0], [0, 0, 1.0]])
         Htex = S @ H @ Tinv
-        big = cv2.warpPerspective(tex, Htex, (W * ss, Hh * ss), flags=cv2.INTER_LINEAR,
-                                  borderMode=cv2.BORDER_CONSTANT, borderValue=(-1.0, -1.0, -1.0))
+        if any(float(v) for v in s.distortion):
+            from ...core.rectify.lens import LensModel, distorted_sample_map
+            lens = LensModel.from_matrix(K, s.distortion, W, Hh)
+            mx, my = distorted_sample_map(lens, 0, 0, W, Hh, ss)          # ideal raw px of each sub-pixel
+            M = scene.T @ np.linalg.inv(H)                                  # ideal raw px -> texture px
+            den = M[2, 0] * mx + M[2, 1] * my + M[2, 2]
+            tx = ((M[0, 0] * mx + M[0, 1] * my + M[0, 2]) / den).astype(np.float32)
+            ty = ((M[1, 0] * mx + M[1, 1] * my + M[1, 2]) / den).astype(np.float32)
+            big = cv2.remap(tex, tx, ty, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                            borderValue=(-1.0, -1.0, -1.0))
+        else:
+            big = cv2.warpPerspective(tex, Htex, (W * ss, Hh * ss), flags=cv2.INTER_LINEAR,
+                                      borderMode=cv2.BORDER_CONSTANT, borderValue=(-1.0, -1.0, -1.0))
         big = np.where(big < 0, np.float32(s.background), big)
     else:   # the camera sees the back of the holder: only the surroundings
         big = np.full((Hh * ss, W * ss, 3), s.background, np.float32)
@@ -223,6 +243,7 @@ def render_raw(scene: Scene, pose: Pose, angles, *, lamp_level: float = 1.0, exp
     truth = {
         "homography_mm_to_px": H.tolist(),
         "K": K.tolist(),
+        "distortion": [float(v) for v in s.distortion],
         "camera_R_world_to_cam": Rwc.tolist(),
         "pose": pose.to_dict(),
         "theta_l": tl, "phi_l": pl, "theta_v": tv, "phi_v": pv,
