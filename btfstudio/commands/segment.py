@@ -61,6 +61,9 @@ def register(sub):
     p.add_argument("--n-init", type=int, default=4, help="K-means restarts (default 4)")
     p.add_argument("--no-cache", action="store_true",
                    help="recompute the features even when an earlier pass with the same settings is cached")
+    p.add_argument("--mask", default="dataset",
+                   help="pixels counted in the histograms: 'dataset' (default: the dataset's stored mask, if any), "
+                        "'none' or a mask file (image, non-zero inside, or .npy)")
     p.add_argument("--dry-run", action="store_true", help="do not store the result")
     add_json_flag(p)
     p.set_defaults(func=run)
@@ -85,8 +88,9 @@ def run(args):
             save=not args.dry_run, cache=not args.no_cache, progress=terminal_progress("segment", quiet=args.json),
             energy=args.energy, eigen_power=args.eigen_power, auto_method=args.auto_method, k_min=args.k_min,
             k_max=args.k_max, max_size=args.max_size, variance_fraction=args.variance_fraction, seed=args.seed,
-            n_init=args.n_init)
-    out = {"dataset": str(args.dataset), "version": None if derived is None else derived.version}
+            n_init=args.n_init, mask=args.mask)
+    out = {"dataset": str(args.dataset), "version": None if derived is None else derived.version,
+           "path": None if derived is None else str(derived.path)}
     out.update(seg.summary())
     out["seconds_features"] = seg.attrs.get("seconds_features")
     out["seconds_clustering"] = seg.attrs.get("seconds_clustering")

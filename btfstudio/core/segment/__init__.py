@@ -180,7 +180,7 @@ def _lab_hist(imgs, y0, y1, x0, x1, step, scale, m, lut, lut_scale, tmax, eps, l
 
 
 def lab_cumulative_histograms(images, bins: int = 256, *, ranges=DEFAULT_RANGES, window=None,
-                              step: int = 1, scale: float = 1.0, return_mean_lab: bool = False):
+                              step: int = 1, scale: float = 1.0, return_mean_lab: bool = False, mask=None):
     """Cumulative CIE Lab (D65) histograms of images, one per channel (thesis eqs. 6.1, 6.2).
 
     Parameters
@@ -199,6 +199,8 @@ def lab_cumulative_histograms(images, bins: int = 256, *, ranges=DEFAULT_RANGES,
         Exposure factor applied before conversion (Lab takes RGB white = 1).
     return_mean_lab : bool
         Also return the mean L*, a*, b* of each image.
+    mask : bool (H, W), optional
+        Only pixels inside the mask (and the window, on the step grid) are counted.
 
     Returns
     -------
@@ -216,6 +218,17 @@ def lab_cumulative_histograms(images, bins: int = 256, *, ranges=DEFAULT_RANGES,
     if a.dtype != np.float32 and a.dtype != np.float64:
         a = a.astype(np.float32)
     rng, (y0, y1, x0, x1) = _check_spec(bins, ranges, window, step, a.shape[1:3])
+    if mask is not None:
+        m = np.asarray(mask, bool)
+        if m.shape != a.shape[1:3]:
+            raise InputError("segmentation mask", f"a boolean array of shape {a.shape[1:3]}", f"shape {m.shape}")
+        sel = np.zeros_like(m)
+        sel[y0:y1:int(step), x0:x1:int(step)] = m[y0:y1:int(step), x0:x1:int(step)]
+        if not sel.any():
+            raise InputError("segmentation mask", "pixels inside the window", "none")
+        # the masked pixels as one row: the same kernel, counting only them
+        a = np.ascontiguousarray(a[:, sel][:, None])
+        y0, y1, x0, x1, step = 0, 1, 0, a.shape[2], 1
     bins = int(bins)
     hist = np.zeros((a.shape[0], 3, bins), np.int64)
     mean_lab = np.zeros((a.shape[0], 3), np.float64)
@@ -328,7 +341,7 @@ def _pca_window(win, size):
 def features_from_fields(fields, shape, *, bins: int = 256, ranges=DEFAULT_RANGES, window=None,
                          step: int = 1, scale: float = 1.0, pca_window: int | None = 20,
                          progress: Progress | None = None, source: str = "images", start: int = 0,
-                         resume: dict | None = None, checkpoint=None) -> DatasetFeatures:
+                         resume: dict | None = None, checkpoint=None, mask=None) -> DatasetFeatures:
     """Features of a BTF given as an iterable of reflectance fields (one (L, H, W, 3) array per view).
 
     This is the streaming core of :func:`dataset_features`; the benchmark feeds it generated fields.
@@ -337,7 +350,8 @@ def features_from_fields(fields, shape, *, bins: int = 256, ranges=DEFAULT_RANGE
 
     To resume, ``fields`` yields the views from ``start`` on and ``resume`` holds the arrays
     ``features``, ``mean_lab`` (and ``patches``) filled for the views before ``start``.
-    ``checkpoint(views_done, arrays)``, when given, is called after every view.
+    ``checkpoint(views_done, arrays)``, when given, is called after every view. ``mask`` (bool (H, W))
+    limits the histograms to the pixels inside it (the PCA window stays the centred one).
     """
     V, L = shape
     t0 = time.perf_counter()
@@ -367,7 +381,7 @@ def features_from_fields(fields, shape, *, bins: int = 256, ranges=DEFAULT_RANGE
                 if patches is not None:
                     patches[:k] = resume["patches"][:k]
         f, m = lab_cumulative_histograms(rf, bins, ranges=ranges, window=window, step=step, scale=scale,
-                                         return_mean_lab=True)
+                                         return_mean_lab=True, mask=mask)
         feats[v * L:(v + 1) * L] = f
         mean_lab[v * L:(v + 1) * L] = m
         if patches is not None:
@@ -449,7 +463,7 @@ class _FeatureCache:
 
 def dataset_features(ds, *, bins: int = 256, ranges=DEFAULT_RANGES, window=None, step: int = 1,
                      scale="auto", pca_window: int | None = 20, prefetch: bool = True, cache: bool = True,
-                     checkpoint_s: float = 5.0, progress: Progress | None = None) -> DatasetFeatures:
+                     checkpoint_s: float = 5.0, progress: Progress | None = None, mask=None) -> DatasetFeatures:
     """Features of every image of a dataset, read one reflectance field at a time (constant memory).
 
     Parameters
@@ -471,6 +485,8 @@ def dataset_features(ds, *, bins: int = 256, ranges=DEFAULT_RANGES, window=None,
         Seconds between saves of an unfinished pass (for resuming).
     progress : Progress, optional
         Reports per view; cancellable.
+    mask : bool (H, W), optional
+        Only the pixels inside are counted (see :func:`lab_cumulative_histograms`).
     """
     if not ds.complete:
         missing = int(ds.written.size - ds.written.sum())
@@ -480,10 +496,15 @@ def dataset_features(ds, *, bins: int = 256, ranges=DEFAULT_RANGES, window=None,
     V, L = ds.n_views, ds.n_lights
     kw = dict(bins=bins, ranges=ranges, window=window, step=step, scale=float(scale), pca_window=pca_window)
     fc = None
+    mask_key = None
+    if mask is not None:
+        import hashlib
+        mask = np.asarray(mask, bool)
+        mask_key = hashlib.sha1(np.packbits(mask).tobytes() + str(mask.shape).encode()).hexdigest()[:16]
     start, resume = 0, None
     if cache and ds.mode != "r":
-        fc = _FeatureCache(ds, {k: (list(map(list, v)) if k == "ranges" else v) for k, v in kw.items()},
-                           checkpoint_s)
+        fc = _FeatureCache(ds, {**{k: (list(map(list, v)) if k == "ranges" else v) for k, v in kw.items()},
+                                **({"mask": mask_key} if mask_key else {})}, checkpoint_s)
         done = fc.load_done()
         if done is not None and done["features"].shape[0] == V * L:
             t0 = time.perf_counter()
@@ -503,7 +524,7 @@ def dataset_features(ds, *, bins: int = 256, ranges=DEFAULT_RANGES, window=None,
     fields = _prefetched(read, n_left) if prefetch else (read(i) for i in range(n_left))
     ckpt = None if fc is None else (lambda n, arrays: fc.checkpoint(n, arrays, V))
     df = features_from_fields(fields, (V, L), progress=progress, source=str(ds.path), start=start,
-                              resume=resume, checkpoint=ckpt, **kw)
+                              resume=resume, checkpoint=ckpt, mask=mask, **kw)
     df.resumed_from = start
     if fc is not None:
         fc.finish(df)
@@ -875,7 +896,7 @@ def segment(features, shape, n_clusters="auto", *, patches=None, mean_lab=None, 
 
 def segment_dataset(ds, n_clusters="auto", *, bins: int = 256, ranges=DEFAULT_RANGES, window=None,
                     step: int = 1, scale="auto", pca_window: int | None = 20, save: bool = True,
-                    cache: bool = True, progress: Progress | None = None, **segment_kw):
+                    cache: bool = True, progress: Progress | None = None, mask="dataset", **segment_kw):
     """Segment a dataset: features (streaming), dimensionality, K-means; optionally save the result.
 
     Parameters
@@ -890,6 +911,8 @@ def segment_dataset(ds, n_clusters="auto", *, bins: int = 256, ranges=DEFAULT_RA
     cache : bool
         Reuse (or resume) the features of an earlier pass with the same settings
         (see :func:`dataset_features`).
+    mask : 'dataset' (default: the dataset's stored mask, if any), 'none', a file or bool (H, W)
+        The histograms count the pixels inside only (:mod:`btfstudio.core.masks`).
     **segment_kw
         Passed to :func:`segment` (energy, k_max, variance_fraction, seed, ...).
 
@@ -901,13 +924,16 @@ def segment_dataset(ds, n_clusters="auto", *, bins: int = 256, ranges=DEFAULT_RA
     p_feat = progress.sub(0.0, 0.8) if progress is not None else None
     p_seg = progress.sub(0.8, 1.0) if progress is not None else None
     t0 = time.perf_counter()
+    from ..masks import resolve_mask
+    m, mask_source = resolve_mask(ds, mask)
     df = dataset_features(ds, bins=bins, ranges=ranges, window=window, step=step, scale=scale,
-                          pca_window=pca_window, cache=cache, progress=p_feat)
+                          pca_window=pca_window, cache=cache, progress=p_feat, mask=m)
     t1 = time.perf_counter()
     seg = segment(df.features, df.shape, n_clusters, patches=df.patches, mean_lab=df.mean_lab,
                   progress=p_seg, **segment_kw)
     t2 = time.perf_counter()
-    seg.params.update({"features": df.spec.as_dict(), "pca_window": pca_window})
+    seg.params.update({"features": df.spec.as_dict(), "pca_window": pca_window, "mask": mask_source,
+                       "mask_pixels": None if m is None else int(m.sum())})
     seg.attrs.update({"seconds_features": round(t1 - t0, 3), "seconds_clustering": round(t2 - t1, 3),
                       "features_cached": bool(df.cached), "features_resumed_from_view": int(df.resumed_from),
                       "reviewed": False})

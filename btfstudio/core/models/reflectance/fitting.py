@@ -136,8 +136,28 @@ def _settings_key(kind, settings, views, ds) -> str:
     return hashlib.sha1(blob.encode()).hexdigest()[:16]
 
 
+def _masked_field(field, mask):
+    """The masked pixels of a reflectance field (L, H, W, 3) as a one-row field (L, 1, P, 3)."""
+    return np.ascontiguousarray(field[:, mask][:, None])
+
+
+def _unmask(res: dict, mask) -> dict:
+    """Put the per-pixel arrays of a fit of :func:`_masked_field` back in place (zero outside the mask)."""
+    P = int(mask.sum())
+    out = {}
+    for k, a in res.items():
+        a = np.asarray(a)
+        if a.ndim >= 2 and a.shape[:2] == (1, P) and k not in ("mae", "mae_lm", "mae_bound"):
+            full = np.zeros(mask.shape + a.shape[2:], a.dtype)
+            full[mask] = a[0]
+            out[k] = full
+        else:
+            out[k] = a
+    return out
+
+
 def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = True, resume: bool = True,
-              **options):
+              mask="dataset", **options):
     """Fit a reflectance model of ``kind`` ('lm', 'plm', 'plmc') to dataset ``ds``.
 
     Parameters
@@ -148,6 +168,8 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
     progress : optional Progress (cancellable; a cancelled run resumes from its checkpoint).
     save : store the model as derived product ``model-<kind>`` (else only return it).
     resume : reuse a matching checkpoint.
+    mask : 'dataset' (default: the dataset's stored mask, if any), 'none', a file or a bool (H, W) array:
+        only the pixels inside are fitted (the model is zero outside) and the MAE is computed inside.
     **options : fit settings (see :data:`DEFAULTS`; also ``white`` and ``seed``).
 
     Returns
@@ -165,7 +187,10 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
         if not 0 <= v < V:
             raise InputError(ds.path, f"view indices in [0, {V})", str(v))
     lights_deg = ds.lights.angles_deg
-    key = _settings_key(kind, settings, views, ds)
+    from ...masks import resolve_mask
+    mask, mask_source = resolve_mask(ds, mask)
+    key = _settings_key(kind, dict(settings, mask=None if mask is None else
+                                   hashlib.sha1(np.packbits(mask).tobytes()).hexdigest()[:16]), views, ds)
     work = ds.path / "derived" / f".partial-model-{kind}"
     if work.exists():
         try:
@@ -186,7 +211,10 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
             continue
         report(progress, n, len(views), f"{kind}: view {n + 1}/{len(views)}")
         field = ds.read_reflectance_field(v, allow_missing=True)
-        res = fit_view(field, lights_deg, kind, settings, seed=seed + v)
+        if mask is None:
+            res = fit_view(field, lights_deg, kind, settings, seed=seed + v)
+        else:
+            res = _unmask(fit_view(_masked_field(field, mask), lights_deg, kind, settings, seed=seed + v), mask)
         with atomic.atomic_path(f) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, **{k: np.asarray(a) for k, a in res.items()})
@@ -199,12 +227,13 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
     mae_curve = [float(np.mean(per_view[v]["mae"])) for v in views]
     mae_lm_curve = [float(np.mean(per_view[v]["mae_lm"])) for v in views]
     H, W = ds.height, ds.width
-    fits = len(views) * H * W * 3 if kind != "plmc" else 0
+    fits = len(views) * (H * W if mask is None else int(mask.sum())) * 3 if kind != "plmc" else 0
     attrs = {"kind": kind, "views": ds.views.angles_deg[views].tolist(), "lights": lights_deg.tolist(),
              "view_indices": views, "white": settings["white"], "degree": settings.get("degree"),
              "settings": settings, "mae": float(np.mean(mae_curve)), "mae_curve": mae_curve,
              "mae_lm": float(np.mean(mae_lm_curve)), "mae_lm_curve": mae_lm_curve,
-             "raw_bytes": raw_bytes(len(views), ds.n_lights, H, W)}
+             "raw_bytes": raw_bytes(len(views), ds.n_lights, H, W), "mask": mask_source,
+             "mask_pixels": None if mask is None else int(mask.sum())}
     if all("refine_history" in per_view[v] for v in views):
         attrs["refine_history"] = [[float(x) for x in per_view[v]["refine_history"]] for v in views]
     if kind != "lm" and all("mae_bound" in per_view[v] for v in views):  # (checkpoints of older runs lack it)
@@ -215,7 +244,8 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
     lm_seconds = float(sum(float(per_view[v].get("lm_seconds", 0.0)) for v in views))
     result = {"lm_seconds": lm_seconds, "kind": kind, "mae": attrs["mae"], "mae_curve": mae_curve, "mae_lm": attrs["mae_lm"],
               "mae_lm_curve": mae_lm_curve, "mae_bound": attrs.get("mae_bound"), "fits": fits,
-              "mae_images": np.stack([np.asarray(per_view[v]["mae"]) for v in views]), "seconds": seconds, "raw_bytes": attrs["raw_bytes"]}
+              "mae_images": np.stack([np.asarray(per_view[v]["mae"]) for v in views]), "seconds": seconds, "raw_bytes": attrs["raw_bytes"],
+              "mask": mask_source, "mask_pixels": attrs["mask_pixels"]}
     model = ReflectanceModel(kind, np.asarray(attrs["views"]), lights_deg.copy(), arrays, attrs)
     if save:
         prov = provenance_step(f"fit {kind}", settings, inputs=[str(ds.path)])

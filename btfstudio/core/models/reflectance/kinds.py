@@ -51,6 +51,10 @@ def _add_arguments(kind):
             p.add_argument("--no-reassign", dest="reassign", action="store_false", default=None,
                            help="refinement keeps the K-means clusters (default: pixels move to the nearest "
                                 "modelled cluster)")
+        p.add_argument("--mask", default="dataset",
+                       help="pixels fitted: 'dataset' (default: the dataset's stored mask, if any), 'none' or a "
+                            "mask file (image, non-zero inside, or .npy); outside, the model is zero and the MAE "
+                            "is computed inside only")
         p.add_argument("--no-resume", action="store_true", help="discard a checkpoint of an interrupted run")
         p.add_argument("--quiet", action="store_true", help="no progress bar")
     return add
@@ -83,7 +87,7 @@ def _fit(kind):
             progress = terminal_progress(f"fit {kind}", quiet=getattr(args, "quiet", False))
         with open_dataset(dataset_path, "a") as ds:
             r = fit_model(ds, kind, views=views, progress=progress, resume=not getattr(args, "no_resume", False),
-                          **opts)
+                          mask=getattr(args, "mask", "dataset"), **opts)
         r.pop("model", None)
         r.pop("mae_images", None)
         return r
