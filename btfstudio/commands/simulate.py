@@ -67,7 +67,8 @@ def run(args):
         ds = simulate_dataset(mat, args.size, views, lights, args.out, seed=args.seed, progress=prog,
                               dtype=args.dtype, overwrite=args.overwrite, **opts)
         result.update({"dataset": str(ds.path), "views": ds.n_views, "lights": ds.n_lights,
-                       "images": int(ds.written.sum()), "derived": ds.derived_names()})
+                       "images": int(ds.written.sum()), "derived": ds.derived_names(),
+                       "paths": {n: str(ds.load_derived(n).path) for n in ds.derived_names()}})
         if not args.json:
             print(f"wrote {ds!r}", file=sys.stderr)
     return result

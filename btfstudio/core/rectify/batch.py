@@ -296,12 +296,14 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
             else:
                 flagbits[v, l] |= 1 << len(FLAG_NAMES)
     if processed:
-        ds.save_derived("rectification", {"homography": Hs, "residual_rmse_px": resid,
+        summary["paths"] = {"rectification": None}
+        d_rect = ds.save_derived("rectification", {"homography": Hs, "residual_rmse_px": resid,
                                           "registration_estimate_px": reg, "flags": flagbits},
                         attrs={"flag_bits": list(FLAG_NAMES) + ["other"], "flagged": summary["flagged"],
                                "stats": summary["stats"], "holder": spec.to_dict(), "params": params.to_dict(),
                                "lens": None if lens is None else lens.to_dict()},
                         provenance=provenance_step("rectify", params.to_dict(), [str(root)]))
+        summary["paths"]["rectification"] = str(d_rect.path)
         ds.add_provenance(provenance_step("rectify", {**params.to_dict(), "processed": processed},
                                           [str(root)]))
     ds.close()

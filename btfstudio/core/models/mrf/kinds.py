@@ -43,6 +43,7 @@ def _fit(kind):
                           seed=args.seed, progress=progress)
         out = m.info()
         out["model"] = str(m.path)
+        out["path"] = str(m.path)
         return out
     return fit
 
