@@ -21,13 +21,8 @@ IMPORTERS = ("utia", "ubo2003", "ubo2014", "photometric")
 EXPORTERS = ("utia", "ubo2003", "ubo2014", "diligent")
 
 
-def import_dataset(kind: str, src, out, **kwargs) -> dict:
-    """Import ``src`` of format ``kind`` (one of :data:`IMPORTERS`) into a new dataset ``out``.
-
-    Keyword arguments go to :func:`.utia.import_utia`, :func:`.ubo2003.import_ubo2003`,
-    :func:`.ubo2014.import_ubo2014` or :func:`.photometric.import_photometric` (``size``, ``resize``,
-    ``dtype``, ``encoding``, ``progress``, ...).
-    """
+def importer(kind: str):
+    """The import function ``fn(src, out, **options)`` of format ``kind`` (one of :data:`IMPORTERS`)."""
     if kind == "utia":
         from .utia import import_utia as fn
     elif kind == "ubo2003":
@@ -38,11 +33,11 @@ def import_dataset(kind: str, src, out, **kwargs) -> dict:
         from .photometric import import_photometric as fn
     else:
         raise InputError("import format", f"one of {IMPORTERS}", repr(kind))
-    return fn(src, out, **kwargs)
+    return fn
 
 
-def export_dataset(dataset, kind: str, dst, **kwargs) -> dict:
-    """Export ``dataset`` as format ``kind`` (one of :data:`EXPORTERS`) to ``dst``."""
+def exporter(kind: str):
+    """The export function ``fn(dataset, dst, **options)`` of format ``kind`` (one of :data:`EXPORTERS`)."""
     if kind == "utia":
         from .utia import export_utia as fn
     elif kind == "ubo2003":
@@ -53,7 +48,22 @@ def export_dataset(dataset, kind: str, dst, **kwargs) -> dict:
         from .photometric import export_diligent as fn
     else:
         raise InputError("export format", f"one of {EXPORTERS}", repr(kind))
-    return fn(dataset, dst, **kwargs)
+    return fn
+
+
+def import_dataset(kind: str, src, out, **kwargs) -> dict:
+    """Import ``src`` of format ``kind`` (one of :data:`IMPORTERS`) into a new dataset ``out``.
+
+    Keyword arguments go to :func:`.utia.import_utia`, :func:`.ubo2003.import_ubo2003`,
+    :func:`.ubo2014.import_ubo2014` or :func:`.photometric.import_photometric` (``size``, ``resize``,
+    ``dtype``, ``encoding``, ``progress``, ...).
+    """
+    return importer(kind)(src, out, **kwargs)
+
+
+def export_dataset(dataset, kind: str, dst, **kwargs) -> dict:
+    """Export ``dataset`` as format ``kind`` (one of :data:`EXPORTERS`) to ``dst``."""
+    return exporter(kind)(dataset, dst, **kwargs)
 
 
 def detect(src) -> str | None:
