@@ -42,6 +42,7 @@ KNOWN_FORMATS = (
     ImportFormat("utia", "UTIA folder (PNG / EXR)", "folder"),
     ImportFormat("ubo2003", "UBO2003 zip (JPEG)", "file", "UBO2003 archives (*.zip);;All files (*)"),
     ImportFormat("ubo2014", "UBO2014 .btf (Bonn)", "file", "Bonn BTF files (*.btf);;All files (*)"),
+    ImportFormat("photometric", "Photometric-stereo set (DiLiGenT / Seitz / CSV folder)", "folder"),
 )
 
 def detect_format(src) -> str | None:
@@ -112,6 +113,7 @@ KNOWN_EXPORTS = (
     ExportFormat("utia", "UTIA folder (PNG / EXR)", "folder"),
     ExportFormat("ubo2003", "UBO2003 zip (JPEG)", "file", ".zip"),
     ExportFormat("ubo2014", "UBO2014 .btf (DFMF)", "file", ".btf"),
+    ExportFormat("diligent", "DiLiGenT folder (one view, 16-bit linear PNG)", "folder"),
 )
 
 

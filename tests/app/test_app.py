@@ -568,3 +568,21 @@ def test_size_text():
     from btfstudio.app.widgets import size_text
     assert [size_text(n) for n in (0, 1000, 19200, 15925248, 81 * 81 * 256 * 256 * 3, 200 * 1024, 5 * 2 ** 40)] == \
         ["0 B", "1000 B", "18.8 KiB", "15.2 MiB", "1.2 GiB", "200 KiB", "5 TiB"]
+
+
+def test_import_job_reads_a_photometric_set(qtbot, ctx, tmp_path):
+    """The Import dialog's photometric format: a DiLiGenT folder imported in a background job, mask and
+    ground truth stored, the same core importer as ``btfstudio import photometric``."""
+    import sys
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from _psfixtures import scene, write_diligent
+    from btfstudio.app import importers
+    fmt = {f.name: f for f in importers.available_formats()}["photometric"]
+    src = write_diligent(tmp_path / "capPNG", scene(24, 26, n=8))
+    assert importers.detect_format(src) == "photometric"
+    assert importers.describe_source(src).startswith("photometric: 1 views × 8 lights of 24×26 px")
+    win = _window(qtbot, ctx)
+    job = win.start_import(fmt, src, tmp_path / "ps.btfd")
+    assert job.wait(20), job
+    assert job.state == DONE, job.error
+    assert ctx.dataset is not None and ctx.dataset.has_derived("mask") and ctx.dataset.has_derived("ground_truth")
