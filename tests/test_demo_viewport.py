@@ -1,4 +1,4 @@
-"""The viewport demo stage (stage 70) on the quick built-in dataset."""
+"""The viewport demo stage (stage 75) on the quick built-in dataset."""
 import json
 
 import pytest
@@ -8,7 +8,7 @@ from btfstudio.demo import run_demo
 
 @pytest.mark.gl
 def test_demo_stage_viewport(tmp_path):
-    out = run_demo(tmp_path / "demo", quick=True, only=["stage_05", "stage_70"])
+    out = run_demo(tmp_path / "demo", quick=True, only=["stage_05", "stage_75"])
     assert not out["failed"], out
     rep = json.loads((tmp_path / "demo" / "report.json").read_text())
     sec = [s for s in rep["sections"] if s["title"].startswith("Scene viewport")][0]
