@@ -48,6 +48,7 @@ def _fit(kind):
                           range_map_version=getattr(args, "range_map_version", None), progress=progress)
         out = m.info()
         out["model"] = str(m.path)
+        out["path"] = str(m.path)
         return out
     return fit
 
