@@ -7,7 +7,8 @@ Hand-offs: the result of one workflow step is *offered* to the next (:meth:`AppC
 :meth:`AppContext.offered`, signal :attr:`AppContext.handoff_changed`): the ``material`` previewed in
 Materials (preset, size, seed, relief) to Capture's simulated rig, the ``session`` last captured to
 Rectify, the ``dataset`` last written (rectified, simulated, imported; opening one makes it current too) to
-every analysis panel, the ``model`` last fitted or accepted to whatever shows models. Offers persist in the
+every analysis panel, the ``range_map`` and ``segmentation`` versions chosen (computed, picked or reviewed)
+in their panels to the model panels, the ``model`` last fitted or accepted to whatever shows models. Offers persist in the
 settings, so the next start picks up where the day stopped; a panel fills its paths from them instead of
 keeping a path typed for another session.
 """
@@ -85,7 +86,7 @@ class AppContext(QObject):
     handoff_changed = Signal(str, object)
 
     #: What one step offers the next (see the module docstring).
-    HANDOFF_KINDS = ("material", "session", "dataset", "model")
+    HANDOFF_KINDS = ("material", "session", "dataset", "range_map", "segmentation", "model")
 
     MAX_RECENT = 10
 
@@ -99,14 +100,16 @@ class AppContext(QObject):
         self._records_lock = threading.Lock()
         self._handler: QtLogHandler | None = None
         self._handoffs: dict = {}
+
         if capture_logging:
             self.attach_logging()
 
     # ------------------------------------------------------------------ hand-offs
     def offer(self, kind: str, value) -> None:
         """Offer ``value`` as the current ``kind`` ('material': dict of preset, size, seed, relief;
-        'session' and 'dataset': a folder path; 'model': dict with ``path``, ``kind``, ``dataset``) to the
-        panels of the next steps; emits :attr:`handoff_changed` when it changed."""
+        'session' and 'dataset': a folder path; 'range_map' and 'segmentation': dict of ``dataset`` and
+        ``version``, the version chosen in its panel; 'model': dict with ``path``, ``kind``, ``dataset``) to
+        the panels of the next steps; emits :attr:`handoff_changed` when it changed."""
         if kind not in self.HANDOFF_KINDS:
             raise ValueError(f"hand-off kind must be one of {self.HANDOFF_KINDS}, not {kind!r}")
         if isinstance(value, Path):
@@ -133,6 +136,19 @@ class AppContext(QObject):
         self._handoffs[kind] = value
         return value
 
+    def offered_version(self, kind: str, ds) -> int | None:
+        """The version of product ``kind`` ('range_map', 'segmentation') offered for the dataset ``ds``
+        (None when the offer is for another dataset, or there is none, or it no longer exists)."""
+        v = self.offered(kind)
+        if not isinstance(v, dict) or ds is None:
+            return None
+        try:
+            same = Path(v.get("dataset", "")).resolve() == Path(ds.path).resolve()
+        except OSError:
+            same = False
+        if same and int(v.get("version", 0)) in ds.derived_versions(kind):
+            return int(v["version"])
+        return None
     def work_dir(self) -> Path:
         """Where new sessions and datasets go by default (setting ``paths/work``, default ``~/BTF Studio``)."""
         return Path(str(self.setting("paths/work", str(Path.home() / "BTF Studio"), str))).expanduser()

@@ -29,6 +29,12 @@ WORKFLOW = [
     ("probabilistic models", "Models: MRF", "btfstudio fit {car2d,car3d,gmrf} ds.btfd"),
     ("synthesis from a model", "",
      "btfstudio synth ds.btfd/derived/model-plm/001 --view 30,0 --light 45,90 --size 256 --out a.png"),
+    ("materials on 3D objects", "Compare",
+     "btfstudio render ds.btfd --source plm --mesh armrest --camera 60,250 --light 40,140,600 --size 1280x720 "
+     "--out a.png (--scene s.json)"),
+    ("blind comparison sessions", "Sessions",
+     "btfstudio session new design.json --out s.sqlite, session run s.sqlite --observer P01 (or --simulate "
+     "obs.json), session analyse s.sqlite --report rep, session export s.sqlite --csv"),
 ]
 
 

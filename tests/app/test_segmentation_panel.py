@@ -92,20 +92,28 @@ def test_click_shows_cell_and_reassign_undo(qtbot, panel):
 def test_merge_split_and_undo(qtbot, panel):
     p = panel
     start = p.review.index
-    p.cluster_list.setCurrentRow(0)
+    p._set_current_cluster(0)
     p.other_combo.setCurrentIndex(p.other_combo.findData(2))
     n0, n2 = (p.review.sizes()[[0, 2]]).tolist()
     qtbot.mouseClick(p.merge_button, Qt.LeftButton)
-    assert p.review.n_clusters == 3 and p.review.sizes()[0] == n0 + n2
-    assert p.gallery.count() == 3
-    # split the merged cluster back into two
-    p.cluster_list.setCurrentRow(0)
+    # stable ids: cluster 2 is gone, the others keep their ids (and colours); nothing is renumbered
+    assert p.review.live_clusters() == [0, 1, 3] and p.review.sizes()[0] == n0 + n2
+    assert p.cluster_ids() == [0, 1, 3] and p.gallery.count() == 3
+    assert np.array_equal(p.review.index == 3, start == 3)
+    # split the merged cluster back into two: the new part takes the next id (4)
+    p._set_current_cluster(0)
     p.split_spin.setValue(2)
     qtbot.mouseClick(p.split_button, Qt.LeftButton)
-    assert p.review.n_clusters == 4
-    assert sorted(p.review.sizes().tolist()) == sorted(np.bincount(start.ravel()).tolist())
+    assert p.review.live_clusters() == [0, 1, 3, 4]
+    assert sorted(p.review.sizes()[p.review.live_clusters()].tolist()) == sorted(np.bincount(start.ravel()).tolist())
+    # renumber only on request
+    assert p.renumber_button.isEnabled()
+    qtbot.mouseClick(p.renumber_button, Qt.LeftButton)
+    assert p.review.live_clusters() == [0, 1, 2, 3] and not p.renumber_button.isEnabled()
     qtbot.mouseClick(p.undo_button, Qt.LeftButton)
-    assert p.review.n_clusters == 3
+    assert p.review.live_clusters() == [0, 1, 3, 4]
+    qtbot.mouseClick(p.undo_button, Qt.LeftButton)
+    assert p.review.live_clusters() == [0, 1, 3]
     qtbot.mouseClick(p.undo_button, Qt.LeftButton)
     assert np.array_equal(p.review.index, start)
 
@@ -153,11 +161,11 @@ def test_screenshot_segmentation_panel(qtbot, ctx, tmp_path):
     ring = np.flatnonzero(np.isclose(ctx.dataset.lights.angles_deg[:, 0], 75))
     counts = np.bincount(p.review.index[:, ring].ravel(), minlength=p.review.n_clusters)
     a, b = np.argsort(-counts)[:2]
-    n_before = p.review.n_clusters
-    p.cluster_list.setCurrentRow(int(min(a, b)))
+    n_before = len(p.review.live_clusters())
+    p._set_current_cluster(int(min(a, b)))
     p.other_combo.setCurrentIndex(p.other_combo.findData(int(max(a, b))))
     qtbot.mouseClick(p.merge_button, Qt.LeftButton)
-    assert p.review.n_clusters == n_before - 1 and p.undo_button.isEnabled()
+    assert len(p.review.live_clusters()) == n_before - 1 and p.undo_button.isEnabled()
     p.reviewer_edit.setText("A. Analyst")
     p.note_edit.setPlainText("θl = 75° ring: two clusters of one appearance (gain spread) merged")
     _click(qtbot, p, 30, 50)

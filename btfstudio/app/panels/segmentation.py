@@ -19,6 +19,8 @@ All computation is in :mod:`btfstudio.core.segment` (the review model is
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 from PySide6.QtCore import QSize, Qt
 from PySide6.QtGui import QColor, QIcon, QKeySequence, QPixmap, QShortcut
@@ -29,7 +31,7 @@ from PySide6.QtWidgets import (QComboBox, QFormLayout, QGridLayout, QGroupBox, Q
 from ...core import display
 from ...core import segment as S
 from ...core.errors import BTFStudioError
-from ..forms import SEED_MAX, add_row, spin_box
+from ..forms import SEED_MAX, add_row, caption, scroll_column, spin_box, splitter
 from ..widgets import ImageCanvas, qimage_from_rgb8
 from .base import Panel
 
@@ -61,50 +63,58 @@ class SegmentationPanel(Panel):
     def _build(self) -> None:
         top = QHBoxLayout()
         self.clusters_spin = add_row(top, "Clusters (0 = auto)", spin_box(
-            0, 64, 0, tooltip="0: D from splitting the cluster of largest inner variance (6.2)"))
-        self.bins_spin = add_row(top, "Bins", spin_box(8, 1024, 256))
-        self.seed_spin = add_row(top, "Seed", spin_box(0, SEED_MAX, 0))
+            0, 64, 0, tooltip="0: D from splitting the cluster of largest inner variance (6.2)", name="clusters_spin"))
+        self.bins_spin = add_row(top, "Bins", spin_box(8, 1024, 256, name="bins_spin"))
+        self.seed_spin = add_row(top, "Seed", spin_box(0, SEED_MAX, 0, name="seed_spin"))
         self.run_button = QPushButton("Run segmentation")
         self.run_button.clicked.connect(lambda: self.run_segmentation())
         top.addWidget(self.run_button)
         top.addSpacing(16)
         top.addWidget(QLabel("Version"))
         self.version_combo = QComboBox()
-        self.version_combo.setMinimumWidth(300)
+        self.version_combo.setObjectName("version_combo")
+        self.version_combo.setMinimumContentsLength(24)
+        self.version_combo.setSizeAdjustPolicy(QComboBox.AdjustToMinimumContentsLengthWithIcon)
         self.version_combo.activated.connect(self._on_version_chosen)
         top.addWidget(self.version_combo, 1)
+        self.persist(self.clusters_spin, self.bins_spin, self.seed_spin)
 
         # centre: index picture + info
         centre = QWidget()
         cl = QVBoxLayout(centre)
         cl.setContentsMargins(0, 0, 0, 0)
-        self.summary_label = QLabel("No segmentation")
+        self.summary_label = caption("No segmentation")
         cl.addWidget(self.summary_label)
-        self.index_canvas = ImageCanvas(x_label="view →", y_label="light →", min_size=240)
+        self.index_canvas = ImageCanvas(x_label="view index", y_label="light index", min_size=160)
         self.index_canvas.setObjectName("index_canvas")
         self.index_canvas.placeholder = "no segmentation: run one"
         self.index_canvas.setFocusPolicy(Qt.StrongFocus)  # so Ctrl+Z reaches the panel after a click
+        self.index_canvas.value_text = self._readout
         self.index_canvas.pixel_hovered.connect(self._on_hover)
         self.index_canvas.pixel_clicked.connect(self._on_click)
         cl.addWidget(self.index_canvas, 1)
-        self.hover_label = QLabel(" ")
-        self.hover_label.setTextInteractionFlags(Qt.TextSelectableByMouse)
+        self.hover_label = caption(" ")
+        self.hover_label.setObjectName("hover_label")
         cl.addWidget(self.hover_label)
 
-        # right: image preview, clusters, edits, save
-        right = QWidget()
-        rl = QVBoxLayout(right)
-        rl.setContentsMargins(0, 0, 0, 0)
-        self.preview_label = QLabel("image")
-        rl.addWidget(self.preview_label)
-        self.preview = ImageCanvas(min_size=160)
+        # right: image preview, clusters, edits, save (a splitter: the cluster list grows with the pane)
+        pv = QWidget()
+        pl = QVBoxLayout(pv)
+        pl.setContentsMargins(0, 0, 0, 0)
+        self.preview_label = caption("image")
+        pl.addWidget(self.preview_label)
+        self.preview = ImageCanvas(min_size=90)
         self.preview.placeholder = "hover or click a cell"
-        rl.addWidget(self.preview, 1)
-        rl.addWidget(QLabel("Clusters"))
+        pl.addWidget(self.preview, 1)
+        cw = QWidget()
+        cwl = QVBoxLayout(cw)
+        cwl.setContentsMargins(0, 0, 0, 0)
+        cwl.addWidget(QLabel("Clusters (id: images · representative); ids stay until Renumber"))
         self.cluster_list = QListWidget()
         self.cluster_list.setObjectName("cluster_list")
+        self.cluster_list.setMinimumHeight(60)
         self.cluster_list.currentRowChanged.connect(lambda _r: self._update_buttons())
-        rl.addWidget(self.cluster_list, 1)
+        cwl.addWidget(self.cluster_list, 1)
 
         edit = QGroupBox("Edit")
         g = QGridLayout(edit)
@@ -138,27 +148,43 @@ class SegmentationPanel(Panel):
         self.undo_button.clicked.connect(self.undo)
         self.redo_button = QPushButton("Redo")
         self.redo_button.clicked.connect(self.redo)
+        self.renumber_button = QPushButton("Renumber")
+        self.renumber_button.setToolTip("close the gaps left by emptied clusters (ids 0..D-1); saving does it too")
+        self.renumber_button.clicked.connect(lambda: self.renumber())
         g.addWidget(self.undo_button, 6, 0)
         g.addWidget(self.redo_button, 6, 1)
-        rl.addWidget(edit)
+        g.addWidget(self.renumber_button, 6, 2)
 
         save = QGroupBox("Review")
         f = QFormLayout(save)
         self.reviewer_edit = QLineEdit(str(self.ctx.settings.value("segmentation/reviewer", "") or ""))
-        self.reviewer_edit.setPlaceholderText("your name")
+        self.reviewer_edit.setObjectName("reviewer_edit")
+        self.reviewer_edit.setPlaceholderText("your name (needed to save)")
+        self.reviewer_edit.textChanged.connect(lambda _t: self._update_buttons())
         f.addRow("Reviewer", self.reviewer_edit)
         self.note_edit = QPlainTextEdit()
         self.note_edit.setPlaceholderText("note on this review")
-        self.note_edit.setMaximumHeight(60)
+        self.note_edit.setMaximumHeight(52)
         self.note_edit.textChanged.connect(self._on_note)
         f.addRow("Note", self.note_edit)
         self.save_button = QPushButton("Save reviewed version")
         self.save_button.clicked.connect(lambda: self.save_review())
         f.addRow(self.save_button)
-        rl.addWidget(save)
-        right.setMinimumWidth(330)
+        tools = QWidget()
+        tl = QVBoxLayout(tools)
+        tl.setContentsMargins(0, 0, 0, 0)
+        tl.addWidget(edit)
+        tl.addWidget(save)
+        tl.addStretch(1)
+        right = splitter(Qt.Vertical, pv, cw, scroll_column(tools, min_height=80), stretch=(2, 2, 0),
+                         sizes=(200, 200, 330))
+        right.setMinimumWidth(300)
 
         # bottom: representatives gallery
+        gal = QWidget()
+        gl = QVBoxLayout(gal)
+        gl.setContentsMargins(0, 0, 0, 0)
+        gl.addWidget(QLabel("Representatives (image nearest each cluster centre; frame = cluster colour)"))
         self.gallery = QListWidget()
         self.gallery.setObjectName("gallery")
         self.gallery.setViewMode(QListView.IconMode)
@@ -166,19 +192,16 @@ class SegmentationPanel(Panel):
         self.gallery.setFlow(QListView.LeftToRight)
         self.gallery.setWrapping(False)
         self.gallery.setMovement(QListView.Static)
-        self.gallery.setFixedHeight(118)
+        self.gallery.setMinimumHeight(60)
         self.gallery.currentRowChanged.connect(self._on_gallery)
+        gl.addWidget(self.gallery, 1)
 
-        split = QSplitter(Qt.Horizontal)
-        split.addWidget(centre)
-        split.addWidget(right)
-        split.setStretchFactor(0, 3)
-        split.setStretchFactor(1, 2)
+        split = splitter(Qt.Horizontal, centre, right, stretch=(3, 2), sizes=(700, 420))
+        vsplit = splitter(Qt.Vertical, split, gal, stretch=(1, 0), sizes=(560, 120))
         lay = QVBoxLayout(self)
+        lay.setContentsMargins(4, 4, 4, 4)
         lay.addLayout(top)
-        lay.addWidget(split, 1)
-        lay.addWidget(QLabel("Representatives (image nearest each cluster centre)"))
-        lay.addWidget(self.gallery)
+        lay.addWidget(vsplit, 1)
         lay.addWidget(self.job_bar())
 
         for seq, fn in ((QKeySequence.Undo, self.undo), (QKeySequence.Redo, self.redo),
@@ -197,9 +220,11 @@ class SegmentationPanel(Panel):
         self.current = self.hovered = None
         self._thumbs.clear()
         self.stops = 0.0
+        self.clear_message()
         self._refresh_versions()
         if ds is not None and ds.has_derived(S.PRODUCT):
-            self.load_version(None)
+            v = self.ctx.offered_version("segmentation", ds)
+            self.load_version(v if v is not None else S.default_version(ds))
         else:
             self._refresh()
 
@@ -208,8 +233,10 @@ class SegmentationPanel(Panel):
         if self.ds is None:
             return
         for v in reversed(self.ds.derived_versions(S.PRODUCT)):
-            d = self.ds.load_derived(S.PRODUCT, v)
-            self.version_combo.addItem(S.version_label(d), v)
+            try:
+                self.version_combo.addItem(S.version_label(self.ds.load_derived(S.PRODUCT, v)), v)
+            except BTFStudioError as exc:
+                self.version_combo.addItem(f"v{v}: unreadable ({exc})", v)
         if self.version is not None:
             i = self.version_combo.findData(self.version)
             if i >= 0:
@@ -229,11 +256,18 @@ class SegmentationPanel(Panel):
         r = QMessageBox.question(self, "Segmentation", "Discard the unsaved edits of this review?")
         return r == QMessageBox.Yes
 
-    def load_version(self, version: int | None) -> None:
-        """Load a stored segmentation version (None = latest) for review."""
-        seg, d = S.load_segmentation(self.ds, version)
+    def load_version(self, version: int | None) -> bool:
+        """Load a stored segmentation version (None = latest) for review; offer it to the model panels. A
+        damaged version gives a message naming its file (and False); the panel keeps what it showed."""
+        try:
+            seg, d = S.load_segmentation(self.ds, version)
+        except BTFStudioError as exc:
+            self.show_error(exc, f"Loading segmentation v{version}" if version else "Loading the segmentation")
+            self._refresh_versions()
+            self._refresh()
+            return False
         self.version = d.version
-        self.review = S.SegmentationReview(seg, base_version=d.version)
+        self.review = S.SegmentationReview(seg, base_version=d.version, stable_ids=True)
         self.review.listeners.append(lambda _r: self._refresh())
         self.note_edit.blockSignals(True)
         self.note_edit.setPlainText("")
@@ -247,6 +281,8 @@ class SegmentationPanel(Panel):
         self._refresh()
         self.ctx.log(f"segmentation v{d.version} loaded: {seg.n_clusters} clusters "
                      f"(PCA estimate {seg.clusters_pca}, splitting estimate {seg.clusters_split})")
+        self.ctx.offer("segmentation", {"dataset": str(Path(self.ds.path).resolve()), "version": int(d.version)})
+        return True
 
     def _auto_stops(self, seg) -> None:
         imgs = [self.ds.read_image(int(v), int(l), allow_missing=True) for v, l in seg.representatives[:8]]
@@ -305,33 +341,62 @@ class SegmentationPanel(Panel):
             self._update_buttons()
             return
         b = r.base
+        live = r.live_clusters()
+        d = self.ds.load_derived(S.PRODUCT, self.version) if self.version is not None else None
+        reviewed = d is not None and d.attrs.get("reviewed")
         self.summary_label.setText(
-            f"v{self.version}: {r.n_clusters} clusters · PCA estimate (F = {b.params.get('energy', 0.9)}) "
+            f"v{self.version}" + (f" (reviewed by {d.attrs.get('reviewer')})" if reviewed else " (not reviewed)")
+            + f": {len(live)} clusters · PCA estimate (F = {b.params.get('energy', 0.9)}) "
             f"{b.clusters_pca} · splitting estimate {b.clusters_split}"
-            + (f" · {len(r.edits)} unsaved edit(s)" if r.modified else ""))
+            + (f" · {len(r.edits)} unsaved edit(s)" if r.modified else "")
+            + (f" · ids {', '.join(map(str, live))} (gaps: Renumber or Save closes them)" if r.has_gaps else ""))
         self.index_canvas.set_image(self._picture())
+        self.index_canvas.set_axis_scale(1.0 / self.cell)
         colours = S.cluster_colours(r.n_clusters)
         sizes = r.sizes()
-        cur = self.cluster_list.currentRow()
+        cur = self.current_cluster()
         other = self.other_combo.currentData()
         self.cluster_list.blockSignals(True)
         self.cluster_list.clear()
         self.other_combo.clear()
-        for c in range(r.n_clusters):
+        for c in live:
             icon = self._swatch(colours[c])
             v, l = r.representatives[c]
-            self.cluster_list.addItem(QListWidgetItem(icon, f"{c}: {sizes[c]} images · representative "
-                                                            f"v{v} l{l}"))
+            it = QListWidgetItem(icon, f"{c}: {sizes[c]} images · representative v{v} l{l}")
+            it.setData(Qt.UserRole, int(c))
+            self.cluster_list.addItem(it)
             self.other_combo.addItem(icon, f"cluster {c}", c)
         self.other_combo.addItem("new cluster", NEW_CLUSTER)
-        self.cluster_list.setCurrentRow(min(max(cur, 0), r.n_clusters - 1))
+        self._set_current_cluster(cur if cur in live else (live[0] if live else None))
         self.cluster_list.blockSignals(False)
         if other is not None:
             i = self.other_combo.findData(other)
             self.other_combo.setCurrentIndex(i if i >= 0 else 0)
         self._refresh_gallery(colours)
         self._show_cell(self.current)
+        if self.hovered is not None:          # the hover label follows the edit (the cell's cluster may have changed)
+            self.hover_label.setText(self._describe(*self.hovered))
         self._update_buttons()
+
+    # ------------------------------------------------------------------ clusters by id
+    def current_cluster(self) -> int | None:
+        """The id of the cluster selected in the list (ids are stable: not the row)."""
+        it = self.cluster_list.currentItem()
+        return None if it is None else int(it.data(Qt.UserRole))
+
+    def _set_current_cluster(self, c) -> None:
+        for row in range(self.cluster_list.count()):
+            if int(self.cluster_list.item(row).data(Qt.UserRole)) == c:
+                self.cluster_list.setCurrentRow(row)
+                return
+
+    def cluster_ids(self) -> list[int]:
+        """The ids listed, in order."""
+        return [int(self.cluster_list.item(r).data(Qt.UserRole)) for r in range(self.cluster_list.count())]
+
+    def _readout(self, row: int, col: int) -> str:
+        cell = self._cell_at(row, col)
+        return "" if cell is None else self._describe(*cell)
 
     @staticmethod
     def _swatch(rgb) -> QIcon:
@@ -358,8 +423,10 @@ class SegmentationPanel(Panel):
         r = self.review
         self.gallery.blockSignals(True)
         self.gallery.clear()
-        for c, (v, l) in enumerate(r.representatives):
+        for c in r.live_clusters():
+            v, l = r.representatives[c]
             it = QListWidgetItem(self._thumb(v, l, colours[c]), f"{c}")
+            it.setData(Qt.UserRole, int(c))
             it.setToolTip(self._describe(int(v), int(l)))
             self.gallery.addItem(it)
         self.gallery.blockSignals(False)
@@ -388,12 +455,16 @@ class SegmentationPanel(Panel):
         self.run_button.setEnabled(self.ds is not None and not self.running())
         self.reassign_button.setEnabled(have and bool(self.selection))
         self.select_cluster_button.setEnabled(have)
-        self.merge_button.setEnabled(have and r.n_clusters > 1)
+        self.merge_button.setEnabled(have and len(r.live_clusters()) > 1)
+        self.renumber_button.setEnabled(have and r.has_gaps)
         self.split_button.setEnabled(have and r.base.features is not None)
         self.rep_button.setEnabled(have and self.current is not None)
         self.undo_button.setEnabled(have and r.can_undo)
         self.redo_button.setEnabled(have and r.can_redo)
-        self.save_button.setEnabled(have)
+        named = bool(self.reviewer_edit.text().strip())
+        self.save_button.setEnabled(have and named)
+        self.save_button.setToolTip("store the review as a new version" if named else
+                                    "enter the reviewer's name to save")
         n = len(self.selection)
         self.selection_label.setText(f"{n} cell(s) selected" if n else "no cells selected (click the index)")
 
@@ -432,14 +503,14 @@ class SegmentationPanel(Panel):
         if not keep_selection:
             self.selection = {cell}
         self.current = cell
-        self.cluster_list.setCurrentRow(self.review.cluster_of(*cell))
+        self._set_current_cluster(self.review.cluster_of(*cell))
         self.index_canvas.set_image(self._picture())
         self._show_cell(cell)
         self._update_buttons()
 
     def _select_current_cluster(self) -> None:
-        c = self.cluster_list.currentRow()
-        if self.review is None or c < 0:
+        c = self.current_cluster()
+        if self.review is None or c is None:
             return
         self.selection = {tuple(map(int, x)) for x in np.argwhere(self.review.index == c)}
         self.index_canvas.set_image(self._picture())
@@ -448,8 +519,9 @@ class SegmentationPanel(Panel):
     def _on_gallery(self, row: int) -> None:
         if self.review is None or row < 0:
             return
-        self.cluster_list.setCurrentRow(row)
-        v, l = self.review.representatives[row]
+        c = int(self.gallery.item(row).data(Qt.UserRole))
+        self._set_current_cluster(c)
+        v, l = self.review.representatives[c]
         self.current = (int(v), int(l))
         self._show_cell(self.current)
         self._update_buttons()
@@ -462,10 +534,7 @@ class SegmentationPanel(Panel):
         try:
             return fn(*args)
         except BTFStudioError as exc:
-            self.ctx.log(f"segmentation review: {exc}", "warning")
-            if self.isVisible():
-                from ..dialogs import show_message
-                show_message(self, "Segmentation", str(exc))
+            self.show_message(f"Segmentation review: {exc}", "warning")
             return None
 
     def reassign_selection(self, cluster: int | None = None):
@@ -485,20 +554,20 @@ class SegmentationPanel(Panel):
         """Merge ``other`` (default: the 'other cluster' choice) into ``current`` (default: the list's)."""
         if self.review is None:
             return None
-        a = self.cluster_list.currentRow() if current is None else int(current)
+        a = self.current_cluster() if current is None else int(current)
         b = self.other_combo.currentData() if other is None else int(other)
         if b == NEW_CLUSTER:
             return None
         res = self._guard(self.review.merge, a, b)
         if res is not None:
-            self.cluster_list.setCurrentRow(res)
+            self._set_current_cluster(res)
         return res
 
     def split_cluster(self, cluster: int | None = None, k: int | None = None, seed: int | None = None):
         """Split ``cluster`` (default: the current one) into ``k`` parts by K-means."""
         if self.review is None:
             return None
-        c = self.cluster_list.currentRow() if cluster is None else int(cluster)
+        c = self.current_cluster() if cluster is None else int(cluster)
         k = self.split_spin.value() if k is None else int(k)
         seed = self.split_seed.value() if seed is None else int(seed)
         return self._guard(self.review.split, c, k, seed)
@@ -514,6 +583,15 @@ class SegmentationPanel(Panel):
         self._guard(self.review.set_representative, c, cell)
         return c
 
+    def renumber(self) -> dict:
+        """Close the gaps of emptied clusters (ids 0..D-1, undoable); returns {old id: new id}."""
+        if self.review is None:
+            return {}
+        m = self.review.renumber()
+        if m:
+            self.ctx.log("clusters renumbered: " + ", ".join(f"{a}→{b}" for a, b in m.items() if a != b))
+        return m
+
     def undo(self) -> None:
         if self.review is not None:
             self.review.undo()
@@ -527,6 +605,9 @@ class SegmentationPanel(Panel):
         if self.review is None:
             return None
         reviewer = self.reviewer_edit.text() if reviewer is None else reviewer
+        if not reviewer.strip():
+            self.show_message("Enter the reviewer's name to save the review.", "warning")
+            return None
         if note is not None:
             self.note_edit.setPlainText(note)
         v = self._guard(S.save_review, str(self.ds.path), self.review, reviewer, self.note_edit.toPlainText())

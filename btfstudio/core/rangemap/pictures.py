@@ -132,18 +132,41 @@ def compare_methods_with_pictures(normals, spacing: float, truth=None, fc_kernel
     return cm
 
 
-def stored_pictures(ds, exaggeration: float = 3.0) -> dict | None:
-    """The pictures of the dataset's latest stored range map with its normal map and albedo, or None when
-    one of the three products is missing: ``{"pictures", "normals", "truth", "spacing", "units", "range_map"}``
-    (the last the Derived of the range map)."""
-    from . import height_spacing, load_ground_truth
-    try:
-        h = ds.load_derived("range_map")
-        n = ds.load_derived("normal_map")
-        a = ds.load_derived("albedo")
-    except Exception:  # a product without the others: nothing to show yet
+def _companion(ds, name: str, range_map):
+    """The version of ``name`` (normal_map, albedo) stored by the same run as ``range_map`` (same provenance
+    step), or None (shape from shading stores a range map alone)."""
+    step = range_map.provenance[-1] if range_map.provenance else None
+    if step is None:
         return None
+    for v in reversed(ds.derived_versions(name)):
+        d = ds.load_derived(name, v)
+        if d.provenance and d.provenance[-1] == step:
+            return d
+    return None
+
+
+def stored_pictures(ds, exaggeration: float = 3.0, version: int | None = None) -> dict | None:
+    """The pictures of a stored range map (``version``, default the latest) with the normal map and albedo of
+    the same run, or None when the dataset has no range map:
+    ``{"pictures", "normals", "truth", "spacing", "units", "range_map"}`` (the last the Derived of the range
+    map). A range map stored alone (shape from shading) gets the normals of its heights and no albedo. A
+    damaged file raises :class:`~btfstudio.core.errors.DatasetError` naming it."""
+    from . import height_spacing, load_ground_truth
+    if not ds.has_derived("range_map"):
+        return None
+    h = ds.load_derived("range_map", version)
+    n, a = _companion(ds, "normal_map", h), _companion(ds, "albedo", h)
+    height = h["height"]
     spacing, units = height_spacing(ds)
+    if n is not None:
+        normals = n["normals"]
+    else:
+        p, q = _int.heights_to_gradients(np.nan_to_num(np.asarray(height, np.float64)), spacing=spacing)
+        normals = _int.gradients_to_normals(p, q).astype(np.float32)
+    albedo = a["albedo"] if a is not None else np.full(normals.shape, np.nan, np.float32)
     truth = load_ground_truth(ds)
-    return {"pictures": result_pictures(n["normals"], a["albedo"], h["height"], spacing, truth, exaggeration),
-            "normals": n["normals"], "truth": truth, "spacing": spacing, "units": units, "range_map": h}
+    pics = result_pictures(normals, np.nan_to_num(albedo, nan=0.0), height, spacing, truth, exaggeration)
+    if a is None:
+        pics.pop("albedo", None)
+    return {"pictures": pics, "normals": normals, "truth": truth, "spacing": spacing, "units": units,
+            "range_map": h}
