@@ -72,13 +72,20 @@ def test_fit_per_subspace_kinds_reseed_accept(qtbot, panel):
     assert p.gallery.count() == 3
     assert all(s.shape == (p.ds.height, p.ds.width, 3) and np.all(np.isfinite(s)) for s in p.syntheses)
     # parameters of a subspace: neighbourhood, Θ, σ, regularised flag
+    # (a table: one row per pyramid level and plane)
     p.table.setCurrentCell(0, 0)
-    txt = p.params_text.toPlainText()
-    assert "CAR η=" in txt and "I_r" in txt and "Θ" in txt and "σ" in txt and "regularised=" in txt
+    t = p.params_table
+    cols = [t.horizontalHeaderItem(c).text() for c in range(t.columnCount())]
+    assert cols[:3] == ["level", "plane", "model"] and "neighbourhood I_r" in cols and "Θ / a (coefficients)" in cols
+    assert t.rowCount() == 2 * 3                                # 2 levels x 3 colour planes (2D CAR)
+    assert t.item(0, 2).text() == "CAR" and "(" in t.item(0, cols.index("neighbourhood I_r")).text()
+    assert t.item(0, cols.index("regularised")).text().split()[0] in ("yes", "no")
+    assert float(t.item(0, cols.index("σ / Σ")).text()) > 0
     p.table.setCurrentCell(1, 0)
-    assert "Σ" in p.params_text.toPlainText()
+    assert t.rowCount() == 2 and t.item(0, 2).text() == "3D CAR" and t.item(0, 1).text() == "RGB"
+    assert "[[" in t.item(0, cols.index("σ / Σ")).text()       # the 3x3 Σ
     p.table.setCurrentCell(2, 0)
-    assert "GMRF" in p.params_text.toPlainText() and "a =" in p.params_text.toPlainText()
+    assert t.item(0, 2).text() == "GMRF" and "±(" in p.params_text()
     assert p.gallery.currentRow() == 2
     # re-seed: new syntheses of the same model
     before = [s.copy() for s in p.syntheses]

@@ -23,6 +23,8 @@ All computation is in :mod:`btfstudio.core.models.mrf`.
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 from PySide6.QtCore import QSize, Qt
 from PySide6.QtGui import QIcon, QPixmap
@@ -31,11 +33,11 @@ from PySide6.QtWidgets import (QAbstractItemView, QCheckBox, QComboBox, QHBoxLay
                                QSplitter, QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
 
 from ...core import display
-from ...core.errors import InputError
+from ...core.errors import BTFStudioError, InputError
 from ...core.models.mrf.car import CARModel
 from ...core.models.mrf.model import fit_btf_model, load_btf_model, save_btf_model, synthesize_subspaces  # noqa: F401
 from ...core.models.mrf.subspace import KINDS
-from ..forms import SEED_MAX, add_row, combo_box, spin_box
+from ..forms import SEED_MAX, add_row, caption, combo_box, spin_box, splitter
 from ..widgets import ImageCanvas, qimage_from_rgb8
 from .base import Panel
 
@@ -70,6 +72,46 @@ def describe_subspace(sub) -> str:
                 lines.append(f"    I_r = {lags or '(none)'}")
                 lines.append(f"    a = {np.array2string(m.a, precision=3, suppress_small=True, max_line_width=200)}")
     return "\n".join(lines)
+
+
+PARAM_COLUMNS = ("level", "plane", "model", "η", "ψ", "D_j", "σ / Σ", "regularised", "neighbourhood I_r",
+                 "Θ / a (coefficients)")
+
+
+def parameter_rows(sub) -> list[tuple]:
+    """One row per pyramid level and plane of a subspace model, in :data:`PARAM_COLUMNS` order (strings)."""
+    rows = []
+    for k, lv in enumerate(sub.levels):
+        for c, m in enumerate(lv):
+            plane = str(c) if (len(lv) > 1 or sub.kind != "car3d") else "RGB"
+            if isinstance(m, CARModel):
+                offs = " ".join(f"({dy},{dx})" for dy, dx in m.offsets.tolist())
+                th = np.array2string(np.asarray(m.theta), precision=3, suppress_small=True, max_line_width=10_000)
+                sg = (np.array2string(m.sigma, max_line_width=10_000, formatter={"float_kind": lambda x: f"{x:.3g}"})
+                      if m.d > 1 else f"{np.sqrt(max(m.sigma[0, 0], 0.0)):.3g}")
+                rows.append((str(k), plane, "3D CAR" if m.d > 1 else "CAR", str(m.eta), f"{m.psi:g}",
+                             f"{m.statistic:.1f}", sg.replace("\n", " "),
+                             f"yes (×{m.shrink:.3f})" if m.regularised else "no", offs, th.replace("\n", " ")))
+            else:
+                lags = " ".join(f"±({dy},{dx})" for dy, dx in m.lags.tolist())
+                rows.append((str(k), plane, "GMRF", str(len(m.a)), "–", "–", f"{np.sqrt(max(m.sigma2, 0)):.4g}",
+                             f"yes (×{m.shrink:.3f})" if m.regularised else "no", lags or "(none)",
+                             np.array2string(np.asarray(m.a), precision=3, suppress_small=True, max_line_width=10_000)))
+    return rows
+
+
+def size_text_of(model) -> str:
+    """Size and compression of a model: measured on disk when stored, else estimated from its parameters."""
+    from ..widgets import size_text
+    a = model.attrs
+    raw = a.get("raw_bytes_8bit")
+    if a.get("model_bytes"):
+        b = int(a["model_bytes"])
+        return (f"{size_text(b)} on disk, compression {a['compression']:.0f}:1"
+                + (f" of the 8-bit raw data ({size_text(raw)})" if raw else ""))
+    est = sum(v.nbytes for v in model.to_arrays().values())
+    return (f"about {size_text(est)} of parameters (not stored)"
+            + (f", about {raw / max(est, 1):.0f}:1 of the 8-bit raw data ({size_text(raw)})" if raw else ""))
 
 
 class ModelsMRFPanel(Panel):
@@ -114,33 +156,52 @@ class ModelsMRFPanel(Panel):
         self.fit_button = QPushButton("Fit")
         self.fit_button.clicked.connect(lambda: self.fit())
         top.addWidget(self.fit_button)
-        top.addSpacing(12)
-        self.synth_seed_spin = add_row(top, "Synthesis seed", spin_box(0, SEED_MAX, 0))
+        top.addStretch(1)
+        top2 = QHBoxLayout()
+        self.synth_seed_spin = add_row(top2, "Synthesis seed", spin_box(0, SEED_MAX, 0))
         self.synth_seed_spin.valueChanged.connect(lambda _v: self.refresh_syntheses())
         self.reseed_button = QPushButton("Re-seed")
         self.reseed_button.setToolTip("new syntheses from the same model")
         self.reseed_button.clicked.connect(self.reseed)
-        top.addWidget(self.reseed_button)
+        top2.addWidget(self.reseed_button)
         self.relight_check = QCheckBox("relight")
         self.relight_check.setToolTip("show the full render with the range-map bump filter for each representative")
         self.relight_check.toggled.connect(lambda _b: self.refresh_syntheses())
-        top.addWidget(self.relight_check)
-        top.addSpacing(12)
+        top2.addWidget(self.relight_check)
+        top2.addSpacing(12)
         self.accept_button = QPushButton("Accept")
         self.accept_button.setToolTip("store the model with the chosen kinds as a new version")
         self.accept_button.clicked.connect(lambda: self.accept())
-        top.addWidget(self.accept_button)
-        top.addStretch(1)
-
-        vers = QHBoxLayout()
-        vers.addWidget(QLabel("Stored models"))
+        top2.addWidget(self.accept_button)
+        top2.addSpacing(12)
+        top2.addWidget(QLabel("Stored models"))
         self.version_combo = QComboBox()
-        self.version_combo.setMinimumWidth(380)
+        self.version_combo.setObjectName("version_combo")
+        self.version_combo.setMinimumContentsLength(28)
+        self.version_combo.setSizeAdjustPolicy(QComboBox.AdjustToMinimumContentsLengthWithIcon)
         self.version_combo.activated.connect(self._on_version_chosen)
-        vers.addWidget(self.version_combo, 1)
-        self.summary_label = QLabel("No model")
-        self.summary_label.setTextInteractionFlags(Qt.TextSelectableByMouse)
-        vers.addWidget(self.summary_label, 2)
+        top2.addWidget(self.version_combo, 1)
+
+        # inputs: which segmentation and range map the fit uses (recorded in the model)
+        inputs = QHBoxLayout()
+        self.seg_combo = add_row(inputs, "Segmentation", QComboBox(), tooltip=(
+            "the stored segmentation the subspaces come from (default: the reviewed one)"))
+        self.seg_combo.setObjectName("seg_combo")
+        self.seg_combo.setMinimumContentsLength(22)
+        self.seg_combo.setSizeAdjustPolicy(QComboBox.AdjustToMinimumContentsLengthWithIcon)
+        self.seg_combo.activated.connect(lambda _i: self._inputs_changed())
+        self.rm_combo = add_row(inputs, "Range map", QComboBox(), tooltip=(
+            "the stored range map the model's relighting uses (default: the one offered by Range maps)"))
+        self.rm_combo.setObjectName("rm_combo")
+        self.rm_combo.setMinimumContentsLength(22)
+        self.rm_combo.setSizeAdjustPolicy(QComboBox.AdjustToMinimumContentsLengthWithIcon)
+        self.rm_combo.activated.connect(lambda _i: self._update_flags())
+        inputs.setStretch(1, 1)
+        inputs.setStretch(3, 1)
+        self.flags_label = caption("")
+        self.flags_label.setObjectName("input_flags")
+        self.flags_label.setStyleSheet("color: #a06000")
+        self.summary_label = caption("No model")
 
         # left: table + parameters
         left = QWidget()
@@ -157,17 +218,18 @@ class ModelsMRFPanel(Panel):
         self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeToContents)
         self.table.horizontalHeader().setStretchLastSection(True)
         self.table.currentCellChanged.connect(lambda r, *_: self.select_subspace(r))
+        self.table.setMinimumHeight(70)
         ll.addWidget(self.table, 2)
-        ll.addWidget(QLabel("Parameters of the selected subspace"))
-        self.params_text = QPlainTextEdit()
-        self.params_text.setObjectName("params_text")
-        self.params_text.setReadOnly(True)
-        self.params_text.setLineWrapMode(QPlainTextEdit.NoWrap)
-        f = self.params_text.font()
-        f.setFamily("monospace")
-        f.setStyleHint(f.StyleHint.Monospace)
-        self.params_text.setFont(f)
-        ll.addWidget(self.params_text, 3)
+        self.params_label = caption("Parameters of the selected subspace")
+        ll.addWidget(self.params_label)
+        self.params_table = QTableWidget(0, len(PARAM_COLUMNS))
+        self.params_table.setObjectName("params_table")
+        self.params_table.setHorizontalHeaderLabels(list(PARAM_COLUMNS))
+        self.params_table.verticalHeader().setVisible(False)
+        self.params_table.setEditTriggers(QAbstractItemView.NoEditTriggers)
+        self.params_table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeToContents)
+        self.params_table.setMinimumHeight(70)
+        ll.addWidget(self.params_table, 3)
 
         # right: large original vs synthesis of the selected subspace
         right = QWidget()
@@ -176,20 +238,15 @@ class ModelsMRFPanel(Panel):
         self.pair_label = QLabel("original representative | synthesis")
         rl.addWidget(self.pair_label)
         row = QHBoxLayout()
-        self.original_view = ImageCanvas(min_size=200)
+        self.original_view = ImageCanvas(min_size=120)
         self.original_view.placeholder = "original"
-        self.synthesis_view = ImageCanvas(min_size=200)
+        self.synthesis_view = ImageCanvas(min_size=120)
         self.synthesis_view.placeholder = "fit a model"
         row.addWidget(self.original_view)
         row.addWidget(self.synthesis_view)
         rl.addLayout(row, 1)
 
-        split = QSplitter(Qt.Horizontal)
-        split.addWidget(left)
-        split.addWidget(right)
-        split.setStretchFactor(0, 1)
-        split.setStretchFactor(1, 1)
-        split.setSizes([700, 600])
+        split = splitter(Qt.Horizontal, left, right, stretch=(1, 1), sizes=(620, 560))
 
         self.gallery = QListWidget()
         self.gallery.setObjectName("gallery")
@@ -198,15 +255,22 @@ class ModelsMRFPanel(Panel):
         self.gallery.setFlow(QListView.LeftToRight)
         self.gallery.setWrapping(False)
         self.gallery.setMovement(QListView.Static)
-        self.gallery.setFixedHeight(124)
+        self.gallery.setMinimumHeight(60)
         self.gallery.currentRowChanged.connect(self._on_gallery)
+        gal = QWidget()
+        gl = QVBoxLayout(gal)
+        gl.setContentsMargins(0, 0, 0, 0)
+        gl.addWidget(QLabel("Per subspace: original representative | synthesis"))
+        gl.addWidget(self.gallery, 1)
 
         lay = QVBoxLayout(self)
+        lay.setContentsMargins(4, 4, 4, 4)
         lay.addLayout(top)
-        lay.addLayout(vers)
-        lay.addWidget(split, 1)
-        lay.addWidget(QLabel("Per subspace: original representative | synthesis"))
-        lay.addWidget(self.gallery)
+        lay.addLayout(top2)
+        lay.addLayout(inputs)
+        lay.addWidget(self.flags_label)
+        lay.addWidget(self.summary_label)
+        lay.addWidget(splitter(Qt.Vertical, split, gal, stretch=(1, 0), sizes=(520, 130)), 1)
         lay.addWidget(self.job_bar())
         self._update_buttons()
 
@@ -217,6 +281,8 @@ class ModelsMRFPanel(Panel):
         self.accepted = False
         self.kinds = []
         self.syntheses, self.originals = [], []
+        self.clear_message()
+        self._refresh_inputs()
         self._refresh_versions()
         if ds is None:
             self._refresh()
@@ -225,6 +291,91 @@ class ModelsMRFPanel(Panel):
         if versions:
             self.load_version(*versions[-1])
         else:
+            self._init_kinds_from_segmentation()
+            self._refresh()
+
+    # ------------------------------------------------------------------ inputs
+    def _refresh_inputs(self) -> None:
+        """List the stored segmentations and range maps; choose the defaults: the segmentation and range map
+        offered by their panels for this dataset, else the latest reviewed segmentation and the latest range
+        map that is not flat."""
+        from ...core import rangemap as R
+        from ...core import segment as S
+        self._seg_info, self._rm_info = {}, {}
+        for combo in (self.seg_combo, self.rm_combo):
+            combo.blockSignals(True)
+            combo.clear()
+        try:
+            if self.ds is None:
+                return
+            for v in reversed(self.ds.derived_versions(S.PRODUCT)):
+                try:
+                    i = S.segmentation_inputs(self.ds.load_derived(S.PRODUCT, v))
+                except BTFStudioError as exc:
+                    self.seg_combo.addItem(f"v{v}: unreadable ({exc})", None)
+                    continue
+                self._seg_info[v] = i
+                self.seg_combo.addItem(f"v{v}: {i['clusters']} clusters, "
+                                       + (f"reviewed by {i['reviewer']}" if i["reviewed"] else "NOT reviewed"), v)
+            if not self._seg_info:
+                self.seg_combo.addItem("none: Fit segments the dataset first", None)
+            for v in reversed(self.ds.derived_versions("range_map")):
+                try:
+                    i = R.range_map_inputs(self.ds.load_derived("range_map", v))
+                except BTFStudioError as exc:
+                    self.rm_combo.addItem(f"v{v}: unreadable ({exc})", None)
+                    continue
+                self._rm_info[v] = i
+                self.rm_combo.addItem(f"v{v}: {i['method']}, " + ("FLAT (no relief)" if i["flat"] else
+                                                                   f"relief {i['height_ptp_px']:.3g} px"), v)
+            if not self._rm_info:
+                self.rm_combo.addItem("none: Fit estimates one (head-on view)", None)
+            seg = self.ctx.offered_version("segmentation", self.ds)
+            if seg is None or (not self._seg_info.get(seg, {}).get("reviewed")
+                               and any(i["reviewed"] for i in self._seg_info.values())):
+                seg = S.default_version(self.ds)
+            rm = self.ctx.offered_version("range_map", self.ds)
+            if rm is None:
+                good = [v for v, i in self._rm_info.items() if not i["flat"]]
+                rm = max(good) if good else (max(self._rm_info) if self._rm_info else None)
+            for combo, v in ((self.seg_combo, seg), (self.rm_combo, rm)):
+                j = combo.findData(v) if v is not None else -1
+                if j >= 0:
+                    combo.setCurrentIndex(j)
+        finally:
+            for combo in (self.seg_combo, self.rm_combo):
+                combo.blockSignals(False)
+            self._update_flags()
+
+    def segmentation_version(self) -> int | None:
+        return self.seg_combo.currentData()
+
+    def range_map_version(self) -> int | None:
+        return self.rm_combo.currentData()
+
+    def input_problems(self) -> list[str]:
+        """What looks wrong with the chosen inputs: a flat range map; an unreviewed segmentation while a
+        reviewed one exists."""
+        out = []
+        rm = self._rm_info.get(self.range_map_version()) if self.range_map_version() is not None else None
+        if rm is not None and rm["flat"]:
+            out.append(f"range map v{rm['version']} is flat ({rm['method']}, heights span "
+                       f"{rm['height_ptp_px']:.3g} px): the model would have no relief")
+        sv = self.segmentation_version()
+        seg = self._seg_info.get(sv) if sv is not None else None
+        reviewed = [v for v, i in self._seg_info.items() if i["reviewed"]]
+        if seg is not None and not seg["reviewed"] and reviewed:
+            out.append(f"segmentation v{sv} is not reviewed, but v{max(reviewed)} is")
+        return out
+
+    def _update_flags(self) -> None:
+        probs = self.input_problems() if self.ds is not None else []
+        self.flags_label.setText(("⚠ " + "; ".join(probs) + ".") if probs else "")
+        self.flags_label.setVisible(bool(probs))
+
+    def _inputs_changed(self) -> None:
+        self._update_flags()
+        if self.model is None:
             self._init_kinds_from_segmentation()
             self._refresh()
 
@@ -259,8 +410,13 @@ class ModelsMRFPanel(Panel):
 
     def load_version(self, name: str, version: int) -> None:
         """Show a stored model version."""
-        d = self.ds.load_derived(name, version)
-        self._show_model(load_btf_model(d.path), accepted=True)
+        try:
+            d = self.ds.load_derived(name, version)
+            model = load_btf_model(d.path)
+        except (BTFStudioError, KeyError, ValueError) as exc:
+            self.show_error(exc, f"Loading {name} v{version}")
+            return
+        self._show_model(model, accepted=True)
         i = self.version_combo.findData(f"{name}/{int(version)}")
         if i >= 0:
             self.version_combo.setCurrentIndex(i)
@@ -269,7 +425,12 @@ class ModelsMRFPanel(Panel):
         from ...core import segment as S
         self.kinds = []
         if self.ds is not None and self.ds.has_derived(S.PRODUCT):
-            seg, _ = S.load_segmentation(self.ds)
+            try:
+                seg, _ = S.load_segmentation(self.ds, self.segmentation_version())
+            except BTFStudioError as exc:
+                self.show_error(exc, "Loading the segmentation")
+                self._reps = []
+                return
             self.kinds = [self.kind_combo.currentData()] * seg.n_clusters
             self._reps = seg.representatives.tolist()
             self.originals = [self.ds.read_image(int(v), int(l), allow_missing=True) for v, l in self._reps]
@@ -290,21 +451,45 @@ class ModelsMRFPanel(Panel):
 
     def _fit_args(self):
         kinds = list(self.kinds) if self.kinds else self.kind_combo.currentData()
-        return kinds, dict(n_levels=self.levels_spin.value(), orders=self._orders(), seed=self.seed_spin.value())
+        return kinds, dict(n_levels=self.levels_spin.value(), orders=self._orders(), seed=self.seed_spin.value(),
+                           segmentation_version=self.segmentation_version(),
+                           range_map_version=self.range_map_version())
 
-    def fit(self):
-        """Fit with the kinds chosen per subspace, as a preview (not stored); returns the Job."""
+    def _inputs_ok(self, confirm) -> bool:
+        """Whether to go ahead with the chosen inputs: with a problem (flat range map, unreviewed segmentation
+        while a reviewed one exists), ``confirm=True`` goes ahead, ``False`` refuses, None asks (a dialog) when
+        the panel is visible and refuses otherwise. A refusal is said in the message bar."""
+        probs = self.input_problems()
+        if not probs:
+            return True
+        if confirm is None:
+            from PySide6.QtWidgets import QMessageBox
+            confirm = self.isVisible() and QMessageBox.question(
+                self, "Models: MRF", "The chosen inputs look wrong:\n\n• " + "\n• ".join(probs)
+                + "\n\nFit with them anyway?", QMessageBox.Yes | QMessageBox.No, QMessageBox.No) == QMessageBox.Yes
+        if not confirm:
+            self.show_message("Not fitted: " + "; ".join(probs) + ". Choose other inputs above, or confirm.",
+                              "warning")
+            return False
+        self.ctx.log("MRF fit with inputs confirmed despite: " + "; ".join(probs), "warning")
+        return True
+
+    def fit(self, confirm: bool | None = None):
+        """Fit with the kinds chosen per subspace and the chosen inputs, as a preview (not stored); returns the
+        Job (None when refused: bad settings, or doubtful inputs not confirmed, see :meth:`_inputs_ok`)."""
         if self.ds is None:
             return None
         try:
             kinds, kw = self._fit_args()
         except InputError as exc:
-            self.ctx.log(f"MRF fit: {exc}", "warning")
+            self.show_error(exc, "MRF fit")
+            return None
+        if not self._inputs_ok(confirm):
             return None
         return self.run_job(fit_btf_model, str(self.ds.path), kinds, save=False, title="Fit MRF model",
                             what="MRF fit", done=lambda m: self._on_fitted(m, False), **kw)
 
-    def accept(self):
+    def accept(self, confirm: bool | None = None):
         """Store the model with the chosen kinds as a new version; returns the Job.
 
         A preview fitted with the current settings is stored as it is (only subspaces whose kind was changed
@@ -315,12 +500,18 @@ class ModelsMRFPanel(Panel):
         try:
             kinds, kw = self._fit_args()
         except InputError as exc:
-            self.ctx.log(f"MRF accept: {exc}", "warning")
+            self.show_error(exc, "MRF accept")
             return None
         m = self.model
-        same = (m is not None and m.fit_settings
+        inp = (m.attrs.get("inputs") or {}) if m is not None else {}
+        used = ((inp.get("segmentation") or {}).get("version"), (inp.get("range_map") or {}).get("version"))
+        same_inputs = used == (kw["segmentation_version"], kw["range_map_version"]) or (
+            kw["range_map_version"] is None and used[0] == kw["segmentation_version"])
+        same = (m is not None and m.fit_settings and same_inputs
                 and all(m.fit_settings.get(k) == (tuple(v) if isinstance(v, (list, tuple)) else v)
-                        for k, v in kw.items()))
+                        for k, v in kw.items() if k in m.fit_settings))
+        if not same and not self._inputs_ok(confirm):
+            return None
         if same:
             return self.run_job(save_btf_model, str(self.ds.path), m, kinds, title="Accept MRF model",
                                 what="MRF accept", done=lambda s: self._on_fitted(s, True))
@@ -333,6 +524,11 @@ class ModelsMRFPanel(Panel):
             self.ctx.log(f"MRF model stored as {model.path.parent.name} v{int(model.path.name)}: "
                          f"{a['model_bytes']} bytes, compression {a['compression']:.0f}:1")
             self._refresh_versions()
+            self._refresh_inputs()          # the fit may have stored a segmentation or range map
+            self.ctx.offer("model", {"path": str(model.path), "kind": model.kind,
+                                     "dataset": str(Path(self.ds.path).resolve())})
+            self.show_message(f"Stored {model.path.parent.name} v{int(model.path.name)}: {size_text_of(model)}; "
+                              f"{self._inputs_text(model)}.", "success")
         else:
             self.ctx.log(f"MRF model fitted ({model.kind}, {model.n_subspaces} subspaces) in "
                          f"{model.attrs.get('fit_seconds', 0):.1f} s; not stored until accepted")
@@ -448,15 +644,31 @@ class ModelsMRFPanel(Panel):
         changed = [k for k in range(min(len(self.kinds), m.n_subspaces)) if self.kinds[k] != m.kinds[k]]
         parts = [f"{m.kind} · {m.n_subspaces} subspaces · {sum(s.n_parameters() for s in m.subspaces)} parameters"]
         if self.accepted and a.get("model_bytes"):
-            parts.append(f"{a['model_bytes'] / 1024:.1f} KB · compression {a['compression']:.0f}:1")
+            parts.append(f"{a['model_bytes'] / 1024:.1f} KB · compression {a['compression']:.0f}:1 "
+                         f"of the 8-bit raw data")
         else:
-            parts.append("preview (not stored): Accept stores it")
+            parts.append(f"preview (not stored): Accept stores it · {size_text_of(m)}")
+        parts.append(self._inputs_text(m))
         if changed:
             parts.append(f"kinds changed for {len(changed)} subspace(s): Fit to preview")
         n_reg = sum(bool(s.regularised) for s in m.subspaces)
         if n_reg:
             parts.append(f"{n_reg} regularised")
         self.summary_label.setText(" · ".join(parts))
+
+    @staticmethod
+    def _inputs_text(m) -> str:
+        """'from segmentation v2 (reviewed by Ada), range map v3 (dct)' — what the model was fitted from."""
+        inp = m.attrs.get("inputs") or {}
+        seg, rm = inp.get("segmentation"), inp.get("range_map")
+        if not inp:
+            v = m.attrs.get("segmentation_version")
+            return f"from segmentation v{v}, range map v{m.attrs.get('range_map_version')}" if v else "inputs not recorded"
+        s = (f"from segmentation v{seg['version']} (" + (f"reviewed by {seg['reviewer']}" if seg.get("reviewed")
+                                                          else "not reviewed") + ")") if seg else "no segmentation"
+        r = (f"range map v{rm['version']} ({rm.get('method')}" + (", FLAT" if rm.get("flat") else "") + ")") if rm \
+            else "no range map (no relighting)"
+        return f"{s}, {r}"
 
     def _pair_icon(self, k: int) -> QIcon:
         a = display.to_display(self.originals[k], self.stops)
@@ -497,10 +709,22 @@ class ModelsMRFPanel(Panel):
             self.gallery.setCurrentRow(k)
             self.gallery.blockSignals(False)
         if self.model is not None and k < self.model.n_subspaces:
-            self.params_text.setPlainText(f"subspace {k} · representative {self._rep_text(self._reps[k])}\n"
-                                          + describe_subspace(self.model.subspaces[k]))
+            sub = self.model.subspaces[k]
+            rows = parameter_rows(sub)
+            self.params_table.setRowCount(len(rows))
+            for r, row in enumerate(rows):
+                for c, text in enumerate(row):
+                    it = QTableWidgetItem(text)
+                    it.setToolTip(text)
+                    self.params_table.setItem(r, c, it)
+            head = describe_subspace(sub).split("\n", 1)[0]
+            kl = (" · K-L transform T = " + np.array2string(sub.kl.T, precision=3, suppress_small=True)
+                  .replace("\n", "")) if sub.kl is not None else ""
+            self.params_label.setText(f"Subspace {k} · representative {self._rep_text(self._reps[k])} · {head}{kl}")
+            self.params_label.setToolTip(describe_subspace(sub))
         else:
-            self.params_text.setPlainText(f"subspace {k}: not fitted yet")
+            self.params_table.setRowCount(0)
+            self.params_label.setText(f"Subspace {k}: not fitted yet")
         if k < len(self.originals):
             self.original_view.set_image(display.to_display(self.originals[k], self.stops))
         self.synthesis_view.set_image(display.to_display(self.syntheses[k], self.stops)
@@ -510,6 +734,13 @@ class ModelsMRFPanel(Panel):
 
     def update_controls(self) -> None:
         self._update_buttons()
+
+    def params_text(self) -> str:
+        """The parameters of the subspace shown, as text (the table's rows, tab-separated; for copying)."""
+        rows = ["\t".join(PARAM_COLUMNS)]
+        for r in range(self.params_table.rowCount()):
+            rows.append("\t".join(self.params_table.item(r, c).text() for c in range(self.params_table.columnCount())))
+        return self.params_label.text() + "\n" + "\n".join(rows)
 
     def _update_buttons(self) -> None:
         self.fit_button.setEnabled(self.ds is not None and not self.busy)

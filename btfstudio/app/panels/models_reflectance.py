@@ -3,7 +3,11 @@
 * **Fit** runs :func:`btfstudio.core.models.reflectance.fitting.fit_model_path` in a background job (progress,
   ETA, cancel; an interrupted fit resumes) with the chosen kind, clusters, iteration budget and seed.
 * The **MAE curve** over the reflectance fields (thesis fig. 8.5) of every stored model: LM blue,
-  PLM red, PLM-C orange (:func:`~btfstudio.core.models.reflectance.fitting.stored_curves`).
+  PLM red, PLM-C orange (:func:`~btfstudio.core.models.reflectance.fitting.stored_curves`), with axes,
+  ticks and a legend.
+* Every model's **size on disk and compression** (raw 8-bit data of the views it models / model) is shown
+  beside it, and a model larger than the raw data is said to be.
+* **Views** chooses the reflectance fields fitted (default all); what a model was fitted on is shown.
 * **Original and models side by side** for the chosen view and light (or the worst image of the
   chosen view), with the per-image MAE of each model.
 
@@ -12,67 +16,44 @@ All computation is in :mod:`btfstudio.core.models.reflectance`.
 from __future__ import annotations
 
 import numpy as np
-from PySide6.QtCore import QPointF, QSize, Qt
-from PySide6.QtGui import QColor, QPainter, QPen
-from PySide6.QtWidgets import (QComboBox, QGridLayout, QGroupBox, QHBoxLayout, QLabel, QPushButton, QSizePolicy,
-                               QVBoxLayout, QWidget)
+from PySide6.QtCore import Qt
+from PySide6.QtGui import QColor
+from PySide6.QtWidgets import (QComboBox, QGridLayout, QGroupBox, QHBoxLayout, QLabel, QLineEdit, QPushButton,
+                               QSizePolicy, QVBoxLayout, QWidget)
 
 from ...core.colour import to_srgb8
 from ...core.models.reflectance.choices import DOMAINS
-from ...core.errors import BTFStudioError
-from ..forms import SEED_MAX, add_row, combo_box, spin_box
-from ..widgets import ImageCanvas
+from ...core.errors import BTFStudioError, InputError
+from ..forms import SEED_MAX, add_row, caption, combo_box, spin_box, splitter
+from ..widgets import CurvePlot, ImageCanvas, size_text
 from .base import Panel
 
 COLOURS = {"LM": QColor(40, 90, 220), "PLM": QColor(220, 40, 40), "PLM-C": QColor(230, 150, 20)}
+KIND_NAMES = {"lm": "LM", "plm": "PLM", "plmc": "PLM-C"}
 KINDS = (("plm", "PLM (LM + mappings)"), ("plmc", "PLM-C (clustered)"), ("lm", "LM (one lobe)"))
 
 
-class CurvePlot(QWidget):
-    """MAE curves over the reflectance fields (x: view index, y: MAE), drawn with QPainter."""
+def mae_plot(parent=None) -> CurvePlot:
+    """The MAE-per-reflectance-field plot (thesis fig. 8.5): view index on x, MAE of 8-bit sRGB on y."""
+    p = CurvePlot(parent, x_label="reflectance field (view index)", y_label="MAE (8-bit sRGB, eq. 8.15)",
+                  colours=COLOURS, empty_text="no fitted model: press Fit", min_height=110)
+    p.setObjectName("mae_plot")
+    return p
 
-    def __init__(self, parent=None):
-        super().__init__(parent)
-        self.curves: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        self.setMinimumSize(360, 180)
 
-    def sizeHint(self) -> QSize:
-        return QSize(640, 240)
-
-    def set_curves(self, curves: dict) -> None:
-        self.curves = {k: (np.asarray(curves.get(k + "_views", range(len(v))), float), np.asarray(v, float))
-                       for k, v in curves.items() if not k.endswith("_views") and len(v)}
-        self.update()
-
-    def paintEvent(self, ev) -> None:
-        p = QPainter(self)
-        p.setRenderHint(QPainter.Antialiasing)
-        p.fillRect(self.rect(), QColor(255, 255, 255))
-        m_l, m_r, m_t, m_b = 48, 10, 10, 28
-        w = self.width() - m_l - m_r
-        h = self.height() - m_t - m_b
-        p.setPen(QPen(QColor(0, 0, 0), 1))
-        p.drawLine(m_l, m_t + h, m_l + w, m_t + h)
-        p.drawLine(m_l, m_t, m_l, m_t + h)
-        if not self.curves:
-            p.drawText(self.rect(), Qt.AlignCenter, "no fitted model: press Fit")
-            return
-        xmax = max(float(x.max()) for x, _ in self.curves.values())
-        ymax = max(float(y.max()) for _, y in self.curves.values()) * 1.1 or 1.0
-        p.drawText(4, m_t + 10, f"{ymax:.3f}")
-        p.drawText(4, m_t + h, "0")
-        p.drawText(m_l + w // 2 - 60, self.height() - 8, "reflectance field (view index)")
-        lx = m_l + 8
-        for name, (x, y) in self.curves.items():
-            col = COLOURS.get(name, QColor(0, 0, 0))
-            p.setPen(QPen(col, 2))
-            pts = [QPointF(m_l + (xi / max(xmax, 1)) * w, m_t + h - (yi / ymax) * h) for xi, yi in zip(x, y)]
-            for a, b in zip(pts[:-1], pts[1:]):
-                p.drawLine(a, b)
-            for a in pts:
-                p.drawEllipse(a, 2, 2)
-            p.drawText(lx, m_t + 14, f"{name} {np.mean(y):.4f}")
-            lx += 110
+def model_size(model) -> dict:
+    """``bytes`` on disk, ``raw_bytes`` of the views it models (8-bit), ``compression`` (raw / model) of a
+    stored reflectance model; ``text``: e.g. '41.2 KiB, 1.8:1' or '... 0.71:1: LARGER than the raw data'."""
+    from ...core.models.reflectance.evaluate import disk_bytes
+    nbytes = disk_bytes(model.path) if getattr(model, "path", None) else None
+    raw = model.attrs.get("raw_bytes")
+    if not nbytes:
+        return {"bytes": None, "raw_bytes": raw, "compression": None, "text": "size unknown"}
+    c = raw / nbytes if raw else None
+    text = f"{size_text(nbytes)}" + (f", {c:.2g}:1" if c else "")
+    if c is not None and c < 1:
+        text += ": LARGER than the raw data"
+    return {"bytes": nbytes, "raw_bytes": raw, "compression": c, "text": text}
 
 
 class ModelsReflectancePanel(Panel):
@@ -86,6 +67,7 @@ class ModelsReflectancePanel(Panel):
         super().__init__(ctx, parent)
         self.ds = None
         self.models: dict = {}
+        self.sizes: dict = {}
         self.last_result: dict | None = None
         self._build()
         self.follow_dataset()
@@ -104,17 +86,27 @@ class ModelsReflectancePanel(Panel):
             [(d, labels[d]) for d in sorted(DOMAINS, key=lambda d: d != "both")],   # the default first
             tooltip="how refinement refits the lobes: plain least squares (as the LM stage), on the 8-bit codes "
                     "the MAE measures (L2 or reweighted L1), or both, keeping the better per pixel (twice the cost)"))
-        self.iter_spin = add_row(top, "LM iterations", spin_box(1, 500, 40))
-        self.seed_spin = add_row(top, "Seed", spin_box(0, SEED_MAX, 0))
+        top2 = QHBoxLayout()
+        self.iter_spin = add_row(top2, "LM iterations", spin_box(1, 500, 40, name="iter_spin"))
+        self.seed_spin = add_row(top2, "Seed", spin_box(0, SEED_MAX, 0, name="seed_spin"))
+        self.views_edit = add_row(top2, "Views", QLineEdit(""), tooltip=(
+            "which reflectance fields (view indices) to fit, e.g. 0-7,12; empty: all views"))
+        self.views_edit.setObjectName("views_edit")
+        self.views_edit.setPlaceholderText("all")
+        self.views_edit.setMaximumWidth(140)
         self.fit_button = QPushButton("Fit")
         self.fit_button.clicked.connect(lambda: self.run_fit())
-        top.addWidget(self.fit_button)
-        top.addStretch(1)
+        top2.addWidget(self.fit_button)
+        top2.addStretch(1)
+        for w, n in ((self.kind_combo, "kind_combo"), (self.clusters_spin, "clusters_spin"),
+                     (self.refine_spin, "refine_spin"), (self.domain_combo, "domain_combo")):
+            w.setObjectName(n)
+        self.persist(self.kind_combo, self.clusters_spin, self.refine_spin, self.domain_combo, self.iter_spin,
+                     self.seed_spin)
 
-        self.status_label = QLabel("open a dataset")
-        self.status_label.setTextInteractionFlags(Qt.TextSelectableByMouse)
-        self.plot = CurvePlot()
-        self.plot.setObjectName("mae_plot")
+        self.status_label = caption("open a dataset")
+        self.status_label.setObjectName("status_label")
+        self.plot = mae_plot()
 
         cmp_box = QGroupBox("Original and models")
         cl = QVBoxLayout(cmp_box)
@@ -138,21 +130,27 @@ class ModelsReflectancePanel(Panel):
             # the captions carry MAE figures of different lengths: they must not widen their column
             cap.setSizePolicy(QSizePolicy.Ignored, QSizePolicy.Preferred)
             grid.setColumnStretch(col, 1)
-            cv = ImageCanvas(min_size=140)
+            cv = ImageCanvas(min_size=90)
             cv.placeholder = "not fitted" if name != "original" else "no dataset"
             grid.addWidget(cap, 0, col)
             grid.addWidget(cv, 1, col)
             self.canvases[name] = cv
             self.captions[name] = cap
+        grid.setRowStretch(1, 1)
         cl.addLayout(grid, 1)
+        pw = QWidget()
+        pl = QVBoxLayout(pw)
+        pl.setContentsMargins(0, 0, 0, 0)
+        pl.addWidget(QLabel("MAE per reflectance field (eq. 8.15 on 8-bit sRGB; thesis fig. 8.5)"))
+        pl.addWidget(self.plot, 1)
 
         lay = QVBoxLayout(self)
+        lay.setContentsMargins(4, 4, 4, 4)
         lay.addLayout(top)
+        lay.addLayout(top2)
         lay.addWidget(self.status_label)
         lay.addWidget(self.job_bar())
-        lay.addWidget(QLabel("MAE per reflectance field (eq. 8.15 on 8-bit sRGB; thesis fig. 8.5)"))
-        lay.addWidget(self.plot, 1)
-        lay.addWidget(cmp_box, 2)
+        lay.addWidget(splitter(Qt.Vertical, pw, cmp_box, stretch=(1, 2), sizes=(230, 400)), 1)
 
     # ------------------------------------------------------------------ dataset
     def on_dataset(self, ds) -> None:
@@ -187,13 +185,24 @@ class ModelsReflectancePanel(Panel):
                 except BTFStudioError as exc:
                     self.ctx.log(f"model-{kind}: {exc}")
         curves = stored_curves(self.ds)
-        self.plot.set_curves(curves)
+        self.plot.set_curves({k: (curves.get(k + "_views", range(len(v))), v)
+                              for k, v in curves.items() if not k.endswith("_views")})
         parts = []
+        self.sizes = {}
         for k, m in self.models.items():
             a = m.attrs
-            parts.append(f"{k.upper()}: MAE {a.get('mae', float('nan')):.4f}, "
-                         f"{len(a.get('view_indices', []))} views")
-        self.status_label.setText("; ".join(parts) if parts else "no fitted model")
+            sz = self.sizes[k] = model_size(m)
+            n_l = len(a.get("lights", [])) or self.ds.n_lights
+            parts.append(f"<b>{KIND_NAMES[k]}</b>: MAE {a.get('mae', float('nan')):.4f}, {sz['text']}, fitted on "
+                         f"{len(a.get('view_indices', []))} views × {n_l} lights"
+                         + (f", mask {a['mask']}" if a.get("mask") not in (None, "none") else ""))
+        bigger = [KIND_NAMES[k] for k, z in self.sizes.items() if z["compression"] is not None and z["compression"] < 1]
+        txt = "; ".join(parts) if parts else "no fitted model"
+        if bigger:
+            txt += (f". <span style='color:#a00000'>{' and '.join(bigger)} "
+                    f"{'is' if len(bigger) == 1 else 'are'} larger than the 8-bit raw data it models</span> "
+                    "(few lights: per-pixel parameters cost more than the images)")
+        self.status_label.setText(txt)
         self.update_comparison()
 
     # ------------------------------------------------------------------ fitting
@@ -205,6 +214,13 @@ class ModelsReflectancePanel(Panel):
             return None
         kind = kind or self.kind_combo.currentData()
         opts = {"seed": self.seed_spin.value(), "max_iter": self.iter_spin.value()}
+        try:
+            views = self.views()
+        except InputError as exc:
+            self.show_error(exc, "Reflectance fit")
+            return None
+        if views is not None:
+            opts["views"] = views
         if kind == "plmc":
             opts["clusters"] = self.clusters_spin.value()
         if kind in ("plm", "plmc"):
@@ -217,6 +233,28 @@ class ModelsReflectancePanel(Panel):
                             cancelled=lambda _e: self.status_label.setText("fit cancelled (run Fit again to resume)"),
                             **opts)
 
+    def views(self) -> list[int] | None:
+        """The view indices typed in *Views* (None: all); InputError when they do not parse or are out of range."""
+        from ...core.browse import index_ranges  # noqa: F401  (the inverse of this)
+        text = self.views_edit.text().strip()
+        if not text or text.lower() == "all":
+            return None
+        out = []
+        try:
+            for part in text.replace(" ", "").split(","):
+                if "-" in part:
+                    a, b = (int(x) for x in part.split("-", 1))
+                    out += list(range(a, b + 1))
+                elif part:
+                    out.append(int(part))
+        except ValueError:
+            raise InputError("Views", "view indices like 0-7,12 (or empty for all)", repr(text)) from None
+        n = self.ds.n_views if self.ds is not None else 0
+        bad = [v for v in out if not 0 <= v < n]
+        if bad or not out:
+            raise InputError("Views", f"view indices in 0..{n - 1}", repr(text))
+        return sorted(set(out))
+
     def cancel(self) -> None:
         self.cancel_job()
 
@@ -224,11 +262,15 @@ class ModelsReflectancePanel(Panel):
         self.fit_button.setEnabled(not self.running())
 
     def _on_done(self, result) -> None:
+        model = result.get("model")
         result = dict(result)
         result.pop("model", None)
         self.last_result = result
-        self.ctx.log(f"fit {result['kind']}: MAE {result['mae']:.4f}, compression {result.get('compression', 0):.1f}")
+        self.ctx.log(f"fit {result['kind']}: MAE {result['mae']:.4f}, compression {result.get('compression', 0):.2f}:1")
         self.reload_models()
+        if model is not None and getattr(model, "path", None):
+            self.ctx.offer("model", {"path": str(model.path), "kind": result["kind"],
+                                     "dataset": str(self.ds.path.resolve())})
 
     # ------------------------------------------------------------------ comparison
     def update_comparison(self) -> None:
@@ -272,7 +314,10 @@ class ModelsReflectancePanel(Panel):
             img = m.lm_images(k, [l])[0] if lm_only else m.image(k, l)
             self.canvases[name].set_image(to_srgb8(img))
             label = lm_label if name == "LM" else name
-            self.captions[name].setText(f"{label}  MAE {mae_image(orig, img):.4f}")
+            kind = {"LM": "lm", "PLM": "plm", "PLM-C": "plmc"}[name]
+            sz = self.sizes.get(kind if not lm_only else "plm", {}).get("text", "")
+            self.captions[name].setText(f"<b>{label}</b>  MAE {mae_image(orig, img):.4f}"
+                                        + (f"<br>{sz}" if sz and not lm_only else ""))
 
 
 PANEL = ModelsReflectancePanel
