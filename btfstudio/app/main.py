@@ -95,12 +95,53 @@ class PanelPage(QWidget):
         lay.setContentsMargins(0, 0, 0, 0)
         lay.setSpacing(2)
         lay.addWidget(panel.message_bar)
-        self.scroll = QScrollArea()
+        self.scroll = PanelScroll()
         self.scroll.setObjectName(f"scroll_{type(panel).__name__}")
-        self.scroll.setWidgetResizable(True)
         self.scroll.setFrameShape(QFrame.NoFrame)
         self.scroll.setWidget(panel)
         lay.addWidget(self.scroll, 1)
+
+
+class PanelScroll(QScrollArea):
+    """A scroll area that gives its panel the whole viewport, down to the panel's *minimum* size, and scrolls
+    only below that. (Qt's resizable scroll area asks a layout with word-wrapped labels for its preferred
+    height for the width, and scrolls long before the panel's controls would stop fitting.)"""
+
+    def setWidget(self, w) -> None:
+        super().setWidget(w)
+        w.installEventFilter(self)
+        self._fit()
+
+    def eventFilter(self, obj, ev) -> bool:
+        from PySide6.QtCore import QEvent
+        if obj is self.widget() and ev.type() == QEvent.LayoutRequest:
+            self._fit()
+        return False
+
+    def resizeEvent(self, ev) -> None:
+        super().resizeEvent(ev)
+        self._fit()
+
+    def _fit(self) -> None:
+        w = self.widget()
+        if w is None:
+            return
+        m = w.minimumSizeHint().expandedTo(w.minimumSize())
+        vp = self.maximumViewportSize()
+        need_h = m.height() > vp.height()
+        need_w = m.width() > vp.width() - (self.verticalScrollBar().sizeHint().width() if need_h else 0)
+        need_h = need_h or (need_w and m.height() > vp.height() - self.horizontalScrollBar().sizeHint().height())
+        W = vp.width() - (self.verticalScrollBar().sizeHint().width() if need_h else 0)
+        H = vp.height() - (self.horizontalScrollBar().sizeHint().height() if need_w else 0)
+        w.resize(max(W, m.width()), max(H, m.height()))
+
+    @property
+    def scrolls(self) -> bool:
+        """Whether the panel is larger than the viewport now (a scroll bar is needed)."""
+        w = self.widget()
+        vp = self.maximumViewportSize()
+        m = w.minimumSizeHint().expandedTo(w.minimumSize())
+        return m.height() > vp.height() or m.width() > vp.width()
 
 
 class MainWindow(QMainWindow):

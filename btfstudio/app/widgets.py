@@ -80,6 +80,7 @@ class ImageCanvas(QWidget):
         self._zoomed = False                         # the user zoomed or panned: keep the view on updates
         self._fitting = False
         self._scale = (1.0, 1.0)                      # axis units per picture pixel (x, y)
+        self._origin = None                           # axis position of the picture's top-left corner
         self.marker: tuple[int, int] | None = None
         self.row_separators: list[int] = []
         self.col_separators: list[int] = []
@@ -238,6 +239,7 @@ class ImageCanvas(QWidget):
                                            width=14, colorMapMenu=False)
                 self.bar.setImageItem(self.item, insert_in=self.plot)
                 ax = self.bar.axis
+                ax.enableAutoSIPrefix(False)       # ticks in the units of the label, never "(x0.001)"
                 ax.setTextPen(QColor(210, 210, 210))
                 ax.setPen(QColor(150, 150, 150))
             else:
@@ -245,7 +247,7 @@ class ImageCanvas(QWidget):
                 self.bar.setLevels(s["levels"])
             self.bar.axis.setLabel(title, color="#d2d2d2")
             self.bar.setVisible(True)
-        self.item.setRect(QRectF(0, 0, shape[1] * self._scale[0], shape[0] * self._scale[1]))
+        self.item.setRect(self._rect())
         self._draw_separators()
         self._draw_marker()
         if changed or not self._zoomed:
@@ -272,16 +274,30 @@ class ImageCanvas(QWidget):
             return None
         return {k: self._scalar[k] for k in ("label", "units", "levels")}
 
-    def set_axis_scale(self, sx: float = 1.0, sy: float | None = None) -> None:
-        """Axis units per picture pixel (for example a segmentation index drawn ``cell`` pixels per cell
-        shows cell indices with ``1 / cell``). Pixel signals stay in picture pixels."""
+    def set_axis_scale(self, sx: float = 1.0, sy: float | None = None, origin=None) -> None:
+        """Axis units per picture pixel, and where the picture's top-left corner is on the axes (default: half
+        a pixel before 0, so that integer ticks fall on pixel centres). A segmentation index drawn ``cell``
+        pixels per cell shows cell indices with ``1 / cell`` and origin (-0.5, -0.5). Pixel signals stay in
+        picture pixels."""
         self._scale = (float(sx), float(sx if sy is None else sy))
+        self._origin = None if origin is None else (float(origin[0]), float(origin[1]))
         if self._array is not None:
-            h, w = self._shape
-            self.item.setRect(QRectF(0, 0, w * self._scale[0], h * self._scale[1]))
+            self.item.setRect(self._rect())
             self._draw_separators()
             self._draw_marker()
             self.fit()
+
+    def _rect(self) -> QRectF:
+        """The picture in axis coordinates: pixel (row, col) is centred on (col, row) × the axis scale, so that
+        integer ticks fall on pixel centres (view and light indices, pixel coordinates)."""
+        h, w = self._shape
+        sx, sy = self._scale
+        ox, oy = self._corner()
+        return QRectF(ox, oy, w * sx, h * sy)
+
+    def _corner(self) -> tuple[float, float]:
+        sx, sy = self._scale
+        return self._origin if self._origin is not None else (-0.5 * sx, -0.5 * sy)
 
     # ------------------------------------------------------------------ view
     def fit(self) -> None:
@@ -292,12 +308,13 @@ class ImageCanvas(QWidget):
         sx, sy = self._scale
         r = self.vb.rect() if hasattr(self.vb, "rect") else None
         vw, vh = (r.width(), r.height()) if r is not None else (0, 0)
+        rect = self._rect()
         if vw < 4 or vh < 4:
-            self.vb.setRange(xRange=(0, w * sx), yRange=(0, h * sy), padding=0)
+            self.vb.setRange(xRange=(rect.left(), rect.right()), yRange=(rect.top(), rect.bottom()), padding=0)
             return
         s = min(vw / w, vh / h)            # screen pixels per picture pixel when fitted
         s = float(np.floor(s)) if s >= 1 else 1.0 / float(np.ceil(1.0 / s))
-        cx, cy = w * sx / 2, h * sy / 2
+        cx, cy = rect.center().x(), rect.center().y()
         half_w, half_h = vw / s / 2 * sx, vh / s / 2 * sy
         self._fitting = True
         try:
@@ -347,12 +364,13 @@ class ImageCanvas(QWidget):
         h, w = self._shape
         sx, sy = self._scale
         if h and w:
+            x0, y0 = self._corner()
             for r in self.row_separators:
-                path.moveTo(0, r * sy)
-                path.lineTo(w * sx, r * sy)
+                path.moveTo(x0, y0 + r * sy)
+                path.lineTo(x0 + w * sx, y0 + r * sy)
             for c in self.col_separators:
-                path.moveTo(c * sx, 0)
-                path.lineTo(c * sx, h * sy)
+                path.moveTo(x0 + c * sx, y0)
+                path.lineTo(x0 + c * sx, y0 + h * sy)
         self._sep_item.setPath(path)
 
     def set_marker(self, row: int | None, col: int | None = None) -> None:
@@ -366,7 +384,8 @@ class ImageCanvas(QWidget):
             return
         row, col = self.marker
         sx, sy = self._scale
-        self._marker_item.setRect(QRectF(col * sx, row * sy, sx, sy))
+        ox, oy = self._corner()
+        self._marker_item.setRect(QRectF(ox + col * sx, oy + row * sy, sx, sy))
         self._marker_item.setVisible(True)
 
     # ------------------------------------------------------------------ coordinates
@@ -381,15 +400,15 @@ class ImageCanvas(QWidget):
     def pixel_to_widget(self, row: int, col: int) -> QPointF:
         """Centre of pixel (row, col) in :meth:`click_target` coordinates (for tests and overlays)."""
         sx, sy = self._scale
-        scene = self.vb.mapViewToScene(QPointF((col + 0.5) * sx, (row + 0.5) * sy))
+        ox, oy = self._corner()
+        scene = self.vb.mapViewToScene(QPointF(ox + (col + 0.5) * sx, oy + (row + 0.5) * sy))
         return QPointF(self.view.mapFromScene(scene))
 
     def image_rect(self) -> QRectF:
         """Where the picture is drawn, in :meth:`click_target` coordinates."""
-        h, w = self._shape
-        sx, sy = self._scale
-        a = self.view.mapFromScene(self.vb.mapViewToScene(QPointF(0, 0)))
-        b = self.view.mapFromScene(self.vb.mapViewToScene(QPointF(w * sx, h * sy)))
+        rect = self._rect()
+        a = self.view.mapFromScene(self.vb.mapViewToScene(rect.topLeft()))
+        b = self.view.mapFromScene(self.vb.mapViewToScene(rect.bottomRight()))
         return QRectF(QPointF(a), QPointF(b)).normalized()
 
     def _scene_to_pixel(self, scene_pos) -> tuple[int, int] | None:
@@ -397,8 +416,9 @@ class ImageCanvas(QWidget):
         if h == 0 or not self.vb.sceneBoundingRect().contains(scene_pos):
             return None
         p = self.vb.mapSceneToView(scene_pos)
-        col = int(np.floor(p.x() / self._scale[0]))
-        row = int(np.floor(p.y() / self._scale[1]))
+        ox, oy = self._corner()
+        col = int(np.floor((p.x() - ox) / self._scale[0]))
+        row = int(np.floor((p.y() - oy) / self._scale[1]))
         if 0 <= row < h and 0 <= col < w:
             return row, col
         return None
@@ -462,10 +482,10 @@ class ImageCanvas(QWidget):
         """Show the picture at ``factor`` screen pixels per picture pixel, centred."""
         if self._array is None:
             return
-        h, w = self._shape
         sx, sy = self._scale
         r = self.vb.rect()
-        cx, cy = w * sx / 2, h * sy / 2
+        c = self._rect().center()
+        cx, cy = c.x(), c.y()
         hw, hh = r.width() / factor / 2 * sx, r.height() / factor / 2 * sy
         self.vb.setRange(xRange=(cx - hw, cx + hw), yRange=(cy - hh, cy + hh), padding=0)
         self._zoomed = True
@@ -664,6 +684,7 @@ class CurvePlot(QWidget):
         self.plot.showGrid(x=True, y=True, alpha=0.25)
         for name, text in (("bottom", x_label), ("left", y_label)):
             ax = self.plot.getAxis(name)
+            ax.enableAutoSIPrefix(False)      # ticks in the plotted units, never a hidden "(x0.001)"
             ax.setPen(QColor(60, 60, 60))
             ax.setTextPen(QColor(30, 30, 30))
             if text:

@@ -28,10 +28,10 @@ from .base import Panel
 GT_MAPS = ("height", "normals", "albedo", "specular", "roughness_x", "tangent_deg")
 GT_TABS = {"height": "height", "normals": "normals", "albedo": "albedo", "specular": "specular",
            "roughness_x": "roughness", "tangent_deg": "tangent"}
-GT_LABELS = {"height": "height", "normals": "normals (RGB = (n + 1) / 2)", "albedo": "albedo (sRGB)",
+GT_LABELS = {"height": "height in pixel spacings (1 sample width = size px)", "normals": "normals (RGB = (n + 1) / 2)", "albedo": "albedo (sRGB)",
              "specular": "specular", "roughness_x": "roughness (x)", "tangent_deg": "tangent azimuth"}
 #: how each scalar ground-truth map is shown: (quantity, units, fixed levels or None for its range, colour map)
-GT_SCALARS = {"height": ("height", "sample widths", None, "viridis"),
+GT_SCALARS = {"height": ("height", "px", None, "viridis"),
               "specular": ("specular", "", (0.0, 1.0), "inferno"),
               "roughness_x": ("roughness", "", (0.0, 1.0), "inferno"),
               "tangent_deg": ("tangent azimuth", "°", (0.0, 180.0), "CET-C2")}
@@ -72,7 +72,8 @@ def preview_job(key, material, angles, options, progress=None) -> dict:
     gt = {}
     for k in GT_MAPS:
         if k in GT_SCALARS:
-            gt[k] = np.asarray(material.height if k == "height" else material.params[k], np.float32)
+            # heights in pixel spacings (the material stores sample widths: x size)
+            gt[k] = np.asarray(material.height * material.size if k == "height" else material.params[k], np.float32)
             if k == "tangent_deg":
                 gt[k] = np.mod(gt[k], 180.0)
         else:

@@ -35,7 +35,7 @@ KINDS = (("plm", "PLM (LM + mappings)"), ("plmc", "PLM-C (clustered)"), ("lm", "
 
 def mae_plot(parent=None) -> CurvePlot:
     """The MAE-per-reflectance-field plot (thesis fig. 8.5): view index on x, MAE of 8-bit sRGB on y."""
-    p = CurvePlot(parent, x_label="reflectance field (view index)", y_label="MAE (8-bit sRGB, eq. 8.15)",
+    p = CurvePlot(parent, x_label="reflectance field (view index)", y_label="MAE",
                   colours=COLOURS, empty_text="no fitted model: press Fit", min_height=110)
     p.setObjectName("mae_plot")
     return p

@@ -463,9 +463,11 @@ class RangeMapPanel(Panel):
             self.titles["error"].setText("Normal error vs truth")
 
     def _show_height(self, height, title: str) -> None:
-        units = self.units or "pixels"
-        self.canvases["height"].set_scalar(np.asarray(height, np.float64), label="height", units=units, cmap="viridis")
-        self.titles["height"].setText(f"{title} (height in {units}, zero mean)")
+        """The range map with a colour bar in pixel spacings (stored heights are in the dataset's units)."""
+        px = np.asarray(height, np.float64) / (float(self.spacing) or 1.0)
+        self.canvases["height"].set_scalar(px, label="height", units="px", cmap="viridis")
+        self.titles["height"].setText(f"{title}: height in pixel spacings (stored in {self.units or 'pixels'}), "
+                                      "zero mean")
 
     @staticmethod
     def _errors_sentence(e: dict) -> str:
