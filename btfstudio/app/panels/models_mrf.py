@@ -132,8 +132,24 @@ class ModelsMRFPanel(Panel):
         self.stops = 0.0
         self._reps: list = []
         self.synth_job = None
+        self._seg_info: dict = {}
+        self._rm_info: dict = {}
+        self._chosen: dict = {}       # the inputs the user picked here (kept over hand-offs until the dataset changes)
         self._build()
         self.follow_dataset()
+        self.ctx.handoff_changed.connect(self._on_handoff)
+
+    def _on_handoff(self, kind: str, _value) -> None:
+        if kind in ("segmentation", "range_map") and self.ds is not None and not self.busy:
+            self._refresh_inputs()
+            if self.model is None:
+                self._init_kinds_from_segmentation()
+                self._refresh()
+
+    def activated(self) -> None:
+        """Shown: list the inputs again (the other panels may have stored new versions)."""
+        if self.ds is not None and not self.busy:
+            self._refresh_inputs()
 
     @property
     def busy(self) -> bool:
@@ -189,13 +205,13 @@ class ModelsMRFPanel(Panel):
         self.seg_combo.setObjectName("seg_combo")
         self.seg_combo.setMinimumContentsLength(22)
         self.seg_combo.setSizeAdjustPolicy(QComboBox.AdjustToMinimumContentsLengthWithIcon)
-        self.seg_combo.activated.connect(lambda _i: self._inputs_changed())
+        self.seg_combo.activated.connect(lambda _i: self._inputs_changed("segmentation"))
         self.rm_combo = add_row(inputs, "Range map", QComboBox(), tooltip=(
             "the stored range map the model's relighting uses (default: the one offered by Range maps)"))
         self.rm_combo.setObjectName("rm_combo")
         self.rm_combo.setMinimumContentsLength(22)
         self.rm_combo.setSizeAdjustPolicy(QComboBox.AdjustToMinimumContentsLengthWithIcon)
-        self.rm_combo.activated.connect(lambda _i: self._update_flags())
+        self.rm_combo.activated.connect(lambda _i: self._inputs_changed("range_map"))
         inputs.setStretch(1, 1)
         inputs.setStretch(3, 1)
         self.flags_label = caption("")
@@ -281,6 +297,7 @@ class ModelsMRFPanel(Panel):
         self.accepted = False
         self.kinds = []
         self.syntheses, self.originals = [], []
+        self._chosen = {}
         self.clear_message()
         self._refresh_inputs()
         self._refresh_versions()
@@ -338,6 +355,10 @@ class ModelsMRFPanel(Panel):
             if rm is None:
                 good = [v for v, i in self._rm_info.items() if not i["flat"]]
                 rm = max(good) if good else (max(self._rm_info) if self._rm_info else None)
+            if self._chosen.get("segmentation") in self._seg_info:     # what was picked here stays picked
+                seg = self._chosen["segmentation"]
+            if self._chosen.get("range_map") in self._rm_info:
+                rm = self._chosen["range_map"]
             for combo, v in ((self.seg_combo, seg), (self.rm_combo, rm)):
                 j = combo.findData(v) if v is not None else -1
                 if j >= 0:
@@ -373,7 +394,9 @@ class ModelsMRFPanel(Panel):
         self.flags_label.setText(("⚠ " + "; ".join(probs) + ".") if probs else "")
         self.flags_label.setVisible(bool(probs))
 
-    def _inputs_changed(self) -> None:
+    def _inputs_changed(self, which: str) -> None:
+        combo = self.seg_combo if which == "segmentation" else self.rm_combo
+        self._chosen[which] = combo.currentData()
         self._update_flags()
         if self.model is None:
             self._init_kinds_from_segmentation()
