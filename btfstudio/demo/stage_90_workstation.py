@@ -16,10 +16,11 @@ def run(ctx, section):
     import json
     import os
     import subprocess
-    import sys
+
+    from .. import self_command
 
     png = ctx.work / "workstation.png"
-    cmd = [sys.executable, "-m", "btfstudio", "gui", str(ctx.state["dataset"]), "--screenshot", str(png),
+    cmd = self_command() + ["gui", str(ctx.state["dataset"]), "--screenshot", str(png),
            "--platform", "offscreen", "--size", "1400x900", "--json"] + (["--data-only"] if ctx.quick else [])
     env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180, env=env)

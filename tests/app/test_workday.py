@@ -419,3 +419,42 @@ def test_review_save_hover_and_cluster_list(qtbot, ctx, tmp_path):
     assert v == 2 and p.cluster_ids() == [0, 1]                       # the stored version is 0..D-1
     h = ctx.dataset.load_derived("segmentation", 2).attrs["history"][-1]
     assert h["renumbered"] == {"0": 0, "2": 1}
+
+
+# ---------------------------------------------------------------------------------------------- item 1
+def test_every_panel_fits_a_laptop_screen(qtbot, ctx, tmp_path):
+    """At 1366×768 the window is 1366×768 (it was held at 998 px high) and no panel needs its scroll bar; at
+    1280×720 none of this issue's panels does either (their minimum sizes fit the page)."""
+    from btfstudio.app.main import PanelPage
+    path = _sparse_dataset(tmp_path / "d.btfd")
+    win = _window(qtbot, ctx, tmp_path)
+    ctx.open_dataset(path)
+    ctx.jobs.wait_all(30)
+    mine = {"Data", "Materials", "Capture", "Rectify", "Range maps", "Segmentation", "Models: reflectance",
+            "Models: MRF"}
+    for size in ((1366, 768), (1280, 720)):
+        win.resize(*size)
+        for title in win.panel_titles():
+            p = win.show_panel(title)
+            QApplication.processEvents()
+            img = win.grab()
+            assert (img.width(), img.height()) == size, title
+            page = p
+            while not isinstance(page, PanelPage):
+                page = page.parentWidget()
+            if title in mine:
+                assert not page.scroll.scrolls, (title, size, p.minimumSizeHint())
+            assert p.width() >= page.scroll.viewport().width() - 1     # the panel uses the whole page
+    win._closing_confirmed = True
+
+
+def test_screenshot_command_reports_the_window_size(tmp_path):
+    import json
+    import subprocess
+    import sys
+    png = tmp_path / "seg.png"
+    out = subprocess.run([sys.executable, "-m", "btfstudio", "gui", "--screenshot", str(png), "--panel", "Segmentation",
+                          "--size", "1366x768", "--platform", "offscreen", "--json"], capture_output=True, text=True,
+                         timeout=300, cwd=str(Path(__file__).resolve().parents[2]))
+    res = json.loads([ln for ln in out.stdout.splitlines() if ln.startswith("{")][-1])
+    assert (res["width"], res["height"]) == (1366, 768) and png.stat().st_size > 10_000
