@@ -105,7 +105,7 @@ class ImageCanvas(QWidget):
         self.vb.invertY(True)                          # row 0 at the top
         self.vb.setDefaultPadding(0.0)
         self.vb.sigRangeChangedManually.connect(self._on_manual_range)
-        show_axes = axes or bool(x_label or y_label)
+        show_axes = self._axes = axes or bool(x_label or y_label)
         for name in ("left", "bottom"):
             self.plot.showAxis(name, show_axes)
         if x_label:
@@ -172,7 +172,13 @@ class ImageCanvas(QWidget):
             self._show_placeholder()
         super().update()
 
+    def _show_axes(self, on: bool) -> None:
+        if self._axes:
+            for name in ("left", "bottom"):
+                self.plot.getAxis(name).setStyle(showValues=on)
+
     def _show_placeholder(self) -> None:
+        self._show_axes(False)            # no ticks over an empty pane
         self._text.setText(self._placeholder)
         self._text.setPos(0.5, 0.5)
         self._text.setVisible(True)
@@ -224,6 +230,7 @@ class ImageCanvas(QWidget):
             self._zoomed = False
             return
         self._text.setVisible(False)
+        self._show_axes(True)
         if self._scalar is None:
             self._remove_bar()
             self.item.setLookupTable(None)

@@ -78,12 +78,13 @@ class DataPanel(Panel):
         top.addWidget(self.title_label, 1)
         # no dataset: where to start; a partial dataset: what is missing
         self.hint_label = QLabel(
-            "No dataset open. <b>Open</b> a dataset folder (Ctrl+O), <b>import</b> a UTIA, UBO2003 or UBO2014 "
-            "source (Ctrl+I), or make one: <b>Materials</b> ▸ Simulate dataset, or <b>Capture</b> then "
-            "<b>Rectify</b>. The whole workflow, step by step: <a href=\"help:getting-started\">Getting started</a>.")
+            "<b>No dataset open.</b> Open one (Ctrl+O), import UTIA / UBO2003 / UBO2014 (Ctrl+I), or make one in "
+            "<b>Materials</b> or <b>Capture</b> ▸ <b>Rectify</b>. Step by step: "
+            "<a href=\"help:getting-started\">Getting started</a>.")
         self.hint_label.setObjectName("empty_hint")
         self.hint_label.setWordWrap(True)
-        self.hint_label.setSizePolicy(QSizePolicy.Ignored, QSizePolicy.Preferred)
+        self.hint_label.setSizePolicy(QSizePolicy.Ignored, QSizePolicy.Fixed)
+        self.hint_label.setAlignment(Qt.AlignLeft | Qt.AlignTop)
         self.hint_label.setTextInteractionFlags(Qt.TextBrowserInteraction)
         self.hint_label.linkActivated.connect(self.getting_started)
         self.partial_banner = MessageBar()
