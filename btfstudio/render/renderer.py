@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import time
+import weakref
 from dataclasses import dataclass, field
 from importlib import resources
 
@@ -179,6 +180,7 @@ class Renderer:
         self._vaos: dict = {}
         self._sources: dict = {}
         self._targets: dict = {}
+        self._held: dict = {}        # linear target key -> weakref of the Frame drawn into it
         self._present = None
         self.timings: dict = {}
 
@@ -194,7 +196,7 @@ class Renderer:
             vbo.release(); ibo.release()
         for p in self._programs.values():
             p.release()
-        self._programs.clear(); self._meshes.clear(); self._buffers_gl.clear(); self._vaos.clear(); self._sources.clear(); self._targets.clear()
+        self._programs.clear(); self._meshes.clear(); self._buffers_gl.clear(); self._vaos.clear(); self._sources.clear(); self._targets.clear(); self._held.clear()
         if self._own_ctx:
             self.ctx.release()
 
@@ -262,8 +264,33 @@ class Renderer:
             self._vaos[key] = v
         return v
 
-    def _target(self, size, kind="linear"):
-        key = (kind, tuple(size))
+    #: frame targets kept for reuse that no live Frame holds (adaptive resolution makes many sizes)
+    SPARE_FRAME_TARGETS = 8
+
+    def _frame_target(self, size):
+        """A linear target of ``size`` that no live :class:`Frame` holds: a frame keeps its picture until it
+        is dropped, so two frames drawn at one size (a split or a difference) never share a texture.
+        Spare targets beyond :attr:`SPARE_FRAME_TARGETS` are released, oldest first."""
+        n = 0
+        while True:
+            key = ("linear", tuple(size), n)
+            ref = self._held.pop(key, None)
+            if ref is None or ref() is None:
+                break
+            self._held[key] = ref
+            n += 1
+        t = self._target(tuple(size), "linear", n)
+        self._targets[key] = self._targets.pop(key)          # most recently used last
+        spare = [k for k in self._targets if k[0] == "linear" and k != key
+                 and (self._held.get(k) is None or self._held[k]() is None)]
+        for k in spare[:max(0, len(spare) - self.SPARE_FRAME_TARGETS)]:
+            for x in self._targets.pop(k):
+                x.release()
+            self._held.pop(k, None)
+        return key, t
+
+    def _target(self, size, kind="linear", n: int = 0):
+        key = (kind, tuple(size)) if kind != "linear" else (kind, tuple(size), int(n))
         t = self._targets.get(key)
         if t is None:
             if kind == "linear":
@@ -377,7 +404,7 @@ class Renderer:
         W = max(1, int(round(size[0] * scale)))
         H = max(1, int(round(size[1] * scale)))
         t0 = time.perf_counter()
-        fbo, col, _ = self._target((W, H), "linear")
+        key, (fbo, col, _) = self._frame_target((W, H))
         fbo.use()
         fbo.viewport = (0, 0, W, H)
         fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
@@ -398,7 +425,9 @@ class Renderer:
             self.ctx.finish()
         ms = (time.perf_counter() - t0) * 1e3
         self.timings["draw_ms"] = ms
-        return Frame(self, col, (W, H), "+".join(sorted(kinds)), ms)
+        frame = Frame(self, col, (W, H), "+".join(sorted(kinds)), ms)
+        self._held[key] = weakref.ref(frame)
+        return frame
 
     def read_linear(self, scene: Scene, source=None, size=(640, 480)):
         """(image (H, W, 3) float32 linear, mask (H, W)) of ``scene`` with ``source``."""
