@@ -27,7 +27,7 @@ import time
 from dataclasses import dataclass, replace
 
 import numpy as np
-from PySide6.QtCore import QPoint, QRect, Qt, QTimer, Signal
+from PySide6.QtCore import QRect, Qt, QTimer, Signal
 from PySide6.QtOpenGLWidgets import QOpenGLWidget
 from PySide6.QtWidgets import QLabel
 
@@ -164,6 +164,8 @@ class CompareView(QOpenGLWidget):
         self.gl_error: str | None = None
         self.gl_info: dict = {}
         self.moving = False
+        self.adaptive_on = True     # False: full resolution even while moving (the bench's baseline)
+        self.frames = 0             # paints so far
         self.last: list = []
         self._overlays: list[_Overlay] = []
         self._drag = None
@@ -270,7 +272,7 @@ class CompareView(QOpenGLWidget):
             self._place_overlays([], "open a dataset to compare its sources")
             return
         fb_h = fbo.size[1]
-        scale = _quantise(self.adaptive.scale(self.moving)) if self.moving else 1.0
+        scale = _quantise(self.adaptive.scale(True)) if self.moving and self.adaptive_on else 1.0
         t0 = time.perf_counter()
         draw_ms = 0.0
         info = []
@@ -288,6 +290,7 @@ class CompareView(QOpenGLWidget):
         if any(i["drawn"] for i in info):
             self.adaptive.update(total, scale, fixed_ms=max(0.0, total - draw_ms) * 0.5)
         self.last = info
+        self.frames += 1
         self._place_overlays(info, "")
         self.drawn.emit(info)
 
@@ -307,7 +310,6 @@ class CompareView(QOpenGLWidget):
             r.present_difference(frames[0], frames[1], float(self.gain), fbo, vp, exposure=ex, background=bg)
         else:
             r.present(frames[0], fbo, vp, exposure=ex, background=bg)
-        self.renderer.ctx.finish()
         return (time.perf_counter() - t0) * 1e3, True
 
     def render_image(self, size=None) -> np.ndarray:
@@ -382,6 +384,11 @@ class CompareView(QOpenGLWidget):
     def _on_still(self) -> None:
         self.moving = False
         self.update()
+
+    def still_now(self) -> None:
+        """End the current move now (full resolution from the next frame)."""
+        self._still.stop()
+        self._on_still()
 
     def orbit(self, dx: float, dy: float) -> None:
         """Turn the camera as a drag of (dx, dy) pixels does."""

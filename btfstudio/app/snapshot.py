@@ -13,7 +13,7 @@ from pathlib import Path
 
 def snapshot(out, dataset=None, *, panel: str = "Data", view: int | None = None, light: int | None = None,
              pixel: tuple[int, int] | None = None, size: tuple[int, int] = (1400, 900),
-             all_panels: bool = True, timeout: float = 60.0) -> dict:
+             all_panels: bool = True, panels=None, timeout: float = 60.0) -> dict:
     """Open the main window, optionally on ``dataset``, show ``panel`` and save the window as PNG.
 
     Needs a ``QApplication`` (created by the caller).
@@ -35,6 +35,9 @@ def snapshot(out, dataset=None, *, panel: str = "Data", view: int | None = None,
         Window width and height in pixels.
     all_panels : bool
         Discover every available panel (True) or build the Data panel alone.
+    panels : list of str, optional
+        Build only the available panels with these sidebar titles (the window's minimum size is then
+        theirs, e.g. to picture one panel at 1366 × 768).
     timeout : float
         Seconds to wait for the jobs started by the browsing.
 
@@ -54,7 +57,17 @@ def snapshot(out, dataset=None, *, panel: str = "Data", view: int | None = None,
     tmp = tempfile.TemporaryDirectory(prefix="btfstudio-snapshot-")
     settings = QSettings(str(Path(tmp.name) / "settings.ini"), QSettings.IniFormat)
     ctx = AppContext(settings=settings)
-    if all_panels:
+    if panels is not None:
+        from .panels import available_panels
+        wanted = [str(t) for t in panels]
+        classes = [c for c in available_panels() if c.TITLE in wanted]
+        missing = sorted(set(wanted) - {c.TITLE for c in classes})
+        if missing:
+            from ..core.errors import InputError
+            raise InputError("--panels", "titles of available panels "
+                             f"({', '.join(c.TITLE for c in available_panels())})", ", ".join(missing))
+        win = MainWindow(ctx, panels=classes)
+    elif all_panels:
         win = MainWindow(ctx)
     else:
         from .panels.data import DataPanel

@@ -26,6 +26,9 @@ def register(sub):
     p.add_argument("--light", type=int, default=None, help="screenshot: light index shown (default: middle)")
     p.add_argument("--pixel", default=None, metavar="Y,X", help="screenshot: pixel whose ABRDF is shown")
     p.add_argument("--size", default="1400x900", metavar="WxH", help="screenshot: window size in pixels")
+    p.add_argument("--panels", default=None, metavar="TITLE,TITLE",
+                   help="screenshot: build only these panels (sidebar titles, comma-separated), so that the "
+                        "window can be as small as they allow")
     p.add_argument("--data-only", action="store_true",
                    help="screenshot: build the Data panel alone instead of discovering every panel (faster)")
     add_json_flag(p)
@@ -57,7 +60,8 @@ def run(args):
         app = QApplication.instance() or QApplication(["btfstudio"])
         from ..app.snapshot import snapshot
         res = snapshot(args.screenshot, args.dataset, panel=args.panel, view=args.view, light=args.light,
-                       pixel=pixel, size=(width, height), all_panels=not args.data_only)
+                       pixel=pixel, size=(width, height), all_panels=not args.data_only,
+                       panels=None if not args.panels else [t.strip() for t in args.panels.split(",") if t.strip()])
         del app
         return res
     if platform is None and not has_display():

@@ -201,14 +201,15 @@ class _PaneControls:
     def set_spec(self, spec: PaneSpec) -> None:
         for w, v in ((self.a, spec.a), (self.mode, spec.mode), (self.b, spec.b)):
             w.blockSignals(True)
-            i = w.findData(v)
-            if i >= 0:
-                w.setCurrentIndex(i)
+            i = w.findData(v) if v is not None else -1
+            if i >= 0 or w is self.b:
+                w.setCurrentIndex(i)          # the second source is blank while the pane shows one
             w.blockSignals(False)
         self.b.setEnabled(spec.mode != "single")
 
     def spec(self) -> PaneSpec:
-        return PaneSpec(self.a.currentData(), self.mode.currentData() or "single", self.b.currentData())
+        mode = self.mode.currentData() or "single"
+        return PaneSpec(self.a.currentData(), mode, self.b.currentData() if mode != "single" else None)
 
     def set_visible(self, on: bool) -> None:
         for w in self.widgets():
