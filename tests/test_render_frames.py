@@ -49,8 +49,12 @@ def test_a_dropped_frame_frees_its_target_and_spares_are_bounded(renderer):
     del a
     b = renderer.draw(SCENE, src, (24, 24))
     assert b.texture is tex                  # reused once nobody holds it
-    for k in range(30):                      # adaptive resolution: many sizes
-        renderer.draw(SCENE, src, (8 + k, 8 + k))
-    linear = [k for k in renderer._targets if k[0] == "linear"]
-    assert len(linear) <= renderer.SPARE_FRAME_TARGETS + 2
+    ctx = renderer.ctx
+    col = ctx.texture((40, 40), 4)
+    fbo = ctx.framebuffer([col])
+    for k in range(30):                      # adaptive resolution: many sizes, upsampled into a viewport
+        renderer.present(renderer.draw(SCENE, src, (8 + k, 8 + k)), fbo, (0, 0, 40, 40))
+    fbo.release(); col.release()
+    for kind in ("linear", "display"):
+        assert len([k for k in renderer._targets if k[0] == kind]) <= renderer.SPARE_FRAME_TARGETS + 2
     assert b.read()[1].sum() > 50            # a held frame survives the eviction
