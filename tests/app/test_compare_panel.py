@@ -221,6 +221,33 @@ def test_adaptive_resolution_while_moving(qtbot, panel):
     assert "%" not in v._overlays[0].time.text()
 
 
+def test_snapshot_writes_png_with_the_scene(qtbot, panel, tmp_path):
+    from PIL import Image
+    p = panel
+    p.set_pane(1, "plm", "split", "lm")
+    _still(qtbot, p.view)
+    shown = _grab(p.view)
+    out = p.snapshot(tmp_path / "snap.png")
+    with Image.open(out) as im:
+        img = np.asarray(im.convert("RGB"))
+        text = dict(im.text)
+    assert img.shape == shown.shape
+    assert np.mean(np.abs(img.astype(int) - shown.astype(int))) < 0.5
+    scene = json.loads(text["btfstudio-scene"])
+    info = json.loads(text["btfstudio-render"])
+    cam = p.scene.camera
+    assert scene["format"] == "btfstudio-scene" and scene["camera"]["phi"] == pytest.approx(cam.phi)
+    assert scene["light"]["theta"] == pytest.approx(p.scene.light.theta)
+    assert set(scene["materials"]) == {"original", "plm", "lm", "plmc", "mrf"}
+    assert scene["compare"]["panes"][1] == {"a": "plm", "mode": "split", "b": "lm"}
+    assert scene["objects"][0]["mesh"]["kind"] == "armrest"
+    assert [q["title"] for q in info["panes"]][1] == "PLM  |  LM" and info["size"] == [img.shape[1], img.shape[0]]
+    # the snapshot opens as a scene
+    p.set_pane(1, "original")
+    p.open_scene(out)
+    assert p.specs[1] == type(p.specs[1])("plm", "split", "lm")
+
+
 def test_scene_files_round_trip_and_bad_files_say_why(qtbot, panel, tmp_path):
     from btfstudio.core.errors import InputError
     p = panel

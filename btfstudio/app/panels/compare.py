@@ -25,19 +25,19 @@ import json
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-import numpy as np
 from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (QCheckBox, QFileDialog, QGridLayout, QHBoxLayout, QLabel, QPushButton, QSizePolicy,
                                QSlider, QVBoxLayout, QWidget)
 
 from ...core.errors import BTFStudioError, InputError
+from ...render.scene import COMPARE_SOURCES
 from ..dialogs import show_message
 from ..forms import add_row, combo_box, spin_box
 from ..glview import MODES, CompareView, PaneSpec
 from .base import Panel
 
-#: the default panes (issue 15)
-DEFAULT_KINDS = ("original", "plm", "plmc", "mrf")
+#: the default panes (issue 15): original | PLM | PLM-C | MRF
+DEFAULT_KINDS = COMPARE_SOURCES
 #: labels of the source kinds
 KIND_LABELS = {"original": "original", "plain": "plain (head-on image)", "lm": "LM", "plm": "PLM",
                "plmc": "PLM-C", "mrf": "MRF"}
@@ -60,53 +60,11 @@ class SourceEntry:
     material: object      # btfstudio.render.scene.Material
 
 
-@dataclass
-class CompareOptions:
-    """Defaults of the Compare panel's scene (TEMPORARY: render.scene.ViewOptions replaces it)."""
-
-    mesh: object = "armrest"
-    mesh_unit_mm: float = 1.0
-    camera: tuple = (55.0, 250.0, 0.0)
-    light: tuple = (40.0, 130.0, 600.0)
-    directional: bool = False
-    intensity: float = 1.0
-    exposure: float = 0.0
-    fov_deg: float = 30.0
-    relight: str = "parallax"
-    tiles: int = 4
-    seed: int = 0
-    background: tuple = (0.08, 0.08, 0.09)
-
-
-def material_options(source: str, opts, dataset=None) -> dict:
-    o: dict = {}
-    if source in ("original", "lm", "plm", "plmc"):
-        o["tiles"] = int(opts.tiles)
-        o["seed"] = int(opts.seed)
-    if source == "mrf":
-        o["relight"] = opts.relight
-        o["seed"] = int(opts.seed)
-    if dataset is not None and source in ("lm", "plm", "plmc", "mrf"):
-        o["dataset"] = str(dataset)
-    return o
-
-
-def fit_camera(mesh, camera, size):
-    """The camera at the same angles, its target the mesh's centre, its distance fitting the mesh."""
-    r_, u_, b_ = camera.basis()
-    centre = mesh.bounds().mean(0)
-    q = mesh.positions.astype(np.float64) - centre
-    x, y, z = np.abs(q @ r_).max(), np.abs(q @ u_).max(), np.abs(q @ b_).max()
-    tv = np.tan(np.radians(camera.fov_deg) / 2)
-    th = tv * size[0] / size[1]
-    return replace(camera, distance=float(1.1 * (max(x / th, y / tv) + z)), target=tuple(float(c) for c in centre))
-
-
 def dataset_sources(ds, view_options=None) -> list[SourceEntry]:
     """The sources of a dataset: original, every stored model version (latest of each kind first, named
     after its kind; older ones ``model-KIND/NNN``), and the head-on image."""
-    from ...render.scene import Material
-    opts = view_options or CompareOptions()
+    from ...render.scene import Material, ViewOptions, material_options
+    opts = view_options or ViewOptions()
     path = Path(ds.path)
     out = [SourceEntry("original", "original", "original",
                        Material("original", str(path), material_options("original", opts)))]
@@ -160,12 +118,15 @@ def prepare_sources(materials: dict, base=None, progress=None) -> dict:
 
 def prepare_mesh(spec, camera, size, fov_deg: float, progress=None):
     """(mesh, camera at the same angles whose distance fits the mesh in a picture of ``size``)."""
-    from ...render.mesh import make_mesh
     from ...core.progress import report
+    from ...render.mesh import make_mesh
+    from ...render.scene import ViewOptions, build_scene
     report(progress, 0, 2, "mesh")
     mesh = make_mesh(spec)
     report(progress, 1, 2, "fitting the camera")
-    return mesh, fit_camera(mesh, replace(camera, fov_deg=fov_deg), size)
+    sc = build_scene({}, ViewOptions(mesh=mesh, camera=(camera.theta, camera.phi, 0.0), size=tuple(size),
+                                     fov_deg=fov_deg))
+    return mesh, sc.camera
 
 
 class _PaneControls:
@@ -225,8 +186,8 @@ class ComparePanel(Panel):
 
     def __init__(self, ctx, parent=None):
         super().__init__(ctx, parent)
-        from ...render.scene import Camera, Light, Scene, SceneObject
-        self.options = CompareOptions()
+        from ...render.scene import Camera, Light, Scene, SceneObject, ViewOptions
+        self.options = ViewOptions()
         self.ds = None
         self.entries: dict[str, SourceEntry] = {}
         self.specs: list[PaneSpec] = [PaneSpec() for _ in range(4)]
