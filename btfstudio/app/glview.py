@@ -247,8 +247,9 @@ class CompareView(QOpenGLWidget):
             self.gl_info = {k: ctx.info.get(k, "") for k in ("GL_RENDERER", "GL_VERSION")}
         except Exception as exc:   # moderngl raises plain Exceptions; Renderer raises InputError
             self.renderer = None
-            self.gl_error = str(exc) if isinstance(exc, BTFStudioError) else \
+            self.gl_error = f"Compare view: {exc}" if isinstance(exc, BTFStudioError) else \
                 f"OpenGL context of the Compare view: expected an OpenGL 3.3 context, found none ({exc})"
+            self._message.setStyleSheet("QLabel { color: #a02020; }")
             self._report(self.gl_error)
 
     def _viewport(self, rect: QRect, fb_h: int) -> tuple:
@@ -464,6 +465,25 @@ class CompareView(QOpenGLWidget):
         if steps:
             self.zoom(steps)
         ev.accept()
+
+    def showEvent(self, ev) -> None:
+        super().showEvent(ev)
+        QTimer.singleShot(200, self._check_context)
+
+    def _check_context(self) -> None:
+        """Qt gives no callback when it cannot make the widget's context: say so in the view and once to
+        whoever listens (the panel's status line and log)."""
+        if self.renderer is not None or self.gl_error is not None or not self.isVisible():
+            return
+        ctx = self.context()
+        if ctx is None or not ctx.isValid():
+            from PySide6.QtGui import QGuiApplication
+            self.gl_error = (f"OpenGL context of the Compare view (Qt platform "
+                             f"'{QGuiApplication.platformName()}'): expected an OpenGL 3.3 context, found none "
+                             "(Qt could not create one; run on a display with OpenGL, e.g. xvfb-run with Mesa)")
+            self._message.setStyleSheet("QLabel { color: #a02020; }")   # on the window's own background
+            self.set_message(self.gl_error)
+            self._report(self.gl_error)
 
     def resizeEvent(self, ev) -> None:
         super().resizeEvent(ev)

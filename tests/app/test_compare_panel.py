@@ -331,3 +331,26 @@ def test_compare_panel_screenshots(qtbot, ctx, dataset):
         assert all(i["drawn"] for i in p.view.last)
         r = p.view.pane_rects()[3]
         assert r.width() > 200 and r.height() > 120                          # panes keep a useful size
+
+
+def test_a_missing_gl_context_is_named(qtbot, ctx, dataset, monkeypatch):
+    import moderngl
+    from btfstudio.app.panels.compare import ComparePanel
+
+    def no_context(*a, **k):
+        raise Exception("glXCreateContext failed")
+    monkeypatch.setattr(moderngl, "create_context", no_context)
+    ctx.open_dataset(dataset)
+    p = ComparePanel(ctx)
+    qtbot.addWidget(p)
+    p.resize(700, 500)
+    p.show()
+    qtbot.waitUntil(lambda: p.view.gl_error is not None, timeout=5000)
+    p.view.repaint()
+    assert "OpenGL context of the Compare view" in p.view.gl_error and "glXCreateContext failed" in p.view.gl_error
+    assert "OpenGL context of the Compare view" in p.status_label.text()
+    assert p.view._message.text() == p.view.gl_error
+    assert any(level == "error" and "glXCreateContext" in msg for _t, level, msg, _s in ctx.records)
+    from btfstudio.core.errors import BTFStudioError
+    with pytest.raises(BTFStudioError, match="OpenGL context of the Compare view"):
+        p.view.render_image()
