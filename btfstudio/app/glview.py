@@ -44,6 +44,8 @@ SCALES = (1.0, 0.85, 0.7, 0.6, 0.5, 0.42, 0.35, 0.3, 0.25, 0.2)
 #: degrees of orbit (and of light movement) per pixel of mouse drag
 DEG_PER_PX = 0.4
 GAP = 2
+#: while moving, the panes' labels (frame time, scale) are refreshed at most this often
+LABELS_EVERY_S = 0.25
 
 
 @dataclass
@@ -166,6 +168,7 @@ class CompareView(QOpenGLWidget):
         self.moving = False
         self.adaptive_on = True     # False: full resolution even while moving (the bench's baseline)
         self.frames = 0             # paints so far
+        self._labels_at, self._labels_scale = 0.0, None
         self.last: list = []
         self._overlays: list[_Overlay] = []
         self._drag = None
@@ -275,7 +278,7 @@ class CompareView(QOpenGLWidget):
         fb_h = fbo.size[1]
         scale = _quantise(self.adaptive.scale(True)) if self.moving and self.adaptive_on else 1.0
         t0 = time.perf_counter()
-        draw_ms = 0.0
+        present_ms = 0.0
         info = []
         for pane, rect in zip(self.panes, self.pane_rects()):
             vp = self._viewport(rect, fb_h)
@@ -284,15 +287,20 @@ class CompareView(QOpenGLWidget):
             except BTFStudioError as exc:
                 self._report(f"{self.title(pane)}: {exc}")
                 ms, drawn = None, False
-            draw_ms += ms or 0.0
+            if drawn:
+                present_ms += float(self.renderer.timings.get("present_ms", 0.0))
             info.append({"keys": pane.keys(), "mode": pane.mode, "ms": ms, "scale": scale, "size": vp[2:],
                          "drawn": drawn})
         total = (time.perf_counter() - t0) * 1e3
         if any(i["drawn"] for i in info):
-            self.adaptive.update(total, scale, fixed_ms=max(0.0, total - draw_ms) * 0.5)
+            # the presentation's upsampling pass works at the viewport's size: it does not shrink with the scale
+            self.adaptive.update(total, scale, fixed_ms=min(present_ms, 0.9 * total))
         self.last = info
         self.frames += 1
-        self._place_overlays(info, "")
+        now = time.perf_counter()
+        if not self.moving or scale != self._labels_scale or now - self._labels_at > LABELS_EVERY_S:
+            self._labels_at, self._labels_scale = now, scale     # fewer widget repaints while moving
+            self._place_overlays(info, "")
         self.drawn.emit(info)
 
     def _draw_pane(self, pane: PaneSpec, fbo, vp, scale):
