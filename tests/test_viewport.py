@@ -114,6 +114,12 @@ def test_mesh_files_through_trimesh(tmp_path):
                    "0 0 0\n20 0 0\n0 20 0\n0 0 20\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n")
     t = M.load_mesh(ply)
     assert t.source["uvs"] == "box" and t.n_faces == 4 and np.isfinite(t.tangents).all()
+    import trimesh
+    glb = tmp_path / "box.glb"
+    trimesh.creation.box(extents=(30, 20, 10)).export(glb)
+    b = M.load_mesh(glb, unit_mm=2.0)
+    assert b.n_faces == 12 and np.ptp(b.positions[:, 0]) == pytest.approx(60.0)
+    assert np.isfinite(b.uvs).all() and np.isfinite(b.tangents).all()
 
 
 def test_bad_mesh_files_name_the_file(tmp_path):
@@ -318,6 +324,20 @@ def test_halfway_direction_blends_with_pair_weights(renderer, btf):
     assert min(np.abs(img - e).max() for e in ends) > 0.02     # really a blend, not one of the two
 
 
+@pytestgl
+def test_two_objects_wear_their_own_materials(renderer, btf):
+    sc = Scene([SceneObject({"kind": "sphere", "radius": 35.0}, "a", position=(-45.0, 0.0, 0.0)),
+                SceneObject({"kind": "torus", "major": 30.0, "minor": 12.0}, "b", position=(50.0, 0.0, 0.0),
+                            rotation_deg=(60.0, 0.0, 0.0))],
+               {"a": Material("original", str(btf)), "b": Material("original", str(btf), {"tiles": 0})},
+               Camera(60, 250, 420), Light(40, 120, 500))
+    d, img, ref, both = _covered_agreement(renderer, sc, size=(112, 64))
+    assert np.mean(d <= 1.0) >= 0.999
+    fd = renderer.fragment_data(sc, (112, 64))
+    assert set(np.unique(fd.obj[fd.mask])) == {0, 1}
+    assert renderer.source(sc, "a") is not renderer.source(sc, "b")
+
+
 # --------------------------------------------------------------------------- models (made directly, not fitted)
 
 def _save_models(path, seed=7, K=6):
@@ -493,3 +513,45 @@ def test_adaptive_resolution_meets_the_budget():
         s = ar.scale(True)
     assert cost(s) <= 85.0 and s > 0.4
     assert ar.scale(False) == 1.0
+
+
+# --------------------------------------------------------------------------- the command line
+
+@pytestgl
+def test_cli_render_png_carries_its_scene(btf, models, tmp_path):
+    from btfstudio.cli import main
+    from btfstudio.render.snapshot import read_png_metadata, read_png_scene
+    out = tmp_path / "a.png"
+    args = ["render", str(btf), "--source", "plm", "--mesh", "sphere", "--camera", "50,240", "--light", "40,120,400",
+            "--size", "96x72", "--out", str(out), "--save-scene", str(tmp_path / "a.json"), "--json"]
+    assert main(args) == 0
+    meta = read_png_metadata(out)
+    assert meta["btfstudio-render"]["source"] == "plm" and meta["btfstudio-render"]["fetches"] == {"plm": 25}
+    sc = read_png_scene(out)
+    assert sc.camera.theta == 50.0 and sc.light.distance == 400.0
+    assert sc.materials["plm"].options["dataset"] == str(btf.resolve())
+    from PIL import Image
+    a = np.asarray(Image.open(out))
+    assert a.shape == (72, 96, 3) and a.std() > 5
+    # the snapshot renders again, identically
+    out2 = tmp_path / "b.png"
+    assert main(["render", "--scene", str(out), "--size", "96x72", "--out", str(out2)]) == 0
+    assert np.array_equal(np.asarray(Image.open(out2)), a)
+    assert main(["render", "--scene", str(tmp_path / "a.json"), "--size", "96x72", "--out", str(tmp_path / "c.png")]) == 0
+    assert np.array_equal(np.asarray(Image.open(tmp_path / "c.png")), a)
+
+
+@pytestgl
+def test_cli_render_bad_inputs_are_named(btf, models, tmp_path, capsys):
+    from btfstudio.cli import main
+    nofaces = tmp_path / "empty.obj"
+    nofaces.write_text("v 0 0 0\nv 1 0 0\n")
+    assert main(["render", str(btf), "--mesh", str(nofaces), "--size", "32x32", "--out", str(tmp_path / "x.png")]) == 2
+    assert "empty.obj" in capsys.readouterr().err
+    other = _synthetic_btf(tmp_path / "small.btfd", sparse(), sparse(), H=16, W=16)
+    assert main(["render", str(other), "--source", "plm", "--model", str(models["plm"]), "--size", "32x32",
+                 "--out", str(tmp_path / "y.png")]) == 2
+    err = capsys.readouterr().err
+    assert "model-plm" in err and "small.btfd's size 16x16" in err and "32x32" in err
+    assert main(["render", str(btf), "--camera", "abc", "--out", str(tmp_path / "z.png")]) == 2
+    assert "--camera" in capsys.readouterr().err
