@@ -79,7 +79,7 @@ def panel(qtbot, ctx, dataset):
 def test_panel_is_discovered():
     from btfstudio.app.panels import discover_panels
     from btfstudio.app.panels.compare import ComparePanel
-    assert ComparePanel in discover_panels() and ComparePanel.ORDER == 70
+    assert ComparePanel in discover_panels() and ComparePanel.ORDER == 65
 
 
 def test_default_panes_show_the_four_sources(qtbot, panel):

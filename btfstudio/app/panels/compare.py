@@ -181,7 +181,7 @@ class ComparePanel(Panel):
     """The original and its models on a 3D object, under one camera and one light."""
 
     TITLE = "Compare"
-    ORDER = 70
+    ORDER = 65
     DESCRIPTION = "The original BTF and its models (LM, PLM, PLM-C, MRF) on 3D objects side by side"
 
     def __init__(self, ctx, parent=None):
