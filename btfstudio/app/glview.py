@@ -24,7 +24,7 @@ through ``Renderer.present`` / ``present_split`` / ``present_difference``.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 from PySide6.QtCore import QRect, Qt, QTimer, Signal
@@ -32,41 +32,24 @@ from PySide6.QtOpenGLWidgets import QOpenGLWidget
 from PySide6.QtWidgets import QLabel
 
 from ..core.errors import BTFStudioError
+from ..render.compare import MODES, Layout, PaneSpec, draw_panes, render_panes
+from ..render.compare import pane_rects as _pane_rects
 
 __all__ = ["PaneSpec", "CompareView", "MODES", "pane_rects", "STILL_MS"]
 
-#: pane modes: one source, a split screen between two, their difference
-MODES = ("single", "split", "difference")
 #: milliseconds without movement after which the panes are drawn again at full resolution
 STILL_MS = 250
 #: render scales offered while moving (quantised so that frame targets are reused, not remade per frame)
 SCALES = (1.0, 0.85, 0.7, 0.6, 0.5, 0.42, 0.35, 0.3, 0.25, 0.2)
 #: degrees of orbit (and of light movement) per pixel of mouse drag
 DEG_PER_PX = 0.4
-GAP = 2
 #: while moving, the panes' labels (frame time, scale) are refreshed at most this often
 LABELS_EVERY_S = 0.25
 
 
-@dataclass
-class PaneSpec:
-    """What a pane shows: ``a`` alone, or ``a`` split with / differenced against ``b`` (source keys)."""
-
-    a: str | None = None
-    mode: str = "single"
-    b: str | None = None
-
-    def keys(self) -> list:
-        return [k for k in ((self.a,) if self.mode == "single" else (self.a, self.b)) if k is not None]
-
-
-def pane_rects(n: int, width: int, height: int, gap: int = GAP) -> list[QRect]:
-    """Pane rectangles (widget coordinates, top-left origin) of an ``n``-pane layout: 1 pane fills the
-    widget, 2 stand side by side, 4 make a 2 × 2 grid (row by row)."""
-    cols, rows = {1: (1, 1), 2: (2, 1), 4: (2, 2)}.get(int(n), (1, 1))
-    w = max(1, (width - gap * (cols - 1)) // cols)
-    h = max(1, (height - gap * (rows - 1)) // rows)
-    return [QRect(c * (w + gap), r * (h + gap), w, h) for r in range(rows) for c in range(cols)][:max(1, int(n))]
+def pane_rects(n: int, width: int, height: int) -> list[QRect]:
+    """:func:`btfstudio.render.compare.pane_rects` as QRects (widget coordinates, top-left origin)."""
+    return [QRect(*r) for r in _pane_rects(n, width, height)]
 
 
 def _quantise(scale: float) -> float:
@@ -255,13 +238,8 @@ class CompareView(QOpenGLWidget):
             self._message.setStyleSheet("QLabel { color: #a02020; }")
             self._report(self.gl_error)
 
-    def _viewport(self, rect: QRect, fb_h: int) -> tuple:
-        """A pane's viewport in device pixels with GL's bottom-left origin."""
-        d = self.devicePixelRatioF()
-        x, w = int(round(rect.x() * d)), int(round(rect.width() * d))
-        h = int(round(rect.height() * d))
-        y = fb_h - int(round(rect.y() * d)) - h
-        return (x, y, w, h)
+    def layout(self) -> Layout:
+        return Layout(self.panes, self.split, self.gain)
 
     def paintGL(self) -> None:
         r = self.renderer
@@ -269,32 +247,20 @@ class CompareView(QOpenGLWidget):
             self.set_message(self.gl_error or "no OpenGL context")
             return
         fbo = r.ctx.detect_framebuffer(self.defaultFramebufferObject())
-        bg = (0.16, 0.16, 0.17)
-        fbo.use()
-        fbo.clear(*bg, 1.0)
         if self.scene is None:
+            fbo.use()
+            fbo.clear(0.16, 0.16, 0.17, 1.0)
             self._place_overlays([], "open a dataset to compare its sources")
             return
-        fb_h = fbo.size[1]
         scale = _quantise(self.adaptive.scale(True)) if self.moving and self.adaptive_on else 1.0
         t0 = time.perf_counter()
-        present_ms = 0.0
-        info = []
-        for pane, rect in zip(self.panes, self.pane_rects()):
-            vp = self._viewport(rect, fb_h)
-            try:
-                ms, drawn = self._draw_pane(pane, fbo, vp, scale)
-            except BTFStudioError as exc:
-                self._report(f"{self.title(pane)}: {exc}")
-                ms, drawn = None, False
-            if drawn:
-                present_ms += float(self.renderer.timings.get("present_ms", 0.0))
-            info.append({"keys": pane.keys(), "mode": pane.mode, "ms": ms, "scale": scale, "size": vp[2:],
-                         "drawn": drawn})
+        info = draw_panes(r, self.scene, self.layout(), fbo, fbo.size, sources=self.sources, scale=scale,
+                          on_error=lambda pane, exc: self._report(f"{self.title(pane)}: {exc}"))
         total = (time.perf_counter() - t0) * 1e3
         if any(i["drawn"] for i in info):
             # the presentation's upsampling pass works at the viewport's size: it does not shrink with the scale
-            self.adaptive.update(total, scale, fixed_ms=min(present_ms, 0.9 * total))
+            fixed = sum(i["present_ms"] for i in info if i["drawn"])
+            self.adaptive.update(total, scale, fixed_ms=min(fixed, 0.9 * total))
         self.last = info
         self.frames += 1
         now = time.perf_counter()
@@ -303,52 +269,21 @@ class CompareView(QOpenGLWidget):
             self._place_overlays(info, "")
         self.drawn.emit(info)
 
-    def _draw_pane(self, pane: PaneSpec, fbo, vp, scale):
-        r, sc = self.renderer, self.scene
-        keys = pane.keys()
-        srcs = [self.sources.get(k) for k in keys]
-        if not keys or any(s is None for s in srcs) or (pane.mode != "single" and len(srcs) < 2):
-            return None, False
-        size = (max(1, vp[2]), max(1, vp[3]))
-        t0 = time.perf_counter()
-        frames = [r.draw(sc, s, size, scale=scale) for s in srcs]
-        ex, bg = sc.exposure, sc.background
-        if pane.mode == "split":
-            r.present_split(frames[0], frames[1], float(self.split), fbo, vp, exposure=ex, background=bg)
-        elif pane.mode == "difference":
-            r.present_difference(frames[0], frames[1], float(self.gain), fbo, vp, exposure=ex, background=bg)
-        else:
-            r.present(frames[0], fbo, vp, exposure=ex, background=bg)
-        return (time.perf_counter() - t0) * 1e3, True
-
     def render_image(self, size=None) -> np.ndarray:
         """The panes at full resolution, composed as on screen, as 8-bit sRGB (H, W, 3) (for snapshots).
         ``size`` (W, H) defaults to the widget's size in device pixels."""
         if self.renderer is None:
             raise BTFStudioError(self.gl_error or "OpenGL context of the Compare view: none yet (not shown)")
+        if self.scene is None:
+            raise BTFStudioError("Compare view: no scene to picture (open a dataset)")
         d = self.devicePixelRatioF()
         W, H = (int(round(self.width() * d)), int(round(self.height() * d))) if size is None else map(int, size)
         self.makeCurrent()
         try:
-            ctx = self.renderer.ctx
-            col = ctx.texture((W, H), 4)
-            fbo = ctx.framebuffer([col])
-            try:
-                fbo.use()
-                fbo.clear(0.16, 0.16, 0.17, 1.0)
-                sx, sy = W / max(1, self.width()), H / max(1, self.height())
-                for pane, rect in zip(self.panes, self.pane_rects()):
-                    x, w = int(round(rect.x() * sx)), int(round(rect.width() * sx))
-                    h = int(round(rect.height() * sy))
-                    y = H - int(round(rect.y() * sy)) - h
-                    self._draw_pane(pane, fbo, (x, y, w, h), 1.0)
-                img = np.frombuffer(col.read(), np.uint8).reshape(H, W, 4)[::-1, :, :3]
-            finally:
-                fbo.release()
-                col.release()
+            img, _ = render_panes(self.renderer, self.scene, self.layout(), (W, H), sources=self.sources)
         finally:
             self.doneCurrent()
-        return np.ascontiguousarray(img)
+        return img
 
     # ------------------------------------------------------------------ overlays
     def _sync_overlays(self) -> None:

@@ -3,6 +3,7 @@
     btfstudio render DATASET_OR_MODEL [--source original|lm|plm|plmc|mrf|plain] [--mesh armrest|sphere|...|FILE]
                      [--camera θ,φ[,distance]] [--light θ,φ,distance] [--directional] [--size WxH] --out a.png [--json]
     btfstudio render --scene scene.json [--source NAME] --out a.png
+    btfstudio render --scene compare.scene.json --panes [--size WxH] --out panes.png   (the Compare panel's panes)
 
 DATASET_OR_MODEL is a dataset (the source defaults to ``original``; a model kind takes the dataset's latest
 model of that kind) or a model folder (its own kind). The PNG carries the scene in its text chunks
@@ -44,6 +45,10 @@ def register(sub):
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--out", required=True, help="output PNG (8-bit sRGB, scene in its metadata) or .npy (linear)")
     p.add_argument("--save-scene", default=None, help="also write the scene as JSON")
+    p.add_argument("--panes", action="store_true",
+                   help="with --scene: draw the file's Compare panes side by side (its 'compare' section, as "
+                        "the Compare panel saves it: 1, 2 or 4 panes, split and difference panes; without one, "
+                        "each object's material in a pane of its own) into one picture of --size")
     add_json_flag(p)
     p.set_defaults(func=run)
 
@@ -121,8 +126,38 @@ def scene_from_args(args):
     return build_scene({source: mat}, opts, source), source, size
 
 
+def run_panes(args):
+    """``--scene S --panes``: the scene's Compare panes in one picture (render.compare)."""
+    from ..render.compare import compare_dict, load_compare, render_panes
+    from ..render.renderer import Renderer
+    from ..render.snapshot import write_png_with_scene
+    if not args.scene:
+        raise InputError("--panes", "a --scene file (its Compare panes)", "no --scene")
+    _, layout = load_compare(args.scene)
+    scene, _, size = scene_from_args(args)
+    r = Renderer()
+    try:
+        img8, panes = render_panes(r, scene, layout, size)
+    finally:
+        r.release()
+    out = Path(args.out)
+    if out.suffix.lower() == ".npy":
+        raise InputError(out, "a PNG for --panes (the panes are display-encoded)", "a .npy name")
+    info = {"panes": [{"keys": q["keys"], "mode": q["mode"], "size": q["size"], "ms": round(q["ms"] or 0.0, 2)}
+                      for q in panes], "size": list(size), "split": layout.split, "gain": layout.gain}
+    write_png_with_scene(out, img8, compare_dict(scene, layout), info)
+    if args.save_scene:
+        from ..core import atomic
+        atomic.write_json(Path(args.save_scene), compare_dict(scene, layout))
+    if not args.json:
+        print(f"wrote {out} ({size[0]}x{size[1]}, {len(panes)} panes)")
+    return {"out": str(out), **info}
+
+
 def run(args):
     import numpy as np
+    if getattr(args, "panes", False):
+        return run_panes(args)
     from ..core import atomic
     from ..render.renderer import Renderer
     from ..render.snapshot import write_png_with_scene

@@ -552,19 +552,14 @@ class ComparePanel(Panel):
     # ------------------------------------------------------------------ scene files, snapshots
     def scene_dict(self) -> dict:
         """The scene as a ``btfstudio-scene`` dict: the mesh, camera, light, the panes' sources as
-        materials, and the panes themselves under ``"compare"``."""
+        materials, and the panes themselves under ``"compare"`` (:func:`btfstudio.render.compare.compare_dict`)."""
+        from ...render.compare import compare_dict
         from ...render.scene import Scene, SceneObject
         keys = [k for k in self.needed() if k in self.entries]
         mats = {k: self.entries[k].material for k in keys}
-        mesh = self.scene.objects[0].mesh
-        sc = Scene([SceneObject(mesh, keys[0] if keys else "original")], mats, self.scene.camera, self.scene.light,
-                   self.scene.background, self.scene.exposure)
-        d = sc.to_dict()
-        if not isinstance(mesh, (str, dict)) and hasattr(mesh, "source"):
-            d["objects"][0]["mesh"] = {k: v for k, v in dict(mesh.source).items() if k != "uvs"}
-        d["compare"] = {"panes": [asdict(s) for s in self.specs[:self.n_panes()]], "split": self.view.split,
-                        "gain": self.view.gain}
-        return d
+        sc = Scene([SceneObject(self.scene.objects[0].mesh, keys[0] if keys else "original")], mats,
+                   self.scene.camera, self.scene.light, self.scene.background, self.scene.exposure)
+        return compare_dict(sc, self.view.layout())
 
     def save_scene(self, path) -> Path:
         from ...core import atomic
@@ -577,36 +572,12 @@ class ComparePanel(Panel):
         """Read a scene file (or a snapshot PNG): mesh, camera, light, exposure, the panes and their sources.
         A bad file raises :class:`InputError` naming it (and changes nothing). Returns the job preparing
         the sources (or None)."""
-        from ...render.scene import Scene
+        from ...render.compare import load_compare
         path = Path(path)
-        if path.suffix.lower() == ".png":
-            from ...render.snapshot import read_png_metadata, read_png_scene
-            sc = read_png_scene(path)
-            raw = read_png_metadata(path).get("btfstudio-scene", {})
-        else:
-            sc = Scene.load(path)
-            raw = json.loads(path.read_text())
-        if not sc.objects:
-            raise InputError(path, "a scene with an object (a mesh)", "no objects")
-        comp = raw.get("compare") or {}
-        panes = comp.get("panes") or [{"a": o.material} for o in sc.objects][:4] or [{"a": next(iter(sc.materials))}]
-        specs = []
-        try:
-            for p in panes[:4]:
-                spec = PaneSpec(p["a"], p.get("mode", "single"), p.get("b"))
-                if spec.mode not in MODES:
-                    raise ValueError(f"pane mode {spec.mode!r}")
-                for k in spec.keys():
-                    if k not in sc.materials:
-                        raise ValueError(f"pane source {k!r} is not among the materials {sorted(sc.materials)}")
-                specs.append(spec)
-            split, gain = float(comp.get("split", self.view.split)), float(comp.get("gain", self.view.gain))
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            raise InputError(path, "a 'compare' section with panes {a, mode, b} naming the scene's materials",
-                             f"{type(exc).__name__}: {exc}") from exc
-        n = 4 if len(specs) > 2 else len(specs)
-        while len(specs) < n:
-            specs.append(replace(specs[-1]))
+        sc, layout = load_compare(path)
+        specs = [replace(p) for p in layout.panes]
+        split, gain = layout.split, layout.gain
+        n = len(specs)
         # the scene's materials join the sources (paths resolved against the file's folder)
         from ...render.scene import Material
         rename = {}
