@@ -298,13 +298,21 @@ def test_mesh_choice_and_a_bad_mesh_file(qtbot, panel, tmp_path):
     assert p.scene.objects[0].mesh.source["kind"] == "sphere" and p.mesh_combo.currentData() == "sphere"
     _still(qtbot, p.view)
     assert all(i["drawn"] for i in p.view.last)
+    quad = tmp_path / "quad.obj"
+    quad.write_text("v 0 0 0\nv 80 0 0\nv 80 60 0\nv 0 60 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+                    "f 1/1 2/2 3/3\nf 1/1 3/3 4/4\n")
+    job = p.set_mesh({"kind": "file", "path": str(quad)})
+    assert job.wait(60) and job.state == "done"
+    assert p.scene.objects[0].mesh.n_faces == 2 and p.mesh_combo.currentData() == "file"
+    assert p.scene_dict()["objects"][0]["mesh"] == {"kind": "file", "path": str(quad), "unit_mm": 1.0}
+    assert np.allclose(p.scene.camera.target, (40, 30, 0))            # the camera fits the new mesh
     pts = tmp_path / "points.obj"
     pts.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
     job = p.set_mesh({"kind": "file", "path": str(pts)})
     job.wait(60)
     assert job.state == "failed"
     assert "points.obj" in p.status_label.text() and "no faces" in p.status_label.text()
-    assert p.scene.objects[0].mesh.source["kind"] == "sphere"             # the scene keeps its mesh
+    assert p.scene.objects[0].mesh.n_faces == 2                          # the scene keeps its mesh
 
 
 def test_compare_panel_screenshots(qtbot, ctx, dataset):
