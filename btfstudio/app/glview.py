@@ -43,8 +43,9 @@ STILL_MS = 250
 SCALES = (1.0, 0.85, 0.7, 0.6, 0.5, 0.42, 0.35, 0.3, 0.25, 0.2)
 #: degrees of orbit (and of light movement) per pixel of mouse drag
 DEG_PER_PX = 0.4
-#: while moving, the panes' labels (frame time, scale) are refreshed at most this often
-LABELS_EVERY_S = 0.25
+#: while moving, the panes' labels (frame time, scale) are refreshed at most this often (a label change makes
+#: Qt upload the window's raster layer again: ~17 ms of CPU per frame on llvmpipe at 1366 x 768)
+LABELS_EVERY_S = 1.0
 
 
 def pane_rects(n: int, width: int, height: int) -> list[QRect]:

@@ -8,6 +8,10 @@ as the baseline, at full resolution every frame. Figures: ``interactive_fps`` (a
 (full resolution), ``speedup`` (their ratio), ``still_ms`` (a full-resolution frame of all panes once the
 camera stops), the render scales used while moving, and the panes' sources and sizes.
 
+On a shared machine the wall-clock figures carry its load; ``interactive_cpu_ms`` (the process's CPU time
+per frame, llvmpipe's threads included) hardly does, and ``interactive_fps_one_free_core`` is what it
+implies for one free core.
+
 Needs a display with OpenGL 3.3 (Xvfb with Mesa llvmpipe works: ``xvfb-run -a btfstudio bench compare``).
 Without ``DATASET`` a small leather dataset is simulated (no models: its panes show what it has).
 """
@@ -30,23 +34,26 @@ def add_arguments(p):
     p.add_argument("--step", type=float, default=6.0, help="degrees of orbit per frame (default 6)")
 
 
-def _frame(app, view, action) -> float:
-    """Seconds from ``action()`` to the end of the frame it causes (drawn, then composed by Qt)."""
+def _frame(app, view, action, cpu=None) -> float:
+    """Seconds from ``action()`` to the end of the frame it causes (drawn, then composed by Qt); the
+    process's CPU seconds (every thread, llvmpipe's included) are appended to ``cpu``."""
     n = view.frames
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     action()
     while view.frames == n and time.perf_counter() < t0 + 30.0:
         app.processEvents()
     app.processEvents()                           # the window's composition of that frame
+    if cpu is not None:
+        cpu.append(time.process_time() - c0)
     return time.perf_counter() - t0
 
 
-def _orbit(app, view, frames: int, step_deg: float):
+def _orbit(app, view, frames: int, step_deg: float, cpu=None):
     """Seconds of each of ``frames`` orbit steps of ``step_deg`` (as a mouse drag), and the scales drawn."""
     from ..app.glview import DEG_PER_PX
     times, scales = [], []
     for _ in range(frames):
-        times.append(_frame(app, view, lambda: view.orbit(step_deg / DEG_PER_PX, 0.0)))
+        times.append(_frame(app, view, lambda: view.orbit(step_deg / DEG_PER_PX, 0.0), cpu))
         scales.append(view.last[0]["scale"] if view.last else None)
     return times, scales
 
@@ -96,11 +103,12 @@ def run(args):
         _orbit(app, view, 4, args.step)
         view.still_now()
         still = [1e3 * _frame(app, view, view.update) for _ in range(3)]
-        adaptive_t, scales = _orbit(app, view, args.frames, args.step)
+        cpu_a, cpu_f = [], []
+        adaptive_t, scales = _orbit(app, view, args.frames, args.step, cpu_a)
         # baseline: the same orbit at full resolution every frame
         view.adaptive_on = False
         try:
-            full_t, _ = _orbit(app, view, max(4, args.frames // 3), args.step)
+            full_t, _ = _orbit(app, view, max(4, args.frames // 3), args.step, cpu_f)
         finally:
             view.adaptive_on = True
             view.still_now()
@@ -115,6 +123,12 @@ def run(args):
                 "baseline": "the same orbit at full resolution every frame (no adaptive resolution)",
                 "baseline_fps": round(base, 2), "still_ms": round(statistics.median(still), 1),
                 "speedup": speedup(1.0 / base, 1.0 / fps), "target_fps": 10.0, "frames": args.frames,
+                # CPU seconds per frame hardly depend on the machine's load: with llvmpipe's threads on one
+                # free core each frame would take this long (Xvfb's own work not counted)
+                "interactive_cpu_ms": round(1e3 * statistics.median(cpu_a), 1),
+                "interactive_fps_one_free_core": round(1.0 / max(statistics.median(cpu_a), 1e-6), 2),
+                "baseline_cpu_ms": round(1e3 * statistics.median(cpu_f), 1),
+                "lp_num_threads": os.environ.get("LP_NUM_THREADS"),
                 "dataset": str(dataset)}
     finally:
         win.close()
