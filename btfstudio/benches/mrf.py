@@ -154,8 +154,8 @@ def run(args) -> dict:
         # the same with the neighbourhood the D_j statistic / correlation method choose (larger)
         sel = [fit_subspace(im, kind, args.levels, seed=args.seed + k) for k, im in enumerate(imgs)]
         res[f"{kind}_selected_cn_s"] = round(_time_synthesis(sel, args.size, args.threads, args.repeats, args.seed), 4)
-    res["baseline"] = (f"the same 2D CAR synthesis on one thread (car2d_single_thread_s); the thesis's Table 7.1 "
-                       f"times are in thesis_table_7_1_s")
+    res["baseline"] = ("the same 2D CAR synthesis on one thread (car2d_single_thread_s); the thesis's Table 7.1 "
+                       "times are in thesis_table_7_1_s")
     res["speedup"] = speedup(res["car2d_single_thread_s"], res["car2d_s"])
     if not args.skip_size:
         work = Path(tempfile.mkdtemp(prefix="btf-bench-mrf-"))

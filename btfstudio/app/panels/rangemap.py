@@ -24,7 +24,6 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QGridLayout, QGroupBox, QHB
                                QLabel, QListWidget, QListWidgetItem, QPushButton, QTableWidget,
                                QTableWidgetItem, QVBoxLayout, QWidget)
 
-from ...core import rangemap as R
 from ...core.rangemap import pictures as P
 from ..forms import add_row, combo_box, spin_box
 from ..widgets import ImageCanvas, PolarPlot

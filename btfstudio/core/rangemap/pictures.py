@@ -88,7 +88,7 @@ def result_pictures(normals, albedo, height, spacing: float, truth=None, exagger
 
 def _with_pictures(path, res, relief_exaggeration, progress) -> dict:
     from ..store import open_dataset
-    from . import height_spacing, load_ground_truth
+    from .workflow import height_spacing, load_ground_truth
     with open_dataset(path) as ds:
         truth = load_ground_truth(ds)
         spacing, units = height_spacing(ds)
@@ -102,7 +102,7 @@ def range_map_with_pictures(path, view: int, lights, method: str = "dct", robust
                             fc_kernel: str = "spectral", relief_exaggeration: float = 3.0, progress=None) -> dict:
     """The range map of a view (:func:`~btfstudio.core.rangemap.range_map_from_dataset`, stored in the dataset)
     and its pictures: ``{"result", "truth", "spacing", "units", "pictures"}``."""
-    from . import range_map_from_dataset
+    from .workflow import range_map_from_dataset
     res = range_map_from_dataset(path, view=int(view), lights=lights, method=method, robust=robust,
                                  fc_kernel=fc_kernel, progress=progress.sub(0.0, 0.8) if progress else None)
     return _with_pictures(path, res, relief_exaggeration, progress)
@@ -112,7 +112,7 @@ def sfs_with_pictures(path, view: int, light: int, lam: float = 0.5, relief_exag
                       progress=None) -> dict:
     """Shape from shading of one image (:func:`~btfstudio.core.rangemap.sfs_from_dataset`, stored) and its
     pictures, as :func:`range_map_with_pictures`."""
-    from . import sfs_from_dataset
+    from .workflow import sfs_from_dataset
     res = sfs_from_dataset(path, view=int(view), light=int(light), lam=lam,
                            progress=progress.sub(0.0, 0.8) if progress else None)
     return _with_pictures(path, res, relief_exaggeration, progress)
@@ -122,7 +122,7 @@ def compare_methods_with_pictures(normals, spacing: float, truth=None, fc_kernel
                                   progress=None) -> dict:
     """Every integration method on one normal map (:func:`~btfstudio.core.rangemap.compare_methods`), each
     with the grey picture of its range map under ``"picture"``."""
-    from . import compare_methods
+    from .workflow import compare_methods
     th = truth.get("height") if truth else None
     cm = compare_methods(normals, spacing=spacing, true_height=th, fc_kernel=fc_kernel)
     for k, v in cm.items():
@@ -136,7 +136,7 @@ def stored_pictures(ds, exaggeration: float = 3.0) -> dict | None:
     """The pictures of the dataset's latest stored range map with its normal map and albedo, or None when
     one of the three products is missing: ``{"pictures", "normals", "truth", "spacing", "units", "range_map"}``
     (the last the Derived of the range map)."""
-    from . import height_spacing, load_ground_truth
+    from .workflow import height_spacing, load_ground_truth
     try:
         h = ds.load_derived("range_map")
         n = ds.load_derived("normal_map")

@@ -1,0 +1,294 @@
+"""The range-map step of a dataset (``btfstudio rangemap``, the demo stage, the Range maps panel):
+photometric stereo on one view's reflectance field, then integration, compared with ground truth where
+there is one, stored as the derived products ``normal_map``, ``albedo`` and ``range_map`` (see the package
+docstring, :mod:`btfstudio.core.rangemap`); shape from shading of one image; every integrator on one
+normal map."""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import integrate as _int
+from ..errors import DatasetError, InputError, NumericalWarning
+from .photometric import PSResult, angular_error_deg, photometric_stereo
+from ..store import BTFDataset, open_dataset, provenance_step
+
+__all__ = ["RangeMapResult", "estimate_range_map", "sfs_from_dataset", "compare_with_truth", "select_lights",
+           "range_map_from_dataset", "compare_methods", "load_ground_truth", "height_spacing"]
+
+
+@dataclass
+class RangeMapResult:
+    """Normals, albedo and height of one view, with what was used and (if known) the errors."""
+
+    normals: np.ndarray
+    albedo: np.ndarray
+    height: np.ndarray
+    valid: np.ndarray
+    method: str
+    robust: bool
+    lights_deg: np.ndarray
+    view_deg: tuple = (0.0, 0.0)
+    view_index: int | None = None
+    light_indices: list = field(default_factory=list)
+    units: str = "pixels"
+    spacing: float = 1.0
+    ps: PSResult | None = None
+    errors: dict = field(default_factory=dict)
+    saved: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+
+    def summary(self) -> dict:
+        return {"method": self.method, "robust": self.robust, "view_deg": list(self.view_deg),
+                "view_index": self.view_index, "n_lights": int(len(self.lights_deg)),
+                "units": self.units, "valid_fraction": float(np.mean(self.valid)),
+                "height_range": [float(np.nanmin(self.height)), float(np.nanmax(self.height))],
+                "errors": self.errors, "saved": self.saved, "warnings": self.warnings}
+
+
+def estimate_range_map(images, lights, *, method: str = "dct", robust: bool = False, mask=None,
+                       spacing: float = 1.0, fc_kernel: str = "spectral", progress=None,
+                       **ps_options) -> RangeMapResult:
+    """Photometric stereo then integration, on arrays.
+
+    Parameters
+    ----------
+    images : array (N, H, W, C)
+        One view under ``N`` lights.
+    lights : (N, 2) angles in degrees, (N, 3) vectors or a Sampling
+    method : {"dct", "fc", "local"}, default "dct"
+        Integration method (see :mod:`btfstudio.core.rangemap.integrate`).
+    robust : bool, default False
+        Robust photometric stereo (shadow and highlight rejection).
+    mask : bool (H, W), optional
+        Pixels to solve and integrate.
+    spacing : float, default 1.0
+        Pixel pitch in height units.
+    fc_kernel : {"spectral", "central"}, default "spectral"
+        Derivative model of the ``fc`` method (see :func:`~btfstudio.core.rangemap.integrate.fc_project`).
+    progress : Progress, optional
+    **ps_options
+        Passed to :func:`~btfstudio.core.rangemap.photometric.photometric_stereo`.
+    """
+    if method not in _int.METHODS:
+        raise InputError("integration method", f"one of {_int.METHODS}", repr(method))
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always", NumericalWarning)
+        ps = photometric_stereo(images, lights, robust=robust, mask=mask,
+                                progress=progress.sub(0.0, 0.9) if progress is not None else None, **ps_options)
+        height = _int.integrate(ps.normals, method=method, mask=mask, spacing=spacing, fc_kernel=fc_kernel)
+    msgs = []
+    for w in rec:
+        msgs.append(str(w.message))
+        warnings.warn(w.message, w.category, stacklevel=2)
+    if progress is not None:
+        progress.update(1.0, 1.0, "integrated")
+    la = np.asarray(lights.angles_deg if hasattr(lights, "angles_deg") else lights, dtype=np.float64)
+    if la.ndim == 2 and la.shape[1] == 3:                 # vectors: store (θ, φ) in degrees
+        from ..geometry import vec_to_sph_deg
+        la = np.stack(vec_to_sph_deg(la), axis=1)
+    return RangeMapResult(ps.normals, ps.albedo, height.astype(np.float32), ps.valid, method, bool(robust),
+                          la, ps=ps, spacing=float(spacing), warnings=msgs)
+
+
+def compare_with_truth(normals, height, truth: dict, *, valid=None, albedo=None) -> dict:
+    """Errors against ground truth (see the module docstring for how each is computed)."""
+    out = {}
+    if "normals" in truth:
+        e = angular_error_deg(normals, truth["normals"])
+        out["mean_angular_error_deg"] = float(np.nanmean(e))
+        out["median_angular_error_deg"] = float(np.nanmedian(e))
+        if valid is not None and np.any(valid):
+            out["mean_angular_error_valid_deg"] = float(np.nanmean(e[np.asarray(valid, bool)]))
+    if "height" in truth and height is not None:
+        t = np.asarray(truth["height"], np.float64)
+        out["height_rmse"] = _int.height_rmse(height, t)
+        sd = float(np.std(t))
+        out["height_rmse_relative"] = out["height_rmse"] / sd if sd > 0 else float("nan")
+    if "albedo" in truth and albedo is not None:
+        a = np.asarray(albedo, np.float64)
+        t = np.asarray(truth["albedo"], np.float64)
+        if a.shape == t.shape:
+            out["albedo_mae"] = float(np.mean(np.abs(a - t)))
+    return out
+
+
+def load_ground_truth(ds: BTFDataset) -> dict | None:
+    """The arrays ``height``/``normals``/``albedo`` of the dataset's ground truth, or None."""
+    if not ds.has_derived("ground_truth"):
+        return None
+    d = ds.load_derived("ground_truth")
+    return {k: d.array(k) for k in ("height", "normals", "albedo") if k in d.array_names}
+
+
+def height_spacing(ds: BTFDataset) -> tuple[float, str]:
+    """Pixel pitch and height units of a dataset: sample widths when it says its sample width."""
+    sw = ds.attrs.get("sample_width")
+    if sw:
+        return float(sw) / ds.width, str(ds.attrs.get("height_units", "sample widths"))
+    return 1.0, "pixels"
+
+
+def select_lights(ds: BTFDataset, view: int, lights=None, *, max_theta: float | None = None) -> list[int]:
+    """Light indices for a view: ``lights`` (indices), else all written ones up to ``max_theta``."""
+    written = ds.written[view]
+    if lights is not None:
+        idx = [int(i) for i in lights]
+        for i in idx:
+            if not 0 <= i < ds.n_lights:
+                raise DatasetError(ds.path, f"light indices in [0, {ds.n_lights})", str(i))
+            if not written[i]:
+                raise DatasetError(ds.path, f"image [view {view}, light {i}] to be written", "it missing")
+    else:
+        idx = [i for i in range(ds.n_lights) if written[i]]
+    if max_theta is not None:
+        idx = [i for i in idx if ds.lights.theta_deg[i] <= max_theta + 1e-9]
+    if len(idx) < 3:
+        raise DatasetError(ds.path, f"at least 3 written images of view {view} for photometric stereo",
+                           f"{len(idx)}")
+    return idx
+
+
+def range_map_from_dataset(dataset, *, view=(0.0, 0.0), method: str = "dct", robust: bool = False,
+                           lights=None, max_theta: float | None = None, mask=None, save: bool = True,
+                           fc_kernel: str = "spectral", progress=None, **ps_options) -> RangeMapResult:
+    """Range map of one view of a dataset, stored as derived products (see the module docstring).
+
+    Parameters
+    ----------
+    dataset : BTFDataset or path
+        Opened for appending when ``save`` (a path is opened and closed here).
+    view : (θ, φ) in degrees or int, default (0, 0)
+        The view: the nearest sampled direction, or an index.
+    method : {"dct", "fc", "local"}
+    robust : bool, default False
+    lights : sequence of int, optional
+        Light indices to use (default: every written image of the view).
+    max_theta : float, optional
+        Leave out lights beyond this polar angle.
+    mask : bool (H, W), optional
+    save : bool, default True
+        Store ``normal_map``, ``albedo`` and ``range_map`` (new versions) with provenance.
+    fc_kernel : {"spectral", "central"}, default "spectral"
+    progress : Progress, optional
+    **ps_options
+        Passed to :func:`~btfstudio.core.rangemap.photometric.photometric_stereo`.
+    """
+    own = not isinstance(dataset, BTFDataset)
+    ds = open_dataset(dataset, "a" if save else "r") if own else dataset
+    try:
+        if isinstance(view, (int, np.integer)):
+            v = int(view)
+            ds._check_index(v)
+        else:
+            v = int(ds.views.nearest(float(view[0]), float(view[1])))
+        vdeg = (float(ds.views.theta_deg[v]), float(ds.views.phi_deg[v]))
+        idx = select_lights(ds, v, lights, max_theta=max_theta)
+        rf = ds.read_reflectance_field(v, allow_missing=True)[idx]
+        spacing, units = height_spacing(ds)
+        ps_options.setdefault("view", vdeg)               # enables the specular fallback of robust PS
+        res = estimate_range_map(rf, ds.lights.angles_deg[idx], method=method, robust=robust, mask=mask,
+                                 spacing=spacing, fc_kernel=fc_kernel, progress=progress,
+                                 source=f"{ds.path} view {v}", **ps_options)
+        res.view_deg, res.view_index, res.light_indices, res.units = vdeg, v, idx, units
+        truth = load_ground_truth(ds)
+        if truth is not None:
+            res.errors = compare_with_truth(res.normals, res.height, truth, valid=res.valid, albedo=res.albedo)
+            res.errors["pixels"] = "all (cast shadows and masking included)"
+        if save:
+            params = {"view_deg": list(vdeg), "view_index": v, "lights": idx, "method": method,
+                      "robust": bool(robust), "max_theta": max_theta, "spacing": spacing,
+                      "fc_kernel": fc_kernel,
+                      "photometric_stereo": res.ps.params if res.ps else {}}
+            step = provenance_step("rangemap", params, inputs=[f"{ds.path}#view{v}"])
+            attrs = {"view_deg": list(vdeg), "view_index": v, "method": method, "robust": bool(robust),
+                     "n_lights": len(idx), "errors": res.errors}
+            d1 = ds.save_derived("normal_map", {"normals": res.normals, "valid": res.valid}, attrs,
+                                 [step])
+            d2 = ds.save_derived("albedo", {"albedo": res.albedo}, attrs, [step])
+            d3 = ds.save_derived("range_map", {"height": res.height},
+                                 dict(attrs, units=units, spacing=spacing), [step])
+            res.saved = {"normal_map": d1.version, "albedo": d2.version, "range_map": d3.version}
+        return res
+    finally:
+        if own:
+            ds.close()
+
+
+def sfs_from_dataset(dataset, *, view=(0.0, 0.0), light=(45.0, 0.0), lam: float = 0.5, max_iter: int = 500,
+                     albedo: float | None = None, save: bool = True, progress=None) -> RangeMapResult:
+    """Range map of one image by shape from shading (thesis Alg. 2), stored as ``range_map``.
+
+    Parameters
+    ----------
+    dataset : BTFDataset or path
+    view : (θ, φ) in degrees or int
+    light : (θ, φ) in degrees (the nearest written light is used) or int
+    lam, max_iter, albedo
+        See :func:`btfstudio.core.rangemap.sfs.shape_from_shading`.
+    save : bool, default True
+        Store a new ``range_map`` version (method ``sfs``) with provenance.
+    """
+    from .sfs import shape_from_shading
+    own = not isinstance(dataset, BTFDataset)
+    ds = open_dataset(dataset, "a" if save else "r") if own else dataset
+    try:
+        v = int(view) if isinstance(view, (int, np.integer)) else int(ds.views.nearest(float(view[0]),
+                                                                                       float(view[1])))
+        ds._check_index(v)
+        l = int(light) if isinstance(light, (int, np.integer)) else int(ds.lights.nearest(float(light[0]),
+                                                                                         float(light[1])))
+        img = ds.read_image(v, l)
+        ldeg = (float(ds.lights.theta_deg[l]), float(ds.lights.phi_deg[l]))
+        vdeg = (float(ds.views.theta_deg[v]), float(ds.views.phi_deg[v]))
+        spacing, units = height_spacing(ds)
+        with warnings.catch_warnings(record=True) as rec:
+            warnings.simplefilter("always", NumericalWarning)
+            r = shape_from_shading(img, ldeg, lam=lam, max_iter=max_iter, albedo=albedo, spacing=spacing,
+                                   progress=progress)
+        msgs = [str(w.message) for w in rec]
+        res = RangeMapResult(r.normals.astype(np.float32), np.full(img.shape, r.albedo, np.float32),
+                             r.height.astype(np.float32), np.ones(img.shape[:2], bool), "sfs", False,
+                             np.array([ldeg]), view_deg=vdeg, view_index=v, light_indices=[l], units=units,
+                             spacing=spacing, warnings=msgs)
+        truth = load_ground_truth(ds)
+        if truth is not None:
+            res.errors = compare_with_truth(res.normals, res.height, truth)
+            res.errors["pixels"] = "all"
+        res.errors["sfs_iterations"] = r.iterations
+        res.errors["sfs_converged"] = r.converged
+        if save:
+            params = {"view_deg": list(vdeg), "view_index": v, "light": l, "light_deg": list(ldeg),
+                      "method": "sfs", "sfs": r.params, "spacing": spacing}
+            step = provenance_step("rangemap.sfs", params, inputs=[f"{ds.path}#view{v}/light{l}"])
+            d = ds.save_derived("range_map", {"height": res.height},
+                                {"view_deg": list(vdeg), "view_index": v, "method": "sfs", "robust": False,
+                                 "n_lights": 1, "errors": res.errors, "units": units, "spacing": spacing},
+                                [step])
+            res.saved = {"range_map": d.version}
+        return res
+    finally:
+        if own:
+            ds.close()
+
+
+def compare_methods(normals, *, methods=_int.METHODS, mask=None, spacing: float = 1.0,
+                    true_height=None, fc_kernel: str = "spectral") -> dict:
+    """Heights by every integration method from one normal map, with RMSE vs ``true_height``.
+
+    Returns ``{method: {"height": array, "rmse": float or None, "seconds": float}}``.
+    """
+    import time
+    out = {}
+    for m in methods:
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NumericalWarning)
+            z = _int.integrate(normals, method=m, mask=mask, spacing=spacing, fc_kernel=fc_kernel)
+        dt = time.perf_counter() - t0
+        rmse = _int.height_rmse(z, true_height, mask) if true_height is not None else None
+        out[m] = {"height": z, "rmse": rmse, "seconds": dt}
+    return out
+
