@@ -569,7 +569,7 @@ def test_save_btf_model_stores_the_preview_and_refits_only_edited_kinds(tiny_btf
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NumericalWarning)
         preview = fit_btf_model(tiny_btf, "car2d", n_levels=2, seed=3, save=False)
-        assert preview.path is None and preview.fit_settings["seed"] == 3
+        assert preview.path is None and preview.fit_options.seed == 3
         with open_dataset(tiny_btf) as ds:
             before = ds.derived_versions("model-car2d") if ds.has_derived("model-car2d") else []
         same = save_btf_model(tiny_btf, preview)

@@ -279,16 +279,28 @@ def test_cli_fit_and_synth(lobe_dataset, tmp_path, capsys):
 
 
 def test_registry_is_extensible():
+    """A kind registered with an options dataclass appears in `btfstudio fit`, its flags built from the fields."""
     import argparse
+    from dataclasses import dataclass
     from btfstudio.core.models import registry as reg
+    from btfstudio.core.options import option
     from btfstudio.commands import fit as fitcmd
-    reg.register_kind("dummy-test", help="a test kind", add_arguments=lambda p: p.add_argument("--x"),
-                      fit=lambda path, args, progress=None: {"x": args.x}, load=lambda d: None)
+
+    @dataclass(frozen=True)
+    class DummyOptions:
+        x: int = option(3, "a number")
+        fast: bool = option(False, "go fast")
+
+    reg.register_kind("dummy-test", help="a test kind", options=DummyOptions,
+                      fit=lambda path, options, run, progress=None: {"x": options.x, "fast": options.fast, "path": path},
+                      load=lambda d: None)
     try:
         p = argparse.ArgumentParser()
         fitcmd.register(p.add_subparsers(dest="command"))
-        args = p.parse_args(["fit", "dummy-test", "DS", "--x", "7"])
-        assert args.func(args) == {"x": "7"}
+        args = p.parse_args(["fit", "dummy-test", "DS", "--x", "7", "--quiet"])
+        assert args.func(args) == {"x": 7, "fast": False, "path": "DS"}
+        args = p.parse_args(["fit", "dummy-test", "DS", "--fast", "--quiet"])
+        assert args.func(args) == {"x": 3, "fast": True, "path": "DS"}
         assert reg.kind_of_meta({"attrs": {"kind": "dummy-test"}}).name == "dummy-test"
     finally:
         reg._KINDS.pop("dummy-test", None)

@@ -1,13 +1,15 @@
 """``btfstudio fit KIND DATASET``: fit a BTF model of any registered kind (lm, plm, plmc, ...).
 
 Kinds come from :mod:`btfstudio.core.models.registry`; a new kind registers itself there and
-appears here without any edit to this file.
+appears here without any edit to this file. Each kind's flags are the fields of its options dataclass
+and of its run options (:mod:`btfstudio.commands._options`).
 """
 from __future__ import annotations
 
+from . import _options as O
+
 
 def register(sub):
-    from ..cli import add_json_flag
     from ..core.models.registry import get_kind, model_kinds
     p = sub.add_parser("fit", help="fit a BTF model (lm, plm, plmc, ...) to a dataset")
     kinds = p.add_subparsers(dest="kind", metavar="KIND", required=True)
@@ -15,15 +17,21 @@ def register(sub):
         k = get_kind(name)
         kp = kinds.add_parser(name, help=k.help)
         kp.add_argument("dataset", help="the dataset folder (the model is stored beside it as derived/model-KIND)")
-        add_json_flag(kp)
-        k.add_arguments(kp)
+        O.add_options(kp, k.options)
+        if k.run_options is not None:
+            O.add_options(kp, k.run_options)
+        O.add_quiet(kp)
+        O.add_json(kp)
         kp.set_defaults(func=_runner(name))
 
 
 def _runner(name):
     def run(args):
         from ..core.models.registry import get_kind
-        result = get_kind(name).fit(args.dataset, args)
+        k = get_kind(name)
+        options = O.options_from_args(k.options, args)
+        run_options = O.options_from_args(k.run_options, args) if k.run_options is not None else None
+        result = k.fit(args.dataset, options, run_options, O.progress_for(args, f"fit {name}"))
         if not args.json:
             for key, v in result.items():
                 if isinstance(v, list) and len(v) > 8:

@@ -43,6 +43,8 @@ def test_compute_shows_maps_and_errors(qtbot, panel, ctx):
     assert p.compute_button.isEnabled()
     empty = p.canvases["normals"].image_shape
     assert empty == (0, 0)
+    assert not p.robust_check.isChecked()           # RangeMapOptions.robust, as the command line
+    p.robust_check.setChecked(True)
     qtbot.mouseClick(p.compute_button, Qt.LeftButton)
     assert p.job is not None and p.job.wait(60)
     qtbot.waitUntil(lambda: p.result is not None, timeout=30000)

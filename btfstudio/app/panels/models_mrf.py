@@ -34,7 +34,9 @@ from ...core import display
 from ...core.errors import InputError
 from ...core.models.mrf.car import CARModel
 from ...core.models.mrf.model import fit_btf_model, load_btf_model, save_btf_model, synthesize_subspaces  # noqa: F401
+from ...core.models.mrf.options import MRFOptions
 from ...core.models.mrf.subspace import KINDS
+from ...core.options import resolve
 from ..forms import SEED_MAX, add_row, combo_box, spin_box
 from ..widgets import ImageCanvas, qimage_from_rgb8
 from .base import Panel
@@ -78,6 +80,8 @@ class ModelsMRFPanel(Panel):
     TITLE = "Models: MRF"
     ORDER = 55
     DESCRIPTION = "Probabilistic BTF model: per-subspace 2D CAR / 3D CAR / GMRF, syntheses, parameters, accept"
+    #: the options the controls start from (those it does not show are passed as they are)
+    DEFAULTS = MRFOptions()
 
     def __init__(self, ctx, parent=None):
         super().__init__(ctx, parent)
@@ -105,12 +109,13 @@ class ModelsMRFPanel(Panel):
             [(k, KIND_LABELS[k]) for k in KINDS],
             tooltip="set every subspace's kind (each can then be changed in the table)"))
         self.kind_combo.activated.connect(lambda _i: self.set_all_kinds(self.kind_combo.currentData()))
+        d = self.DEFAULTS
         self.levels_spin = add_row(top, "Levels", spin_box(
-            1, 6, 3, tooltip="Gaussian–Laplacian pyramid levels (thesis 7.3.4)"))
-        self.orders_edit = add_row(top, "CAR orders", QLineEdit("1,2,3"), tooltip=(
+            1, 6, d.n_levels, tooltip="Gaussian–Laplacian pyramid levels (thesis 7.3.4)"))
+        self.orders_edit = add_row(top, "CAR orders", QLineEdit(",".join(str(o) for o in d.orders)), tooltip=(
             "candidate causal neighbourhood orders, chosen by D_j (order 3 = 6 pixels)"))
         self.orders_edit.setMaximumWidth(90)
-        self.seed_spin = add_row(top, "Fit seed", spin_box(0, SEED_MAX, 0))
+        self.seed_spin = add_row(top, "Fit seed", spin_box(0, SEED_MAX, d.seed))
         self.fit_button = QPushButton("Fit")
         self.fit_button.clicked.connect(lambda: self.fit())
         top.addWidget(self.fit_button)
@@ -288,21 +293,26 @@ class ModelsMRFPanel(Panel):
             raise InputError("CAR orders", "comma-separated orders ≥ 1, e.g. 1,2,3", repr(self.orders_edit.text()))
         return orders
 
+    def options(self) -> MRFOptions:
+        """The fit options the controls say (the others as :attr:`DEFAULTS`); InputError for bad CAR orders."""
+        return resolve(MRFOptions, self.DEFAULTS, n_levels=self.levels_spin.value(), orders=self._orders(),
+                       seed=self.seed_spin.value())
+
     def _fit_args(self):
         kinds = list(self.kinds) if self.kinds else self.kind_combo.currentData()
-        return kinds, dict(n_levels=self.levels_spin.value(), orders=self._orders(), seed=self.seed_spin.value())
+        return kinds, self.options()
 
     def fit(self):
         """Fit with the kinds chosen per subspace, as a preview (not stored); returns the Job."""
         if self.ds is None:
             return None
         try:
-            kinds, kw = self._fit_args()
+            kinds, o = self._fit_args()
         except InputError as exc:
             self.ctx.log(f"MRF fit: {exc}", "warning")
             return None
-        return self.run_job(fit_btf_model, str(self.ds.path), kinds, save=False, title="Fit MRF model",
-                            what="MRF fit", done=lambda m: self._on_fitted(m, False), **kw)
+        return self.run_job(fit_btf_model, str(self.ds.path), kinds, options=o, save=False, title="Fit MRF model",
+                            what="MRF fit", done=lambda m: self._on_fitted(m, False))
 
     def accept(self):
         """Store the model with the chosen kinds as a new version; returns the Job.
@@ -313,19 +323,16 @@ class ModelsMRFPanel(Panel):
         if self.ds is None or (self.model is None and not self.kinds):
             return None
         try:
-            kinds, kw = self._fit_args()
+            kinds, o = self._fit_args()
         except InputError as exc:
             self.ctx.log(f"MRF accept: {exc}", "warning")
             return None
         m = self.model
-        same = (m is not None and m.fit_settings
-                and all(m.fit_settings.get(k) == (tuple(v) if isinstance(v, (list, tuple)) else v)
-                        for k, v in kw.items()))
-        if same:
+        if m is not None and m.fit_options == o:
             return self.run_job(save_btf_model, str(self.ds.path), m, kinds, title="Accept MRF model",
                                 what="MRF accept", done=lambda s: self._on_fitted(s, True))
-        return self.run_job(fit_btf_model, str(self.ds.path), kinds, save=True, title="Accept MRF model",
-                            what="MRF fit", done=lambda s: self._on_fitted(s, True), **kw)
+        return self.run_job(fit_btf_model, str(self.ds.path), kinds, options=o, save=True, title="Accept MRF model",
+                            what="MRF fit", done=lambda s: self._on_fitted(s, True))
 
     def _on_fitted(self, model, accepted: bool) -> None:
         if accepted:

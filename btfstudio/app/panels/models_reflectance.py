@@ -19,7 +19,9 @@ from PySide6.QtWidgets import (QComboBox, QGridLayout, QGroupBox, QHBoxLayout, Q
 
 from ...core.colour import to_srgb8
 from ...core.models.reflectance.choices import DOMAINS
+from ...core.models.reflectance.options import OPTIONS, PLMCOptions
 from ...core.errors import BTFStudioError
+from ...core.options import as_dict
 from ..forms import SEED_MAX, add_row, combo_box, spin_box
 from ..widgets import ImageCanvas
 from .base import Panel
@@ -81,6 +83,8 @@ class ModelsReflectancePanel(Panel):
     TITLE = "Models: reflectance"
     ORDER = 50
     DESCRIPTION = "One-lobe Lafortune (LM), polynomial (PLM) and clustered (PLM-C) models: fit, MAE, compare"
+    #: the options the controls start from (PLM-C's hold every kind's); those it does not show are passed as they are
+    DEFAULTS = PLMCOptions()
 
     def __init__(self, ctx, parent=None):
         super().__init__(ctx, parent)
@@ -93,19 +97,20 @@ class ModelsReflectancePanel(Panel):
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
         top = QHBoxLayout()
+        d = self.DEFAULTS
         self.kind_combo = add_row(top, "Model", combo_box(KINDS))
         self.clusters_spin = add_row(top, "Clusters", spin_box(
-            2, 4096, 256, tooltip="PLM-C clusters per reflectance field (thesis: 256)"))
+            2, 4096, d.clusters, tooltip="PLM-C clusters per reflectance field (thesis: 256)"))
         self.refine_spin = add_row(top, "Refine", spin_box(
-            0, 10, 3, tooltip="rounds of joint lobe/mapping refinement for PLM and PLM-C "
+            0, 10, d.refine, tooltip="rounds of joint lobe/mapping refinement for PLM and PLM-C "
                               "(0 = the thesis's two-step estimate; each round costs about one LM fit)"))
         labels = {"both": "both", "linear": "least squares", "encoded": "8-bit L2", "encoded-l1": "8-bit L1"}
         self.domain_combo = add_row(top, "in", combo_box(
-            [(d, labels[d]) for d in sorted(DOMAINS, key=lambda d: d != "both")],   # the default first
+            [(m, labels[m]) for m in sorted(DOMAINS, key=lambda m: m != d.refine_domain)], current=d.refine_domain,
             tooltip="how refinement refits the lobes: plain least squares (as the LM stage), on the 8-bit codes "
                     "the MAE measures (L2 or reweighted L1), or both, keeping the better per pixel (twice the cost)"))
-        self.iter_spin = add_row(top, "LM iterations", spin_box(1, 500, 40))
-        self.seed_spin = add_row(top, "Seed", spin_box(0, SEED_MAX, 0))
+        self.iter_spin = add_row(top, "LM iterations", spin_box(1, 500, d.max_iter))
+        self.seed_spin = add_row(top, "Seed", spin_box(0, SEED_MAX, d.seed))
         self.fit_button = QPushButton("Fit")
         self.fit_button.clicked.connect(lambda: self.run_fit())
         top.addWidget(self.fit_button)
@@ -197,25 +202,28 @@ class ModelsReflectancePanel(Panel):
         self.update_comparison()
 
     # ------------------------------------------------------------------ fitting
-    def run_fit(self, kind: str | None = None, **options):
+    def options(self, kind: str):
+        """The options of a ``kind`` fit the controls say (the others as :attr:`DEFAULTS`)."""
+        cls = OPTIONS[kind]
+        shown = {"seed": self.seed_spin.value(), "max_iter": self.iter_spin.value(), "clusters": self.clusters_spin.value(),
+                 "refine": self.refine_spin.value(), "refine_domain": self.domain_combo.currentData()}
+        values = {k: v for k, v in as_dict(self.DEFAULTS).items() if k in cls.__dataclass_fields__}
+        values.update({k: v for k, v in shown.items() if k in cls.__dataclass_fields__})
+        return cls(**values)
+
+    def run_fit(self, kind: str | None = None, **overrides):
         """Start a fit of ``kind`` (default: the combo's) as a background job; returns the job."""
         from ...core.models.reflectance.fitting import fit_model_path
         if self.ds is None:
             self.status_label.setText("open a dataset first")
             return None
         kind = kind or self.kind_combo.currentData()
-        opts = {"seed": self.seed_spin.value(), "max_iter": self.iter_spin.value()}
-        if kind == "plmc":
-            opts["clusters"] = self.clusters_spin.value()
-        if kind in ("plm", "plmc"):
-            opts["refine"] = self.refine_spin.value()
-            opts["refine_domain"] = self.domain_combo.currentData()
-        opts.update(options)
         self.status_label.setText(f"fitting {kind}…")
-        return self.run_job(fit_model_path, self.ds.path, kind, title=f"fit {kind}", done=self._on_done,
+        return self.run_job(fit_model_path, self.ds.path, kind, options=self.options(kind), title=f"fit {kind}",
+                            done=self._on_done,
                             failed=lambda exc: self.status_label.setText(f"fit failed: {exc}"),
                             cancelled=lambda _e: self.status_label.setText("fit cancelled (run Fit again to resume)"),
-                            **opts)
+                            **overrides)
 
     def cancel(self) -> None:
         self.cancel_job()

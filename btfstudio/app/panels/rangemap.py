@@ -24,7 +24,9 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QGridLayout, QGroupBox, QHB
                                QLabel, QListWidget, QListWidgetItem, QPushButton, QTableWidget,
                                QTableWidgetItem, QVBoxLayout, QWidget)
 
+from ...core.options import resolve
 from ...core.rangemap import pictures as P
+from ...core.rangemap.options import RangeMapOptions
 from ..forms import add_row, combo_box, spin_box
 from ..widgets import ImageCanvas, PolarPlot
 from .base import Panel
@@ -40,6 +42,8 @@ class RangeMapPanel(Panel):
     TITLE = "Range maps"
     ORDER = 30
     DESCRIPTION = "Photometric stereo (normals, albedo) and normal integration into a range map"
+    #: the options the controls start from (those it does not show are passed as they are)
+    DEFAULTS = RangeMapOptions()
 
     def __init__(self, ctx, parent=None):
         super().__init__(ctx, parent)
@@ -67,7 +71,9 @@ class RangeMapPanel(Panel):
         self.polar.direction_clicked.connect(self._on_polar)
         ll.addWidget(self.polar)
         lh = QHBoxLayout()
-        self.theta_spin = add_row(lh, "Lights θ ≤", spin_box(0.0, 90.0, 90.0, suffix="°"))
+        d = self.DEFAULTS
+        self.theta_spin = add_row(lh, "Lights θ ≤", spin_box(
+            0.0, 90.0, 90.0 if d.max_theta is None else float(d.max_theta), suffix="°"))
         self.theta_button = QPushButton("Apply")
         self.theta_button.clicked.connect(lambda: self.set_lights_max_theta(self.theta_spin.value()))
         lh.addWidget(self.theta_button)
@@ -81,11 +87,11 @@ class RangeMapPanel(Panel):
         og = QGridLayout(opts)
         self.method_combo = add_row(og, "Integration", combo_box(
             [("dct", "dct: Poisson, Neumann boundary"), ("fc", "fc: Frankot-Chellappa"),
-             ("local", "local: four scans (eqs 5.14-5.16)")]), row=0)
+             ("local", "local: four scans (eqs 5.14-5.16)")], current=d.method), row=0)
         self.kernel_combo = add_row(og, "FC kernel", combo_box(
-            [("spectral", "spectral (iω)"), ("central", "central differences")]), row=1)
+            [("spectral", "spectral (iω)"), ("central", "central differences")], current=d.fc_kernel), row=1)
         self.robust_check = QCheckBox("Robust (reject shadows and highlights)")
-        self.robust_check.setChecked(True)
+        self.robust_check.setChecked(d.robust)
         og.addWidget(self.robust_check, 2, 0, 1, 2)
         self.compute_button = QPushButton("Compute range map")
         self.compute_button.setObjectName("compute_button")
@@ -95,7 +101,7 @@ class RangeMapPanel(Panel):
         self.compare_button.clicked.connect(lambda: self.compare())
         og.addWidget(self.compare_button, 4, 0, 1, 2)
         self.lam_spin = add_row(og, "SFS λ", spin_box(
-            0.05, 1000.0, 0.5, tooltip="regularisation λ of shape from shading (eq. 5.6): larger = smaller steps"),
+            0.05, 1000.0, d.lam, tooltip="regularisation λ of shape from shading (eq. 5.6): larger = smaller steps"),
             row=5)
         self.sfs_button = QPushButton("Shape from shading (first checked light)")
         self.sfs_button.setToolTip("Thesis Alg. 2 on the single image of the first checked light")
@@ -240,14 +246,19 @@ class RangeMapPanel(Panel):
             self.compute_button.setToolTip(f"{len(self.checked_lights())} lights checked (3 or more needed)")
 
     # ------------------------------------------------------------------ running
+    def options(self) -> RangeMapOptions:
+        """The range-map options the controls say: the view and checked lights by index, method, kernel, robust
+        and λ (the others as :attr:`DEFAULTS`)."""
+        return resolve(RangeMapOptions, self.DEFAULTS, view=self.view, lights=tuple(self.checked_lights()),
+                       method=self.method_combo.currentData(), fc_kernel=self.kernel_combo.currentData(),
+                       robust=self.robust_check.isChecked(), lam=float(self.lam_spin.value()))
+
     def compute(self):
         """Start the range-map job for the chosen view, lights and method; returns the Job."""
         if self.ds is None:
             return None
-        return self.run_job(compute_range_map, str(self.ds.path), self.view, self.checked_lights(),
-                            self.method_combo.currentData(), self.robust_check.isChecked(),
-                            self.kernel_combo.currentData(), title="Range map", what="range map",
-                            done=self._on_done, failed=self._on_failed)
+        return self.run_job(compute_range_map, str(self.ds.path), self.options(), title="Range map",
+                            what="range map", done=self._on_done, failed=self._on_failed)
 
     def compute_sfs(self):
         """Start shape from shading on the image of the first checked light; returns the Job."""

@@ -29,6 +29,8 @@ from PySide6.QtWidgets import (QComboBox, QFormLayout, QGridLayout, QGroupBox, Q
 from ...core import display
 from ...core import segment as S
 from ...core.errors import BTFStudioError
+from ...core.options import resolve
+from ...core.segment.options import SegmentOptions
 from ..forms import SEED_MAX, add_row, spin_box
 from ..widgets import ImageCanvas, qimage_from_rgb8
 from .base import Panel
@@ -42,6 +44,8 @@ class SegmentationPanel(Panel):
     TITLE = "Segmentation"
     ORDER = 40
     DESCRIPTION = "Cluster the images into subspaces (Lab histograms, K-means) and review the cluster index"
+    #: the options the controls start from (those it does not show are passed as they are)
+    DEFAULTS = SegmentOptions()
 
     def __init__(self, ctx, parent=None):
         super().__init__(ctx, parent)
@@ -60,10 +64,12 @@ class SegmentationPanel(Panel):
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
         top = QHBoxLayout()
+        d = self.DEFAULTS
         self.clusters_spin = add_row(top, "Clusters (0 = auto)", spin_box(
-            0, 64, 0, tooltip="0: D from splitting the cluster of largest inner variance (6.2)"))
-        self.bins_spin = add_row(top, "Bins", spin_box(8, 1024, 256))
-        self.seed_spin = add_row(top, "Seed", spin_box(0, SEED_MAX, 0))
+            0, 64, 0 if d.clusters == "auto" else int(d.clusters),
+            tooltip="0: D from splitting the cluster of largest inner variance (6.2)"))
+        self.bins_spin = add_row(top, "Bins", spin_box(8, 1024, d.bins))
+        self.seed_spin = add_row(top, "Seed", spin_box(0, SEED_MAX, d.seed))
         self.run_button = QPushButton("Run segmentation")
         self.run_button.clicked.connect(lambda: self.run_segmentation())
         top.addWidget(self.run_button)
@@ -253,14 +259,21 @@ class SegmentationPanel(Panel):
         self.stops = display.auto_exposure(np.stack(imgs)) if imgs else 0.0
 
     # ------------------------------------------------------------------ running
+    def options(self) -> SegmentOptions:
+        """The segmentation options the controls say (the others as :attr:`DEFAULTS`)."""
+        k = self.clusters_spin.value()
+        return resolve(SegmentOptions, self.DEFAULTS, clusters="auto" if k == 0 else k, bins=self.bins_spin.value(),
+                       seed=self.seed_spin.value())
+
     def run_segmentation(self, clusters: int | None = None):
         """Segment the current dataset in a job; returns the Job (None without a dataset)."""
         if self.ds is None:
             return None
-        k = self.clusters_spin.value() if clusters is None else int(clusters)
-        return self.run_job(S.segment_path, str(self.ds.path), "auto" if k == 0 else k,
-                            bins=self.bins_spin.value(), seed=self.seed_spin.value(),
-                            title="Segmentation", what="segmentation", done=self.load_version)
+        o = self.options()
+        if clusters is not None:
+            o = resolve(SegmentOptions, o, clusters="auto" if int(clusters) == 0 else int(clusters))
+        return self.run_job(S.segment_path, str(self.ds.path), options=o, title="Segmentation", what="segmentation",
+                            done=self.load_version)
 
     # ------------------------------------------------------------------ picture and lists
     def cell_position(self, view: int, light: int):

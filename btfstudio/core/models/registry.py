@@ -9,11 +9,15 @@ named ``kinds`` in the packages listed in :data:`PROVIDER_PACKAGES` are imported
 
 A kind provides
 
-* ``add_arguments(parser)``: its options for ``btfstudio fit KIND``;
-* ``fit(dataset_path, args, progress) -> dict``: fit, store, return the JSON summary;
+* ``options``: its options dataclass (the model's settings; ``btfstudio fit KIND`` builds its flags from it,
+  :mod:`btfstudio.commands._options`), and ``run_options``: a dataclass of how a fit runs (which views, resume,
+  kinds per subspace), or None;
+* ``fit(dataset_path, options, run, progress) -> dict``: fit, store, return the JSON summary;
 * ``load(model_dir) -> object`` with ``render(θl, φl, θv, φv, size=None) -> (H, W, 3)`` linear image
   (and optionally ``info() -> dict``): used by ``btfstudio synth``;
 * ``matches(meta) -> bool``: whether a stored model folder's ``meta.json`` content is this kind.
+
+Nothing here knows the command line: the kinds' options are plain dataclasses.
 """
 from __future__ import annotations
 
@@ -30,23 +34,24 @@ PROVIDER_PACKAGES = ("btfstudio.core.models.reflectance", "btfstudio.core.models
 class ModelKind:
     name: str
     help: str
-    add_arguments: Callable
+    options: type
     fit: Callable
     load: Callable
     matches: Callable
+    run_options: type | None = None
 
 
 _KINDS: dict[str, ModelKind] = {}
 _loaded = False
 
 
-def register_kind(name: str, *, help: str, add_arguments: Callable, fit: Callable, load: Callable,
-                  matches: Callable | None = None) -> ModelKind:
+def register_kind(name: str, *, help: str, options: type, fit: Callable, load: Callable,
+                  matches: Callable | None = None, run_options: type | None = None) -> ModelKind:
     """Register (or replace) a model kind."""
     if matches is None:
         def matches(meta, _n=name):
             return meta.get("attrs", {}).get("kind") == _n
-    k = ModelKind(name, help, add_arguments, fit, load, matches)
+    k = ModelKind(name, help, options, fit, load, matches, run_options)
     _KINDS[name] = k
     return k
 

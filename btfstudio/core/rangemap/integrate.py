@@ -45,7 +45,7 @@ __all__ = ["normals_to_gradients", "gradients_to_normals", "heights_to_gradients
            "fc_project", "FC_KERNELS", "dct_poisson", "poisson_masked", "local_integration", "integrate", "height_rmse",
            "METHODS"]
 
-METHODS = ("dct", "fc", "local")
+from .options import FC_KERNELS, METHODS, RangeMapOptions  # noqa: E402,F401  (one definition, light for the CLI)
 
 
 # --------------------------------------------------------------------------- conversions
@@ -129,7 +129,6 @@ def _finish(z, m):
 
 # --------------------------------------------------------------------------- Frankot-Chellappa
 
-FC_KERNELS = ("spectral", "central")
 
 
 @functools.lru_cache(maxsize=16)
@@ -456,8 +455,8 @@ def local_integration(normals, *, mask=None, spacing: float = 1.0) -> np.ndarray
 
 # --------------------------------------------------------------------------- front door
 
-def integrate(normals=None, *, p=None, q=None, method: str = "dct", mask=None, spacing: float = 1.0,
-              min_nz: float = 1e-3, fc_kernel: str = "spectral", precision: str = "float32") -> np.ndarray:
+def integrate(normals=None, *, p=None, q=None, method: str = RangeMapOptions.method, mask=None, spacing: float = 1.0,
+              min_nz: float = 1e-3, fc_kernel: str = RangeMapOptions.fc_kernel, precision: str = "float32") -> np.ndarray:
     """Range map from a normal map (or from slopes ``p``, ``q``) by ``method`` in :data:`METHODS`.
 
     See the module docstring for the methods; all return zero-mean heights (NaN outside ``mask``).

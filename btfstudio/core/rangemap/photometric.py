@@ -38,6 +38,9 @@ import numpy as np
 from ..errors import InputError, NumericalWarning
 from ..geometry import Sampling, sph_to_vec_deg
 from ..progress import report
+from .options import RangeMapOptions
+
+_D = RangeMapOptions()
 
 __all__ = ["PSResult", "light_vectors", "check_lights", "photometric_stereo", "angular_error_deg",
            "render_lambertian"]
@@ -311,9 +314,9 @@ def _solve_block(Yc, finite, usable, L, *, robust, per_channel, black_level, sha
 
 # --------------------------------------------------------------------------- main entry
 
-def photometric_stereo(images, lights, *, robust: bool = False, mask=None, per_channel: bool = False,
-                       saturation="auto", black_level: float = 1e-6, shadow_fraction: float = 0.05,
-                       trim_high: float = 0.1, iterations: int = 6, tukey_c: float = 4.685,
+def photometric_stereo(images, lights, *, robust: bool = _D.robust, mask=None, per_channel: bool = False,
+                       saturation=_D.saturation, black_level: float = 1e-6, shadow_fraction: float = 0.05,
+                       trim_high: float = 0.1, iterations: int = _D.iterations, tukey_c: float = 4.685,
                        noise_floor: float = 0.01, min_inliers: int = 4, min_nz: float = 1e-2,
                        min_variation: float = 1e-3, cond_warn: float = 4.0, grazing_deg: float = 75.0,
                        view=None, specular_ratio: float = 20.0, specular_power: float = 2.0,

@@ -98,13 +98,13 @@ def _with_pictures(path, res, relief_exaggeration, progress) -> dict:
     return {"result": res, "truth": truth, "spacing": spacing, "units": units, "pictures": pics}
 
 
-def range_map_with_pictures(path, view: int, lights, method: str = "dct", robust: bool = False,
-                            fc_kernel: str = "spectral", relief_exaggeration: float = 3.0, progress=None) -> dict:
-    """The range map of a view (:func:`~btfstudio.core.rangemap.range_map_from_dataset`, stored in the dataset)
-    and its pictures: ``{"result", "truth", "spacing", "units", "pictures"}``."""
+def range_map_with_pictures(path, options=None, relief_exaggeration: float = 3.0, progress=None, **overrides) -> dict:
+    """The range map of a view (:func:`~btfstudio.core.rangemap.range_map_from_dataset` with ``options`` and
+    ``overrides``, stored in the dataset) and its pictures: ``{"result", "truth", "spacing", "units",
+    "pictures"}``."""
     from .workflow import range_map_from_dataset
-    res = range_map_from_dataset(path, view=int(view), lights=lights, method=method, robust=robust,
-                                 fc_kernel=fc_kernel, progress=progress.sub(0.0, 0.8) if progress else None)
+    res = range_map_from_dataset(path, options=options, progress=progress.sub(0.0, 0.8) if progress else None,
+                                 **overrides)
     return _with_pictures(path, res, relief_exaggeration, progress)
 
 
@@ -118,13 +118,14 @@ def sfs_with_pictures(path, view: int, light: int, lam: float = 0.5, relief_exag
     return _with_pictures(path, res, relief_exaggeration, progress)
 
 
-def compare_methods_with_pictures(normals, spacing: float, truth=None, fc_kernel: str = "spectral",
+def compare_methods_with_pictures(normals, spacing: float, truth=None, fc_kernel: str | None = None,
                                   progress=None) -> dict:
     """Every integration method on one normal map (:func:`~btfstudio.core.rangemap.compare_methods`), each
     with the grey picture of its range map under ``"picture"``."""
     from .workflow import compare_methods
+    from .options import RangeMapOptions
     th = truth.get("height") if truth else None
-    cm = compare_methods(normals, spacing=spacing, true_height=th, fc_kernel=fc_kernel)
+    cm = compare_methods(normals, spacing=spacing, true_height=th, fc_kernel=fc_kernel or RangeMapOptions.fc_kernel)
     for k, v in cm.items():
         v["picture"] = height_gray(v["height"])
         if progress is not None:

@@ -25,6 +25,9 @@ from ..errors import InputError, NumericalWarning
 from ..geometry import sph_to_vec_deg
 from .integrate import fc_project, gradients_to_normals
 from ..progress import report
+from .options import RangeMapOptions
+
+_D = RangeMapOptions()
 
 __all__ = ["SFSResult", "reflectance_map", "shape_from_shading"]
 
@@ -65,8 +68,8 @@ def _smooth(a):
     return e / 5.0 + d / 20.0
 
 
-def shape_from_shading(image, light_deg, *, albedo: float | None = None, lam: float = 0.5,
-                       max_iter: int = 500, tol: float = 1e-8, albedo_percentile: float = 99.5,
+def shape_from_shading(image, light_deg, *, albedo: float | None = None, lam: float = _D.lam,
+                       max_iter: int = _D.sfs_max_iter, tol: float = 1e-8, albedo_percentile: float = 99.5,
                        spacing: float = 1.0, progress=None) -> SFSResult:
     """Range map from a single image with a known light direction (thesis Alg. 2).
 

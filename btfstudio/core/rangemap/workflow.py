@@ -14,6 +14,11 @@ from . import integrate as _int
 from ..errors import DatasetError, InputError, NumericalWarning
 from .photometric import PSResult, angular_error_deg, photometric_stereo
 from ..store import BTFDataset, open_dataset, provenance_step
+from ..options import resolve
+from .options import RangeMapOptions
+
+_D = RangeMapOptions()
+_OPTION_NAMES = frozenset(RangeMapOptions.__dataclass_fields__)
 
 __all__ = ["RangeMapResult", "estimate_range_map", "sfs_from_dataset", "compare_with_truth", "select_lights",
            "range_map_from_dataset", "compare_methods", "load_ground_truth", "height_spacing"]
@@ -48,8 +53,8 @@ class RangeMapResult:
                 "errors": self.errors, "saved": self.saved, "warnings": self.warnings}
 
 
-def estimate_range_map(images, lights, *, method: str = "dct", robust: bool = False, mask=None,
-                       spacing: float = 1.0, fc_kernel: str = "spectral", progress=None,
+def estimate_range_map(images, lights, *, method: str = _D.method, robust: bool = _D.robust, mask=None,
+                       spacing: float = 1.0, fc_kernel: str = _D.fc_kernel, progress=None,
                        **ps_options) -> RangeMapResult:
     """Photometric stereo then integration, on arrays.
 
@@ -151,31 +156,32 @@ def select_lights(ds: BTFDataset, view: int, lights=None, *, max_theta: float | 
     return idx
 
 
-def range_map_from_dataset(dataset, *, view=(0.0, 0.0), method: str = "dct", robust: bool = False,
-                           lights=None, max_theta: float | None = None, mask=None, save: bool = True,
-                           fc_kernel: str = "spectral", progress=None, **ps_options) -> RangeMapResult:
+def range_map_from_dataset(dataset, *, options: RangeMapOptions | None = None, mask=None, save: bool = True,
+                           progress=None, **overrides) -> RangeMapResult:
     """Range map of one view of a dataset, stored as derived products (see the module docstring).
 
     Parameters
     ----------
     dataset : BTFDataset or path
         Opened for appending when ``save`` (a path is opened and closed here).
-    view : (θ, φ) in degrees or int, default (0, 0)
-        The view: the nearest sampled direction, or an index.
-    method : {"dct", "fc", "local"}
-    robust : bool, default False
-    lights : sequence of int, optional
-        Light indices to use (default: every written image of the view).
-    max_theta : float, optional
-        Leave out lights beyond this polar angle.
+    options : RangeMapOptions, optional
+        The step's settings (default ``RangeMapOptions()``): ``view`` ((θ, φ) in degrees, the nearest
+        sampled direction, or an index), ``method`` ("dct", "fc", "local"), ``robust``, ``lights`` (light
+        indices; default every written image of the view), ``max_theta`` (leave out lights beyond this polar
+        angle), ``fc_kernel``, and the photometric-stereo ``saturation`` and ``iterations``.
     mask : bool (H, W), optional
     save : bool, default True
         Store ``normal_map``, ``albedo`` and ``range_map`` (new versions) with provenance.
-    fc_kernel : {"spectral", "central"}, default "spectral"
     progress : Progress, optional
-    **ps_options
-        Passed to :func:`~btfstudio.core.rangemap.photometric.photometric_stereo`.
+    **overrides
+        Single options by name, over ``options``; any other keyword goes to
+        :func:`~btfstudio.core.rangemap.photometric.photometric_stereo`.
     """
+    o = resolve(RangeMapOptions, options, **{k: v for k, v in overrides.items() if k in _OPTION_NAMES})
+    ps_options = {k: v for k, v in overrides.items() if k not in _OPTION_NAMES}
+    ps_options.setdefault("saturation", o.saturation)
+    ps_options.setdefault("iterations", o.iterations)
+    view, method, robust, lights, max_theta, fc_kernel = o.view, o.method, o.robust, o.lights, o.max_theta, o.fc_kernel
     own = not isinstance(dataset, BTFDataset)
     ds = open_dataset(dataset, "a" if save else "r") if own else dataset
     try:
@@ -217,7 +223,7 @@ def range_map_from_dataset(dataset, *, view=(0.0, 0.0), method: str = "dct", rob
             ds.close()
 
 
-def sfs_from_dataset(dataset, *, view=(0.0, 0.0), light=(45.0, 0.0), lam: float = 0.5, max_iter: int = 500,
+def sfs_from_dataset(dataset, *, view=_D.view, light=(45.0, 0.0), lam: float = _D.lam, max_iter: int = _D.sfs_max_iter,
                      albedo: float | None = None, save: bool = True, progress=None) -> RangeMapResult:
     """Range map of one image by shape from shading (thesis Alg. 2), stored as ``range_map``.
 
@@ -275,7 +281,7 @@ def sfs_from_dataset(dataset, *, view=(0.0, 0.0), light=(45.0, 0.0), lam: float 
 
 
 def compare_methods(normals, *, methods=_int.METHODS, mask=None, spacing: float = 1.0,
-                    true_height=None, fc_kernel: str = "spectral") -> dict:
+                    true_height=None, fc_kernel: str = _D.fc_kernel) -> dict:
     """Heights by every integration method from one normal map, with RMSE vs ``true_height``.
 
     Returns ``{method: {"height": array, "rmse": float or None, "seconds": float}}``.

@@ -7,12 +7,16 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
+from .options import SegmentOptions
+
+_D = SegmentOptions()
 
 __all__ = ["pca_dimensionality", "cluster_means", "inner_variance", "kmeans", "split_clustering",
            "choose_representatives"]
 
 
-def pca_dimensionality(samples, energy: float = 0.9, *, eigen_power: float = 1.0, threads: int | None = -1):
+def pca_dimensionality(samples, energy: float = _D.energy, *, eigen_power: float = _D.eigen_power,
+                       threads: int | None = -1):
     """BTF dimensionality by PCA energy (thesis 6.2.1, eqs. 6.4-6.6).
 
     Parameters
@@ -86,7 +90,7 @@ def _limit_threads(threads):
     return threadpool_limits(limits=THREADS if threads == -1 else threads)
 
 
-def kmeans(features, k: int, *, seed: int = 0, n_init: int = 4, max_iter: int = 300, tol: float = 1e-6,
+def kmeans(features, k: int, *, seed: int = _D.seed, n_init: int = _D.n_init, max_iter: int = _D.max_iter, tol: float = 1e-6,
            init=None, threads: int | None = -1):
     """K-means (scikit-learn, Lloyd) on feature rows; returns (labels int32, centres float32).
 
@@ -122,9 +126,9 @@ def _compact(X, labels):
     return inv, cluster_means(X, inv, len(uniq))
 
 
-def split_clustering(features, *, k_min: int = 1, k_max: int = 20, max_size: int | None = None,
-                     variance_fraction: float = 0.05, seed: int = 0, n_init: int = 4,
-                     max_iter: int = 300, refine: bool = True):
+def split_clustering(features, *, k_min: int = _D.k_min, k_max: int = _D.k_max, max_size: int | None = _D.max_size,
+                     variance_fraction: float = _D.variance_fraction, seed: int = _D.seed, n_init: int = _D.n_init,
+                     max_iter: int = _D.max_iter, refine: bool = True):
     """BTF dimensionality by splitting the cluster of largest inner variance (thesis 6.2).
 
     Starts with ``k_min`` K-means clusters; while the thresholds do not hold, the cluster with the

@@ -15,12 +15,12 @@ from numba import njit, prange
 from ..colour import _M_RGB2XYZ, _WHITE_D65
 from ..errors import DatasetError, InputError
 from ..progress import Progress, report
+from .options import DEFAULT_RANGES, SegmentOptions
+
+_D = SegmentOptions()
 
 __all__ = ["DEFAULT_RANGES", "FeatureSpec", "DatasetFeatures", "lab_cumulative_histograms",
            "lab_cumulative_histograms_reference", "estimate_scale", "dataset_features", "features_from_fields"]
-
-#: Default histogram ranges of L*, a*, b* (values outside go to the first or last bin).
-DEFAULT_RANGES = ((0.0, 100.0), (-128.0, 128.0), (-128.0, 128.0))
 
 # linear sRGB -> XYZ (the matrix and white of core/colour.py), rows divided by the D65 white so that
 # X/Xn, Y/Yn, Z/Zn come out directly
@@ -151,8 +151,8 @@ def _lab_hist(imgs, y0, y1, x0, x1, step, scale, m, lut, lut_scale, tmax, eps, l
             mean_lab[n, 2] = sb / cnt
 
 
-def lab_cumulative_histograms(images, bins: int = 256, *, ranges=DEFAULT_RANGES, window=None,
-                              step: int = 1, scale: float = 1.0, return_mean_lab: bool = False):
+def lab_cumulative_histograms(images, bins: int = _D.bins, *, ranges=DEFAULT_RANGES, window=None,
+                              step: int = _D.step, scale: float = 1.0, return_mean_lab: bool = False):
     """Cumulative CIE Lab (D65) histograms of images, one per channel (thesis eqs. 6.1, 6.2).
 
     Parameters
@@ -209,7 +209,7 @@ def _cumulate(hist: np.ndarray) -> np.ndarray:
     return (c / tot).reshape(hist.shape[0], -1).astype(np.float32)
 
 
-def lab_cumulative_histograms_reference(images, bins: int = 256, *, ranges=DEFAULT_RANGES, window=None,
+def lab_cumulative_histograms_reference(images, bins: int = _D.bins, *, ranges=DEFAULT_RANGES, window=None,
                                         step: int = 1, scale: float = 1.0) -> np.ndarray:
     """The same features as :func:`lab_cumulative_histograms`, by the plain numpy definition.
 
@@ -297,8 +297,8 @@ def _pca_window(win, size):
     return (cy - h // 2, cy - h // 2 + h, cx - w // 2, cx - w // 2 + w)
 
 
-def features_from_fields(fields, shape, *, bins: int = 256, ranges=DEFAULT_RANGES, window=None,
-                         step: int = 1, scale: float = 1.0, pca_window: int | None = 20,
+def features_from_fields(fields, shape, *, bins: int = _D.bins, ranges=DEFAULT_RANGES, window=None,
+                         step: int = _D.step, scale: float = 1.0, pca_window: int | None = _D.pca_window,
                          progress: Progress | None = None, source: str = "images", start: int = 0,
                          resume: dict | None = None, checkpoint=None) -> DatasetFeatures:
     """Features of a BTF given as an iterable of reflectance fields (one (L, H, W, 3) array per view).
@@ -419,8 +419,8 @@ class _FeatureCache:
             self.partial_file.unlink()
 
 
-def dataset_features(ds, *, bins: int = 256, ranges=DEFAULT_RANGES, window=None, step: int = 1,
-                     scale="auto", pca_window: int | None = 20, prefetch: bool = True, cache: bool = True,
+def dataset_features(ds, *, bins: int = _D.bins, ranges=_D.ranges, window=_D.window, step: int = _D.step,
+                     scale=_D.scale, pca_window: int | None = _D.pca_window, prefetch: bool = True, cache: bool = _D.cache,
                      checkpoint_s: float = 5.0, progress: Progress | None = None) -> DatasetFeatures:
     """Features of every image of a dataset, read one reflectance field at a time (constant memory).
 

@@ -9,17 +9,22 @@ import numpy as np
 
 from ..errors import InputError
 from ..progress import Progress, report
+from ..options import resolve
 from .clustering import choose_representatives, kmeans, pca_dimensionality, split_clustering
-from .features import DEFAULT_RANGES, dataset_features
+from .features import dataset_features
+from .options import SegmentOptions
 from .result import Segmentation, save_segmentation
+
+_D = SegmentOptions()
 
 __all__ = ["segment", "segment_dataset", "segment_path"]
 
 
-def segment(features, shape, n_clusters="auto", *, patches=None, mean_lab=None, energy: float = 0.9,
-            eigen_power: float = 1.0, auto_method: str = "split", k_min: int = 1, k_max: int = 20,
-            max_size: int | None = None, variance_fraction: float = 0.05, seed: int = 0, n_init: int = 4,
-            max_iter: int = 300, progress: Progress | None = None) -> Segmentation:
+def segment(features, shape, n_clusters=_D.clusters, *, patches=None, mean_lab=None, energy: float = _D.energy,
+            eigen_power: float = _D.eigen_power, auto_method: str = _D.auto_method, k_min: int = _D.k_min,
+            k_max: int = _D.k_max, max_size: int | None = _D.max_size, variance_fraction: float = _D.variance_fraction,
+            seed: int = _D.seed, n_init: int = _D.n_init, max_iter: int = _D.max_iter,
+            progress: Progress | None = None) -> Segmentation:
     """Cluster image features into BTF subspaces (thesis Alg. 3) and estimate D both ways.
 
     Parameters
@@ -82,41 +87,46 @@ def segment(features, shape, n_clusters="auto", *, patches=None, mean_lab=None, 
                         params=params, attrs={"split_history": hist})
 
 
-def segment_dataset(ds, n_clusters="auto", *, bins: int = 256, ranges=DEFAULT_RANGES, window=None,
-                    step: int = 1, scale="auto", pca_window: int | None = 20, save: bool = True,
-                    cache: bool = True, progress: Progress | None = None, **segment_kw):
+def segment_dataset(ds, n_clusters=None, *, options: SegmentOptions | None = None, save: bool = True,
+                    progress: Progress | None = None, **overrides):
     """Segment a dataset: features (streaming), dimensionality, K-means; optionally save the result.
 
     Parameters
     ----------
     ds : BTFDataset
         Opened with mode 'a' when ``save``.
-    n_clusters : 'auto' or int
-    bins, ranges, window, step, scale, pca_window
-        Feature settings (see :func:`dataset_features`).
+    n_clusters : 'auto' or int, optional
+        Overrides ``options.clusters``.
+    options : SegmentOptions, optional
+        Every setting (default ``SegmentOptions()``): features (``bins``, ``ranges``, ``window``, ``step``,
+        ``scale``, ``pca_window``; see :func:`dataset_features`), ``cache`` (reuse or resume the features of
+        an earlier pass with the same settings), and the settings of :func:`segment` (``energy``,
+        ``k_max``, ``variance_fraction``, ``seed``, ...).
     save : bool
         Store a new version of the derived product ``segmentation``.
-    cache : bool
-        Reuse (or resume) the features of an earlier pass with the same settings
-        (see :func:`dataset_features`).
-    **segment_kw
-        Passed to :func:`segment` (energy, k_max, variance_fraction, seed, ...).
+    **overrides
+        Single options by name, over ``options``.
 
     Returns
     -------
     seg : Segmentation
     derived : Derived or None
     """
+    o = resolve(SegmentOptions, options, **overrides)
+    if n_clusters is not None:
+        o = resolve(SegmentOptions, o, clusters=n_clusters)
     p_feat = progress.sub(0.0, 0.8) if progress is not None else None
     p_seg = progress.sub(0.8, 1.0) if progress is not None else None
     t0 = time.perf_counter()
-    df = dataset_features(ds, bins=bins, ranges=ranges, window=window, step=step, scale=scale,
-                          pca_window=pca_window, cache=cache, progress=p_feat)
+    df = dataset_features(ds, bins=o.bins, ranges=o.ranges, window=o.window, step=o.step, scale=o.scale,
+                          pca_window=o.pca_window, cache=o.cache, progress=p_feat)
     t1 = time.perf_counter()
-    seg = segment(df.features, df.shape, n_clusters, patches=df.patches, mean_lab=df.mean_lab,
-                  progress=p_seg, **segment_kw)
+    seg = segment(df.features, df.shape, o.clusters, patches=df.patches, mean_lab=df.mean_lab, progress=p_seg,
+                  energy=o.energy, eigen_power=o.eigen_power, auto_method=o.auto_method, k_min=o.k_min,
+                  k_max=o.k_max, max_size=o.max_size, variance_fraction=o.variance_fraction, seed=o.seed,
+                  n_init=o.n_init, max_iter=o.max_iter)
     t2 = time.perf_counter()
-    seg.params.update({"features": df.spec.as_dict(), "pca_window": pca_window})
+    seg.params.update({"features": df.spec.as_dict(), "pca_window": o.pca_window})
     seg.attrs.update({"seconds_features": round(t1 - t0, 3), "seconds_clustering": round(t2 - t1, 3),
                       "features_cached": bool(df.cached), "features_resumed_from_view": int(df.resumed_from),
                       "reviewed": False})
@@ -124,7 +134,7 @@ def segment_dataset(ds, n_clusters="auto", *, bins: int = 256, ranges=DEFAULT_RA
     return seg, derived
 
 
-def segment_path(path, n_clusters="auto", *, progress: Progress | None = None, **kw) -> int:
+def segment_path(path, n_clusters=None, *, progress: Progress | None = None, **kw) -> int:
     """Open the dataset folder ``path`` for appending, segment it, store the result; returns the version.
 
     A background-job entry point (the GUI's dataset is open read-only); ``**kw`` go to

@@ -44,6 +44,8 @@ from ...errors import DatasetError, InputError, NumericalWarning
 from ...geometry import HemisphereTriangulation, pair_weights, sph_to_vec_deg
 from ...progress import report
 from ...lru import ArrayLRU
+from ...options import resolve
+from .options import MRFOptions
 from .relight import bump_filter, displacement_filter
 from .subspace import KINDS, SubspaceModel, fit_subspace
 
@@ -61,9 +63,9 @@ class ProbabilisticBTFModel:
     range_tiles: np.ndarray | None    # (T, t, t) seamless range-map tiles, pixel units
     attrs: dict = field(default_factory=dict)
     path: Path | None = None
-    #: the settings :func:`fit_btf_model` used (not stored; empty for a loaded model): what
+    #: the options :func:`fit_btf_model` used (not stored; None for a loaded model): what
     #: :func:`save_btf_model` needs to refit a subspace whose kind was edited
-    fit_settings: dict = field(default_factory=dict, repr=False)
+    fit_options: MRFOptions | None = field(default=None, repr=False)
     _cache: ArrayLRU = field(default_factory=lambda: ArrayLRU(SUBSPACE_CACHE_BYTES), repr=False)
 
     @property
@@ -201,15 +203,20 @@ def _segmentation(ds, progress=None):
     return sg.load_segmentation(ds)
 
 
-def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3), psis=(1.0,),
-                  gmrf_radius: int = 3, range_tile: int = 64, range_tiles: int = 4, tiling_method: str = "dp",
-                  relight: str = "bump", relight_strength: float = 1.0, seed: int = 0, save: bool = True,
-                  progress=None) -> ProbabilisticBTFModel:
+def fit_btf_model(dataset, kind="car2d", *, options: MRFOptions | None = None, save: bool = True, progress=None,
+                  **overrides) -> ProbabilisticBTFModel:
     """Fit the probabilistic BTF model to a dataset (a path or an open :class:`BTFDataset`).
 
-    ``kind`` is one of ``car2d``, ``car3d``, ``gmrf`` or a list with one kind per subspace.
+    ``kind`` is one of ``car2d``, ``car3d``, ``gmrf`` or a list with one kind per subspace. ``options``
+    (default ``MRFOptions()``) holds the settings (``n_levels``, ``orders``, ``psis``, ``gmrf_radius``,
+    ``range_tile``, ``range_tiles``, ``tiling_method``, ``relight``, ``relight_strength``, ``seed``);
+    ``overrides`` change single ones by name.
     """
     from ...store import open_dataset
+    o = resolve(MRFOptions, options, **overrides)
+    n_levels, orders, psis, gmrf_radius, seed = o.n_levels, tuple(o.orders), tuple(o.psis), o.gmrf_radius, o.seed
+    range_tile, range_tiles, tiling_method = o.range_tile, o.range_tiles, o.tiling_method
+    relight, relight_strength = o.relight, o.relight_strength
     own = not hasattr(dataset, "read_image")
     ds = open_dataset(dataset, "a") if own else dataset
     try:
@@ -223,8 +230,6 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
         for k in kinds:
             if k not in KINDS:
                 raise InputError("model kind", f"one of {KINDS}", repr(k))
-        settings = {"n_levels": n_levels, "orders": tuple(orders), "psis": tuple(psis), "gmrf_radius": gmrf_radius,
-                    "seed": seed}
         report(progress, 0.05, 1, "range map")
         try:
             height, rm_d = _range_map(ds)
@@ -237,7 +242,7 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
         subs, notes = [], []
         for k in range(D):
             report(progress, 0.1 + 0.9 * k / D, 1, f"subspace {k + 1}/{D} ({kinds[k]})")
-            s = _fit_one(ds, seg.representatives[k], kinds[k], k, settings)
+            s = _fit_one(ds, seg.representatives[k], kinds[k], k, o)
             subs.append(s)
             notes += [f"subspace {k}: {n}" for n in s.notes]
         attrs = {"kind": kinds[0] if len(set(kinds)) == 1 else "mrf", "kinds": kinds, "subspaces": D,
@@ -247,7 +252,7 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
                  "representatives": seg.representatives.tolist(), "fit_seconds": round(time.perf_counter() - t0, 3),
                  "raw_bytes_8bit": raw_size_bytes(ds.n_views, ds.n_lights, ds.height, ds.width)}
         model = ProbabilisticBTFModel(kinds, subs, seg.index.astype(np.int64), ds.views.angles_deg,
-                                      ds.lights.angles_deg, tile, attrs, fit_settings=settings)
+                                      ds.lights.angles_deg, tile, attrs, fit_options=o)
         if save:
             _store(ds, model, seed)
         report(progress, 1, 1, "done")
@@ -257,12 +262,12 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
             ds.close()
 
 
-def _fit_one(ds, representative, kind: str, k: int, settings: dict) -> SubspaceModel:
+def _fit_one(ds, representative, kind: str, k: int, o: MRFOptions) -> SubspaceModel:
     """The model of subspace ``k``: ``kind`` fitted to its representative image (seed + k)."""
     v, l = (int(x) for x in representative)
     img = ds.read_image(v, l)
-    return fit_subspace(img, kind, settings["n_levels"], orders=settings["orders"], psis=settings["psis"],
-                        gmrf_radius=settings["gmrf_radius"], seed=settings["seed"] + k)
+    return fit_subspace(img, kind, o.n_levels, orders=tuple(o.orders), psis=tuple(o.psis), gmrf_radius=o.gmrf_radius,
+                        seed=o.seed + k)
 
 
 def _store(ds, model: ProbabilisticBTFModel, seed: int) -> None:
@@ -282,7 +287,7 @@ def save_btf_model(dataset, model: ProbabilisticBTFModel, kinds=None, *, progres
 
     ``kinds`` (one per subspace, default: the model's) may differ from the model's for some subspaces (the
     kinds edited after the preview): only those subspaces are fitted again, with the settings of the fit
-    that made ``model`` (:attr:`ProbabilisticBTFModel.fit_settings`), and the others are stored as they are,
+    that made ``model`` (:attr:`ProbabilisticBTFModel.fit_options`), and the others are stored as they are,
     which is what fitting the whole model again with these kinds gives (the fit is deterministic), without
     redoing it. ``model`` itself is not changed. A model without fit settings (loaded from disk) can be
     stored only with its own kinds.
@@ -296,8 +301,8 @@ def save_btf_model(dataset, model: ProbabilisticBTFModel, kinds=None, *, progres
         if k not in KINDS:
             raise InputError("model kind", f"one of {KINDS}", repr(k))
     changed = [k for k in range(model.n_subspaces) if kinds[k] != model.kinds[k]]
-    settings = model.fit_settings
-    if changed and not settings:
+    settings = model.fit_options
+    if changed and settings is None:
         raise InputError("model kinds", "the kinds of the fitted model (a loaded model has no fit settings to "
                          "refit a subspace with)", f"kinds changed for subspaces {changed}")
     own = not hasattr(dataset, "read_image")
@@ -316,10 +321,10 @@ def save_btf_model(dataset, model: ProbabilisticBTFModel, kinds=None, *, progres
         attrs.pop("model_bytes", None)
         attrs.pop("compression", None)
         out = ProbabilisticBTFModel(kinds, subs, model.index, model.views, model.lights, model.range_tiles, attrs,
-                                    fit_settings=dict(settings))
+                                    fit_options=settings)
         if not changed:
             out._cache = model._cache          # the same subspace models: their syntheses stay valid
-        _store(ds, out, int(settings.get("seed", 0)))
+        _store(ds, out, settings.seed if settings is not None else 0)
         report(progress, 1, 1, "stored")
         return out
     finally:

@@ -22,6 +22,9 @@ from ...errors import InputError, NumericalWarning
 from ..pyramid import KLTransform, Pyramid, collapse, kl_fit, laplacian_pyramid, level_shapes
 from .car import CARModel, fit_car, synthesize_car_checked
 from .gmrf import GMRFModel, fit_gmrf, synthesize_gmrf
+from .options import MRFOptions
+
+_D = MRFOptions()
 
 KINDS = ("car2d", "car3d", "gmrf")
 
@@ -118,8 +121,9 @@ class SubspaceModel:
         return cls(kind, n_levels, float(np.float32(alpha)), C, kl, levels, shape)
 
 
-def fit_subspace(image, kind: str = "car2d", n_levels: int = 3, *, orders=(1, 2, 3), psis=(1.0,),
-                 gmrf_radius: int = 3, gmrf_max_lags: int = 12, alpha: float = 0.4, seed: int = 0) -> SubspaceModel:
+def fit_subspace(image, kind: str = "car2d", n_levels: int = _D.n_levels, *, orders=_D.orders, psis=_D.psis,
+                 gmrf_radius: int = _D.gmrf_radius, gmrf_max_lags: int = 12, alpha: float = 0.4,
+                 seed: int = _D.seed) -> SubspaceModel:
     """Fit a multiscale model of ``kind`` to a subspace image (H, W, C) or (H, W)."""
     if kind not in KINDS:
         raise InputError("subspace model", f"one of {KINDS}", repr(kind))

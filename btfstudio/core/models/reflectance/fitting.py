@@ -25,19 +25,23 @@ from .lafortune import fit_reflectance_field, lafortune_eval
 from .plm import apply_mappings_field, fit_mappings_field
 from .plmc import fit_plmc_field
 from .choices import DOMAINS
+from .options import OPTIONS, LMOptions, PLMCOptions, PLMOptions
 from .refine import refine_plm, refine_plmc
+from ...options import as_dict
 
 __all__ = ["KINDS", "DEFAULTS", "fit_view", "fit_model", "fit_model_path", "stored_curves", "settings_for"]
 
 KINDS = ("lm", "plm", "plmc")
 
-DEFAULTS = {
-    "lm": dict(start_mode="peak+median", init_sample=4096, max_iter=40, tol=1e-6, saturation=None,
-               n_max=1e4, retry_rel=0.3, n_peak=0.0),
-    "plm": dict(degree=5, mapping="best", keep_identity=True, refine=3, refine_domain="both"),
-    "plmc": dict(clusters=256, n_subset=10, index_mode="rgb", features="subset", pca_dims=24,
-                 table_dtype="float16", kmeans_sample=20000, degree=5, reassign=True),
-}
+
+def _own(cls, base=None) -> dict:
+    """The defaults ``cls`` adds to ``base`` (white and seed are the fit's, not a kind's)."""
+    skip = set() if base is None else set(base.__dataclass_fields__)
+    return {k: v for k, v in as_dict(cls()).items() if k not in skip | {"white", "seed"}}
+
+
+#: The settings each kind adds, from :mod:`.options` (kept for callers of the dict).
+DEFAULTS = {"lm": _own(LMOptions), "plm": _own(PLMOptions, LMOptions), "plmc": _own(PLMCOptions, PLMOptions)}
 
 
 def _lm_options(opts):
@@ -45,16 +49,16 @@ def _lm_options(opts):
     return {k: opts[k] for k in keys if k in opts}
 
 
-def settings_for(kind: str, **overrides) -> dict:
-    """The complete settings of a fit of ``kind`` (defaults updated by ``overrides``)."""
+def settings_for(kind: str, options=None, **overrides) -> dict:
+    """The complete settings of a fit of ``kind``: ``options`` (an instance of the kind's options class,
+    :data:`.options.OPTIONS`; default its defaults) updated by ``overrides`` (a None override is ignored,
+    except ``saturation``)."""
     if kind not in KINDS:
         raise InputError("model kind", f"one of {KINDS}", repr(kind))
-    s = dict(DEFAULTS["lm"])
-    if kind in ("plm", "plmc"):
-        s.update(DEFAULTS["plm"])
-    if kind == "plmc":
-        s.update(DEFAULTS["plmc"])
-    s.update({"white": 1.0, "seed": 0})
+    cls = OPTIONS[kind]
+    if options is not None and not isinstance(options, cls):
+        raise InputError("fit options", f"{cls.__name__} for a {kind} fit", type(options).__name__)
+    s = as_dict(cls() if options is None else options)
     for k, v in overrides.items():
         if v is not None or k == "saturation":
             if k not in s:
@@ -136,8 +140,8 @@ def _settings_key(kind, settings, views, ds) -> str:
     return hashlib.sha1(blob.encode()).hexdigest()[:16]
 
 
-def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = True, resume: bool = True,
-              **options):
+def fit_model(ds, kind: str = "plm", *, options=None, views=None, progress=None, save: bool = True,
+              resume: bool = True, **overrides):
     """Fit a reflectance model of ``kind`` ('lm', 'plm', 'plmc') to dataset ``ds``.
 
     Parameters
@@ -148,7 +152,9 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
     progress : optional Progress (cancellable; a cancelled run resumes from its checkpoint).
     save : store the model as derived product ``model-<kind>`` (else only return it).
     resume : reuse a matching checkpoint.
-    **options : fit settings (see :data:`DEFAULTS`; also ``white`` and ``seed``).
+    options : the kind's options (:class:`~.options.LMOptions`, :class:`~.options.PLMOptions` or
+        :class:`~.options.PLMCOptions`; default its defaults).
+    **overrides : single settings by name over ``options`` (see :func:`settings_for`).
 
     Returns
     -------
@@ -157,7 +163,7 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
     and when saved ``path``, ``bytes``, ``raw_bytes``, ``compression``.
     """
     from .model import ReflectanceModel
-    settings = settings_for(kind, **options)
+    settings = settings_for(kind, options, **overrides)
     seed = int(settings["seed"])
     V = ds.n_views
     views = list(range(V)) if views is None else [int(v) for v in np.atleast_1d(views)]
@@ -229,11 +235,11 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
     return result
 
 
-def fit_model_path(path, kind: str = "plm", *, progress=None, **options) -> dict:
+def fit_model_path(path, kind: str = "plm", *, progress=None, **kw) -> dict:
     """Open the dataset at ``path`` for writing and :func:`fit_model` it (for background jobs)."""
     from ...store import open_dataset
     with open_dataset(path, "a") as ds:
-        return fit_model(ds, kind, progress=progress, **options)
+        return fit_model(ds, kind, progress=progress, **kw)
 
 
 def stored_curves(ds) -> dict:
