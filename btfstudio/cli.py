@@ -38,7 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def add_json_flag(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--json", action="store_true", help="print one JSON object as the last stdout line")
+    """``--json`` (kept for callers of this name; the commands use :func:`btfstudio.commands._options.add_json`)."""
+    from .commands._options import add_json
+    add_json(p)
 
 
 def has_display() -> bool:

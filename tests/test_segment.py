@@ -300,7 +300,7 @@ def test_bench_runs_small():
     from btfstudio.benches import segment as bench
     p = argparse.ArgumentParser()
     bench.add_arguments(p)
-    out = bench.run(p.parse_args(["--sampling", "sparse", "--size", "16", "--groups", "3", "--baseline-images", "4"]))
+    out = bench.run(p.parse_args(["--directions", "sparse", "--size", "16", "--groups", "3", "--baseline-images", "4"]))
     assert {"images", "image_size", "seconds", "clusters_pca", "clusters_split"} <= set(out)
     assert out["images"] == 225 and out["image_size"] == [16, 16] and out["true_groups"] == 3
     assert out["kernel_vs_reference_max_abs"] <= 2 / 256

@@ -32,7 +32,7 @@ HELP = "rectification accuracy (corner/registration RMSE) and speed on simulated
 
 
 def add_arguments(p):
-    p.add_argument("--views", default="bonn81", help="view sampling (default bonn81: θv up to 75°)")
+    p.add_argument("--view-directions", default="bonn81", help="view sampling (default bonn81: θv up to 75°)")
     p.add_argument("--width", type=int, default=2000)
     p.add_argument("--height", type=int, default=1500)
     p.add_argument("--focal", type=float, default=4200.0, help="focal length in px (distance 700 mm)")
@@ -87,7 +87,7 @@ def run(args) -> dict:
 
     cv2.setNumThreads(1)
     spec = HolderSpec()
-    views = sampling(args.views).angles_deg
+    views = sampling(args.view_directions).angles_deg
     if args.limit:
         views = views[: args.limit]
     tex_m, T = render_holder(spec, None, args.texture_ppm, markers=True)

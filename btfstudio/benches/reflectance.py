@@ -1,6 +1,6 @@
 """``btfstudio bench reflectance --json``: LM fitter speed vs scipy, and LM / PLM / PLM-C / PCA on the presets.
 
-For every virtual-material preset a dataset is rendered (``--size``² pixels, ``--views`` view
+For every virtual-material preset a dataset is rendered (``--size``² pixels, ``--view-directions`` view
 sampling × bonn81 lights; the presets exactly as :mod:`btfstudio.core.materials` defines them),
 then LM+PLM and PLM-C are fitted and stored as derived products, and measured:
 
@@ -48,7 +48,7 @@ HELP = "LM fitter speed vs scipy; LM/PLM/PLM-C/PCA MAE and compression on the vi
 def add_arguments(p):
     p.add_argument("--presets", default=None, help="comma-separated presets (default: all)")
     p.add_argument("--size", type=int, default=256, help="pixels per side of each preset dataset (256)")
-    p.add_argument("--views", default="rings:0/1,30/1,60/1,75/1",
+    p.add_argument("--view-directions", default="rings:0/1,30/1,60/1,75/1",
                    help="view sampling (default 4 views, one per elevation 0/30/60/75)")
     p.add_argument("--plmc-features", default="pca", choices=["subset", "pca"],
                    help="PLM-C clustering features (default pca; 'subset' is Alg. 5)")
@@ -65,7 +65,7 @@ def add_arguments(p):
     p.add_argument("--refine-domain", default=None, choices=DOMAINS,
                    help="how the refinement refits lobes (default: the fit default, both; linear = plain least "
                         "squares as in the LM stage)")
-    p.add_argument("--lights", default="bonn81", help="light sampling (bonn81)")
+    p.add_argument("--light-directions", default="bonn81", help="light sampling (bonn81)")
     p.add_argument("--scipy-fits", type=int, default=300, help="ABRDFs fitted by scipy for the baseline")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--work", default=None, help="folder for the datasets (default: a temporary folder)")
@@ -158,8 +158,8 @@ def run(args):
     from ..core.store import open_dataset
 
     presets = [p for p in (args.presets.split(",") if args.presets else PRESETS) if p]
-    views = sampling(args.views)
-    lights = sampling(args.lights)
+    views = sampling(args.view_directions)
+    lights = sampling(args.light_directions)
     root = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench-reflectance-"))
     root.mkdir(parents=True, exist_ok=True)
     if args.speed_only:

@@ -27,7 +27,7 @@ HELP = "segment 6561 images of 256² (features + dimensionality + K-means) again
 
 
 def add_arguments(p):
-    p.add_argument("--sampling", default="bonn81", help="view and light sampling (default bonn81: 6561 images)")
+    p.add_argument("--directions", default="bonn81", help="view and light sampling (default bonn81: 6561 images)")
     p.add_argument("--size", type=int, default=256, help="image side (default 256)")
     p.add_argument("--groups", type=int, default=6, help="appearance groups of the generated BTF")
     p.add_argument("--clusters", default="auto", help="'auto' or a number of clusters")
@@ -65,7 +65,7 @@ def run(args) -> dict:
         sample = np.stack([ds.read_image(0, l) for l in range(min(args.baseline_images, ds.n_lights))])
         source = f"dataset {args.dataset}"
     else:
-        samp = sampling(args.sampling)
+        samp = sampling(args.directions)
         gen = GroupBTF(samp, samp, args.size, n_groups=args.groups, assignment="light-rings",
                        shading=0.35, specular=0.4, noise=0.01, seed=args.seed)
         truth = gen.groups.ravel()
@@ -86,7 +86,7 @@ def run(args) -> dict:
         t_feat = time.perf_counter() - t0 - gen_s
         cpu_feat = time.process_time() - c0 - gen_cpu
         sample = gen.field(0)[:args.baseline_images]
-        source = (f"generated in memory: GroupBTF({args.sampling} x {args.sampling}, {args.size}², "
+        source = (f"generated in memory: GroupBTF({args.directions} x {args.directions}, {args.size}², "
                   f"{args.groups} groups by light-elevation ring, shading, specular, noise)")
     t1, c1 = time.perf_counter(), time.process_time()
     seg = S.segment(df.features, shape, clusters, patches=df.patches, mean_lab=df.mean_lab, seed=args.seed)

@@ -18,7 +18,10 @@ from ..core.errors import InputError
 from ..core.options import cli_fields
 
 __all__ = ["add_options", "options_from_args", "flag_of", "angles", "indices", "add_json", "add_quiet",
-           "progress_for", "parse_value"]
+           "progress_for", "parse_value", "HIDDEN"]
+
+#: help of a flag the usage does not show
+HIDDEN = argparse.SUPPRESS
 
 
 # ----------------------------------------------------------------------------- value readers

@@ -11,13 +11,14 @@ import json
 
 
 def register(sub):
-    from ..cli import _discover, add_json_flag
+    from ..cli import _discover
+    from ._options import add_json
     p = sub.add_parser("bench", help="benchmark a stage against its baseline")
     stages = p.add_subparsers(dest="stage", metavar="STAGE", required=True)
     for mod in _discover("btfstudio.benches"):
         if hasattr(mod, "STAGE"):
             sp = stages.add_parser(mod.STAGE, help=getattr(mod, "HELP", ""))
-            add_json_flag(sp)
+            add_json(sp)
             if hasattr(mod, "add_arguments"):
                 mod.add_arguments(sp)
             sp.set_defaults(func=_runner(mod))

@@ -6,10 +6,10 @@ import sys
 from pathlib import Path
 
 from ..core.errors import InputError
+from . import _options as O
 
 
 def register(sub):
-    from ..cli import add_json_flag
     p = sub.add_parser("capture", help="capture a BTF measurement plan on the rig (or its simulator)",
                        description="Capture a plan into SESSION (session.json, journal.jsonl, frames/*.dng). "
                        "A capture killed at any moment continues with --resume SESSION, losing no frame and "
@@ -36,17 +36,13 @@ def register(sub):
     p.add_argument("--faults", help="simulator fault spec, e.g. drop=0.05,garble=0.05,stall@robot=0.02")
     p.add_argument("--mount-error", default="0,0,0", metavar="DX,DY,DEG",
                    help="simulated holder mounted off by DX, DY mm and turned DEG° (in the truth only)")
-    p.add_argument("--renderer", help=argparse_hidden(), default=None)
+    p.add_argument("--renderer", help=O.HIDDEN, default=None)
     p.add_argument("--exposure", type=float, help="exposure time in seconds (default: the rig's [timing])")
     p.add_argument("--max-retries", type=int, default=3, help="recovery attempts per frame before pausing")
     p.add_argument("--timeout", type=float, help="seconds to wait for each device reply")
-    add_json_flag(p)
+    O.add_quiet(p)
+    O.add_json(p)
     p.set_defaults(func=run)
-
-
-def argparse_hidden():
-    import argparse
-    return argparse.SUPPRESS
 
 
 def _urls(arg):
@@ -62,8 +58,6 @@ def _urls(arg):
 
 
 def run(args):
-    from ..core.progress import terminal_progress
-    from .. import hardware  # noqa: F401
     from ..hardware.capture import run_capture
     resume = bool(args.resume)
     out = args.resume if isinstance(args.resume, str) else args.out
@@ -85,7 +79,7 @@ def run(args):
         rig = load_rig(args.rig)
         if rig.device_urls:
             urls, sim = rig.device_urls, False
-    prog = terminal_progress("capture", quiet=args.json)
+    prog = O.progress_for(args, "capture")
 
     def on_event(rec):
         if rec.get("event") in ("fault", "pause", "abort") and not args.json:

@@ -3,24 +3,25 @@ from __future__ import annotations
 
 import sys
 
+from . import _options as O
+
 
 def register(sub):
-    from ..cli import add_json_flag
     p = sub.add_parser("demo", help="run the headless pipeline on the built-in material and write a report")
     p.add_argument("--out", default="demo-out", help="report folder (default: demo-out)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--size", type=int, default=64, help="texture size of the built-in material")
     p.add_argument("--quick", action="store_true", help="smallest settings (used by the tests)")
     p.add_argument("--only", action="append", help="run only stages whose name contains this")
-    add_json_flag(p)
+    O.add_quiet(p)
+    O.add_json(p)
     p.set_defaults(func=run)
 
 
 def run(args):
-    from ..core.progress import terminal_progress
     from ..demo import run_demo
     res = run_demo(args.out, seed=args.seed, size=args.size, quick=args.quick, only=args.only,
-                   progress=terminal_progress("demo", quiet=args.json))
+                   progress=O.progress_for(args, "demo"))
     print(f"report: {res['report']}", file=sys.stderr)
     if res["failed"]:
         print(f"failed stages: {', '.join(res['failed'])}", file=sys.stderr)

@@ -1,29 +1,10 @@
 """``btfstudio export DATASET --format {utia,ubo2003,ubo2014} --out DST``: write a dataset in an exchange format."""
 from __future__ import annotations
 
-
-def _indices(s):
-    if s is None:
-        return None
-    from ..core.errors import InputError
-    out = []
-    for part in s.split(","):
-        part = part.strip()
-        if not part:
-            continue
-        try:
-            if "-" in part:
-                a, b = part.split("-", 1)
-                out.extend(range(int(a), int(b) + 1))
-            else:
-                out.append(int(part))
-        except ValueError:
-            raise InputError("index list", "comma-separated indices or ranges like 0,3,5-9", repr(s)) from None
-    return out
+from . import _options as O
 
 
 def register(sub):
-    from ..cli import add_json_flag
     p = sub.add_parser("export", help="export a dataset as a UTIA folder, UBO2003 zip or UBO2014 .btf file",
                        description="Write a dataset (or some of its views and lights) in an exchange format. "
                                    "The output is built under a temporary name and renamed at the end.")
@@ -43,16 +24,15 @@ def register(sub):
     p.add_argument("--colour-model", type=int, choices=(0, 1), default=0, help="ubo2014 dfmf: 0 RGB, 1 YUV")
     p.add_argument("--scalar-bytes", type=int, choices=(2, 4), default=2, help="ubo2014 dfmf: half or float32")
     p.add_argument("--seed", type=int, default=0, help="ubo2014 dfmf: seed of the randomised SVD")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_json_flag(p)
+    O.add_quiet(p)
+    O.add_json(p)
     p.set_defaults(func=run)
 
 
 def run(args):
     from ..core.formats import export_dataset
-    from ..core.progress import terminal_progress
-    prog = terminal_progress(f"export {args.format}", quiet=args.quiet or args.json)
-    kw = {"views": _indices(args.views), "lights": _indices(args.lights), "progress": prog}
+    prog = O.progress_for(args, f"export {args.format}")
+    kw = {"views": O.indices(args.views, "--views"), "lights": O.indices(args.lights, "--lights"), "progress": prog}
     if args.format == "utia":
         kw.update(encoding=args.encoding, exposure=args.exposure, overwrite=args.overwrite)
     elif args.format == "ubo2003":

@@ -1,9 +1,10 @@
 """``btfstudio import {utia,ubo2003,ubo2014} SRC --out DATASET``: bring a measured BTF into a dataset."""
 from __future__ import annotations
 
+from . import _options as O
+
 
 def register(sub):
-    from ..cli import add_json_flag
     p = sub.add_parser("import", help="import a UTIA folder, UBO2003 zip or UBO2014 .btf file into a dataset",
                        description="Import a BTF in an exchange format into a new BTF Studio dataset, one image at "
                                    "a time. The dataset is built in a hidden folder beside --out and renamed at the "
@@ -25,17 +26,15 @@ def register(sub):
                    help="do not divide by cos θ_light when the file says it was multiplied in")
     g.add_argument("--apply-rgb-scale", action="store_true", help="multiply by the header's RGB scale factor")
     g.add_argument("--light-batch", type=int, default=16, help="lights reconstructed per matrix product")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_json_flag(p)
+    O.add_quiet(p)
+    O.add_json(p)
     p.set_defaults(func=run)
 
 
 def run(args):
     from ..core.formats import import_dataset
-    from ..core.progress import terminal_progress
     kw = {"size": args.size, "resize": args.resize, "dtype": args.dtype, "material": args.material,
-          "overwrite": args.overwrite,
-          "progress": terminal_progress(f"import {args.format}", quiet=args.quiet or args.json)}
+          "overwrite": args.overwrite, "progress": O.progress_for(args, f"import {args.format}")}
     if args.format == "ubo2014":
         kw.update(quality=args.quality, remove_cosine=not args.keep_cosine, apply_rgb_scale=args.apply_rgb_scale,
                   light_batch=args.light_batch)

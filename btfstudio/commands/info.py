@@ -6,14 +6,14 @@ import json
 from pathlib import Path
 
 from ..core.errors import InputError
+from . import _options as O
 
 
 def register(sub):
-    from ..cli import add_json_flag
     p = sub.add_parser("info", help="describe a dataset, capture session, model, or a UTIA/UBO2003/UBO2014 "
                                     "source before import")
     p.add_argument("path")
-    add_json_flag(p)
+    O.add_json(p)
     p.set_defaults(func=run)
 
 

@@ -4,9 +4,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from . import _options as O
+
 
 def register(sub):
-    from ..cli import add_json_flag
     p = sub.add_parser("rectify", help="rectify a capture session's raw frames into a BTF dataset")
     p.add_argument("session", help="capture session folder (journal.jsonl + frames/)")
     p.add_argument("--out", required=True, help="dataset folder to create or continue")
@@ -28,14 +29,15 @@ def register(sub):
     p.add_argument("--dark", help="dark frame to subtract")
     p.add_argument("--no-exposure-normalise", action="store_true",
                    help="keep raw fractions of the white level (do not divide by exposure x gain)")
-    p.add_argument("--views", help="view sampling name (default: from the session)")
-    p.add_argument("--lights", help="light sampling name (default: from the session)")
+    p.add_argument("--view-directions", help="view sampling: bonn81, sparse, medium or rings:θ/n,... "
+                                             "(default: from the session)")
+    p.add_argument("--light-directions", help="light sampling (default: from the session)")
     p.add_argument("--dtype", choices=("float32", "float16"), default="float32")
     p.add_argument("--material", default="")
     p.add_argument("--follow", type=float, default=0.0,
                    help="keep rectifying new frames of a running capture until none came for this many s")
-    p.add_argument("--quiet", action="store_true")
-    add_json_flag(p)
+    O.add_quiet(p)
+    O.add_json(p)
     p.set_defaults(func=run)
 
 
@@ -53,7 +55,6 @@ def open_session_any(path):
 
 def run(args):
     from ..core.geometry import sampling
-    from ..core.progress import terminal_progress
     from ..core.rectify.frame import RectifyParams
     from ..core.rectify.batch import rectify_session
 
@@ -62,15 +63,15 @@ def run(args):
                            max_saturated_fraction=args.max_saturated, min_signal=args.min_signal,
                            supersample=args.supersample, detect_max_side=args.detect_max_side).check()
     kw = {}
-    if args.views:
-        kw["views"] = sampling(args.views)
-    if args.lights:
-        kw["lights"] = sampling(args.lights)
+    if args.view_directions:
+        kw["views"] = sampling(args.view_directions)
+    if args.light_directions:
+        kw["lights"] = sampling(args.light_directions)
     session = open_session_any(args.session)
     res = rectify_session(session, args.out, params=params, flat=args.flat, dark=args.dark,
                           normalise_exposure=not args.no_exposure_normalise, demosaic=args.demosaic,
                           colour=args.colour, dtype=args.dtype, material=args.material, follow=args.follow,
-                          progress=terminal_progress("rectify", quiet=args.quiet or args.json), **kw)
+                          progress=O.progress_for(args, "rectify"), **kw)
     if not args.json:
         print(f"rectified {res['written']}/{res['planned_slots']} slots into {res['dataset']} "
               f"({res['processed']} processed, {res['skipped']} unchanged, {len(res['flagged'])} flagged)",

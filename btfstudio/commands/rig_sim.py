@@ -1,6 +1,7 @@
 """``btfstudio rig-sim``: run the simulated rig's devices in this process and print their URLs."""
 from __future__ import annotations
 
+import argparse
 import json
 import signal
 import sys
@@ -24,15 +25,10 @@ def register(sub):
                    help="holder mounted off by DX, DY mm and turned DEG° (the truth includes it; default exact)")
     p.add_argument("--pty", action="store_true", help="serve on pseudo-terminals instead of sockets")
     p.add_argument("--port-base", type=int, default=0, help="first TCP port (default: any free ports)")
-    p.add_argument("--renderer", default=None, help=_hidden())
+    p.add_argument("--renderer", default=None, help=argparse.SUPPRESS)
     p.add_argument("--watch-stdin", action="store_true", help="exit when stdin closes (for a parent process)")
     p.add_argument("--duration", type=float, help="exit after this many seconds")
     p.set_defaults(func=run)
-
-
-def _hidden():
-    import argparse
-    return argparse.SUPPRESS
 
 
 def run(args):

@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import sys
 
+from . import _options as O
+
 
 def register(sub):
-    from ..cli import add_json_flag
     p = sub.add_parser("simulate", help="render a procedural material into a BTF dataset with ground truth",
                        description="Render a virtual material (a procedural preset) for every (view, light) "
                                    "pair of a direction sampling into a dataset, storing the true height, "
@@ -30,8 +31,8 @@ def register(sub):
                    help="cavity inter-reflection strength (default: the preset's)")
     p.add_argument("--step-px", type=float, default=0.5, help="ray-march step in pixels (accuracy vs speed)")
     p.add_argument("--contact-sheet", metavar="PNG", help="also write a contact sheet of the material to PNG")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_json_flag(p)
+    O.add_quiet(p)
+    O.add_json(p)
     p.set_defaults(func=run)
 
 
@@ -49,7 +50,6 @@ def run(args):
         raise InputError("simulate --out", "a dataset folder (or --contact-sheet PNG)", "none given")
     from ..core.geometry import sampling
     from ..core.materials.simulate import write_sheet_png
-    from ..core.progress import terminal_progress
     opts = {"shadows": not args.no_shadows, "masking": not args.no_masking, "step_px": args.step_px}
     if args.subsurface != "auto":
         opts["subsurface"] = args.subsurface == "on"
@@ -63,7 +63,7 @@ def run(args):
     if args.out:
         views = sampling(args.view_directions or args.directions)
         lights = sampling(args.light_directions or args.directions)
-        prog = terminal_progress(f"simulate {args.preset}", quiet=args.quiet or args.json)
+        prog = O.progress_for(args, f"simulate {args.preset}")
         ds = simulate_dataset(mat, args.size, views, lights, args.out, seed=args.seed, progress=prog,
                               dtype=args.dtype, overwrite=args.overwrite, **opts)
         result.update({"dataset": str(ds.path), "views": ds.n_views, "lights": ds.n_lights,

@@ -2,7 +2,9 @@
 
 MODEL is a model folder (``DATASET/derived/model-KIND/NNN``), a product folder (latest version) or
 a dataset folder (its latest model; ``--kind`` picks one). The kind is read from the model's
-``meta.json`` and dispatched through :mod:`btfstudio.core.models.registry`.
+``meta.json`` and dispatched through :mod:`btfstudio.core.models.registry`. The output's suffix says
+what is written: ``.png`` 8-bit sRGB, ``.npy`` linear float32, ``.exr`` linear float32 OpenEXR (the same
+values as the ``.npy``).
 """
 from __future__ import annotations
 
@@ -10,18 +12,10 @@ import json
 from pathlib import Path
 
 from ..core.errors import InputError
-
-
-def _pair(text, what):
-    try:
-        a, b = (float(x) for x in str(text).split(","))
-    except ValueError:
-        raise InputError(what, "two comma-separated angles θ,φ in degrees", repr(text)) from None
-    return a, b
+from . import _options as O
 
 
 def register(sub):
-    from ..cli import add_json_flag
     p = sub.add_parser("synth", help="synthesise an image from a fitted model for any direction and size")
     p.add_argument("model", help="model folder, model product folder or dataset folder")
     p.add_argument("--kind", default=None, help="model kind to use when MODEL is a dataset")
@@ -34,8 +28,8 @@ def register(sub):
     p.add_argument("--gpu", action="store_true",
                    help="render reflectance models (lm, plm, plmc) with OpenGL (shaders/plm.*; a headless EGL "
                         "context where there is no display)")
-    p.add_argument("--out", required=True, help="output PNG (8-bit sRGB) or .exr/.npy (linear)")
-    add_json_flag(p)
+    p.add_argument("--out", required=True, help="output PNG (8-bit sRGB), .npy or .exr (linear float32)")
+    O.add_json(p)
     p.set_defaults(func=run)
 
 
@@ -56,8 +50,8 @@ def model_dir_and_kind(path, kind=None):
 def run(args):
     import numpy as np
     from ..core import atomic, imageio
-    tv, pv = _pair(args.view, "--view")
-    tl, pl = _pair(args.light, "--light")
+    tv, pv = O.angles(args.view, "--view")
+    tl, pl = O.angles(args.light, "--light")
     d, k = model_dir_and_kind(args.model, args.kind)
     model = k.load(d)
     if getattr(args, "gpu", False):
@@ -73,10 +67,12 @@ def run(args):
     else:
         img = model.render(tl, pl, tv, pv, size=args.size, tiles=args.tiles, seed=args.seed)
     out = Path(args.out)
+    img = np.asarray(img, np.float32)
     if out.suffix.lower() == ".npy":
-        atomic.write_npy(out, np.asarray(img, np.float32))
+        atomic.write_npy(out, img)
     elif out.suffix.lower() == ".exr":
-        imageio.write_exr(out, img) if hasattr(imageio, "write_exr") else atomic.write_npy(out, img)
+        from ..core.formats.exr import write_exr
+        write_exr(out, img, half=False)          # float32: the values of the .npy, exactly
     else:
         imageio.write_png_srgb(out, img, exposure=args.exposure)
     res = {"out": str(out), "model": str(d), "kind": k.name, "height": int(img.shape[0]),

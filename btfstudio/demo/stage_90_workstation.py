@@ -20,7 +20,7 @@ def run(ctx, section):
 
     png = ctx.work / "workstation.png"
     cmd = [sys.executable, "-m", "btfstudio", "gui", str(ctx.state["dataset"]), "--screenshot", str(png),
-           "--platform", "offscreen", "--size", "1400x900", "--json"] + (["--data-only"] if ctx.quick else [])
+           "--platform", "offscreen", "--window-size", "1400x900", "--json"] + (["--data-only"] if ctx.quick else [])
     env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180, env=env)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]

@@ -527,12 +527,19 @@ def test_gui_screenshot_command(qapp, tiny_dataset, tmp_path, capsys):
     import json
     from btfstudio.cli import main
     png = tmp_path / "w.png"
-    code = main(["gui", str(tiny_dataset), "--screenshot", str(png), "--data-only", "--view", "3",
-                 "--light", "8", "--pixel", "2,5", "--size", "1400x900", "--json"])
+    code = main(["gui", str(tiny_dataset), "--screenshot", str(png), "--data-only", "--view-index", "3",
+                 "--light-index", "8", "--pixel", "2,5", "--window-size", "1400x900", "--json"])
     assert code == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert (res["view"], res["light"], res["pixel"], res["abrdf_shape"]) == (3, 8, [2, 5], [15, 15, 3])
     assert res["panels"] == ["Data"] and res["width"] == 1400 and png.stat().st_size > 5000
+    # --view / --light are directions θ,φ in degrees, as everywhere: the dataset's nearest is shown
+    with open_dataset(tiny_dataset) as ds:
+        (tv, pv), (tl, pl) = ds.views.angles_deg[3], ds.lights.angles_deg[8]
+    code = main(["gui", str(tiny_dataset), "--screenshot", str(png), "--data-only", "--view", f"{tv + 1},{pv}",
+                 "--light", f"{tl},{pl - 1}", "--window-size", "1300x800", "--json"])
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert code == 0 and (res["view"], res["light"], res["width"]) == (3, 8, 1300)
     assert main(["gui", str(tiny_dataset), "--screenshot", str(png), "--pixel", "2;5"]) == 2
 
 
