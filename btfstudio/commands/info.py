@@ -38,7 +38,7 @@ def describers() -> list:
     """The (predicate, describe) pairs of the folder kinds besides datasets, tried in this order: capture
     sessions, then stored models. Listed here, explicitly: no module registers itself by being imported."""
     from ..core.models.describe import describe_model, is_model_folder
-    from ..hardware.capture import describe_session, is_session
+    from ..core.rectify.session import describe_session, is_session
     return [(is_session, describe_session), (is_model_folder, describe_model)]
 
 

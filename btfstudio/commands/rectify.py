@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 from . import _options as O
 
@@ -42,15 +41,10 @@ def register(sub):
 
 
 def open_session_any(path):
-    """The capture engine's Session when the hardware package provides it, else the folder itself."""
-    try:
-        from ..hardware.capture import open_session
-    except ImportError:
-        return Path(path)
-    try:
-        return open_session(path)
-    except Exception:
-        return Path(path)
+    """The capture session at ``path``, else the folder itself
+    (:func:`btfstudio.core.rectify.session.open_session_or_folder`; kept under this name for callers)."""
+    from ..core.rectify.session import open_session_or_folder
+    return open_session_or_folder(path)
 
 
 def run(args):
@@ -67,7 +61,8 @@ def run(args):
         kw["views"] = sampling(args.view_directions)
     if args.light_directions:
         kw["lights"] = sampling(args.light_directions)
-    session = open_session_any(args.session)
+    from ..core.rectify.session import open_session_or_folder
+    session = open_session_or_folder(args.session)
     res = rectify_session(session, args.out, params=params, flat=args.flat, dark=args.dark,
                           normalise_exposure=not args.no_exposure_normalise, demosaic=args.demosaic,
                           colour=args.colour, dtype=args.dtype, material=args.material, follow=args.follow,

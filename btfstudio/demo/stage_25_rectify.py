@@ -11,9 +11,9 @@ def run(ctx, section):
     from ..core.rectify.holder import HolderSpec
     from ..core.rectify.frame import RectifyParams, apply_h, draw_detection, sample_to_output
     from ..core.rectify.batch import rectify_session, session_records
-    from ..commands.rectify import open_session_any
+    from ..core.rectify.session import open_session_or_folder
 
-    session = open_session_any(ctx.state["session"])
+    session = open_session_or_folder(ctx.state["session"])
     out = ctx.work / "rectified.btfd"
     size = int(ctx.size)
     params = RectifyParams(size=size)

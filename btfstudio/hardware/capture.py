@@ -1,6 +1,7 @@
 """The capture engine and the capture session folder.
 
-Session folder layout (stable: the rectification stage reads it)
+Session folder layout (stable: the rectification stage reads it with :mod:`btfstudio.core.rectify.session`,
+the read side of this module, which needs no hardware package)
 ---------------------------------------------------------------
 ::
 
@@ -52,6 +53,7 @@ import numpy as np
 
 from ..core.atomic import atomic_dir, json_default, write_bytes, write_json
 from ..core.errors import Cancelled, DeviceError, InputError
+from ..core.rectify.session import FORMAT, CaptureSession, JournalReader, describe_session, is_session  # noqa: F401
 from .drivers import Camera, DeviceRefused, Lamp, MotionController
 from .kinematics import Rig, load_rig
 from .plans import Plan, make_plan
@@ -59,17 +61,14 @@ from .plans import Plan, make_plan
 __all__ = ["Session", "Journal", "create_session", "open_session", "is_session", "RigConnection",
            "CaptureEngine", "describe_session", "run_capture", "FORMAT"]
 
-FORMAT = "btfstudio-capture"
 VERSION = 1
 
 
 # ---------------------------------------------------------------------- journal
 
-class Journal:
-    """Append-only JSON-lines file; every append is flushed and fsynced."""
-
-    def __init__(self, path):
-        self.path = Path(path)
+class Journal(JournalReader):
+    """Append-only JSON-lines file; every append is flushed and fsynced (the reading is
+    :class:`btfstudio.core.rectify.session.JournalReader`'s)."""
 
     def repair(self) -> int:
         """Cut a partial last line (a record cut short by a crash); returns the bytes removed."""
@@ -100,18 +99,6 @@ class Journal:
         finally:
             os.close(fd)
 
-    def records(self):
-        if not self.path.exists():
-            return
-        with open(self.path, "rb") as fh:
-            for raw in fh:
-                if not raw.endswith(b"\n"):
-                    break          # a partial last line is not a record
-                try:
-                    yield json.loads(raw)
-                except ValueError:
-                    continue
-
 
 def _json_default(o):
     """Journal records never fail to serialise: numpy values and paths as JSON, anything else as text."""
@@ -123,90 +110,20 @@ def _json_default(o):
 
 # ---------------------------------------------------------------------- session
 
-def is_session(path) -> bool:
-    p = Path(path) / "session.json"
-    if not p.is_file():
-        return False
-    try:
-        return json.loads(p.read_text()).get("format") == FORMAT
-    except (OSError, ValueError):
-        return False
+class Session(CaptureSession):
+    """A capture session folder (see the module docstring): the read side of
+    :class:`btfstudio.core.rectify.session.CaptureSession` plus the plan and rig objects and a journal that
+    appends."""
 
-
-class Session:
-    """A capture session folder (see the module docstring)."""
+    journal_class = Journal
 
     def __init__(self, path):
-        self.path = Path(path)
-        if not is_session(self.path):
-            raise InputError(self.path, "a capture session folder (session.json with format "
-                             f"{FORMAT!r})", "no such session" if not self.path.exists() else "something else")
-        self.meta = json.loads((self.path / "session.json").read_text())
+        super().__init__(path)
         self.plan = Plan.from_dict(self.meta["plan"])
-        self.journal = Journal(self.path / "journal.jsonl")
 
     @property
     def rig(self) -> Rig:
         return load_rig(self.meta["rig"]["config"])
-
-    @property
-    def frames_dir(self) -> Path:
-        return self.path / "frames"
-
-    def frame_file(self, index: int) -> str:
-        return f"frames/{int(index):05d}.dng"
-
-    def records(self) -> list[dict]:
-        return list(self.journal.records())
-
-    def frame_records(self) -> list[dict]:
-        return [r for r in self.journal.records() if r.get("event") == "frame"]
-
-    def frames(self):
-        """Yield the frame records (dicts with 'index', 'theta_l', 'phi_l', 'theta_v', 'phi_v', 'file',
-        'sha256', 'truth', ...), one per captured plan position (its latest record), by plan position."""
-        latest: dict[int, dict] = {}
-        for r in self.frame_records():
-            latest[int(r["index"])] = r
-        for k in sorted(latest):
-            yield latest[k]
-
-    def captured(self, verify="auto") -> dict[int, dict]:
-        """{index: record} of frames whose file exists with the journalled size and checksum.
-
-        ``verify``: True hashes every file, False checks sizes only, ``"auto"`` hashes everything when the
-        session holds at most 2 GiB of frames, else the last 16 frames (files are renamed into place only
-        when complete, so a size match is a strong check already).
-        """
-        recs = self.frame_records()
-        if verify == "auto":
-            total = sum(int(r.get("bytes", 0)) for r in recs)
-            hash_from = 0 if total <= 2 * 1024 ** 3 else max(0, len(recs) - 16)
-        else:
-            hash_from = 0 if verify else len(recs)
-        out = {}
-        for i, r in enumerate(recs):
-            f = self.path / r["file"]
-            try:
-                if f.stat().st_size != r["bytes"]:
-                    continue
-            except OSError:
-                continue
-            if i >= hash_from and _sha256(f) != r["sha256"]:
-                continue
-            out[int(r["index"])] = r
-        return out
-
-    def describe(self, verify="auto") -> dict:
-        return describe_session(self, verify=verify)
-
-
-def _sha256(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def open_session(path) -> Session:
@@ -239,28 +156,6 @@ def create_session(path, plan: Plan, rig: Rig, *, material: str | None = None, e
         write_bytes(tmp / "rig.toml", toml_text.encode())
         write_json(tmp / "session.json", meta)
     return Session(path)
-
-
-def describe_session(session, verify="auto") -> dict:
-    """``{"planned", "captured", "missing", "duplicates", ...}`` of a session."""
-    s = session if isinstance(session, Session) else Session(session)
-    recs = s.frame_records()
-    counts: dict[int, int] = {}
-    for r in recs:
-        if not r.get("replaces"):      # a re-take of a frame whose file was lost is not a duplicate
-            counts[int(r["index"])] = counts.get(int(r["index"]), 0) + 1
-    good = s.captured(verify=verify)
-    planned = len(s.plan)
-    state = "new"
-    for r in s.records():
-        if r.get("event") in ("start", "pause", "abort", "done"):
-            state = {"start": "interrupted", "pause": "paused", "abort": "aborted", "done": "done"}[r["event"]]
-    if state == "interrupted" and len(good) == planned:
-        state = "done"
-    return {"kind": "capture session", "path": str(s.path), "plan": s.plan.name, "rig": s.meta["rig"]["name"],
-            "material": s.meta.get("material"), "planned": planned, "captured": len(good),
-            "missing": planned - len(good), "duplicates": int(sum(c - 1 for c in counts.values() if c > 1)),
-            "state": state, "planned_duration_h": s.meta.get("planned_duration", {}).get("total_h")}
 
 
 # ---------------------------------------------------------------------- devices

@@ -41,6 +41,27 @@ def _check_session(path, planned):
     return s
 
 
+def test_core_session_reader_reads_what_the_engine_wrote(tmp_path):
+    """core/rectify/session.py (the read side, no hardware import) sees the session as the engine's Session."""
+    from btfstudio.core.rectify import session as CS
+    out = tmp_path / "s"
+    run_capture(out, plan="rings:0/1,40/2", **FAST)
+    hw, core = open_session(out), CS.open_session(out)
+    assert isinstance(hw, CS.CaptureSession) and type(core) is CS.CaptureSession
+    assert list(core.frames()) == list(hw.frames()) and core.captured() == hw.captured()
+    assert core.planned == len(hw.plan) == 9 and core.plan_name == hw.plan.name
+    assert core.views.name == hw.plan.views.name and np.allclose(core.lights.angles_deg, hw.plan.lights.angles_deg)
+    assert CS.describe_session(core) == CS.describe_session(hw) == describe(out)
+    assert isinstance(CS.open_session_or_folder(tmp_path), Path) and CS.open_session_or_folder(out).path == out
+    with pytest.raises(InputError):
+        CS.open_session(tmp_path)
+    code = ("import sys; from btfstudio.core.rectify.session import open_session; "
+            f"s = open_session({str(out)!r}); n = len(list(s.frames())); "
+            "print(n, any(m.startswith('btfstudio.hardware') or m.startswith('btfstudio.commands') for m in sys.modules))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.split() == ["9", "False"]
+
+
 def test_capture_session_layout_and_info(tmp_path, capsys):
     out = tmp_path / "s"
     res = run_capture(out, plan="rings:0/1,40/2", **FAST)

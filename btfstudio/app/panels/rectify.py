@@ -27,17 +27,10 @@ from ...core.colour import to_srgb8
 from ...core.errors import BTFStudioError, Cancelled
 from ...core.rectify.frame import RectifyParams
 from ...core.rectify.batch import frame_overview, inspect_frame, rectify_session, session_records
+from ...core.rectify.session import open_session_or_folder as _open_session
 from ..forms import add_row, combo_box, spin_box
 from ..widgets import ImageCanvas
 from .base import Panel
-
-
-def _open_session(path):
-    try:
-        from ...hardware.capture import open_session
-        return open_session(path)
-    except Exception:
-        return Path(path)
 
 
 class RectifyPanel(Panel):

@@ -2,7 +2,7 @@
 
 Input: frame records (dicts with ``index``, ``theta_v``, ``phi_v``, ``theta_l``, ``phi_l``, ``file``
 relative to the session folder; optional ``exposure_s``, ``gain``/``iso``, ``nominal_homography``), as
-yielded by ``btfstudio.hardware.capture.open_session(path).frames()`` or read from a session folder's
+yielded by :func:`btfstudio.core.rectify.session.open_session` (path)``.frames()`` or read from a folder's
 ``journal.jsonl`` (:func:`btfstudio.core.rectify.sim.read_journal`). A record's ``truth`` is never used.
 
 For each (view, light) slot the *latest* record wins (a re-taken frame replaces a flagged one). A frame is
@@ -387,8 +387,9 @@ def _summarise(ds, state, unplaced) -> dict:
 def rectify_session(session, out, *, follow: float = 0.0, poll_s: float = 1.0, progress=None, **kw) -> dict:
     """Rectify a capture session folder (``journal.jsonl`` + ``frames/``) into the dataset ``out``.
 
-    ``session`` is a folder path or an object with ``.path`` and ``.frames()`` (the capture engine's
-    Session). With ``follow`` > 0 the journal is polled every ``poll_s`` seconds and new frames are
+    ``session`` is a folder path or an object with ``.path`` and ``.frames()`` (a
+    :class:`~btfstudio.core.rectify.session.CaptureSession`; its ``views`` and ``lights`` samplings are the
+    dataset's unless given). With ``follow`` > 0 the journal is polled every ``poll_s`` seconds and new frames are
     rectified as they arrive, until no new frame came for ``follow`` seconds (rectification during a
     capture; re-taken frames replace flagged ones).
     """
@@ -402,8 +403,8 @@ def rectify_session(session, out, *, follow: float = 0.0, poll_s: float = 1.0, p
         if not root.is_dir():
             raise InputError(root, "a capture session folder", "no such folder")
         get = lambda: read_journal(root)  # noqa: E731
-    plan = getattr(session, "plan", None)
-    if plan is not None and getattr(plan, "views", None) is not None and getattr(plan, "lights", None) is not None:
+    plan = getattr(session, "plan", session)          # a CaptureSession has views/lights, an engine Plan too
+    if getattr(plan, "views", None) is not None and getattr(plan, "lights", None) is not None:
         kw.setdefault("views", plan.views)
         kw.setdefault("lights", plan.lights)
     if "views" not in kw or "lights" not in kw:
