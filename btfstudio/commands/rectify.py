@@ -35,6 +35,10 @@ def register(sub):
     p.add_argument("--material", default="")
     p.add_argument("--follow", type=float, default=0.0,
                    help="keep rectifying new frames of a running capture until none came for this many s")
+    p.add_argument("--lens", default="session",
+                   help="lens distortion undone before the homography: a rig TOML with a [lens] table "
+                        "(btfstudio calibrate lens), 'session' (default: the session's rig.toml [lens], if any) "
+                        "or 'none'")
     O.add_quiet(p)
     O.add_json(p)
     p.set_defaults(func=run)
@@ -66,7 +70,8 @@ def run(args):
     res = rectify_session(session, args.out, params=params, flat=args.flat, dark=args.dark,
                           normalise_exposure=not args.no_exposure_normalise, demosaic=args.demosaic,
                           colour=args.colour, dtype=args.dtype, material=args.material, follow=args.follow,
-                          progress=O.progress_for(args, "rectify"), **kw)
+                          progress=O.progress_for(args, "rectify"),
+                          lens=None if args.lens == "none" else args.lens, **kw)
     if not args.json:
         print(f"rectified {res['written']}/{res['planned_slots']} slots into {res['dataset']} "
               f"({res['processed']} processed, {res['skipped']} unchanged, {len(res['flagged'])} flagged)",

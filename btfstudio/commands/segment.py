@@ -31,7 +31,8 @@ def run(args):
     with open_dataset(args.dataset, "r" if args.dry_run else "a") as ds:
         seg, derived = segment_dataset(ds, options=options, save=not args.dry_run,
                                        progress=O.progress_for(args, "segment"))
-    out = {"dataset": str(args.dataset), "version": None if derived is None else derived.version}
+    out = {"dataset": str(args.dataset), "version": None if derived is None else derived.version,
+           "path": None if derived is None else str(derived.path)}
     out.update(seg.summary())
     out["seconds_features"] = seg.attrs.get("seconds_features")
     out["seconds_clustering"] = seg.attrs.get("seconds_clustering")

@@ -77,6 +77,8 @@ def _changed(cls):
             v = ("gmrf", "car2d")
         elif f.name in ("max_theta", "max_size"):
             v = 5 if f.name == "max_size" else 60.0
+        elif f.name == "mask":
+            v = "none"
         elif f.name == "ranges":
             v = ((0.0, 90.0), (-100.0, 100.0), (-100.0, 100.0))
         else:

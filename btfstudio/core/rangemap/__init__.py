@@ -11,14 +11,23 @@ has one (simulated datasets carry a ``ground_truth`` derived product with ``heig
 ``albedo``      array ``albedo`` (H, W, 3) float32
 ``range_map``   array ``height`` (H, W) float32, zero mean, in ``attrs['units']``
 
+Masks
+-----
+``mask`` (default ``"dataset"``: the dataset's stored ``mask`` product, see :mod:`btfstudio.core.masks`)
+limits everything to the object: photometric stereo solves only the pixels inside, the integration is
+the least-squares Poisson problem on the masked grid graph (:func:`~.integrate.poisson_masked`, natural
+boundaries along the mask's border; NaN heights outside), and the errors below are computed inside it.
+
 How errors are computed
 -----------------------
-``mean_angular_error_deg`` is the mean angle between the estimated and true normals over *all*
-pixels of the image, cast-shadowed and masked ones included (they are in every reflectance field;
-the robust estimator is meant to cope with them); ``mean_angular_error_valid_deg`` restricts it to the
-pixels the estimator flagged valid. ``height_rmse`` is the RMS difference after removing both means
-(heights are defined up to a constant), in the range map's units; ``height_rmse_relative`` divides it
-by the true heights' standard deviation.
+``normal_error_deg`` ``{"mean", "median", "pixels"}`` (also as ``mean_angular_error_deg`` and
+``median_angular_error_deg``) is the angle between the estimated and true normals over the pixels
+inside the mask (all pixels without one) where the truth is known (a zero true normal, the background
+of a measured set, is unknown), cast-shadowed and masked ones included (they are in every reflectance
+field; the robust estimator is meant to cope with them); ``mean_angular_error_valid_deg`` restricts it
+to the pixels the estimator flagged valid. ``height_rmse`` is the RMS difference inside the mask after
+removing both means (heights are defined up to a constant), in the range map's units;
+``height_rmse_relative`` divides it by the true heights' standard deviation there.
 
 The rooms: :mod:`.photometric` (photometric stereo), :mod:`.integrate` (normal integration), :mod:`.sfs`
 (shape from shading), :mod:`.workflow` (this step on a dataset, stored), :mod:`.pictures` (the pictures of

@@ -33,5 +33,8 @@ class RangeMapOptions:
     saturation: float | str | None = option("auto", "readings at or above this are clipped and unused ('auto', "
                                                     "'none' or a number)", kind="auto_none_float")
     iterations: int = option(6, "robust reweighting passes")
+    mask: str | object = option("dataset", "pixels solved, integrated and compared: 'dataset' (default: the dataset's "
+                                           "stored mask, if any), 'none' (every pixel) or a mask file (image, "
+                                           "non-zero inside, or .npy); in core also a bool (H, W) array")
     lam: float = option(0.5, "λ of shape from shading (eq. 5.6): larger = smaller steps")
     sfs_max_iter: int = option(500, "iterations of shape from shading", cli=False)

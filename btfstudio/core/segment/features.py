@@ -152,7 +152,7 @@ def _lab_hist(imgs, y0, y1, x0, x1, step, scale, m, lut, lut_scale, tmax, eps, l
 
 
 def lab_cumulative_histograms(images, bins: int = _D.bins, *, ranges=DEFAULT_RANGES, window=None,
-                              step: int = _D.step, scale: float = 1.0, return_mean_lab: bool = False):
+                              step: int = _D.step, scale: float = 1.0, return_mean_lab: bool = False, mask=None):
     """Cumulative CIE Lab (D65) histograms of images, one per channel (thesis eqs. 6.1, 6.2).
 
     Parameters
@@ -171,6 +171,8 @@ def lab_cumulative_histograms(images, bins: int = _D.bins, *, ranges=DEFAULT_RAN
         Exposure factor applied before conversion (Lab takes RGB white = 1).
     return_mean_lab : bool
         Also return the mean L*, a*, b* of each image.
+    mask : bool (H, W), optional
+        Only pixels inside the mask (and the window, on the step grid) are counted.
 
     Returns
     -------
@@ -188,6 +190,17 @@ def lab_cumulative_histograms(images, bins: int = _D.bins, *, ranges=DEFAULT_RAN
     if a.dtype != np.float32 and a.dtype != np.float64:
         a = a.astype(np.float32)
     rng, (y0, y1, x0, x1) = _check_spec(bins, ranges, window, step, a.shape[1:3])
+    if mask is not None:
+        m = np.asarray(mask, bool)
+        if m.shape != a.shape[1:3]:
+            raise InputError("segmentation mask", f"a boolean array of shape {a.shape[1:3]}", f"shape {m.shape}")
+        sel = np.zeros_like(m)
+        sel[y0:y1:int(step), x0:x1:int(step)] = m[y0:y1:int(step), x0:x1:int(step)]
+        if not sel.any():
+            raise InputError("segmentation mask", "pixels inside the window", "none")
+        # the masked pixels as one row: the same kernel, counting only them
+        a = np.ascontiguousarray(a[:, sel][:, None])
+        y0, y1, x0, x1, step = 0, 1, 0, a.shape[2], 1
     bins = int(bins)
     hist = np.zeros((a.shape[0], 3, bins), np.int64)
     mean_lab = np.zeros((a.shape[0], 3), np.float64)
@@ -300,7 +313,7 @@ def _pca_window(win, size):
 def features_from_fields(fields, shape, *, bins: int = _D.bins, ranges=DEFAULT_RANGES, window=None,
                          step: int = _D.step, scale: float = 1.0, pca_window: int | None = _D.pca_window,
                          progress: Progress | None = None, source: str = "images", start: int = 0,
-                         resume: dict | None = None, checkpoint=None) -> DatasetFeatures:
+                         resume: dict | None = None, checkpoint=None, mask=None) -> DatasetFeatures:
     """Features of a BTF given as an iterable of reflectance fields (one (L, H, W, 3) array per view).
 
     This is the streaming core of :func:`dataset_features`; the benchmark feeds it generated fields.
@@ -309,7 +322,8 @@ def features_from_fields(fields, shape, *, bins: int = _D.bins, ranges=DEFAULT_R
 
     To resume, ``fields`` yields the views from ``start`` on and ``resume`` holds the arrays
     ``features``, ``mean_lab`` (and ``patches``) filled for the views before ``start``.
-    ``checkpoint(views_done, arrays)``, when given, is called after every view.
+    ``checkpoint(views_done, arrays)``, when given, is called after every view. ``mask`` (bool (H, W))
+    limits the histograms to the pixels inside it (the PCA window stays the centred one).
     """
     V, L = shape
     t0 = time.perf_counter()
@@ -339,7 +353,7 @@ def features_from_fields(fields, shape, *, bins: int = _D.bins, ranges=DEFAULT_R
                 if patches is not None:
                     patches[:k] = resume["patches"][:k]
         f, m = lab_cumulative_histograms(rf, bins, ranges=ranges, window=window, step=step, scale=scale,
-                                         return_mean_lab=True)
+                                         return_mean_lab=True, mask=mask)
         feats[v * L:(v + 1) * L] = f
         mean_lab[v * L:(v + 1) * L] = m
         if patches is not None:
@@ -421,7 +435,7 @@ class _FeatureCache:
 
 def dataset_features(ds, *, bins: int = _D.bins, ranges=_D.ranges, window=_D.window, step: int = _D.step,
                      scale=_D.scale, pca_window: int | None = _D.pca_window, prefetch: bool = True, cache: bool = _D.cache,
-                     checkpoint_s: float = 5.0, progress: Progress | None = None) -> DatasetFeatures:
+                     checkpoint_s: float = 5.0, progress: Progress | None = None, mask=None) -> DatasetFeatures:
     """Features of every image of a dataset, read one reflectance field at a time (constant memory).
 
     Parameters
@@ -443,6 +457,8 @@ def dataset_features(ds, *, bins: int = _D.bins, ranges=_D.ranges, window=_D.win
         Seconds between saves of an unfinished pass (for resuming).
     progress : Progress, optional
         Reports per view; cancellable.
+    mask : bool (H, W), optional
+        Only the pixels inside are counted (see :func:`lab_cumulative_histograms`).
     """
     if not ds.complete:
         missing = int(ds.written.size - ds.written.sum())
@@ -452,10 +468,15 @@ def dataset_features(ds, *, bins: int = _D.bins, ranges=_D.ranges, window=_D.win
     V, L = ds.n_views, ds.n_lights
     kw = dict(bins=bins, ranges=ranges, window=window, step=step, scale=float(scale), pca_window=pca_window)
     fc = None
+    mask_key = None
+    if mask is not None:
+        import hashlib
+        mask = np.asarray(mask, bool)
+        mask_key = hashlib.sha1(np.packbits(mask).tobytes() + str(mask.shape).encode()).hexdigest()[:16]
     start, resume = 0, None
     if cache and ds.mode != "r":
-        fc = _FeatureCache(ds, {k: (list(map(list, v)) if k == "ranges" else v) for k, v in kw.items()},
-                           checkpoint_s)
+        fc = _FeatureCache(ds, {**{k: (list(map(list, v)) if k == "ranges" else v) for k, v in kw.items()},
+                                **({"mask": mask_key} if mask_key else {})}, checkpoint_s)
         done = fc.load_done()
         if done is not None and done["features"].shape[0] == V * L:
             t0 = time.perf_counter()
@@ -475,7 +496,7 @@ def dataset_features(ds, *, bins: int = _D.bins, ranges=_D.ranges, window=_D.win
     fields = _prefetched(read, n_left) if prefetch else (read(i) for i in range(n_left))
     ckpt = None if fc is None else (lambda n, arrays: fc.checkpoint(n, arrays, V))
     df = features_from_fields(fields, (V, L), progress=progress, source=str(ds.path), start=start,
-                              resume=resume, checkpoint=ckpt, **kw)
+                              resume=resume, checkpoint=ckpt, mask=mask, **kw)
     df.resumed_from = start
     if fc is not None:
         fc.finish(df)

@@ -39,3 +39,6 @@ class SegmentOptions:
     max_iter: int = option(300, "K-means iterations", cli=False)
     cache: bool = option(True, "reuse (or resume) the features of an earlier pass with the same settings",
                          flag="--no-cache")
+    mask: str | object = option("dataset", "pixels counted in the histograms: 'dataset' (default: the dataset's "
+                                           "stored mask, if any), 'none' or a mask file (image, non-zero inside, or "
+                                           ".npy); in core also a bool (H, W) array")

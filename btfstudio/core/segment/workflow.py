@@ -100,8 +100,9 @@ def segment_dataset(ds, n_clusters=None, *, options: SegmentOptions | None = Non
     options : SegmentOptions, optional
         Every setting (default ``SegmentOptions()``): features (``bins``, ``ranges``, ``window``, ``step``,
         ``scale``, ``pca_window``; see :func:`dataset_features`), ``cache`` (reuse or resume the features of
-        an earlier pass with the same settings), and the settings of :func:`segment` (``energy``,
-        ``k_max``, ``variance_fraction``, ``seed``, ...).
+        an earlier pass with the same settings), ``mask`` ('dataset': the dataset's stored mask, if any;
+        'none', a file or bool (H, W): the histograms count the pixels inside only, :mod:`btfstudio.core.masks`)
+        and the settings of :func:`segment` (``energy``, ``k_max``, ``variance_fraction``, ``seed``, ...).
     save : bool
         Store a new version of the derived product ``segmentation``.
     **overrides
@@ -118,15 +119,18 @@ def segment_dataset(ds, n_clusters=None, *, options: SegmentOptions | None = Non
     p_feat = progress.sub(0.0, 0.8) if progress is not None else None
     p_seg = progress.sub(0.8, 1.0) if progress is not None else None
     t0 = time.perf_counter()
+    from ..masks import resolve_mask
+    m, mask_source = resolve_mask(ds, o.mask)
     df = dataset_features(ds, bins=o.bins, ranges=o.ranges, window=o.window, step=o.step, scale=o.scale,
-                          pca_window=o.pca_window, cache=o.cache, progress=p_feat)
+                          pca_window=o.pca_window, cache=o.cache, progress=p_feat, mask=m)
     t1 = time.perf_counter()
     seg = segment(df.features, df.shape, o.clusters, patches=df.patches, mean_lab=df.mean_lab, progress=p_seg,
                   energy=o.energy, eigen_power=o.eigen_power, auto_method=o.auto_method, k_min=o.k_min,
                   k_max=o.k_max, max_size=o.max_size, variance_fraction=o.variance_fraction, seed=o.seed,
                   n_init=o.n_init, max_iter=o.max_iter)
     t2 = time.perf_counter()
-    seg.params.update({"features": df.spec.as_dict(), "pca_window": o.pca_window})
+    seg.params.update({"features": df.spec.as_dict(), "pca_window": o.pca_window, "mask": mask_source,
+                       "mask_pixels": None if m is None else int(m.sum())})
     seg.attrs.update({"seconds_features": round(t1 - t0, 3), "seconds_clustering": round(t2 - t1, 3),
                       "features_cached": bool(df.cached), "features_resumed_from_view": int(df.resumed_from),
                       "reviewed": False})

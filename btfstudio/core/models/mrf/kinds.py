@@ -20,6 +20,7 @@ def _fit(kind):
         m = fit_btf_model(dataset_path, kinds, options=options, progress=progress)
         out = m.info()
         out["model"] = str(m.path)
+        out["path"] = str(m.path)
         return out
     return fit
 

@@ -19,7 +19,7 @@ def _fit(kind):
         run = run or ReflectanceRunOptions()
         with open_dataset(dataset_path, "a") as ds:
             r = fit_model(ds, kind, options=options, views=None if run.views is None else list(run.views),
-                          progress=progress, resume=run.resume)
+                          progress=progress, resume=run.resume, mask=run.mask)
         r.pop("model", None)
         r.pop("mae_images", None)
         return r

@@ -71,6 +71,10 @@ class ReflectanceRunOptions:
 
     views: tuple | None = option(None, "view indices to model (default: all reflectance fields)", kind="ints")
     resume: bool = option(True, "resume an interrupted run from its checkpoint (else discard it)", flag="--no-resume")
+    mask: str | object = option("dataset", "pixels fitted: 'dataset' (default: the dataset's stored mask, if any), "
+                                           "'none' or a mask file (image, non-zero inside, or .npy); outside, the "
+                                           "model is zero and the MAE is computed inside only; in core also a bool "
+                                           "(H, W) array")
 
 
 #: The options class of each reflectance kind.
