@@ -10,18 +10,8 @@ def register(sub):
     p = sub.add_parser("rectify", help="rectify a capture session's raw frames into a BTF dataset")
     p.add_argument("session", help="capture session folder (journal.jsonl + frames/)")
     p.add_argument("--out", required=True, help="dataset folder to create or continue")
-    p.add_argument("--size", type=int, default=256, help="rectified image side in px (default 256)")
-    p.add_argument("--method", choices=("auto", "markers", "hough"), default="auto",
-                   help="holder detection: ArUco markers, the thesis' Hough lines, or markers then Hough")
-    p.add_argument("--refine", choices=("lines", "subpix", "none"), default="lines",
-                   help="marker corner refinement (edge-line fits are the most accurate)")
-    p.add_argument("--min-markers", type=int, default=4)
-    p.add_argument("--max-residual", type=float, default=1.0, help="flag frames above this RMSE (raw px)")
-    p.add_argument("--max-blur", type=float, default=3.0, help="flag frames above this edge blur sigma (px)")
-    p.add_argument("--max-saturated", type=float, default=0.01, help="flag above this clipped fraction")
-    p.add_argument("--min-signal", type=float, default=0.02, help="flag frames darker than this (99.9th pct)")
-    p.add_argument("--supersample", type=int, default=0, help="warp supersampling (0 = automatic, area-correct)")
-    p.add_argument("--detect-max-side", type=int, default=2400, help="detect on a copy at most this large")
+    from ..core.rectify.options import RectifyParams
+    O.add_options(p, RectifyParams)
     p.add_argument("--demosaic", choices=("bilinear", "half"), default="bilinear")
     p.add_argument("--colour", choices=("raw", "wb"), default="raw", help="camera raw RGB or white-balanced")
     p.add_argument("--flat", help="flat-field frame (uniform target) to divide by")
@@ -53,13 +43,10 @@ def open_session_any(path):
 
 def run(args):
     from ..core.geometry import sampling
-    from ..core.rectify.frame import RectifyParams
     from ..core.rectify.batch import rectify_session
+    from ..core.rectify.options import RectifyParams
 
-    params = RectifyParams(size=args.size, method=args.method, refine=args.refine, min_markers=args.min_markers,
-                           max_residual_px=args.max_residual, max_blur_px=args.max_blur,
-                           max_saturated_fraction=args.max_saturated, min_signal=args.min_signal,
-                           supersample=args.supersample, detect_max_side=args.detect_max_side).check()
+    params = O.options_from_args(RectifyParams, args).check()
     kw = {}
     if args.view_directions:
         kw["views"] = sampling(args.view_directions)

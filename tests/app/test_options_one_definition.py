@@ -6,6 +6,7 @@ field. The test walks every field of every options class:
   invocation gives back ``cls()``; flags built with other defaults give those back (the flags follow the class);
 * panel: ``panel.options()`` equals ``cls()``; a panel subclass whose ``DEFAULTS`` has every field changed
   shows those values (so no control keeps a literal of its own);
+* rectify (``RectifyParams``, the same way; its core functions take the instance, ``params=RectifyParams()``);
 * core: every parameter of the stage functions (and the lower-level ones taking the same option by name)
   that has a default has the field's default, and the stage function's settings come out as ``cls()``.
 """
@@ -20,6 +21,7 @@ from btfstudio.core.models.mrf.options import MRFOptions, MRFRunOptions
 from btfstudio.core.models.reflectance.options import (LMOptions, PLMCOptions, PLMOptions, ReflectanceRunOptions)
 from btfstudio.core.options import cli_fields
 from btfstudio.core.rangemap.options import RangeMapOptions
+from btfstudio.core.rectify.options import RectifyParams
 from btfstudio.core.segment.options import SegmentOptions
 
 
@@ -37,7 +39,7 @@ def _subparser(argv):
 
 def _cli_cases():
     from btfstudio.core.models.registry import get_kind, model_kinds
-    cases = [(["segment"], SegmentOptions), (["rangemap"], RangeMapOptions)]
+    cases = [(["segment"], SegmentOptions), (["rangemap"], RangeMapOptions), (["rectify"], RectifyParams)]
     for name in model_kinds():
         k = get_kind(name)
         cases.append((["fit", name], k.options))
@@ -99,12 +101,12 @@ def test_cli_defaults_are_the_dataclass_fields(argv, cls):
     p = _subparser(argv)
     for f in cli_fields(cls):
         assert p.get_default(f.name) == getattr(cls(), f.name), f"{' '.join(argv)} {O.flag_of(f)}"
-    args = p.parse_args(["DATASET"])
+    args = p.parse_args(["DATASET"] + (["--out", "OUT"] if argv == ["rectify"] else []))
     assert O.options_from_args(cls, args) == cls()
 
 
 @pytest.mark.parametrize("cls", [SegmentOptions, RangeMapOptions, LMOptions, PLMOptions, PLMCOptions, MRFOptions,
-                                 ReflectanceRunOptions, MRFRunOptions], ids=lambda c: c.__name__)
+                                 ReflectanceRunOptions, MRFRunOptions, RectifyParams], ids=lambda c: c.__name__)
 def test_cli_flags_follow_the_class(cls):
     """Flags built from another instance default to its values; given on the command line they are read back."""
     import argparse
@@ -192,7 +194,8 @@ PANELS = [("segmentation", "SegmentationPanel", SegmentOptions, None),
           ("models_mrf", "ModelsMRFPanel", MRFOptions, None),
           ("models_reflectance", "ModelsReflectancePanel", PLMCOptions, "plmc"),
           ("models_reflectance", "ModelsReflectancePanel", PLMOptions, "plm"),
-          ("models_reflectance", "ModelsReflectancePanel", LMOptions, "lm")]
+          ("models_reflectance", "ModelsReflectancePanel", LMOptions, "lm"),
+          ("rectify", "RectifyPanel", RectifyParams, None)]
 
 
 def _panel_options(p, kind):

@@ -39,6 +39,8 @@ class RectifyPanel(Panel):
     TITLE = "Rectify"
     ORDER = 25
     DESCRIPTION = "Find the holder in each raw frame, fit the homography, warp to head-on textures"
+    #: the options the controls start from (those it does not show are passed as they are)
+    DEFAULTS = RectifyParams()
 
     def __init__(self, ctx, parent=None):
         super().__init__(ctx, parent)
@@ -70,9 +72,11 @@ class RectifyPanel(Panel):
         form.addWidget(b2, 1, 2)
 
         opts = QHBoxLayout()
-        self.size_spin = add_row(opts, "Size", spin_box(16, 4096, 256, suffix=" px"))
+        d = self.DEFAULTS
+        self.size_spin = add_row(opts, "Size", spin_box(16, 4096, d.size, suffix=" px"))
         self.method_combo = add_row(opts, "Method", combo_box(
-            [("auto", "markers, else Hough lines"), ("markers", "ArUco markers"), ("hough", "Hough lines (thesis)")]))
+            [("auto", "markers, else Hough lines"), ("markers", "ArUco markers"), ("hough", "Hough lines (thesis)")],
+            current=d.method))
         self.colour_combo = add_row(opts, "Colour", combo_box([("raw", "camera raw RGB"), ("wb", "white-balanced")]))
         self.open_check = QCheckBox("open the dataset when done")
         self.open_check.setChecked(True)
@@ -201,7 +205,11 @@ class RectifyPanel(Panel):
 
     # ------------------------------------------------------------------ run
     def params(self) -> RectifyParams:
-        return RectifyParams(size=int(self.size_spin.value()), method=self.method_combo.currentData())
+        """The rectification options the controls say (the others as :attr:`DEFAULTS`)."""
+        import dataclasses
+        return dataclasses.replace(self.DEFAULTS, size=int(self.size_spin.value()), method=self.method_combo.currentData())
+
+    options = params
 
     def run_rectify(self):
         """Rectify the session into the output dataset in a background job; returns the Job."""

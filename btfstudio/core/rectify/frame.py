@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, asdict
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -54,78 +54,8 @@ FLAG_NAMES = ("underexposed", "no_holder", "markers_missing", "saturated", "blur
               "unreadable", "not_in_sampling")
 
 
-@dataclass
-class RectifyParams:
-    """Every knob of the rectification (speed vs accuracy).
-
-    Parameters
-    ----------
-    size : int
-        Output side in pixels for the sample square.
-    method : {"auto", "markers", "hough"}
-        ``auto``: markers, falling back to the Hough method when fewer than ``min_markers`` are found.
-    min_markers : int
-        Fewest markers accepted for a marker-based homography.
-    detect_max_side : int
-        Marker/Hough detection runs on a copy downscaled so that its longer side is at most this
-        (corners are refined at full resolution afterwards). 0 = never downscale.
-    refine : {"lines", "subpix", "none"}
-        Marker corner refinement: edge-line fits (most accurate), ``cv2.cornerSubPix``, or ArUco's own.
-    refine_iterations : int
-        Passes of the edge-line refinement.
-    hough_refine : bool
-        Refine the Hough lines by least-squares fits to sub-pixel edge points (False: the plain thesis
-        method, corners straight from the Hough accumulator's lines; the benchmark's baseline).
-    ransac : {"magsac", "ransac", "lmeds", "none"}
-        Outlier rejection for the homography.
-    ransac_threshold_px : float
-        Inlier threshold (raw px).
-    max_residual_px : float
-        Flag ``residual`` above this reprojection RMSE (raw px).
-    max_blur_px : float
-        Flag ``blur`` above this edge blur sigma (raw px).
-    max_saturated_fraction : float
-        Flag ``saturated`` above this fraction of clipped pixels in the sample area.
-    min_signal : float
-        Flag ``underexposed`` when the 99.9th percentile of the frame is below this (1 = white level).
-    supersample : int
-        Warp supersampling factor; 0 = automatic from the local Jacobian (area-correct).
-    max_supersample : int
-        Cap of the automatic factor.
-    margin_mm : float
-        Extra border around the sample included in the output (mm on each side; 0 = the sample only).
-    """
-
-    size: int = 256
-    method: str = "auto"
-    min_markers: int = 4
-    detect_max_side: int = 2400
-    refine: str = "lines"
-    refine_iterations: int = 2
-    hough_refine: bool = True
-    ransac: str = "ransac"
-    ransac_threshold_px: float = 1.0
-    max_residual_px: float = 1.0
-    max_blur_px: float = 3.0
-    max_saturated_fraction: float = 0.01
-    min_signal: float = 0.02
-    supersample: int = 0
-    max_supersample: int = 6
-    margin_mm: float = 0.0
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    def check(self) -> "RectifyParams":
-        if self.method not in ("auto", "markers", "hough"):
-            raise InputError("method", "'auto', 'markers' or 'hough'", repr(self.method))
-        if self.refine not in ("lines", "subpix", "none"):
-            raise InputError("refine", "'lines', 'subpix' or 'none'", repr(self.refine))
-        if self.ransac not in ("magsac", "ransac", "lmeds", "none"):
-            raise InputError("ransac", "'magsac', 'ransac', 'lmeds' or 'none'", repr(self.ransac))
-        if not (isinstance(self.size, (int, np.integer)) and 4 <= self.size <= 16384):
-            raise InputError("size", "an output size between 4 and 16384 px", repr(self.size))
-        return self
+# RectifyParams lives in .options (no OpenCV there, so the command line builds its flags cheaply)
+from .options import RectifyParams  # noqa: E402
 
 
 @dataclass
