@@ -1,9 +1,10 @@
 """The base class of every workstation panel.
 
 A panel is one workflow step in the sidebar of the main window (Data, Capture, Rectify, ...). It is a
-thin view over core functions: it collects parameters, starts the computation as a background job
-through ``self.ctx.jobs.submit`` and shows the result. Computation itself lives in ``btfstudio.core``
-so that the command line can reach it too.
+thin view over core functions: it collects parameters (its controls start from the stage's options
+dataclass, :mod:`btfstudio.core.options`; rows built with :mod:`btfstudio.app.forms`), starts the computation
+as a background job with :meth:`Panel.run_job` and shows the result. Computation itself lives in
+``btfstudio.core`` so that the command line can reach it too.
 
 To add a panel, create a module ``btfstudio/app/panels/<name>.py`` that defines a subclass of
 :class:`Panel` and assigns it to a module-level ``PANEL``::
