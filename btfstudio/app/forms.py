@@ -13,9 +13,10 @@ are appended.
 """
 from __future__ import annotations
 
-from PySide6.QtWidgets import QBoxLayout, QComboBox, QDoubleSpinBox, QFormLayout, QGridLayout, QLabel, QSpinBox
+from PySide6.QtWidgets import (QBoxLayout, QComboBox, QDoubleSpinBox, QFormLayout, QGridLayout, QLabel, QLineEdit,
+                               QPushButton, QSpinBox, QVBoxLayout, QWidget)
 
-__all__ = ["spin_box", "combo_box", "add_row", "SEED_MAX"]
+__all__ = ["spin_box", "combo_box", "add_row", "path_row", "column", "SEED_MAX"]
 
 #: Largest seed a seed spin box offers.
 SEED_MAX = 2 ** 31 - 1
@@ -86,3 +87,29 @@ def add_row(layout, label, widget, *, tooltip: str = "", row: int | None = None,
     else:
         raise TypeError(f"add_row: a form, grid or box layout, not {type(layout).__name__}")
     return widget
+
+
+def path_row(grid: QGridLayout, row: int, label: str, text: str = "", *, placeholder: str = "",
+             on_browse=None, button: str = "Browse…") -> QLineEdit:
+    """A path row of ``grid``: ``label`` | a line edit holding ``text`` | a Browse button calling ``on_browse``."""
+    edit = QLineEdit(text)
+    if placeholder:
+        edit.setPlaceholderText(placeholder)
+    b = QPushButton(button)
+    if on_browse is not None:
+        b.clicked.connect(on_browse)
+    grid.addWidget(QLabel(label), row, 0)
+    grid.addWidget(edit, row, 1)
+    grid.addWidget(b, row, 2)
+    edit.browse_button = b
+    return edit
+
+
+def column(title: str | None = None) -> tuple[QWidget, QVBoxLayout]:
+    """A widget with a margin-less vertical layout (a panel's column), optionally headed by a ``title`` label."""
+    w = QWidget()
+    lay = QVBoxLayout(w)
+    lay.setContentsMargins(0, 0, 0, 0)
+    if title is not None:
+        lay.addWidget(QLabel(title))
+    return w, lay

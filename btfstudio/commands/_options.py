@@ -95,20 +95,14 @@ def parse_value(kind: str | None, text, what: str, default=None):
         if k < 1:
             raise InputError(what, "'auto' or a positive integer", repr(text))
         return k
-    if kind == "auto_float":
-        if text == "auto":
-            return "auto"
+    if kind in ("auto_float", "auto_none_float"):
+        words = {"auto": "auto", "none": None} if kind == "auto_none_float" else {"auto": "auto"}
+        if text in words:
+            return words[text]
         try:
             return float(text)
         except ValueError:
-            raise InputError(what, "'auto' or a number", repr(text)) from None
-    if kind == "auto_none_float":
-        if text in ("auto", "none"):
-            return None if text == "none" else "auto"
-        try:
-            return float(text)
-        except ValueError:
-            raise InputError(what, "'auto', 'none' or a number", repr(text)) from None
+            raise InputError(what, " or ".join([f"'{w}'" for w in words] + ["a number"]), repr(text)) from None
     return text
 
 

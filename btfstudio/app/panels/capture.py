@@ -24,7 +24,7 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QGridLayout, Q
 from PySide6.QtCore import Qt
 
 from ...core.errors import BTFStudioError, Cancelled
-from ..forms import add_row, spin_box
+from ..forms import add_row, column, path_row, spin_box
 from ..jobs import format_eta
 from ..widgets import ImageCanvas
 from .base import Panel
@@ -152,13 +152,9 @@ class CapturePanel(Panel):
         self.estimate_label = QLabel("")
         self.estimate_label.setWordWrap(True)
         f.addWidget(self.estimate_label, 1, 0, 1, 3)
-        f.addWidget(QLabel("Session"), 2, 0)
-        self.out_edit = QLineEdit(str(self.ctx.settings.value("capture/out", "") or ""))
-        self.out_edit.setPlaceholderText("session folder to create (or an existing session to resume)")
-        f.addWidget(self.out_edit, 2, 1)
-        b = QPushButton("Browse…")
-        b.clicked.connect(self._browse)
-        f.addWidget(b, 2, 2)
+        self.out_edit = path_row(f, 2, "Session", str(self.ctx.settings.value("capture/out", "") or ""),
+                                 placeholder="session folder to create (or an existing session to resume)",
+                                 on_browse=self._browse)
         row = QHBoxLayout()
         self.start_btn = QPushButton("Start")
         self.start_btn.clicked.connect(self.start)
@@ -182,17 +178,13 @@ class CapturePanel(Panel):
         lw.setLayout(left)
         # right: preview and messages
         right = QSplitter(Qt.Vertical)
-        pv = QWidget()
-        pl = QVBoxLayout(pv)
-        pl.setContentsMargins(0, 0, 0, 0)
+        pv, pl = column()
         self.preview = ImageCanvas(min_size=240)
         self.preview_label = QLabel("last frame: none")
         pl.addWidget(self.preview_label)
         pl.addWidget(self.preview, 1)
         right.addWidget(pv)
-        mw = QWidget()
-        ml = QVBoxLayout(mw)
-        ml.setContentsMargins(0, 0, 0, 0)
+        mw, ml = column()
         ml.addWidget(QLabel("Faults and messages"))
         self.messages = QListWidget()
         ml.addWidget(self.messages)

@@ -19,14 +19,15 @@ from pathlib import Path
 
 import numpy as np
 from PySide6.QtCore import Qt, Slot
-from PySide6.QtWidgets import (QAbstractItemView, QFileDialog, QHBoxLayout, QHeaderView, QLabel,
-                               QListWidget, QMenu, QPushButton, QSlider, QSplitter,
-                               QTableWidget, QTableWidgetItem, QToolButton, QVBoxLayout, QWidget, QDialog)
+from PySide6.QtWidgets import (QAbstractItemView, QFileDialog, QHBoxLayout, QHeaderView, QLabel, QListWidget,
+                               QMenu, QPushButton, QSlider, QSplitter, QTableWidget, QTableWidgetItem,
+                               QToolButton, QVBoxLayout, QDialog)
 
 from ...core import browse, display
 from ...core.errors import Cancelled
 from .. import importers
 from ..dialogs import show_message
+from ..forms import column
 from ..widgets import ImageCanvas, PolarPlot, size_text
 from .base import Panel
 
@@ -79,9 +80,7 @@ class DataPanel(Panel):
         top.addWidget(self.title_label, 1)
 
         # left: pickers and polar plot
-        left = QWidget()
-        ll = QVBoxLayout(left)
-        ll.setContentsMargins(0, 0, 0, 0)
+        left, ll = column()
         ll.addWidget(QLabel("View"))
         self.view_list = QListWidget()
         self.view_list.setObjectName("view_list")
@@ -101,9 +100,7 @@ class DataPanel(Panel):
         left.setMinimumWidth(190)
 
         # centre: image and exposure
-        centre = QWidget()
-        cl = QVBoxLayout(centre)
-        cl.setContentsMargins(0, 0, 0, 0)
+        centre, cl = column()
         self.image_title = QLabel("")
         cl.addWidget(self.image_title)
         self.image_canvas = ImageCanvas()
@@ -133,9 +130,7 @@ class DataPanel(Panel):
         cl.addWidget(self.hover_label)
 
         # right: ABRDF and info
-        right = QWidget()
-        rl = QVBoxLayout(right)
-        rl.setContentsMargins(0, 0, 0, 0)
+        right, rl = column()
         self.abrdf_title = QLabel("ABRDF: click a pixel of the image")
         rl.addWidget(self.abrdf_title)
         self.abrdf_canvas = ImageCanvas(x_label="view index →", y_label="light index →")

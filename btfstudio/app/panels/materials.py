@@ -20,7 +20,7 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QGridLayout, Q
                                QHBoxLayout, QLabel, QLineEdit, QPushButton, QVBoxLayout, QWidget)
 
 from ...core import display
-from ..forms import SEED_MAX, add_row, combo_box, spin_box
+from ..forms import SEED_MAX, add_row, column, combo_box, spin_box
 from ..widgets import ImageCanvas
 from .base import Panel
 
@@ -107,9 +107,7 @@ class MaterialsPanel(Panel):
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
         from ...core.materials import DESCRIPTIONS, PRESETS
-        left = QWidget()
-        ll = QVBoxLayout(left)
-        ll.setContentsMargins(0, 0, 0, 0)
+        left, ll = column()
 
         mat_box = QGroupBox("Material")
         g = QGridLayout(mat_box)
@@ -171,9 +169,7 @@ class MaterialsPanel(Panel):
         ll.addWidget(sim_box)
         ll.addStretch(1)
 
-        centre = QWidget()
-        cl = QVBoxLayout(centre)
-        cl.setContentsMargins(0, 0, 0, 0)
+        centre, cl = column()
         self.status_label = QLabel("")
         cl.addWidget(self.status_label)
         self.canvas = ImageCanvas(min_size=256)

@@ -28,7 +28,7 @@ from PySide6.QtCore import QSize, Qt
 from PySide6.QtGui import QIcon, QPixmap
 from PySide6.QtWidgets import (QAbstractItemView, QCheckBox, QComboBox, QHBoxLayout, QHeaderView, QLabel,
                                QLineEdit, QListView, QListWidget, QListWidgetItem, QPlainTextEdit, QPushButton,
-                               QSplitter, QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
+                               QSplitter, QTableWidget, QTableWidgetItem, QVBoxLayout)
 
 from ...core import display
 from ...core.errors import InputError
@@ -37,7 +37,7 @@ from ...core.models.mrf.model import fit_btf_model, load_btf_model, save_btf_mod
 from ...core.models.mrf.options import MRFOptions
 from ...core.models.mrf.subspace import KINDS
 from ...core.options import resolve
-from ..forms import SEED_MAX, add_row, combo_box, spin_box
+from ..forms import SEED_MAX, add_row, column, combo_box, spin_box
 from ..widgets import ImageCanvas, qimage_from_rgb8
 from .base import Panel
 
@@ -148,9 +148,7 @@ class ModelsMRFPanel(Panel):
         vers.addWidget(self.summary_label, 2)
 
         # left: table + parameters
-        left = QWidget()
-        ll = QVBoxLayout(left)
-        ll.setContentsMargins(0, 0, 0, 0)
+        left, ll = column()
         self.table = QTableWidget(0, 6)
         self.table.setObjectName("subspace_table")
         self.table.setHorizontalHeaderLabels(["subspace", "representative", "kind", "regularised", "η (finest)",
@@ -175,9 +173,7 @@ class ModelsMRFPanel(Panel):
         ll.addWidget(self.params_text, 3)
 
         # right: large original vs synthesis of the selected subspace
-        right = QWidget()
-        rl = QVBoxLayout(right)
-        rl.setContentsMargins(0, 0, 0, 0)
+        right, rl = column()
         self.pair_label = QLabel("original representative | synthesis")
         rl.addWidget(self.pair_label)
         row = QHBoxLayout()
@@ -298,19 +294,22 @@ class ModelsMRFPanel(Panel):
         return resolve(MRFOptions, self.DEFAULTS, n_levels=self.levels_spin.value(), orders=self._orders(),
                        seed=self.seed_spin.value())
 
-    def _fit_args(self):
-        kinds = list(self.kinds) if self.kinds else self.kind_combo.currentData()
-        return kinds, self.options()
+    def _fit_args(self, what: str):
+        """(kinds, options) of the next fit or accept, or None (logged) when the CAR orders are bad."""
+        try:
+            return (list(self.kinds) if self.kinds else self.kind_combo.currentData()), self.options()
+        except InputError as exc:
+            self.ctx.log(f"MRF {what}: {exc}", "warning")
+            return None
 
     def fit(self):
         """Fit with the kinds chosen per subspace, as a preview (not stored); returns the Job."""
         if self.ds is None:
             return None
-        try:
-            kinds, o = self._fit_args()
-        except InputError as exc:
-            self.ctx.log(f"MRF fit: {exc}", "warning")
+        args = self._fit_args("fit")
+        if args is None:
             return None
+        kinds, o = args
         return self.run_job(fit_btf_model, str(self.ds.path), kinds, options=o, save=False, title="Fit MRF model",
                             what="MRF fit", done=lambda m: self._on_fitted(m, False))
 
@@ -322,11 +321,10 @@ class ModelsMRFPanel(Panel):
         fitted with the current settings and stored."""
         if self.ds is None or (self.model is None and not self.kinds):
             return None
-        try:
-            kinds, o = self._fit_args()
-        except InputError as exc:
-            self.ctx.log(f"MRF accept: {exc}", "warning")
+        args = self._fit_args("accept")
+        if args is None:
             return None
+        kinds, o = args
         m = self.model
         if m is not None and m.fit_options == o:
             return self.run_job(save_btf_model, str(self.ds.path), m, kinds, title="Accept MRF model",

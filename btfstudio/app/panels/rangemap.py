@@ -27,7 +27,7 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QGridLayout, QGroupBox, QHB
 from ...core.options import resolve
 from ...core.rangemap import pictures as P
 from ...core.rangemap.options import RangeMapOptions
-from ..forms import add_row, combo_box, spin_box
+from ..forms import add_row, column, combo_box, spin_box
 from ..widgets import ImageCanvas, PolarPlot
 from .base import Panel
 
@@ -58,9 +58,7 @@ class RangeMapPanel(Panel):
 
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
-        left = QWidget()
-        ll = QVBoxLayout(left)
-        ll.setContentsMargins(0, 0, 0, 0)
+        left, ll = column()
         ll.addWidget(QLabel("View"))
         self.view_combo = QComboBox()
         self.view_combo.setObjectName("view_combo")

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from PySide6.QtCore import Qt
 from PySide6.QtGui import QColor
-from PySide6.QtWidgets import (QCheckBox, QFileDialog, QGridLayout, QHBoxLayout, QLabel, QLineEdit,
+from PySide6.QtWidgets import (QCheckBox, QFileDialog, QGridLayout, QHBoxLayout, QLabel,
                                QListWidget, QListWidgetItem, QPushButton, QSplitter, QVBoxLayout, QWidget)
 
 from ...core.colour import to_srgb8
@@ -28,7 +28,7 @@ from ...core.errors import BTFStudioError, Cancelled
 from ...core.rectify.frame import RectifyParams
 from ...core.rectify.batch import frame_overview, inspect_frame, rectify_session, session_records
 from ...core.rectify.session import open_session_or_folder as _open_session
-from ..forms import add_row, combo_box, spin_box
+from ..forms import add_row, column, combo_box, path_row, spin_box
 from ..widgets import ImageCanvas
 from .base import Panel
 
@@ -55,21 +55,12 @@ class RectifyPanel(Panel):
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
         form = QGridLayout()
-        form.addWidget(QLabel("Session"), 0, 0)
-        self.session_edit = QLineEdit(str(self.ctx.settings.value("rectify/session", "") or ""))
-        self.session_edit.setPlaceholderText("capture session folder (journal.jsonl + frames/)")
+        self.session_edit = path_row(form, 0, "Session", str(self.ctx.settings.value("rectify/session", "") or ""),
+                                     placeholder="capture session folder (journal.jsonl + frames/)",
+                                     on_browse=self._browse_session)
         self.session_edit.editingFinished.connect(self.load_session)
-        form.addWidget(self.session_edit, 0, 1)
-        b = QPushButton("Browse…")
-        b.clicked.connect(self._browse_session)
-        form.addWidget(b, 0, 2)
-        form.addWidget(QLabel("Output dataset"), 1, 0)
-        self.out_edit = QLineEdit(str(self.ctx.settings.value("rectify/out", "") or ""))
-        self.out_edit.setPlaceholderText("dataset folder to create or continue (*.btfd)")
-        form.addWidget(self.out_edit, 1, 1)
-        b2 = QPushButton("Browse…")
-        b2.clicked.connect(self._browse_out)
-        form.addWidget(b2, 1, 2)
+        self.out_edit = path_row(form, 1, "Output dataset", str(self.ctx.settings.value("rectify/out", "") or ""),
+                                 placeholder="dataset folder to create or continue (*.btfd)", on_browse=self._browse_out)
 
         opts = QHBoxLayout()
         d = self.DEFAULTS
@@ -111,9 +102,7 @@ class RectifyPanel(Panel):
         il.addWidget(self.frame_label, 2, 0, 1, 2)
 
         # lists
-        lists = QWidget()
-        ll = QVBoxLayout(lists)
-        ll.setContentsMargins(0, 0, 0, 0)
+        lists, ll = column()
         ll.addWidget(QLabel("Frames"))
         self.frame_list = QListWidget()
         self.frame_list.setObjectName("frame_list")

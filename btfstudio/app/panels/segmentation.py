@@ -22,16 +22,16 @@ from __future__ import annotations
 import numpy as np
 from PySide6.QtCore import QSize, Qt
 from PySide6.QtGui import QColor, QIcon, QKeySequence, QPixmap, QShortcut
-from PySide6.QtWidgets import (QComboBox, QFormLayout, QGridLayout, QGroupBox, QHBoxLayout, QLabel,
-                               QLineEdit, QListView, QListWidget, QListWidgetItem, QMessageBox,
-                               QPlainTextEdit, QPushButton, QSplitter, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QComboBox, QFormLayout, QGridLayout, QGroupBox, QHBoxLayout, QLabel, QLineEdit,
+                               QListView, QListWidget, QListWidgetItem, QMessageBox, QPlainTextEdit,
+                               QPushButton, QSplitter, QVBoxLayout)
 
 from ...core import display
 from ...core import segment as S
 from ...core.errors import BTFStudioError
 from ...core.options import resolve
 from ...core.segment.options import SegmentOptions
-from ..forms import SEED_MAX, add_row, spin_box
+from ..forms import SEED_MAX, add_row, column, spin_box
 from ..widgets import ImageCanvas, qimage_from_rgb8
 from .base import Panel
 
@@ -81,9 +81,7 @@ class SegmentationPanel(Panel):
         top.addWidget(self.version_combo, 1)
 
         # centre: index picture + info
-        centre = QWidget()
-        cl = QVBoxLayout(centre)
-        cl.setContentsMargins(0, 0, 0, 0)
+        centre, cl = column()
         self.summary_label = QLabel("No segmentation")
         cl.addWidget(self.summary_label)
         self.index_canvas = ImageCanvas(x_label="view →", y_label="light →", min_size=240)
@@ -98,9 +96,7 @@ class SegmentationPanel(Panel):
         cl.addWidget(self.hover_label)
 
         # right: image preview, clusters, edits, save
-        right = QWidget()
-        rl = QVBoxLayout(right)
-        rl.setContentsMargins(0, 0, 0, 0)
+        right, rl = column()
         self.preview_label = QLabel("image")
         rl.addWidget(self.preview_label)
         self.preview = ImageCanvas(min_size=160)

@@ -38,26 +38,11 @@ so that importing the package (or its options) stays cheap.
 """
 from __future__ import annotations
 
-import importlib
+from ..lazy import lazy_exports
 
 _ROOMS = {
     "workflow": ("RangeMapResult", "estimate_range_map", "sfs_from_dataset", "compare_with_truth", "select_lights",
                  "range_map_from_dataset", "compare_methods", "load_ground_truth", "height_spacing"),
     "pictures": ("normal_rgb", "height_gray", "hillshade", "error_rgb", "relief_3d", "result_pictures"),
 }
-_WHERE = {name: room for room, names in _ROOMS.items() for name in names}
-
-__all__ = sorted(_WHERE)
-
-
-def __getattr__(name):
-    room = _WHERE.get(name)
-    if room is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{room}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__, __all__ = lazy_exports(__name__, globals(), _ROOMS)

@@ -33,7 +33,7 @@ so that importing the package (or its options) stays cheap.
 """
 from __future__ import annotations
 
-import importlib
+from ..lazy import lazy_exports
 
 _ROOMS = {
     "features": ("DEFAULT_RANGES", "FeatureSpec", "DatasetFeatures", "lab_cumulative_histograms",
@@ -45,19 +45,4 @@ _ROOMS = {
     "pictures": ("PALETTE", "cluster_colours", "index_image", "representative_montage"),
     "workflow": ("segment", "segment_dataset", "segment_path"),
 }
-_WHERE = {name: room for room, names in _ROOMS.items() for name in names}
-
-__all__ = sorted(_WHERE)
-
-
-def __getattr__(name):
-    room = _WHERE.get(name)
-    if room is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{room}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__, __all__ = lazy_exports(__name__, globals(), _ROOMS)
