@@ -20,24 +20,17 @@ from pathlib import Path
 import numpy as np
 from PySide6.QtCore import Qt
 from PySide6.QtGui import QColor
-from PySide6.QtWidgets import (QCheckBox, QFileDialog, QGridLayout, QHBoxLayout, QLabel, QLineEdit,
+from PySide6.QtWidgets import (QCheckBox, QFileDialog, QGridLayout, QHBoxLayout, QLabel,
                                QListWidget, QListWidgetItem, QPushButton, QSplitter, QVBoxLayout, QWidget)
 
 from ...core.colour import to_srgb8
 from ...core.errors import BTFStudioError, Cancelled
 from ...core.rectify.frame import RectifyParams
 from ...core.rectify.batch import frame_overview, inspect_frame, rectify_session, session_records
-from ..forms import add_row, combo_box, spin_box
+from ...core.rectify.session import open_session_or_folder as _open_session
+from ..forms import add_row, column, combo_box, path_row, spin_box
 from ..widgets import ImageCanvas
 from .base import Panel
-
-
-def _open_session(path):
-    try:
-        from ...hardware.capture import open_session
-        return open_session(path)
-    except Exception:
-        return Path(path)
 
 
 class RectifyPanel(Panel):
@@ -46,6 +39,8 @@ class RectifyPanel(Panel):
     TITLE = "Rectify"
     ORDER = 25
     DESCRIPTION = "Find the holder in each raw frame, fit the homography, warp to head-on textures"
+    #: the options the controls start from (those it does not show are passed as they are)
+    DEFAULTS = RectifyParams()
 
     def __init__(self, ctx, parent=None):
         super().__init__(ctx, parent)
@@ -60,26 +55,19 @@ class RectifyPanel(Panel):
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
         form = QGridLayout()
-        form.addWidget(QLabel("Session"), 0, 0)
-        self.session_edit = QLineEdit(str(self.ctx.settings.value("rectify/session", "") or ""))
-        self.session_edit.setPlaceholderText("capture session folder (journal.jsonl + frames/)")
+        self.session_edit = path_row(form, 0, "Session", str(self.ctx.settings.value("rectify/session", "") or ""),
+                                     placeholder="capture session folder (journal.jsonl + frames/)",
+                                     on_browse=self._browse_session)
         self.session_edit.editingFinished.connect(self.load_session)
-        form.addWidget(self.session_edit, 0, 1)
-        b = QPushButton("Browse…")
-        b.clicked.connect(self._browse_session)
-        form.addWidget(b, 0, 2)
-        form.addWidget(QLabel("Output dataset"), 1, 0)
-        self.out_edit = QLineEdit(str(self.ctx.settings.value("rectify/out", "") or ""))
-        self.out_edit.setPlaceholderText("dataset folder to create or continue (*.btfd)")
-        form.addWidget(self.out_edit, 1, 1)
-        b2 = QPushButton("Browse…")
-        b2.clicked.connect(self._browse_out)
-        form.addWidget(b2, 1, 2)
+        self.out_edit = path_row(form, 1, "Output dataset", str(self.ctx.settings.value("rectify/out", "") or ""),
+                                 placeholder="dataset folder to create or continue (*.btfd)", on_browse=self._browse_out)
 
         opts = QHBoxLayout()
-        self.size_spin = add_row(opts, "Size", spin_box(16, 4096, 256, suffix=" px"))
+        d = self.DEFAULTS
+        self.size_spin = add_row(opts, "Size", spin_box(16, 4096, d.size, suffix=" px"))
         self.method_combo = add_row(opts, "Method", combo_box(
-            [("auto", "markers, else Hough lines"), ("markers", "ArUco markers"), ("hough", "Hough lines (thesis)")]))
+            [("auto", "markers, else Hough lines"), ("markers", "ArUco markers"), ("hough", "Hough lines (thesis)")],
+            current=d.method))
         self.colour_combo = add_row(opts, "Colour", combo_box([("raw", "camera raw RGB"), ("wb", "white-balanced")]))
         self.open_check = QCheckBox("open the dataset when done")
         self.open_check.setChecked(True)
@@ -114,9 +102,7 @@ class RectifyPanel(Panel):
         il.addWidget(self.frame_label, 2, 0, 1, 2)
 
         # lists
-        lists = QWidget()
-        ll = QVBoxLayout(lists)
-        ll.setContentsMargins(0, 0, 0, 0)
+        lists, ll = column()
         ll.addWidget(QLabel("Frames"))
         self.frame_list = QListWidget()
         self.frame_list.setObjectName("frame_list")
@@ -208,7 +194,11 @@ class RectifyPanel(Panel):
 
     # ------------------------------------------------------------------ run
     def params(self) -> RectifyParams:
-        return RectifyParams(size=int(self.size_spin.value()), method=self.method_combo.currentData())
+        """The rectification options the controls say (the others as :attr:`DEFAULTS`)."""
+        import dataclasses
+        return dataclasses.replace(self.DEFAULTS, size=int(self.size_spin.value()), method=self.method_combo.currentData())
+
+    options = params
 
     def run_rectify(self):
         """Rectify the session into the output dataset in a background job; returns the Job."""
