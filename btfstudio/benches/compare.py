@@ -28,8 +28,9 @@ HELP = "Compare panel: frames per second while orbiting (adaptive resolution vs 
 
 def add_arguments(p):
     p.add_argument("dataset", nargs="?", default=None, help="a dataset (with fitted models, ideally)")
-    p.add_argument("--window", default="1366x768", help="window WIDTHxHEIGHT (default 1366x768)")
-    p.add_argument("--panes", type=int, default=4, choices=(1, 2, 4))
+    p.add_argument("--window-size", default="1366x768", metavar="WxH",
+                   help="the workstation window in pixels (default 1366x768)")
+    p.add_argument("--pane-count", type=int, default=4, choices=(1, 2, 4), help="panes (default 4)")
     p.add_argument("--frames", type=int, default=30, help="frames timed per mode (default 30)")
     p.add_argument("--step", type=float, default=6.0, help="degrees of orbit per frame (default 6)")
 
@@ -69,7 +70,10 @@ def run(args):
     if not has_display() and os.environ.get("QT_QPA_PLATFORM") not in ("xcb", "wayland"):
         raise InputError("$DISPLAY", "a display with OpenGL for the Compare panel (run under xvfb-run)", "none")
     os.environ.setdefault("QT_QPA_PLATFORM", "xcb")
-    w, h = (int(x) for x in str(args.window).lower().split("x"))
+    try:
+        w, h = (int(x) for x in str(args.window_size).lower().split("x"))
+    except ValueError:
+        raise InputError("--window-size", "WIDTHxHEIGHT in pixels", repr(args.window_size)) from None
     app = QApplication.instance() or QApplication(["btfstudio-bench"])
     tmp = tempfile.TemporaryDirectory(prefix="btfstudio-bench-compare-")
     dataset = args.dataset
@@ -89,7 +93,7 @@ def run(args):
         win.show()
         ctx.open_dataset(dataset)
         panel = win.show_panel("Compare")
-        panel.set_layout(args.panes)
+        panel.set_layout(args.pane_count)
         panel._ensure_sources()
         if not ctx.jobs.wait_all(600):
             raise InputError(dataset, "sources prepared within 10 minutes", "still preparing")
