@@ -21,13 +21,12 @@ All rendering is :mod:`btfstudio.render`'s; this panel only chooses what to show
 """
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (QCheckBox, QFileDialog, QGridLayout, QHBoxLayout, QLabel, QPushButton, QSizePolicy,
-                               QSlider, QVBoxLayout, QWidget)
+                               QSlider, QVBoxLayout)
 
 from ...core.errors import BTFStudioError, InputError
 from ...render.scene import COMPARE_SOURCES
