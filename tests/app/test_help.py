@@ -17,7 +17,7 @@ def _readme_rows():
     rows = []
     for line in table.splitlines()[2:]:
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        step, panel = cells[0], re.sub(r"\s*\(.*\)$", "", cells[2])
+        step, panel = cells[0], re.split(r"\s*\(", cells[2])[0].strip()
         rows.append((step, panel))
     return rows
 

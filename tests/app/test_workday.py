@@ -454,7 +454,7 @@ def test_screenshot_command_reports_the_window_size(tmp_path):
     import sys
     png = tmp_path / "seg.png"
     out = subprocess.run([sys.executable, "-m", "btfstudio", "gui", "--screenshot", str(png), "--panel", "Segmentation",
-                          "--size", "1366x768", "--platform", "offscreen", "--json"], capture_output=True, text=True,
+                          "--window-size", "1366x768", "--platform", "offscreen", "--json"], capture_output=True, text=True,
                          timeout=300, cwd=str(Path(__file__).resolve().parents[2]))
     res = json.loads([ln for ln in out.stdout.splitlines() if ln.startswith("{")][-1])
     assert (res["width"], res["height"]) == (1366, 768) and png.stat().st_size > 10_000

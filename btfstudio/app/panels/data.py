@@ -19,13 +19,14 @@ from pathlib import Path
 
 import numpy as np
 from PySide6.QtCore import Qt, Slot
-from PySide6.QtWidgets import (QAbstractItemView, QFileDialog, QHBoxLayout, QHeaderView, QLabel,
-                               QListWidget, QMenu, QPushButton, QSizePolicy, QSlider, QSplitter,
-                               QTableWidget, QTableWidgetItem, QToolButton, QVBoxLayout, QWidget, QDialog)
+from PySide6.QtWidgets import (QAbstractItemView, QFileDialog, QHBoxLayout, QHeaderView, QLabel, QListWidget,
+                               QMenu, QPushButton, QSizePolicy, QSlider, QSplitter, QTableWidget, QTableWidgetItem,
+                               QToolButton, QVBoxLayout, QDialog)
 
 from ...core import browse, display
 from ...core.errors import Cancelled
 from .. import importers
+from ..forms import column
 from ..widgets import ImageCanvas, MessageBar, PolarPlot, size_text
 from .base import Panel
 
@@ -92,9 +93,7 @@ class DataPanel(Panel):
         self.partial_banner.close_button.setVisible(False)
 
         # left: pickers and polar plot
-        left = QWidget()
-        ll = QVBoxLayout(left)
-        ll.setContentsMargins(0, 0, 0, 0)
+        left, ll = column()
         ll.addWidget(QLabel("View"))
         self.view_list = QListWidget()
         self.view_list.setObjectName("view_list")
@@ -114,9 +113,7 @@ class DataPanel(Panel):
         left.setMinimumWidth(190)
 
         # centre: image and exposure
-        centre = QWidget()
-        cl = QVBoxLayout(centre)
-        cl.setContentsMargins(0, 0, 0, 0)
+        centre, cl = column()
         self.image_title = QLabel("")
         cl.addWidget(self.image_title)
         self.image_canvas = ImageCanvas()
@@ -146,9 +143,7 @@ class DataPanel(Panel):
         cl.addWidget(self.hover_label)
 
         # right: ABRDF and info
-        right = QWidget()
-        rl = QVBoxLayout(right)
-        rl.setContentsMargins(0, 0, 0, 0)
+        right, rl = column()
         self.abrdf_title = QLabel("ABRDF: click a pixel of the image")
         rl.addWidget(self.abrdf_title)
         self.abrdf_canvas = ImageCanvas(x_label="view index →", y_label="light index →")

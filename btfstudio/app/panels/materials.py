@@ -21,7 +21,7 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QGridLayout, Q
                                QHBoxLayout, QLabel, QLineEdit, QPushButton, QVBoxLayout, QWidget)
 
 from ...core import display
-from ..forms import SEED_MAX, add_row, caption, combo_box, scroll_column, spin_box, splitter
+from ..forms import SEED_MAX, add_row, caption, column, combo_box, scroll_column, spin_box, splitter
 from ..widgets import ImageCanvas
 from .base import Panel
 
@@ -130,9 +130,7 @@ class MaterialsPanel(Panel):
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
         from ...core.materials import DESCRIPTIONS, PRESETS
-        left = QWidget()
-        ll = QVBoxLayout(left)
-        ll.setContentsMargins(0, 0, 0, 0)
+        left, ll = column()
 
         mat_box = QGroupBox("Material")
         g = QGridLayout(mat_box)

@@ -29,15 +29,17 @@ import numpy as np
 from PySide6.QtCore import QSize, Qt
 from PySide6.QtGui import QIcon, QPixmap
 from PySide6.QtWidgets import (QAbstractItemView, QCheckBox, QComboBox, QHBoxLayout, QHeaderView, QLabel,
-                               QLineEdit, QListView, QListWidget, QListWidgetItem, QPlainTextEdit, QPushButton,
-                               QSplitter, QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
+                               QLineEdit, QListView, QListWidget, QListWidgetItem, QPushButton,
+                               QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
 
 from ...core import display
 from ...core.errors import BTFStudioError, InputError
 from ...core.models.mrf.car import CARModel
 from ...core.models.mrf.model import fit_btf_model, load_btf_model, save_btf_model, synthesize_subspaces  # noqa: F401
+from ...core.models.mrf.options import MRFOptions
 from ...core.models.mrf.subspace import KINDS
-from ..forms import SEED_MAX, add_row, caption, combo_box, spin_box, splitter
+from ...core.options import resolve
+from ..forms import SEED_MAX, add_row, caption, column, combo_box, spin_box, splitter
 from ..widgets import ImageCanvas, qimage_from_rgb8
 from .base import Panel
 
@@ -120,6 +122,8 @@ class ModelsMRFPanel(Panel):
     TITLE = "Models: MRF"
     ORDER = 55
     DESCRIPTION = "Probabilistic BTF model: per-subspace 2D CAR / 3D CAR / GMRF, syntheses, parameters, accept"
+    #: the options the controls start from (those it does not show are passed as they are)
+    DEFAULTS = MRFOptions()
 
     def __init__(self, ctx, parent=None):
         super().__init__(ctx, parent)
@@ -163,12 +167,13 @@ class ModelsMRFPanel(Panel):
             [(k, KIND_LABELS[k]) for k in KINDS],
             tooltip="set every subspace's kind (each can then be changed in the table)"))
         self.kind_combo.activated.connect(lambda _i: self.set_all_kinds(self.kind_combo.currentData()))
+        d = self.DEFAULTS
         self.levels_spin = add_row(top, "Levels", spin_box(
-            1, 6, 3, tooltip="Gaussian–Laplacian pyramid levels (thesis 7.3.4)"))
-        self.orders_edit = add_row(top, "CAR orders", QLineEdit("1,2,3"), tooltip=(
+            1, 6, d.n_levels, tooltip="Gaussian–Laplacian pyramid levels (thesis 7.3.4)"))
+        self.orders_edit = add_row(top, "CAR orders", QLineEdit(",".join(str(o) for o in d.orders)), tooltip=(
             "candidate causal neighbourhood orders, chosen by D_j (order 3 = 6 pixels)"))
         self.orders_edit.setMaximumWidth(90)
-        self.seed_spin = add_row(top, "Fit seed", spin_box(0, SEED_MAX, 0))
+        self.seed_spin = add_row(top, "Fit seed", spin_box(0, SEED_MAX, d.seed))
         self.fit_button = QPushButton("Fit")
         self.fit_button.clicked.connect(lambda: self.fit())
         top.addWidget(self.fit_button)
@@ -220,9 +225,7 @@ class ModelsMRFPanel(Panel):
         self.summary_label = caption("No model")
 
         # left: table + parameters
-        left = QWidget()
-        ll = QVBoxLayout(left)
-        ll.setContentsMargins(0, 0, 0, 0)
+        left, ll = column()
         self.table = QTableWidget(0, 6)
         self.table.setObjectName("subspace_table")
         self.table.setHorizontalHeaderLabels(["subspace", "representative", "kind", "regularised", "η (finest)",
@@ -248,9 +251,7 @@ class ModelsMRFPanel(Panel):
         ll.addWidget(self.params_table, 3)
 
         # right: large original vs synthesis of the selected subspace
-        right = QWidget()
-        rl = QVBoxLayout(right)
-        rl.setContentsMargins(0, 0, 0, 0)
+        right, rl = column()
         self.pair_label = QLabel("original representative | synthesis")
         rl.addWidget(self.pair_label)
         row = QHBoxLayout()
@@ -472,11 +473,21 @@ class ModelsMRFPanel(Panel):
             raise InputError("CAR orders", "comma-separated orders ≥ 1, e.g. 1,2,3", repr(self.orders_edit.text()))
         return orders
 
-    def _fit_args(self):
-        kinds = list(self.kinds) if self.kinds else self.kind_combo.currentData()
-        return kinds, dict(n_levels=self.levels_spin.value(), orders=self._orders(), seed=self.seed_spin.value(),
-                           segmentation_version=self.segmentation_version(),
-                           range_map_version=self.range_map_version())
+    def options(self) -> MRFOptions:
+        """The fit options the controls say (the others as :attr:`DEFAULTS`); InputError for bad CAR orders."""
+        return resolve(MRFOptions, self.DEFAULTS, n_levels=self.levels_spin.value(), orders=self._orders(),
+                       seed=self.seed_spin.value())
+
+    def _fit_args(self, what: str):
+        """(kinds, options, inputs) of the next fit or accept (``inputs``: the chosen segmentation and range map
+        versions), or None (said in the message bar) when the CAR orders are bad."""
+        try:
+            return ((list(self.kinds) if self.kinds else self.kind_combo.currentData()), self.options(),
+                    {"segmentation_version": self.segmentation_version(),
+                     "range_map_version": self.range_map_version()})
+        except InputError as exc:
+            self.show_error(exc, f"MRF {what}")
+            return None
 
     def _inputs_ok(self, confirm) -> bool:
         """Whether to go ahead with the chosen inputs: with a problem (flat range map, unreviewed segmentation
@@ -502,15 +513,12 @@ class ModelsMRFPanel(Panel):
         Job (None when refused: bad settings, or doubtful inputs not confirmed, see :meth:`_inputs_ok`)."""
         if self.ds is None:
             return None
-        try:
-            kinds, kw = self._fit_args()
-        except InputError as exc:
-            self.show_error(exc, "MRF fit")
+        args = self._fit_args("fit")
+        if args is None or not self._inputs_ok(confirm):
             return None
-        if not self._inputs_ok(confirm):
-            return None
-        return self.run_job(fit_btf_model, str(self.ds.path), kinds, save=False, title="Fit MRF model",
-                            what="MRF fit", done=lambda m: self._on_fitted(m, False), **kw)
+        kinds, o, inp = args
+        return self.run_job(fit_btf_model, str(self.ds.path), kinds, options=o, save=False, title="Fit MRF model",
+                            what="MRF fit", done=lambda m: self._on_fitted(m, False), **inp)
 
     def accept(self, confirm: bool | None = None):
         """Store the model with the chosen kinds as a new version; returns the Job.
@@ -520,26 +528,24 @@ class ModelsMRFPanel(Panel):
         fitted with the current settings and stored."""
         if self.ds is None or (self.model is None and not self.kinds):
             return None
-        try:
-            kinds, kw = self._fit_args()
-        except InputError as exc:
-            self.show_error(exc, "MRF accept")
+        args = self._fit_args("accept")
+        if args is None:
             return None
+        kinds, o, inp = args
         m = self.model
-        inp = (m.attrs.get("inputs") or {}) if m is not None else {}
-        used = ((inp.get("segmentation") or {}).get("version"), (inp.get("range_map") or {}).get("version"))
-        same_inputs = used == (kw["segmentation_version"], kw["range_map_version"]) or (
-            kw["range_map_version"] is None and used[0] == kw["segmentation_version"])
-        same = (m is not None and m.fit_settings and same_inputs
-                and all(m.fit_settings.get(k) == (tuple(v) if isinstance(v, (list, tuple)) else v)
-                        for k, v in kw.items() if k in m.fit_settings))
+        used_inputs = (m.attrs.get("inputs") or {}) if m is not None else {}
+        used = ((used_inputs.get("segmentation") or {}).get("version"),
+                (used_inputs.get("range_map") or {}).get("version"))
+        same_inputs = used == (inp["segmentation_version"], inp["range_map_version"]) or (
+            inp["range_map_version"] is None and used[0] == inp["segmentation_version"])
+        same = m is not None and m.fit_options == o and same_inputs
         if not same and not self._inputs_ok(confirm):
             return None
         if same:
             return self.run_job(save_btf_model, str(self.ds.path), m, kinds, title="Accept MRF model",
                                 what="MRF accept", done=lambda s: self._on_fitted(s, True))
-        return self.run_job(fit_btf_model, str(self.ds.path), kinds, save=True, title="Accept MRF model",
-                            what="MRF fit", done=lambda s: self._on_fitted(s, True), **kw)
+        return self.run_job(fit_btf_model, str(self.ds.path), kinds, options=o, save=True, title="Accept MRF model",
+                            what="MRF fit", done=lambda s: self._on_fitted(s, True), **inp)
 
     def _on_fitted(self, model, accepted: bool) -> None:
         if accepted:

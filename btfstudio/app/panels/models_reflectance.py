@@ -23,7 +23,9 @@ from PySide6.QtWidgets import (QComboBox, QGridLayout, QGroupBox, QHBoxLayout, Q
 
 from ...core.colour import to_srgb8
 from ...core.models.reflectance.choices import DOMAINS
+from ...core.models.reflectance.options import OPTIONS, PLMCOptions
 from ...core.errors import BTFStudioError, InputError
+from ...core.options import as_dict
 from ..forms import SEED_MAX, add_row, caption, combo_box, spin_box, splitter
 from ..widgets import CurvePlot, ImageCanvas, size_text
 from .base import Panel
@@ -62,6 +64,8 @@ class ModelsReflectancePanel(Panel):
     TITLE = "Models: reflectance"
     ORDER = 50
     DESCRIPTION = "One-lobe Lafortune (LM), polynomial (PLM) and clustered (PLM-C) models: fit, MAE, compare"
+    #: the options the controls start from (PLM-C's hold every kind's); those it does not show are passed as they are
+    DEFAULTS = PLMCOptions()
 
     def __init__(self, ctx, parent=None):
         super().__init__(ctx, parent)
@@ -75,20 +79,21 @@ class ModelsReflectancePanel(Panel):
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
         top = QHBoxLayout()
+        d = self.DEFAULTS
         self.kind_combo = add_row(top, "Model", combo_box(KINDS))
         self.clusters_spin = add_row(top, "Clusters", spin_box(
-            2, 4096, 256, tooltip="PLM-C clusters per reflectance field (thesis: 256)"))
+            2, 4096, d.clusters, tooltip="PLM-C clusters per reflectance field (thesis: 256)"))
         self.refine_spin = add_row(top, "Refine", spin_box(
-            0, 10, 3, tooltip="rounds of joint lobe/mapping refinement for PLM and PLM-C "
+            0, 10, d.refine, tooltip="rounds of joint lobe/mapping refinement for PLM and PLM-C "
                               "(0 = the thesis's two-step estimate; each round costs about one LM fit)"))
         labels = {"both": "both", "linear": "least squares", "encoded": "8-bit L2", "encoded-l1": "8-bit L1"}
         self.domain_combo = add_row(top, "in", combo_box(
-            [(d, labels[d]) for d in sorted(DOMAINS, key=lambda d: d != "both")],   # the default first
+            [(m, labels[m]) for m in sorted(DOMAINS, key=lambda m: m != d.refine_domain)], current=d.refine_domain,
             tooltip="how refinement refits the lobes: plain least squares (as the LM stage), on the 8-bit codes "
                     "the MAE measures (L2 or reweighted L1), or both, keeping the better per pixel (twice the cost)"))
         top2 = QHBoxLayout()
-        self.iter_spin = add_row(top2, "LM iterations", spin_box(1, 500, 40, name="iter_spin"))
-        self.seed_spin = add_row(top2, "Seed", spin_box(0, SEED_MAX, 0, name="seed_spin"))
+        self.iter_spin = add_row(top2, "LM iterations", spin_box(1, 500, d.max_iter, name="iter_spin"))
+        self.seed_spin = add_row(top2, "Seed", spin_box(0, SEED_MAX, d.seed, name="seed_spin"))
         self.views_edit = add_row(top2, "Views", QLineEdit(""), tooltip=(
             "which reflectance fields (view indices) to fit, e.g. 0-7,12; empty: all views"))
         self.views_edit.setObjectName("views_edit")
@@ -206,36 +211,38 @@ class ModelsReflectancePanel(Panel):
         self.update_comparison()
 
     # ------------------------------------------------------------------ fitting
-    def run_fit(self, kind: str | None = None, **options):
+    def options(self, kind: str):
+        """The options of a ``kind`` fit the controls say (the others as :attr:`DEFAULTS`)."""
+        cls = OPTIONS[kind]
+        shown = {"seed": self.seed_spin.value(), "max_iter": self.iter_spin.value(), "clusters": self.clusters_spin.value(),
+                 "refine": self.refine_spin.value(), "refine_domain": self.domain_combo.currentData()}
+        values = {k: v for k, v in as_dict(self.DEFAULTS).items() if k in cls.__dataclass_fields__}
+        values.update({k: v for k, v in shown.items() if k in cls.__dataclass_fields__})
+        return cls(**values)
+
+    def run_fit(self, kind: str | None = None, **overrides):
         """Start a fit of ``kind`` (default: the combo's) as a background job; returns the job."""
         from ...core.models.reflectance.fitting import fit_model_path
         if self.ds is None:
             self.status_label.setText("open a dataset first")
             return None
         kind = kind or self.kind_combo.currentData()
-        opts = {"seed": self.seed_spin.value(), "max_iter": self.iter_spin.value()}
         try:
             views = self.views()
         except InputError as exc:
             self.show_error(exc, "Reflectance fit")
             return None
-        if views is not None:
-            opts["views"] = views
-        if kind == "plmc":
-            opts["clusters"] = self.clusters_spin.value()
-        if kind in ("plm", "plmc"):
-            opts["refine"] = self.refine_spin.value()
-            opts["refine_domain"] = self.domain_combo.currentData()
-        opts.update(options)
+        if views is not None and "views" not in overrides:
+            overrides["views"] = views
         self.status_label.setText(f"fitting {kind}…")
-        return self.run_job(fit_model_path, self.ds.path, kind, title=f"fit {kind}", done=self._on_done,
+        return self.run_job(fit_model_path, self.ds.path, kind, options=self.options(kind), title=f"fit {kind}",
+                            done=self._on_done,
                             failed=lambda exc: self.status_label.setText(f"fit failed: {exc}"),
                             cancelled=lambda _e: self.status_label.setText("fit cancelled (run Fit again to resume)"),
-                            **opts)
+                            **overrides)
 
     def views(self) -> list[int] | None:
         """The view indices typed in *Views* (None: all); InputError when they do not parse or are out of range."""
-        from ...core.browse import index_ranges  # noqa: F401  (the inverse of this)
         text = self.views_edit.text().strip()
         if not text or text.lower() == "all":
             return None

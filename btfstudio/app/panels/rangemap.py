@@ -32,8 +32,10 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QGridLayout, QGroupBox, QHB
 
 from ...core import rangemap as R
 from ...core.errors import BTFStudioError
+from ...core.options import resolve
 from ...core.rangemap import pictures as P
-from ..forms import add_row, caption, combo_box, scroll_column, spin_box, splitter
+from ...core.rangemap.options import RangeMapOptions
+from ..forms import add_row, caption, column, combo_box, scroll_column, spin_box, splitter
 from ..widgets import ImageCanvas, PolarPlot
 from .base import Panel
 
@@ -48,6 +50,8 @@ class RangeMapPanel(Panel):
     TITLE = "Range maps"
     ORDER = 30
     DESCRIPTION = "Photometric stereo (normals, albedo) and normal integration into a range map"
+    #: the options the controls start from (those it does not show are passed as they are)
+    DEFAULTS = RangeMapOptions()
 
     def __init__(self, ctx, parent=None):
         super().__init__(ctx, parent)
@@ -64,9 +68,7 @@ class RangeMapPanel(Panel):
 
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
-        left = QWidget()
-        ll = QVBoxLayout(left)
-        ll.setContentsMargins(0, 0, 0, 0)
+        left, ll = column()
         ll.addWidget(QLabel("View"))
         self.view_combo = QComboBox()
         self.view_combo.setObjectName("view_combo")
@@ -78,7 +80,9 @@ class RangeMapPanel(Panel):
         self.polar.direction_clicked.connect(self._on_polar)
         ll.addWidget(self.polar)
         lh = QHBoxLayout()
-        self.theta_spin = add_row(lh, "Lights θ ≤", spin_box(0.0, 90.0, 90.0, suffix="°"))
+        d = self.DEFAULTS
+        self.theta_spin = add_row(lh, "Lights θ ≤", spin_box(
+            0.0, 90.0, 90.0 if d.max_theta is None else float(d.max_theta), suffix="°"))
         self.theta_button = QPushButton("Apply")
         self.theta_button.clicked.connect(lambda: self.set_lights_max_theta(self.theta_spin.value()))
         lh.addWidget(self.theta_button)
@@ -93,12 +97,13 @@ class RangeMapPanel(Panel):
         og = QGridLayout(opts)
         self.method_combo = add_row(og, "Integration", combo_box(
             [("dct", "dct: Poisson, Neumann boundary"), ("fc", "fc: Frankot-Chellappa"),
-             ("local", "local: four scans (eqs 5.14-5.16)")], name="method_combo"), row=0)
+             ("local", "local: four scans (eqs 5.14-5.16)")], current=d.method, name="method_combo"), row=0)
         self.kernel_combo = add_row(og, "FC kernel", combo_box(
-            [("spectral", "spectral (iω)"), ("central", "central differences")], name="kernel_combo"), row=1)
+            [("spectral", "spectral (iω)"), ("central", "central differences")], current=d.fc_kernel,
+            name="kernel_combo"), row=1)
         self.robust_check = QCheckBox("Robust (reject shadows and highlights)")
         self.robust_check.setObjectName("robust_check")
-        self.robust_check.setChecked(True)
+        self.robust_check.setChecked(d.robust)
         og.addWidget(self.robust_check, 2, 0, 1, 2)
         self.compute_button = QPushButton("Compute range map")
         self.compute_button.setObjectName("compute_button")
@@ -115,7 +120,7 @@ class RangeMapPanel(Panel):
         self.sfs_light_combo.setObjectName("sfs_light_combo")
         self.sfs_light_combo.currentIndexChanged.connect(lambda _i: self._update_controls())
         self.lam_spin = add_row(sg, "SFS λ", spin_box(
-            0.05, 1000.0, 0.5, tooltip="regularisation λ of shape from shading (eq. 5.6): larger = smaller steps",
+            0.05, 1000.0, d.lam, tooltip="regularisation λ of shape from shading (eq. 5.6): larger = smaller steps",
             name="lam_spin"), row=1)
         self.sfs_warning = caption("")
         self.sfs_warning.setStyleSheet("color: #a06000")
@@ -358,14 +363,19 @@ class RangeMapPanel(Panel):
             self.sfs_warning.setText("")
 
     # ------------------------------------------------------------------ running
+    def options(self) -> RangeMapOptions:
+        """The range-map options the controls say: the view and checked lights by index, method, kernel, robust
+        and λ (the others as :attr:`DEFAULTS`)."""
+        return resolve(RangeMapOptions, self.DEFAULTS, view=self.view, lights=tuple(self.checked_lights()),
+                       method=self.method_combo.currentData(), fc_kernel=self.kernel_combo.currentData(),
+                       robust=self.robust_check.isChecked(), lam=float(self.lam_spin.value()))
+
     def compute(self):
         """Start the range-map job for the chosen view, lights and method; returns the Job."""
         if self.ds is None:
             return None
-        return self.run_job(compute_range_map, str(self.ds.path), self.view, self.checked_lights(),
-                            self.method_combo.currentData(), self.robust_check.isChecked(),
-                            self.kernel_combo.currentData(), title="Range map", what="range map",
-                            done=self._on_done, failed=self._on_failed)
+        return self.run_job(compute_range_map, str(self.ds.path), self.options(), title="Range map",
+                            what="range map", done=self._on_done, failed=self._on_failed)
 
     def compute_sfs(self, light: int | None = None, confirm: bool | None = None):
         """Start shape from shading on the image of the SFS light (or ``light``); returns the Job.

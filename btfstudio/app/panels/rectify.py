@@ -21,23 +21,16 @@ import numpy as np
 from PySide6.QtCore import Qt
 from PySide6.QtGui import QColor
 from PySide6.QtWidgets import (QCheckBox, QFileDialog, QGridLayout, QHBoxLayout, QLabel, QLineEdit,
-                               QListWidget, QListWidgetItem, QPushButton, QSplitter, QVBoxLayout, QWidget)
+                               QListWidget, QListWidgetItem, QPushButton, QVBoxLayout, QWidget)
 
 from ...core.colour import to_srgb8
 from ...core.errors import BTFStudioError, Cancelled
 from ...core.rectify.frame import RectifyParams
 from ...core.rectify.batch import frame_overview, inspect_frame, rectify_session, session_records
-from ..forms import add_row, caption, combo_box, spin_box, splitter
+from ...core.rectify.session import open_session_or_folder as _open_session
+from ..forms import add_row, caption, column, combo_box, spin_box, splitter
 from ..widgets import ImageCanvas
 from .base import Panel
-
-
-def _open_session(path):
-    try:
-        from ...hardware.capture import open_session
-        return open_session(path)
-    except Exception:
-        return Path(path)
 
 
 class RectifyPanel(Panel):
@@ -46,6 +39,8 @@ class RectifyPanel(Panel):
     TITLE = "Rectify"
     ORDER = 25
     DESCRIPTION = "Find the holder in each raw frame, fit the homography, warp to head-on textures"
+    #: the options the controls start from (those it does not show are passed as they are)
+    DEFAULTS = RectifyParams()
 
     def __init__(self, ctx, parent=None):
         super().__init__(ctx, parent)
@@ -78,10 +73,11 @@ class RectifyPanel(Panel):
         form.addWidget(self.offer_label, 2, 0, 1, 3)
 
         opts = QHBoxLayout()
-        self.size_spin = add_row(opts, "Size", spin_box(16, 4096, 256, suffix=" px", name="size_spin"))
+        d = self.DEFAULTS
+        self.size_spin = add_row(opts, "Size", spin_box(16, 4096, d.size, suffix=" px", name="size_spin"))
         self.method_combo = add_row(opts, "Method", combo_box(
             [("auto", "markers, else Hough lines"), ("markers", "ArUco markers"), ("hough", "Hough lines (thesis)")],
-            name="method_combo"))
+            current=d.method, name="method_combo"))
         self.colour_combo = add_row(opts, "Colour", combo_box(
             [("wb", "white-balanced"), ("raw", "camera raw RGB")], current="wb", name="colour_combo",
             tooltip="white-balanced: the as-shot white balance applied (neutral greys look grey); camera raw: the "
@@ -120,9 +116,7 @@ class RectifyPanel(Panel):
         il.addWidget(self.frame_label, 2, 0, 1, 2)
 
         # lists
-        lists = QWidget()
-        ll = QVBoxLayout(lists)
-        ll.setContentsMargins(0, 0, 0, 0)
+        lists, ll = column()
         ll.addWidget(QLabel("Frames"))
         self.frame_list = QListWidget()
         self.frame_list.setObjectName("frame_list")
@@ -259,7 +253,11 @@ class RectifyPanel(Panel):
 
     # ------------------------------------------------------------------ run
     def params(self) -> RectifyParams:
-        return RectifyParams(size=int(self.size_spin.value()), method=self.method_combo.currentData())
+        """The rectification options the controls say (the others as :attr:`DEFAULTS`)."""
+        import dataclasses
+        return dataclasses.replace(self.DEFAULTS, size=int(self.size_spin.value()), method=self.method_combo.currentData())
+
+    options = params
 
     def run_rectify(self):
         """Rectify the session into the output dataset in a background job; returns the Job."""
