@@ -73,7 +73,7 @@ def _answer_next_box(button_text: str, seen: list):
 
 # ---------------------------------------------------------------------------------------------- the walk
 def test_walk_materials_to_models_by_hand_offs(qtbot, ctx, tmp_path):
-    """Materials → Capture → Rectify → Range maps → Segmentation review → Models, with no path typed: each
+    """Materials → Capture → Rectify → Range maps → Segmentation review → Models → Compare, with no path typed: each
     panel takes what the previous one offers. The MRF model records the reviewed segmentation and the range
     map chosen in Range maps, although newer versions of both exist (a flat SFS range map, an unreviewed
     re-run)."""
@@ -168,6 +168,14 @@ def test_walk_materials_to_models_by_hand_offs(qtbot, ctx, tmp_path):
     assert refl.sizes["lm"]["bytes"] > 0 and ":1" in refl.status_label.text()
     assert Path(ctx.offered("model")["path"]).parent.name == "model-lm"
     assert Path(refl.models["lm"].path).resolve().parents[2] == out.resolve()
+
+    # Compare: lists the models just fitted (no reopening), its default panes show them
+    if "Compare" in win.panel_titles():
+        comp = win.panel("Compare")
+        entries = comp.entries
+        assert Path(entries["mrf"].material.path).resolve() == Path(mrf.model.path).resolve()
+        assert Path(entries["lm"].material.path).resolve() == Path(refl.models["lm"].path).resolve()
+        assert {"mrf", "lm"} <= {s.a for s in comp.specs}
     win._closing_confirmed = True
 
 

@@ -201,6 +201,19 @@ class ComparePanel(Panel):
         self.mesh_spec = o.mesh
         self._build()
         self.follow_dataset()
+        self.ctx.handoff_changed.connect(self._on_handoff)
+
+    def _on_handoff(self, kind: str, value) -> None:
+        """A model fitted or accepted in the Models panels for this dataset: list it (the panes default to the
+        newest of each kind) without reopening the dataset."""
+        if kind != "model" or self.ds is None or not isinstance(value, dict):
+            return
+        try:
+            same = Path(value.get("dataset", "")).resolve() == Path(self.ds.path).resolve()
+        except OSError:
+            same = False
+        if same:
+            self.on_dataset(self.ds)
 
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
