@@ -374,9 +374,19 @@ class MainWindow(QMainWindow):
 
     def start_import(self, fmt: importers.ImportFormat, src, out, open_when_done: bool = True,
                      options: dict | None = None):
-        """Import ``src`` in format ``fmt`` into the dataset folder ``out`` as a background job."""
-        return start_import(self.ctx, fmt, src, out, parent=self, open_when_done=open_when_done,
-                            options=options)
+        """Import ``src`` in format ``fmt`` into the dataset folder ``out`` as a background job (shown in the
+        Data panel's job bar too)."""
+        job = start_import(self.ctx, fmt, src, out, parent=self, open_when_done=open_when_done, options=options)
+        self._follow_in_data(job)
+        return job
+
+    def _follow_in_data(self, job) -> None:
+        try:
+            data = self.panel("Data")
+        except KeyError:
+            return
+        if job is not None and hasattr(data, "follow_job"):
+            data.follow_job(job)
 
     @Slot()
     def export_dialog(self) -> None:
@@ -409,10 +419,12 @@ class MainWindow(QMainWindow):
             self.ctx.log(f"export to {dst} failed: {exc}", "error")
             self.message_bar.show_message(f"Export to {dst} failed: {exc}", "error")
 
-        return self.ctx.jobs.submit(importers.run_export, fmt.name, str(ds.path), str(dst),
-                                    title=f"Export {fmt.label}", on_error=failed,
-                                    on_done=lambda p: self.ctx.log(f"exported {ds.path} → {p}"),
-                                    **(options or {}))
+        job = self.ctx.jobs.submit(importers.run_export, fmt.name, str(ds.path), str(dst),
+                                   title=f"Export {fmt.label}", on_error=failed,
+                                   on_done=lambda p: self.ctx.log(f"exported {ds.path} → {p}"),
+                                   **(options or {}))
+        self._follow_in_data(job)
+        return job
 
     @Slot()
     def settings_dialog(self) -> None:

@@ -466,3 +466,76 @@ def test_screenshot_command_reports_the_window_size(tmp_path):
                          timeout=300, cwd=str(Path(__file__).resolve().parents[2]))
     res = json.loads([ln for ln in out.stdout.splitlines() if ln.startswith("{")][-1])
     assert (res["width"], res["height"]) == (1366, 768) and png.stat().st_size > 10_000
+
+
+# ---------------------------------------------------------------------------------------------- items 1, 2, 4
+def test_every_long_job_panel_shows_its_own_job_bar(qtbot, ctx, tmp_path):
+    """Each workflow panel has its job bar in its own layout (progress, ETA, Cancel where the work is), and the
+    Data panel's shows the imports started from the File menu."""
+    from btfstudio.app import importers
+    win = _window(qtbot, ctx, tmp_path)
+    for title in ("Data", "Materials", "Capture", "Rectify", "Range maps", "Segmentation", "Models: reflectance",
+                  "Models: MRF"):
+        p = win.panel(title)
+        bar = p.job_bar()
+        assert p.isAncestorOf(bar), title
+    fmts = {f.name: f for f in importers.available_formats()}
+    if "utia" in fmts:
+        job = win.start_import(fmts["utia"], tmp_path / "no-such-utia-folder", tmp_path / "x.btfd",
+                               open_when_done=False)
+        assert win.panel("Data").job_bar().job is job
+        job.wait(30)
+    win._closing_confirmed = True
+
+
+def test_panel_state_is_restored(qtbot, ctx, tmp_path):
+    from btfstudio.app.main import MainWindow
+    from PySide6.QtWidgets import QSplitter
+    win = _window(qtbot, ctx, tmp_path)
+    seg = win.panel("Segmentation")
+    seg.bins_spin.setValue(128)
+    sp = seg.findChildren(QSplitter)[0]
+    sp.setSizes([300, 700])
+    QApplication.processEvents()
+    sizes = sp.sizes()
+    win.show_panel("Range maps")
+    win.panel("Range maps").robust_check.setChecked(False)
+    win._closing_confirmed = True
+    win.close()
+    win2 = MainWindow(ctx)                                            # the same settings: the next start
+    qtbot.addWidget(win2)
+    win2.resize(1366, 768)
+    win2.show()
+    qtbot.waitExposed(win2)
+    assert win2.current_panel().TITLE == "Range maps"
+    assert win2.panel("Segmentation").bins_spin.value() == 128
+    assert not win2.panel("Range maps").robust_check.isChecked()
+    sp2 = win2.panel("Segmentation").findChildren(QSplitter)[0]
+    assert abs(sp2.sizes()[0] - sizes[0]) <= 2
+    win2._closing_confirmed = True
+
+
+def test_rectify_output_follows_the_offered_session(qtbot, ctx, tmp_path):
+    """The output dataset always belongs to the session shown: a session offered by Capture brings its own
+    output, never the dataset of the session before (the '222 already rectified' of the issue)."""
+    from btfstudio.app.panels.rectify import RectifyPanel
+    from btfstudio.core.rectify.sim import write_session
+    rng = np.random.default_rng(1)
+    sample = (0.2 + 0.6 * rng.random((48, 48, 3))).astype(np.float32)
+    a = write_session(tmp_path / "sess_a", [(0, 0)], lights_deg=[(0, 0), (30, 90)], sample_image=sample,
+                      width=320, height=240, focal_px=700.0, px_per_mm=3.0, seed=1)
+    b = write_session(tmp_path / "sess_b", [(0, 0), (45, 30)], lights_deg=[(0, 0)], sample_image=sample,
+                      width=320, height=240, focal_px=700.0, px_per_mm=3.0, seed=2)
+    p = RectifyPanel(ctx)
+    qtbot.addWidget(p)
+    p.set_session(a, tmp_path / "mine.btfd")
+    assert Path(p.out_edit.text()) == tmp_path / "mine.btfd"
+    p.size_spin.setValue(32)
+    assert p.run_rectify().wait(120)
+    qtbot.waitUntil(lambda: p.summary is not None, timeout=30000)
+    ctx.offer("session", b)                                          # Capture finished session B
+    assert Path(p.session_edit.text()).resolve() == Path(b).resolve()
+    assert Path(p.out_edit.text()) == p.default_out(b) and "a new dataset" in p.stats_label.text()
+    assert "offered by Capture" in p.offer_label.text()
+    ctx.offer("session", a)                                          # back to A: the output chosen for A
+    assert Path(p.out_edit.text()) == tmp_path / "mine.btfd" and "already rectified" in p.stats_label.text()

@@ -173,6 +173,7 @@ class DataPanel(Panel):
         lay.addWidget(self.hint_label)
         lay.addWidget(self.partial_banner)
         lay.addWidget(split, 1)
+        lay.addWidget(self.job_bar())      # imports and exports (File menu or the buttons above)
 
     def getting_started(self, *_):
         """Open the getting-started page (the main window's Help ▸ Getting started)."""
@@ -211,7 +212,14 @@ class DataPanel(Panel):
             return
         dlg = ImportDialog(self.ctx, formats, self)
         if dlg.exec() == QDialog.Accepted:
-            start_import(self.ctx, dlg.chosen, dlg.src_path, dlg.out_path, parent=self, options=dlg.options)
+            self.follow_job(start_import(self.ctx, dlg.chosen, dlg.src_path, dlg.out_path, parent=self,
+                                         options=dlg.options))
+
+    def follow_job(self, job):
+        """Show a job started elsewhere for this panel (an import, an export) in its own job bar; returns it."""
+        if job is not None:
+            self.job_bar().follow(job)
+        return job
 
     @Slot()
     def _rebuild_recent(self, *_):
