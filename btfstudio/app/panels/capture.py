@@ -301,8 +301,8 @@ class CapturePanel(Panel):
         self.pause_btn.setEnabled(run)
         self.abort_btn.setEnabled(run)
         self.resume_btn.setEnabled(conn and not run and self.state in ("paused", "aborted"))
-        for w in (self.rig_combo, self.sim_check, self.material_combo, self.frame_edit, self.scale_spin,
-                  self.faults_edit, self.urls_edit):
+        for w in (self.rig_combo, self.sim_check, self.material_combo, self.material_size_spin,
+                  self.material_seed_spin, self.frame_edit, self.scale_spin, self.faults_edit, self.urls_edit):
             w.setEnabled(not conn)
 
     def _fill_axes(self, device: str) -> None:
