@@ -463,6 +463,8 @@ def test_present_split_and_difference(renderer, btf, models):
     b = renderer.draw(sc, "p", (96, 64))
     la, ma = a.read()
     lb, mb = b.read()
+    assert a.texture is not b.texture                               # each frame keeps its own pixels
+    assert np.mean(_display_diff(la, lb)[ma & mb] > 1) > 0.2        # two different sources (the checks can fail)
     pa = renderer.present(a, background=(0, 0, 0))
     assert pa.shape == (64, 96, 3) and pa.dtype == np.uint8
     assert np.abs(pa[ma].astype(int) - to_srgb8(la[ma]).astype(int)).max() <= 1
@@ -501,6 +503,89 @@ def test_present_into_a_caller_framebuffer_upsamples(renderer, btf):
     assert not np.any(np.all(up == [255, 0, 0], -1))              # the whole viewport was drawn
     assert np.mean(np.abs(up.astype(int) - full.astype(int))) < 12   # the same picture at half resolution
     fbo.release(); col.release()
+
+
+@pytestgl
+@pytest.mark.parametrize("kind,options", [("original", {}), ("lm", {}), ("plm", {}), ("plmc", {}),
+                                          ("mrf", {"relight": "parallax"}), ("mrf", {"relight": "displacement"})])
+def test_deferred_path_equals_the_forward_pass(renderer, btf, models, kind, options):
+    """The interactive (deferred, G-buffer) path shades the same fragments to the same values."""
+    cam, light = SCENES["armrest"]
+    sc = Scene([SceneObject("armrest", "m")], {"m": Material(kind, str(btf), options)}, cam, light)
+    fw = renderer.draw(sc, None, (96, 72), deferred=False)
+    df = renderer.draw(sc, None, (96, 72), deferred=True)
+    assert df.deferred and not fw.deferred and renderer.timings["deferred"]
+    (a, ma), (b, mb) = fw.read(), df.read()
+    assert ma.sum() > 800 and np.mean(ma == mb) > 0.999
+    both = ma & mb
+    assert np.mean(_display_diff(a, b)[both] <= 1.0) >= 0.999, np.percentile(_display_diff(a, b)[both], [50, 99, 100])
+    assert np.percentile(np.abs(a - b).max(-1)[both], 99) < 1e-4
+    # a scaled frame takes the deferred path by default, the full-size one the forward pass
+    assert renderer.draw(sc, None, (96, 72), scale=0.5).deferred and not renderer.draw(sc, None, (96, 72)).deferred
+
+
+@pytestgl
+def test_deferred_panes_share_the_gbuffer_and_objects_keep_their_sources(renderer, btf, models):
+    cam, light = SCENES["armrest"]
+    mats = {k: Material(k, str(btf)) for k in ("original", "plm", "mrf")}
+    sc = Scene([SceneObject("armrest", "original")], mats, cam, light)
+    frames = {}
+    for i, k in enumerate(("original", "plm", "mrf")):
+        frames[k] = renderer.draw(sc, k, (96, 72), scale=0.5)
+        assert renderer.timings["gbuffer_reused"] == (i > 0), k     # one rasterisation for the three panes
+    imgs = {k: f.read() for k, f in frames.items()}
+    assert np.mean(_display_diff(imgs["original"][0], imgs["plm"][0])[imgs["plm"][1]] > 1) > 0.2
+    sc.camera = cam.orbit(dphi=5.0)
+    renderer.draw(sc, "plm", (96, 72), scale=0.5)
+    assert not renderer.timings["gbuffer_reused"]                   # the camera moved: a new G-buffer
+    for k in ("original", "plm"):                                   # each equals its own forward render
+        fw = renderer.draw(sc, k, (96, 72), deferred=False).read()
+        df = renderer.draw(sc, k, (96, 72), deferred=True).read()
+        assert np.mean(_display_diff(fw[0], df[0])[fw[1] & df[1]] <= 1.0) >= 0.999
+    # two objects wearing different sources: one G-buffer, one shading pass per source
+    two = Scene([SceneObject({"kind": "sphere", "radius": 35.0}, "original", position=(-45.0, 0.0, 0.0)),
+                 SceneObject({"kind": "torus", "major": 30.0, "minor": 12.0}, "plm", position=(50.0, 0.0, 0.0),
+                             rotation_deg=(60.0, 0.0, 0.0))], mats, Camera(60, 250, 420), Light(40, 120, 500))
+    fw, mf = renderer.draw(two, None, (112, 64), deferred=False).read()
+    df, md = renderer.draw(two, None, (112, 64), deferred=True).read()
+    assert renderer.draw(two, None, (112, 64), deferred=True).source == "original+plm"
+    assert np.mean(mf == md) > 0.999 and np.mean(_display_diff(fw, df)[mf & md] <= 1.0) >= 0.999
+
+
+@pytestgl
+def test_frames_keep_their_texture_until_released(renderer, btf):
+    cam, light = SCENES["sphere"]
+    sc = Scene([SceneObject("sphere", "o")], {"o": Material("original", str(btf))}, cam, light)
+    a = renderer.draw(sc, "o", (40, 30))
+    before = a.read()[0].copy()
+    b = renderer.draw(sc.__class__(sc.objects, sc.materials, cam.orbit(dphi=40.0), light), "o", (40, 30))
+    assert b.texture is not a.texture and np.array_equal(a.read()[0], before)
+    tex = a.texture
+    a.release()
+    c = renderer.draw(sc, "o", (40, 30))
+    assert c.texture is tex                                         # a released frame's texture is reused
+    del b, c
+
+
+@pytestgl
+def test_reduced_scale_frames_draw_coarser_shapes(renderer, btf):
+    from btfstudio.render.renderer import lod_factor
+    cam, light = SCENES["armrest"]
+    sc = Scene([SceneObject("armrest", "o")], {"o": Material("original", str(btf))}, cam, light)
+    full = renderer.mesh("armrest").n_faces
+    renderer.draw(sc, "o", (320, 240), scale=0.125)
+    assert lod_factor(0.125) == 4 and renderer.timings["triangles"] < full / 8
+    coarse = renderer.draw(sc, "o", (320, 240), scale=0.125).read()
+    renderer.lod = False
+    try:
+        fine = renderer.draw(sc, "o", (320, 240), scale=0.125).read()
+        assert renderer.timings["triangles"] == full
+    finally:
+        renderer.lod = True
+    assert np.mean(coarse[1] == fine[1]) > 0.98                     # the same silhouette within a pixel
+    renderer.draw(sc, "o", (320, 240), scale=1.0)
+    assert renderer.timings["triangles"] == full                    # still frames: the mesh itself
+    assert M.coarser(M.plane(), 4).n_faces == 2                     # nothing to coarsen
 
 
 def test_adaptive_resolution_meets_the_budget():

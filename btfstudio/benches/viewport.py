@@ -15,8 +15,13 @@ shared machine), minimum over the repeats.
 adds 3 fetches a step near cell boundaries.
 
 ``interactive_fps``: an orbit (3° a frame) at 1280×720 with :class:`AdaptiveResolution` (80 ms target,
-scale ≥ 0.125) drawing and presenting into a 1280×720 framebuffer, per source; ``interactive_fps_4panes``
-the same with four panes (original | PLM | PLM-C | MRF, 640×360 each), as the Compare panel does.
+scale ≥ 0.125) drawing (``sync=False``) and presenting into a 1280×720 framebuffer, one ``finish`` per
+frame, per source; ``interactive_fps_4panes`` the same with four panes (original | PLM | PLM-C | MRF,
+640×360 each), as the Compare panel does. The renderer's interactive path (deferred shading through a
+G-buffer shared by the panes) is measured against ``interactive_baseline``: the same orbit with the
+forward pass (``deferred=False``, the path before the G-buffer: the source's shader on every triangle),
+interleaved frame by frame with it, each with its own adaptive resolution; ``interactive_speedup`` =
+fps / baseline fps. ``--parts interactive`` runs only this part (``speedup`` is then its 4-pane figure).
 
 Data: ``--dataset`` (a dataset holding lm, plm, plmc and MRF models), else a leather preset at 32² over
 sparse × sparse directions is simulated and its models fitted with quick settings into ``--work``
@@ -45,6 +50,10 @@ def add_arguments(p):
     p.add_argument("--orbit-frames", type=int, default=24)
     p.add_argument("--mesh", default="armrest")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--parts", default="frames,interactive",
+                   help="comma-separated: frames (ms per source, fetch-matched), interactive (orbit fps)")
+    p.add_argument("--upsample", choices=("linear", "nearest"), default="linear",
+                   help="how the interactive frames are enlarged to the viewport")
 
 
 def prepare_dataset(work: Path, seed: int = 0) -> Path:
@@ -92,9 +101,9 @@ def mean_fetches(renderer, scene, name, size=(320, 180)) -> float:
 
 
 def run(args) -> dict:
-    from ..render.renderer import AdaptiveResolution, Renderer
-    from ..render.scene import COMPARE_SOURCES, ViewOptions, compare_scene, parse_size
-    from ..render.sources import FetchSource, PlainSource
+    from ..render.renderer import Renderer
+    from ..render.scene import ViewOptions, compare_scene, parse_size
+    from ..render.sources import PlainSource
     load0 = os.getloadavg()[0]
     W, H = parse_size(args.size)
     if args.dataset:
@@ -115,6 +124,7 @@ def run(args) -> dict:
                              "fetches per fragment (fetch_mix: filtered fetches from the source's own atlas spread "
                              "over its pages, integer texelFetch lookups; shaders/src_plain.glsl), interleaved "
                              "frame by frame with the source"}
+    parts = {x.strip() for x in str(args.parts).split(",") if x.strip()}
     try:
         names = [s for s in SOURCES if s in scene.materials]
         plain = PlainSource(ds)
@@ -122,71 +132,114 @@ def run(args) -> dict:
         srcs["plain"] = plain
         cover = float(r.draw(scene, plain, (W, H)).read()[1].mean())
         res["coverage"] = round(cover, 4)
-        ms, base_ms, ratios, fetches, fmean, cpu, cpu_base, cpu_ratios = ({} for _ in range(8))
+        if "frames" in parts:
+            res.update(frame_times(r, scene, srcs, W, H, args.repeats))
+        if "interactive" in parts:
+            r.upsample = args.upsample
+            res.update(interactive(r, scene, srcs, W, H, args.orbit_frames))
+            if "frames" not in parts:
+                res["baseline"] = res["interactive_baseline"]["what"]
+                res["speedup"] = res["interactive_speedup"]["4panes"]
+    finally:
+        r.release()
+    res["load_average_at_end"] = round(os.getloadavg()[0], 2)
+    return res
 
-        def timed(s):
-            c0 = time.process_time()
-            f = r.draw(scene, s, (W, H))
-            return f.ms, (time.process_time() - c0) * 1e3
-        for s, src in srcs.items():
-            b = FetchSource(src.fetches, src)
-            timed(src)   # warm-up (the driver compiles on first draw)
-            timed(b)
-            ta, tb = [], []
-            for _ in range(max(1, args.repeats)):
-                ta.append(timed(src))
-                tb.append(timed(b))
-            ta, tb = np.array(ta), np.array(tb)
-            ms[s], base_ms[s] = round(float(np.median(ta[:, 0])), 2), round(float(np.median(tb[:, 0])), 2)
-            ratios[s] = round(ms[s] / max(base_ms[s], 1e-9), 3)
-            cpu[s], cpu_base[s] = round(float(ta[:, 1].min()), 2), round(float(tb[:, 1].min()), 2)
-            cpu_ratios[s] = round(cpu[s] / max(cpu_base[s], 1e-9), 3)
-            fetches[s] = int(src.fetches)
-            fmean[s] = round(mean_fetches(r, scene, src), 2)
-            b.release()
-        res.update({"ms": ms, "baseline_ms": base_ms, "ratios": ratios, "fetches": fetches, "fetches_mean": fmean,
-                    "fetch_mix": {s: src.fetch_mix for s, src in srcs.items()},
-                    "cpu_ms": cpu, "baseline_cpu_ms": cpu_base, "cpu_ratios": cpu_ratios,
-                    "speedup": {s: round(base_ms[s] / max(ms[s], 1e-9), 3) for s in ms},
-                    "max_ratio": max(ratios.values()), "max_cpu_ratio": max(cpu_ratios.values()), "target_ratio": 1.5})
-        # interactive orbit with adaptive resolution, drawn and presented as the panel does
-        col = r.ctx.texture((W, H), 4)
-        fbo = r.ctx.framebuffer([col])
-        fps = {}
-        for s in list(srcs) + ["4panes"]:
-            ar = AdaptiveResolution(80.0, 0.125)
-            cam = scene.camera
-            times, scales = [], []
-            for k in range(args.orbit_frames):
-                moving_scene = scene
-                moving_scene.camera = cam.orbit(dphi=3.0 * (k + 1))
+
+def frame_times(r, scene, srcs, W, H, repeats) -> dict:
+    """ms per source at full size against the fetch-matched baselines (interleaved frame by frame)."""
+    from ..render.sources import FetchSource
+    ms, base_ms, ratios, fetches, fmean, cpu, cpu_base, cpu_ratios = ({} for _ in range(8))
+
+    def timed(s):
+        c0 = time.process_time()
+        f = r.draw(scene, s, (W, H))
+        return f.ms, (time.process_time() - c0) * 1e3
+    for s, src in srcs.items():
+        b = FetchSource(src.fetches, src)
+        timed(src)   # warm-up (the driver compiles on first draw)
+        timed(b)
+        ta, tb = [], []
+        for _ in range(max(1, repeats)):
+            ta.append(timed(src))
+            tb.append(timed(b))
+        ta, tb = np.array(ta), np.array(tb)
+        ms[s], base_ms[s] = round(float(np.median(ta[:, 0])), 2), round(float(np.median(tb[:, 0])), 2)
+        ratios[s] = round(ms[s] / max(base_ms[s], 1e-9), 3)
+        cpu[s], cpu_base[s] = round(float(ta[:, 1].min()), 2), round(float(tb[:, 1].min()), 2)
+        cpu_ratios[s] = round(cpu[s] / max(cpu_base[s], 1e-9), 3)
+        fetches[s] = int(src.fetches)
+        fmean[s] = round(mean_fetches(r, scene, src), 2)
+        b.release()
+    return {"ms": ms, "baseline_ms": base_ms, "ratios": ratios, "fetches": fetches, "fetches_mean": fmean,
+            "fetch_mix": {s: src.fetch_mix for s, src in srcs.items()},
+            "cpu_ms": cpu, "baseline_cpu_ms": cpu_base, "cpu_ratios": cpu_ratios,
+            "speedup": {s: round(base_ms[s] / max(ms[s], 1e-9), 3) for s in ms},
+            "max_ratio": max(ratios.values()), "max_cpu_ratio": max(cpu_ratios.values()), "target_ratio": 1.5}
+
+
+def orbit(r, scene, panes, fbo, frames, paths=(None, False)):
+    """An orbit (3° a frame) drawing ``panes`` [(source, (w, h), viewport)] and presenting them into
+    ``fbo``, one ``finish`` per frame, for each ``deferred`` setting of ``paths`` interleaved frame by frame,
+    each with its own :class:`AdaptiveResolution` (80 ms, ≥ 1/8). Returns {path: (fps, mean scale, ms)}."""
+    from ..render.renderer import AdaptiveResolution
+    state = {d: (AdaptiveResolution(80.0, 0.125), [], []) for d in paths}
+    cam = scene.camera
+    try:
+        for k in range(frames):
+            scene.camera = cam.orbit(dphi=3.0 * (k + 1))
+            for d in paths:
+                ar, times, scales = state[d]
                 sc = ar.scale(True)
                 t0 = time.perf_counter()
-                if s == "4panes":
-                    panes = [p for p in COMPARE_SOURCES if p in srcs]
-                    for i, p in enumerate(panes):
-                        f = r.draw(moving_scene, srcs[p], (W // 2, H // 2), scale=sc, sync=False)
-                        vp = ((i % 2) * (W // 2), (1 - i // 2) * (H // 2), W // 2, H // 2)
-                        r.present(f, fbo, vp)
-                else:
-                    f = r.draw(moving_scene, srcs[s], (W, H), scale=sc, sync=False)
-                    r.present(f, fbo, (0, 0, W, H))
+                for src, size, vp in panes:
+                    f = r.draw(scene, src, size, scale=sc, sync=False, deferred=d)
+                    r.present(f, fbo, vp)
+                    del f
                 r.ctx.finish()
                 dt = (time.perf_counter() - t0) * 1e3
                 ar.update(dt, sc)
                 times.append(dt)
                 scales.append(sc)
-            scene.camera = cam
-            steady = times[4:] if len(times) > 8 else times
-            fps[s] = {"fps": round(1000.0 / float(np.mean(steady)), 2),
-                      "scale": round(float(np.mean(scales[4:] if len(scales) > 8 else scales)), 3)}
-        fbo.release(); col.release()
-        res["interactive_fps"] = {s: v["fps"] for s, v in fps.items() if s != "4panes"}
-        res["interactive_fps_4panes"] = fps["4panes"]["fps"]
-        res["interactive_scale"] = {s: v["scale"] for s, v in fps.items()}
-        res["interactive_min_fps"] = min(v["fps"] for v in fps.values())
-        res["target_fps"] = 10.0
     finally:
-        r.release()
-    res["load_average_at_end"] = round(os.getloadavg()[0], 2)
-    return res
+        scene.camera = cam
+    out = {}
+    for d, (_, times, scales) in state.items():
+        steady = times[4:] if len(times) > 8 else times
+        sc = scales[4:] if len(scales) > 8 else scales
+        out[d] = (round(1000.0 / float(np.mean(steady)), 2), round(float(np.mean(sc)), 3),
+                  round(float(np.mean(steady)), 1))
+    return out
+
+
+def interactive(r, scene, srcs, W, H, frames) -> dict:
+    from ..render.scene import COMPARE_SOURCES
+    col = r.ctx.texture((W, H), 4)
+    fbo = r.ctx.framebuffer([col])
+    res = {}
+    try:
+        for s in list(srcs) + ["4panes"]:
+            if s == "4panes":
+                names = [p for p in COMPARE_SOURCES if p in srcs]
+                panes = [(srcs[p], (W // 2, H // 2), ((i % 2) * (W // 2), (1 - i // 2) * (H // 2), W // 2, H // 2))
+                         for i, p in enumerate(names)]
+            else:
+                panes = [(srcs[s], (W, H), (0, 0, W, H))]
+            res[s] = orbit(r, scene, panes, fbo, frames)
+    finally:
+        fbo.release()
+        col.release()
+    fps = {s: v[None][0] for s, v in res.items()}
+    base = {s: v[False][0] for s, v in res.items()}
+    return {"interactive_fps": {s: v for s, v in fps.items() if s != "4panes"},
+            "interactive_fps_4panes": fps["4panes"],
+            "interactive_scale": {s: v[None][1] for s, v in res.items()},
+            "interactive_frame_ms": {s: v[None][2] for s, v in res.items()},
+            "interactive_min_fps": min(fps.values()), "target_fps": 10.0, "upsample": r.upsample,
+            "interactive_baseline": {
+                "what": "the same orbit with the forward pass (deferred=False: the source's shader on every "
+                        "triangle, as before the G-buffer), interleaved frame by frame, own adaptive resolution",
+                "fps": {s: v for s, v in base.items() if s != "4panes"}, "fps_4panes": base["4panes"],
+                "scale": {s: v[False][1] for s, v in res.items()},
+                "frame_ms": {s: v[False][2] for s, v in res.items()}},
+            "interactive_speedup": {s: round(fps[s] / max(base[s], 1e-9), 2) for s in fps}}

@@ -24,7 +24,7 @@ import numpy as np
 from ..core.errors import InputError
 
 __all__ = ["Mesh", "plane", "sphere", "cylinder", "torus", "armrest", "load_mesh", "make_mesh", "SHAPES",
-           "vertex_tangents", "vertex_normals", "box_uvs"]
+           "vertex_tangents", "vertex_normals", "box_uvs", "coarser"]
 
 
 @dataclass
@@ -305,6 +305,25 @@ def armrest(length: float = 280.0, width: float = 70.0, height: float = 45.0, se
 
 
 SHAPES = {"plane": plane, "sphere": sphere, "cylinder": cylinder, "torus": torus, "armrest": armrest}
+
+
+def coarser(mesh: Mesh, factor: int, floor: int = 12) -> Mesh:
+    """The same procedural shape with its resolution (``segments``, ``rings``) divided by ``factor`` (never
+    below ``floor``, never above the original): the level of detail of reduced-scale interactive frames,
+    where a software rasteriser's cost per triangle, not per pixel, dominates. Meshes from files, and
+    shapes already coarse, come back unchanged."""
+    src = dict(mesh.source or {})
+    kind = src.pop("kind", None)
+    if kind not in SHAPES or int(factor) <= 1:
+        return mesh
+    changed = False
+    for k in ("segments", "rings"):
+        if k in src:
+            n = int(src[k])
+            m = min(n, max(int(floor), n // int(factor)))
+            changed |= m != n
+            src[k] = m
+    return SHAPES[kind](**src) if changed else mesh
 
 
 # --------------------------------------------------------------------------- files

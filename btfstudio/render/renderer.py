@@ -8,11 +8,22 @@ See :mod:`btfstudio.render` for the API summary. Two passes share one vertex sta
 * a **source pass** (``src_*.glsl`` + ``source_main.glsl``) writes linear radiance (RGBA32F, alpha =
   coverage) into an offscreen :class:`Frame`, which :meth:`Renderer.present` (and ``present_split``,
   ``present_difference``) put on the caller's framebuffer (exposure, sRGB), or read back.
+
+Interactive frames (``draw(..., scale < 1)``, adaptive resolution) take the **deferred path**: a G-buffer
+pass (``gbuffer.frag``) stores each fragment's ``Frag`` (tangent-frame view and light, uv, level of
+detail, light factor), then one full-frame pass per source (``deferred_main.glsl`` + the same
+``shade()``) shades every covered pixel once. A software rasteriser (llvmpipe) runs the fragment shader
+on whole 4×4 blocks per triangle, so at 1/8 scale, where the armrest's triangles cover a pixel or less,
+the forward pass ran a source's shader several times per pixel. The G-buffer depends only on the
+geometry (camera, light, objects, size), so panes of one size drawn in a row with different sources
+share it (the Compare panel's four panes rasterise the mesh once). The result equals the forward pass.
 """
 from __future__ import annotations
 
 import json
 import time
+import weakref
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from importlib import resources
 
@@ -20,7 +31,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..core.geometry import sph_to_vec
-from .mesh import Mesh, make_mesh
+from .mesh import Mesh, coarser, make_mesh
 from .scene import Material, Scene
 from .sources import Source, open_source
 
@@ -28,6 +39,10 @@ __all__ = ["Renderer", "Frame", "FragmentData", "AdaptiveResolution", "standalon
            "require_context"]
 
 GLSL_VERSION = "#version 330\n"
+#: at most this many internal render targets (display, G-buffer, fragment data) stay allocated
+TARGET_CACHE = 24
+#: at most this many frame targets no Frame holds stay allocated
+FREE_FRAME_TARGETS = 8
 
 
 def _shader(name: str) -> str:
@@ -119,14 +134,27 @@ class FragmentData:
 
 
 class Frame:
-    """An offscreen frame: linear radiance in an RGBA32F texture (alpha = coverage), ``size`` = (W, H)."""
+    """An offscreen frame: linear radiance in an RGBA32F texture (alpha = coverage), ``size`` = (W, H).
 
-    def __init__(self, renderer, texture, size, source_kind, ms):
+    The texture belongs to the frame until the frame is released (:meth:`release`) or garbage: the
+    renderer's next draws of the same size use other textures, so frames of two panes can be presented
+    together (split, difference)."""
+
+    def __init__(self, renderer, texture, size, source_kind, ms, deferred=False):
         self.renderer = renderer
         self.texture = texture
         self.size = tuple(size)
         self.source = source_kind
         self.ms = ms
+        self.deferred = bool(deferred)
+        self._slot = None
+
+    def release(self) -> None:
+        """Give the frame's texture back to the renderer for its next draws (the frame is unusable after)."""
+        if self._slot is not None:
+            self._slot[3] = None
+            self._slot = None
+        self.texture = None
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
         """(image (H, W, 3) float32 linear, mask (H, W) bool), row 0 at the top."""
@@ -153,12 +181,19 @@ class AdaptiveResolution:
             return 1.0 if not moving else 0.5
         budget = max(self.target_ms - self._fixed_ms, 1e-3)
         s = float(np.sqrt(budget / max(self._full_ms, 1e-6)))
+        s = np.floor(s * 32.0) / 32.0   # steps of 1/32: a few frame sizes, not a new one every frame
         return float(np.clip(s, self.min_scale, 1.0))
 
     def update(self, frame_ms: float, scale: float, fixed_ms: float = 0.0) -> None:
         full = max(frame_ms - fixed_ms, 1e-3) / max(scale * scale, 1e-6)
         self._full_ms = full if self._full_ms is None else 0.5 * (self._full_ms + full)
         self._fixed_ms = float(fixed_ms)
+
+
+def lod_factor(scale: float) -> int:
+    """How much coarser procedural meshes are drawn at a render ``scale`` (deferred frames): 4 at ≤ 0.15,
+    2 below 0.5, else 1 (their facets stay a fraction of a pixel off the true surface at that scale)."""
+    return 4 if scale <= 0.15 else (2 if scale < 0.5 else 1)
 
 
 class Renderer:
@@ -178,8 +213,16 @@ class Renderer:
         self._buffers_gl: dict = {}
         self._vaos: dict = {}
         self._sources: dict = {}
-        self._targets: dict = {}
+        self._targets: OrderedDict = OrderedDict()   # internal targets, least recently used first
+        self._frame_slots: dict = {}                 # size -> [[fbo, colour, depth, owner weakref], ...]
+        self._gbuf_keys: dict = {}                   # size -> geometry key of the G-buffer's content
+        self._spheres: dict = {}                     # id(mesh) -> (bounding-box centre, radius)
         self._present = None
+        #: how a frame smaller than the viewport is enlarged: "linear" (bilinear) or "nearest"
+        self.upsample = "linear"
+        #: reduced-scale deferred frames draw procedural shapes at a lower resolution (see :func:`lod_factor`)
+        self.lod = True
+        self._lods: dict = {}
         self.timings: dict = {}
 
     # ------------------------------------------------------------------ resources
@@ -190,6 +233,11 @@ class Renderer:
             for v in d.values():
                 for x in (v if isinstance(v, tuple) else (v,)):
                     x.release()
+        for slots in self._frame_slots.values():
+            for sl in slots:
+                for x in sl[:3]:
+                    x.release()
+        self._frame_slots.clear(); self._gbuf_keys.clear(); self._spheres.clear(); self._lods.clear()
         for vbo, ibo in self._buffers_gl.values():
             vbo.release(); ibo.release()
         for p in self._programs.values():
@@ -217,11 +265,23 @@ class Renderer:
         return src
 
     def mesh(self, spec) -> Mesh:
-        key = id(spec) if isinstance(spec, Mesh) else json.dumps(spec, sort_keys=True, default=str)
+        if isinstance(spec, str) and spec in self._meshes:   # the common case, without json
+            return self._meshes[spec]
+        key = id(spec) if isinstance(spec, Mesh) else (spec if isinstance(spec, str) else
+                                                       json.dumps(spec, sort_keys=True, default=str))
         m = self._meshes.get(key)
         if m is None:
             m = self._meshes[key] = make_mesh(spec)
         return m
+
+    def _lod_mesh(self, mesh: Mesh, factor: int) -> Mesh:
+        if factor <= 1:
+            return mesh
+        key = (id(mesh), factor)
+        m = self._lods.get(key)
+        if m is None or m[1] is not mesh:
+            m = self._lods[key] = (coarser(mesh, factor, floor=16), mesh)
+        return m[0]
 
     def _buffers(self, mesh: Mesh):
         key = id(mesh)
@@ -231,13 +291,16 @@ class Renderer:
             self._buffers_gl[key] = b
         return b
 
-    def _program(self, frag_parts, defines=(), vertex_defines=()):
-        key = (tuple(frag_parts), tuple(defines), tuple(vertex_defines))
+    def _program(self, frag_parts, defines=(), vertex_defines=(), fullscreen=False):
+        key = (tuple(frag_parts), tuple(defines), tuple(vertex_defines), fullscreen)
         p = self._programs.get(key)
         if p is None:
             d = "".join(f"#define {k} {v}\n" for k, v in defines)
             vd = "".join(f"#define {k} {v}\n" for k, v in vertex_defines)
-            vs = GLSL_VERSION + vd + (_shader("atlas.glsl") if vertex_defines else "") + _shader("scene.vert")
+            if fullscreen:   # a triangle over the viewport (the deferred shading pass)
+                vs = _shader("present.vert")
+            else:
+                vs = GLSL_VERSION + vd + (_shader("atlas.glsl") if vertex_defines else "") + _shader("scene.vert")
             fs = GLSL_VERSION + d + "".join(_shader(f) for f in frag_parts)
             try:
                 p = self.ctx.program(vertex_shader=vs, fragment_shader=fs)
@@ -247,13 +310,23 @@ class Renderer:
             self._programs[key] = p
         return p
 
-    def _source_program(self, src: Source):
+    def _source_program(self, src: Source, deferred: bool = False):
         parts = ["common.glsl", "atlas.glsl"]
         if src.uses_lookup:
             parts.append("dirlut.glsl")
+        if deferred:
+            parts += [src.glsl, "deferred_main.glsl"]
+            return self._program(parts, (("DEFERRED", 1),) + tuple(sorted(src.defines.items())), (), True)
         parts += [src.glsl, "source_main.glsl"]
         vdef = (("DISPLACE", 1),) if src.displacement else ()
         return self._program(parts, tuple(sorted(src.defines.items())), vdef)
+
+    def _fullscreen_vao(self, prog):
+        key = (id(prog), None)
+        v = self._vaos.get(key)
+        if v is None:
+            v = self._vaos[key] = self.ctx.vertex_array(prog, [])
+        return v
 
     def _vao(self, prog, mesh):
         key = (id(prog), id(mesh))
@@ -267,27 +340,61 @@ class Renderer:
             self._vaos[key] = v
         return v
 
-    def _target(self, size, kind="linear"):
+    def _frame_target(self, size):
+        """A linear RGBA32F target (fbo, colour, depth, slot) that no live :class:`Frame` holds."""
+        size = tuple(size)
+        slots = self._frame_slots.setdefault(size, [])
+        for sl in slots:
+            if sl[3] is None or sl[3]() is None:
+                break
+        else:
+            col = self.ctx.texture(size, 4, dtype="f4")
+            col.filter = (self._mgl().LINEAR, self._mgl().LINEAR)
+            col.repeat_x = col.repeat_y = False
+            depth = self.ctx.depth_renderbuffer(size)
+            sl = [self.ctx.framebuffer([col], depth), col, depth, None]
+            slots.append(sl)
+            self._trim_frame_targets(size)
+        return sl
+
+    def _trim_frame_targets(self, keep):
+        """Release free frame targets beyond :data:`FREE_FRAME_TARGETS`, other sizes first."""
+        free = [(sz, sl) for sz, slots in self._frame_slots.items() for sl in slots
+                if sl[3] is None or sl[3]() is None]
+        free.sort(key=lambda x: x[0] == keep)
+        for sz, sl in free[:max(0, len(free) - FREE_FRAME_TARGETS)]:
+            for x in sl[:3]:
+                x.release()
+            self._frame_slots[sz].remove(sl)
+            if not self._frame_slots[sz]:
+                del self._frame_slots[sz]
+
+    def _target(self, size, kind="display"):
         key = (kind, tuple(size))
         t = self._targets.get(key)
         if t is None:
-            if kind == "linear":
-                col = self.ctx.texture(size, 4, dtype="f4")
-                col.filter = (self._mgl().LINEAR, self._mgl().LINEAR)
-                col.repeat_x = col.repeat_y = False
-                depth = self.ctx.depth_renderbuffer(size)
-                fbo = self.ctx.framebuffer([col], depth)
-                t = (fbo, col, depth)
-            elif kind == "fragdata":
+            if kind == "fragdata":
                 cols = [self.ctx.texture(size, 4, dtype="f4") for _ in range(4)]
                 depth = self.ctx.depth_renderbuffer(size)
                 t = (self.ctx.framebuffer(cols, depth), *cols, depth)
-            else:  # display (8-bit, linear filtering for the upsampling pass)
+            elif kind == "gbuffer":
+                cols = [self.ctx.texture(size, 4, dtype="f4") for _ in range(3)]
+                depth = self.ctx.depth_renderbuffer(size)
+                t = (self.ctx.framebuffer(cols, depth), *cols, depth)
+            else:  # display (8-bit, filtered for the upsampling pass)
                 col = self.ctx.texture(size, 4)
                 col.filter = (self._mgl().LINEAR, self._mgl().LINEAR)
                 col.repeat_x = col.repeat_y = False
                 t = (self.ctx.framebuffer([col]), col)
             self._targets[key] = t
+            while len(self._targets) > TARGET_CACHE:   # least recently used first
+                (k, sz), old = self._targets.popitem(last=False)
+                if k == "gbuffer":
+                    self._gbuf_keys.pop(sz, None)
+                for x in old:
+                    x.release()
+        else:
+            self._targets.move_to_end(key)
         return t
 
     @staticmethod
@@ -304,29 +411,44 @@ class Renderer:
                 value = tuple(float(x) for x in value.T.ravel()) if value.ndim == 2 else tuple(float(x) for x in value)
             u.value = value
 
-    def _frame_uniforms(self, prog, scene: Scene, size):
+    def _frame_values(self, scene: Scene, size) -> dict:
+        """The per-frame uniforms (camera, light) as GL values, computed once per draw."""
         W, H = size
         cam = scene.camera
         near, far = self._depth_range(scene)
-        VP = cam.projection_matrix(W / H, near, far) @ cam.view_matrix()
-        s = self._set
-        s(prog, "view_proj", np.asarray(VP, np.float32))
-        s(prog, "cam_pos", tuple(map(float, cam.position)))
-        s(prog, "cam_back", tuple(map(float, cam.direction)))
-        s(prog, "cam_ortho", int(bool(cam.ortho)))
+        VP = np.asarray(cam.projection_matrix(W / H, near, far) @ cam.view_matrix(), np.float32)
         L = scene.light
-        if L.directional:
-            s(prog, "light_vec", tuple(map(float, L.direction)))
-        else:
-            s(prog, "light_vec", tuple(map(float, L.position(cam.target))))
-        s(prog, "light_directional", int(bool(L.directional)))
-        s(prog, "light_intensity", float(L.intensity))
-        s(prog, "light_ref", float(L.distance))
+        lv = L.direction if L.directional else L.position(cam.target)
+        return {"view_proj": tuple(float(x) for x in VP.T.ravel()), "cam_pos": tuple(map(float, cam.position)),
+                "cam_back": tuple(map(float, cam.direction)), "cam_ortho": int(bool(cam.ortho)),
+                "light_vec": tuple(map(float, lv)), "light_directional": int(bool(L.directional)),
+                "light_intensity": float(L.intensity), "light_ref": float(L.distance)}
+
+    @staticmethod
+    def _apply(prog, values: dict) -> None:
+        for k, v in values.items():
+            if k in prog:
+                prog[k].value = v
+
+    def _frame_uniforms(self, prog, scene: Scene, size):
+        self._apply(prog, self._frame_values(scene, size))
+
+    @staticmethod
+    def _object_values(obj) -> dict:
+        M = obj.model_matrix()
+        N = np.linalg.inv(M[:3, :3]).T
+        return {"model": tuple(float(x) for x in np.asarray(M, np.float32).T.ravel()),
+                "model_n": tuple(float(x) for x in np.asarray(N, np.float32).T.ravel())}
 
     def _object_uniforms(self, prog, obj):
-        M = obj.model_matrix()
-        self._set(prog, "model", np.asarray(M, np.float32))
-        self._set(prog, "model_n", np.asarray(np.linalg.inv(M[:3, :3]).T, np.float32))
+        self._apply(prog, self._object_values(obj))
+
+    def _sphere(self, m: Mesh):
+        """(bounding-box centre, bounding-sphere radius) of a mesh, cached."""
+        s = self._spheres.get(id(m))
+        if s is None or s[2] is not m:
+            s = self._spheres[id(m)] = (m.bounds().mean(0), m.radius(), m)
+        return s[0], s[1]
 
     def _depth_range(self, scene: Scene):
         cam = scene.camera
@@ -335,8 +457,9 @@ class Renderer:
         for o in scene.objects:
             m = self.mesh(o.mesh)
             M = o.model_matrix()
-            c = M[:3, :3] @ m.bounds().mean(0) + M[:3, 3]
-            r = m.radius() * float(o.scale) * 1.05 + 1e-3
+            centre, radius = self._sphere(m)
+            c = M[:3, :3] @ centre + M[:3, 3]
+            r = radius * float(o.scale) * 1.05 + 1e-3
             d = float(np.linalg.norm(cp - c))
             lo, hi = min(lo, d - r), max(hi, d + r)
         far = max(hi, 1e-2)
@@ -375,42 +498,108 @@ class Renderer:
                             pos[:, :3].astype(np.float64), np.round(pos[:, 3]).astype(np.int64),
                             np.round(ids[:, 0]).astype(np.int64))
 
-    def draw(self, scene: Scene, source=None, size=(640, 480), *, scale: float = 1.0, sync: bool = True) -> Frame:
+    def draw(self, scene: Scene, source=None, size=(640, 480), *, scale: float = 1.0, sync: bool = True,
+             deferred: bool | None = None) -> Frame:
         """Render ``scene`` into an offscreen linear :class:`Frame` of ``size`` × ``scale``.
 
         ``source`` (a material name, :class:`Material` or :class:`Source`) is worn by every object; None:
         each object wears its own material. With ``sync`` the call waits for the GPU (so ``Frame.ms`` is
-        the frame's real time)."""
+        the frame's real time; interactive loops pass False and let the buffer swap wait). ``deferred``:
+        shade through the G-buffer (default: when ``scale`` < 1, i.e. the interactive frames)."""
         W = max(1, int(round(size[0] * scale)))
         H = max(1, int(round(size[1] * scale)))
+        use_def = (scale < 1.0) if deferred is None else bool(deferred)
         tp = time.perf_counter()
-        jobs = []
+        jobs, groups = [], {}
+        lod = lod_factor(scale) if (use_def and self.lod) else 1
         for o in scene.objects:   # sources, uploads and programs first: not part of the frame time
             src = self.source(scene, source if source is not None else o.material)
             src.upload(self.ctx)
-            prog = self._source_program(src)
-            jobs.append((o, src, prog, self._vao(prog, self.mesh(o.mesh))))
+            gid = groups.setdefault(id(src), (len(groups), src))[0]
+            mesh = self._lod_mesh(self.mesh(o.mesh), lod)
+            prog = None if use_def else self._source_program(src)
+            jobs.append((o, src, gid, mesh, prog, None if use_def else self._vao(prog, mesh)))
+        shading = [(gid, src, self._source_program(src, True)) for gid, src in groups.values()] if use_def else []
         self.timings["prepare_ms"] = (time.perf_counter() - tp) * 1e3
         t0 = time.perf_counter()
-        fbo, col, _ = self._target((W, H), "linear")
+        values = self._frame_values(scene, (W, H))
+        slot = self._frame_target((W, H))
+        fbo, col = slot[0], slot[1]
+        reused = False
+        if use_def:
+            gtex, reused = self._gbuffer(scene, jobs, (W, H), values)
+        fbo.use()
+        fbo.viewport = (0, 0, W, H)
+        fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        self.ctx.disable(self.ctx.BLEND)
+        if use_def:
+            self.ctx.disable(self.ctx.DEPTH_TEST)
+            for gid, src, prog in shading:
+                unit = src.bind(prog, 0, self._set)
+                for name, tex in zip(("gbuf_v", "gbuf_l", "gbuf_uv"), gtex):
+                    tex.use(location=unit)
+                    prog[name].value = unit
+                    unit += 1
+                prog["group_id"].value = float(gid)
+                self._fullscreen_vao(prog).render(self.ctx.TRIANGLES, vertices=3)
+        else:
+            self.ctx.enable(self.ctx.DEPTH_TEST)
+            for o, src, gid, mesh, prog, vao in jobs:
+                self._apply(prog, values)
+                src.bind(prog, 0, self._set)
+                self._object_uniforms(prog, o)
+                vao.render(self.ctx.TRIANGLES)
+            self.ctx.disable(self.ctx.DEPTH_TEST)
+        if sync:
+            self.ctx.finish()
+        ms = (time.perf_counter() - t0) * 1e3
+        self.timings["draw_ms"] = ms
+        self.timings["deferred"] = use_def
+        self.timings["gbuffer_reused"] = reused
+        self.timings["triangles"] = sum(j[3].n_faces for j in jobs)
+        kinds = sorted({src.kind for _, src in groups.values()})
+        frame = Frame(self, col, (W, H), "+".join(kinds), ms, use_def)
+        slot[3] = weakref.ref(frame)
+        frame._slot = slot
+        return frame
+
+    def _geometry_key(self, scene: Scene, jobs) -> tuple:
+        """What the G-buffer depends on: camera, light, objects (mesh, placement, shading group, a
+        displacing source)."""
+        c, L = scene.camera, scene.light
+        objs = tuple((id(mesh), tuple(map(float, o.position)), tuple(map(float, o.rotation_deg)), float(o.scale),
+                      gid, id(src) if src.displacement else None) for o, src, gid, mesh, _, _ in jobs)
+        return (float(c.theta), float(c.phi), float(c.distance), tuple(map(float, c.target)), float(c.fov_deg),
+                bool(c.ortho), c.ortho_height, float(L.theta), float(L.phi), float(L.distance),
+                float(L.intensity), bool(L.directional), objs)
+
+    def _gbuffer(self, scene: Scene, jobs, size, values):
+        """The G-buffer textures (view+factor, light+lod, uv+group+coverage) of the scene at ``size``;
+        the previous pass's when the geometry is the same (panes of one size drawn in a row)."""
+        t = self._target(size, "gbuffer")
+        key = self._geometry_key(scene, jobs)
+        if self._gbuf_keys.get(size) == key:
+            return t[1:4], True
+        self._gbuf_keys.pop(size, None)
+        W, H = size
+        fbo = t[0]
         fbo.use()
         fbo.viewport = (0, 0, W, H)
         fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         self.ctx.enable(self.ctx.DEPTH_TEST)
         self.ctx.disable(self.ctx.BLEND)
-        kinds = set()
-        for o, src, prog, vao in jobs:
-            self._frame_uniforms(prog, scene, (W, H))
-            src.bind(prog, 0, self._set)
+        for o, src, gid, mesh, _, _ in jobs:
+            vdef = (("DISPLACE", 1),) if src.displacement else ()
+            prog = self._program(["common.glsl", "gbuffer.frag"], (), vdef)
+            self._apply(prog, values)
+            if vdef:
+                src.bind(prog, 0, self._set)
             self._object_uniforms(prog, o)
-            vao.render(self.ctx.TRIANGLES)
-            kinds.add(src.kind)
+            prog["group_id"].value = float(gid)
+            self._vao(prog, mesh).render(self.ctx.TRIANGLES)
         self.ctx.disable(self.ctx.DEPTH_TEST)
-        if sync:
-            self.ctx.finish()
-        ms = (time.perf_counter() - t0) * 1e3
-        self.timings["draw_ms"] = ms
-        return Frame(self, col, (W, H), "+".join(sorted(kinds)), ms)
+        self._gbuf_keys[size] = key
+        return t[1:4], False
 
     def read_linear(self, scene: Scene, source=None, size=(640, 480)):
         """(image (H, W, 3) float32 linear, mask (H, W)) of ``scene`` with ``source``."""
@@ -423,8 +612,10 @@ class Renderer:
             tex = self.ctx.texture((256, 1), 3, np.ascontiguousarray(cm).tobytes())
             tex.filter = (self._mgl().LINEAR, self._mgl().LINEAR)
             tex.repeat_x = False
-            blit = self.ctx.program(vertex_shader=_shader("present.vert"), fragment_shader=_shader("blit.frag"))
-            self._present = {"cmap": tex, "blit": (blit, self.ctx.vertex_array(blit, []))}
+            blit = self.ctx.program(vertex_shader=_shader("blit.vert"), fragment_shader=_shader("blit.frag"))
+            quad = self.ctx.buffer(np.array([0, 0, 1, 0, 0, 1, 1, 1], np.float32).tobytes())
+            self._present = {"cmap": tex, "quad": quad,
+                             "blit": (blit, self.ctx.vertex_array(blit, [(quad, "2f", "in_p")]))}
         if mode not in self._present:
             fs = GLSL_VERSION + f"#define MODE {int(mode)}\n" + _shader("present.frag")
             prog = self.ctx.program(vertex_shader=_shader("present.vert"), fragment_shader=fs)
@@ -468,14 +659,15 @@ class Renderer:
         if ret:
             img = np.frombuffer(t[1].read(), np.uint8).reshape(H, W, 4)[::-1, :, :3]
             out = np.ascontiguousarray(img)
-        elif not direct:   # adaptive resolution: a bilinear upsampling pass into the caller's viewport
+        elif not direct:   # adaptive resolution: an upsampling pass (a textured quad) into the caller's viewport
             bp, bvao = self._present["blit"]
             fbo.use()
             fbo.viewport = viewport
+            f = self._mgl().NEAREST if self.upsample == "nearest" else self._mgl().LINEAR
+            t[1].filter = (f, f)
             t[1].use(location=0)
             s(bp, "tex", 0)
-            s(bp, "vp", tuple(float(x) for x in viewport))
-            bvao.render(self.ctx.TRIANGLES, vertices=3)
+            bvao.render(self.ctx.TRIANGLE_STRIP)
         self.timings["present_ms"] = (time.perf_counter() - t0) * 1e3
         return out
 

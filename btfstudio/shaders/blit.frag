@@ -1,8 +1,9 @@
 #version 330
-// Upsampling a displayed picture into the caller's viewport (adaptive resolution): one bilinear fetch.
+// Upsampling a displayed picture (alpha 1) into the caller's viewport (adaptive resolution): one fetch,
+// bilinear or nearest as the texture's filter says.
 uniform sampler2D tex;
-uniform vec4 vp;
+in vec2 uv;
 out vec4 o;
 void main() {
-    o = vec4(texture(tex, (gl_FragCoord.xy - vp.xy) / vp.zw).rgb, 1.0);
+    o = texture(tex, uv);
 }

@@ -1,10 +1,14 @@
 // Per-fragment local angles (thesis 4.1, per fragment instead of per polygon): the view and light
 // directions in the texture frame rebuilt from the interpolated normal and tangent, as
 // core.geometry.tangent_frames / frame_angles do on the CPU.
+// DEFERRED (the interactive path, renderer.draw with scale < 1): the fragment data come from the
+// G-buffer (gbuffer.frag, read in deferred_main.glsl), so the varyings and frag_setup are left out.
+#ifndef DEFERRED
 in vec3 w_pos;
 in vec3 w_nrm;
 in vec4 w_tan;
 in vec2 v_uv;
+#endif
 uniform vec3 cam_pos;
 uniform vec3 cam_back;          // unit vector towards the camera (orthographic view direction)
 uniform int cam_ortho;
@@ -24,6 +28,7 @@ struct Frag {
     float att;     // light factor: intensity (× (ref/r)^2 for a point light), 0 below the horizon
 };
 
+#ifndef DEFERRED
 Frag frag_setup() {
     Frag F;
     vec3 n = normalize(w_nrm);
@@ -50,6 +55,7 @@ Frag frag_setup() {
     F.lod_mm = 0.5 * log2(max(max(dot(dx, dx), dot(dy, dy)), 1e-30));
     return F;
 }
+#endif
 
 vec2 sph(vec3 d) {
     float r = length(d.xy);
