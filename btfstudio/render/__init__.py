@@ -16,6 +16,8 @@ Renderer (:mod:`.renderer`) — one per GL context::
 
     r = Renderer(ctx)                     # ctx: moderngl.create_context() in the widget; None: standalone EGL
     frame = r.draw(scene, "plm", (w, h), scale=1.0)      # offscreen linear RGBA32F Frame; frame.ms
+                                                         # scale < 1: deferred (G-buffer shared by panes)
+    frame.release()                                      # (or drop it) its texture serves the next draws
     r.present(frame, fbo, viewport, exposure=0.0)        # to the caller's framebuffer (upsampled if scaled)
     r.present_split(frame_a, frame_b, split=0.5, fbo=fbo, viewport=vp)
     r.present_difference(frame_a, frame_b, gain=4.0, fbo=fbo, viewport=vp)   # |enc a − enc b| × gain
