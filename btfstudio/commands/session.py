@@ -1,7 +1,8 @@
 """``btfstudio session``: blind comparison sessions (issue 16).
 
 * ``session new DESIGN.json --out S.sqlite``: validate the design, render every stimulus ahead
-  (headless) and write the session file;
+  (headless) and write the session file; scenes that name a mesh are drawn by the viewport's 'scene'
+  renderer (:mod:`btfstudio.render.stimuli`, registered here), the flat sample by 'sample';
 * ``session run S.sqlite --observer ID``: the observer window (full screen on ``--screen N``) for one
   observer, resuming at their first unanswered trial; ``--simulate OBSERVERS.json`` answers with
   simulated observers instead (``--pace-ms`` between answers, ``--trace`` prints each stored answer);
@@ -28,7 +29,9 @@ def register(sub):
     n = s.add_parser("new", help="render the stimuli of DESIGN.json ahead and write a session file")
     n.add_argument("design", help="the session design (JSON; see btfstudio.core.sessions.design)")
     n.add_argument("--out", required=True, help="the new session file (.sqlite)")
-    n.add_argument("--renderer", default=None, help="stimulus renderer (default: the design's, 'sample')")
+    n.add_argument("--renderer", default=None,
+                   help="stimulus renderer: sample (the flat sample) or scene (the viewport: meshes); default the "
+                        "design's ('scene' when its scenes name a mesh, else 'sample')")
     n.add_argument("--overwrite", action="store_true", help="replace an existing session file")
     n.add_argument("--quiet", action="store_true", help="no progress bar")
     add_json_flag(n)
@@ -79,9 +82,16 @@ def register(sub):
     i.set_defaults(func=run_info)
 
 
+def offer_scene_renderer() -> None:
+    """Register the viewport's 'scene' stimulus renderer (this layer may import render; core may not)."""
+    from ..render.stimuli import register
+    register()
+
+
 def run_new(args):
     from ..core.progress import terminal_progress
     from ..core.sessions.runner import new_session
+    offer_scene_renderer()
     info = new_session(args.design, args.out, renderer=args.renderer, overwrite=args.overwrite,
                        progress=terminal_progress("session new", quiet=args.quiet or args.json))
     if not args.json:
@@ -92,6 +102,7 @@ def run_new(args):
 
 def run_run(args):
     from ..core.sessions.store import open_session
+    offer_scene_renderer()   # live sessions render at the trials
     st = open_session(args.session)
     if args.simulate:
         return _simulate(args, st)

@@ -2,8 +2,10 @@
 simulated observers.
 
 The sources are the measured original and the models the earlier stages fitted and stored (PLM and
-PLM-C of stage 50, the 2D CAR model of stage 60), each rendered once at one view and light by the
-stimulus renderer (the flat sample: the measured image, the models through the model registry). Two
+PLM-C of stage 50, the 2D CAR model of stage 60), each worn by the car armrest of the scene viewport
+(issue 15) under one camera and one point light, rendered once, headless, by the viewport's 'scene'
+stimulus renderer (:mod:`btfstudio.render.stimuli`: per-fragment directions, the 3 × 3 nearest measured
+directions, the models evaluated per fragment) and stored by content hash with the scene settings. Two
 sessions: 2AFC with the original as reference (JOD scale, Thurstone Case V with bootstrap intervals
 over observers, Bradley–Terry beside) and 2AFC without reference ("which is real?", the 75 % test).
 
@@ -41,22 +43,21 @@ def run(ctx, section):
     from ..core.sessions.runner import new_session, simulate_session
     from ..core.sessions.simulate import observers_from_dict
     from ..core.sessions.store import open_session
-    from ..core.store import open_dataset
+    from ..render.stimuli import register
 
+    register()   # the viewport's 'scene' stimulus renderer (core never imports render)
     sources = _sources(ctx)
     if len(sources) < 2:
         section.text("No fitted model from the earlier stages: nothing to compare.")
         return
-    with open_dataset(ctx.state["dataset"]) as ds:
-        # a measured (view, light) pair: an oblique view under a raking light, so relief shows
-        v = int(np.argmin(np.abs(ds.views.theta_deg - 30)))
-        l = int(np.argmin(np.abs(ds.lights.theta_deg - 60)))
-        view = [float(x) for x in ds.views.angles_deg[v]]
-        light = [float(x) for x in ds.lights.angles_deg[l]]
+    # the armrest seen obliquely, a point light from the side: curvature and relief show
+    view, light = [55.0, 250.0], [40.0, 130.0]
+    size = [192, 128] if ctx.quick else [384, 256]
     n_obs, trials = (8, 12) if ctx.quick else (16, 30)
     base = {"materials": [{"id": ctx.state.get("preset", "material"), "dataset": str(ctx.state["dataset"]),
                            "sources": sources}],
-            "scenes": [{"id": "s0", "view": view, "light": light}], "catch": 3, "practice": 1, "seed": ctx.seed}
+            "scenes": [{"id": "armrest", "mesh": "armrest", "view": view, "light": light, "light_distance": 600.0,
+                        "size": size}], "catch": 3, "practice": 1, "seed": ctx.seed}
     truth = {s["id"]: ASSUMED_JOD[s["id"]] for s in sources}
     pop = observers_from_dict({"seed": ctx.seed, "true_jod": truth, "thurstone": n_obs, "random": 1})
     opts = AnalysisOptions(bootstrap=200 if ctx.quick else 500, seed=ctx.seed)
@@ -70,9 +71,11 @@ def run(ctx, section):
     path, info, a = results["2afc-reference"]
     g = a["groups"][0]
     conds = {c["source"]: c for c in g["conditions"]}
-    section.text(f"Sources: {', '.join(s['id'] for s in sources)}, rendered once by the '{info['renderer']}' "
-                 f"stimulus renderer at view θ {view[0]:.0f}° φ {view[1]:.0f}°, light θ {light[0]:.0f}° "
-                 f"φ {light[1]:.0f}° ({info['stimuli']} stimuli stored by content hash, {info['render_ms']:.0f} ms). "
+    section.text(f"Sources: {', '.join(s['id'] for s in sources)}, each worn by the car armrest ({size[0]}×{size[1]} "
+                 f"pixels) and rendered once, headless, by the '{info['renderer']}' stimulus renderer (the scene "
+                 f"viewport) from camera θ {view[0]:.0f}° φ {view[1]:.0f}° under a point light from θ "
+                 f"{light[0]:.0f}° φ {light[1]:.0f}° at 600 mm ({info['stimuli']} stimuli stored by content "
+                 f"hash with their scene settings, {info['render_ms']:.0f} ms). "
                  f"{n_obs} simulated Thurstone observers (per-observer noise) and one random-answering observer "
                  f"each answered {trials} trials, {base['catch']} catch trials (the original against a scrambled "
                  f"copy) and {base['practice']} practice trial. The observers' truth is an assumption, not a "
@@ -120,6 +123,8 @@ def run(ctx, section):
     from ..core.sessions.analysis import spearman
     rec = [conds[s["id"]]["jod"] for s in sources]
     section.figure("sources", len(sources))
+    section.figure("renderer", info["renderer"])
+    section.figure("stimulus_size", [int(strip[0].shape[1]), int(strip[0].shape[0])])
     section.figure("observers", n_obs + 1)
     section.figure("spearman_vs_assumed", round(float(spearman(rec, [truth[s["id"]] for s in sources]) or 0), 4)
                    if len(sources) >= 3 else None)

@@ -9,6 +9,14 @@ A design is data (a JSON file, :func:`load_design`)::
      "scenes": [{"id": "s0", "view": [30, 0], "light": [45, 90], "size": 128}],
      "trials": 60, "pairs": "balanced", "catch": 4, "catch_kind": "wrong", "practice": 2, "seed": 0}
 
+A scene is the flat sample seen from ``view`` and lit from ``light`` (both [θ, φ] in degrees), ``size``
+pixels square (or [W, H]); a scene that names a ``mesh`` (a shape of the viewport: armrest, sphere,
+cylinder, torus, plane, a dict ``{"kind": shape, ...}``, or an OBJ/PLY/glTF file) is a 3D object instead:
+the camera at ``view`` (or ``camera``: [θ, φ] or [θ, φ, distance mm]; no distance fits the object in the
+picture), a point light from ``light`` at ``light_distance`` mm (default 600; ``"directional": true``
+for a distant light), on the ``background`` (linear RGB). Such designs are rendered by the 'scene'
+renderer (the viewport's, registered by the command line and the workstation) unless they name another.
+
 Conditions are every material × source × scene (id ``material/source/scene``); a **group** is one
 material × scene, and a trial only ever compares conditions of one group. The reference source (default
 ``original``) is the reference image of its group.
@@ -40,7 +48,7 @@ from ..errors import InputError
 
 __all__ = ["PROTOCOLS", "PAIR_MODES", "CATCH_KINDS", "SOURCE_KINDS", "DesignOptions", "Condition", "Group",
            "Design", "Trial", "load_design", "design_from_dict", "observer_seed", "plan_trials",
-           "balanced_items", "RATING_LEVELS"]
+           "balanced_items", "RATING_LEVELS", "size_wh", "scene_has_mesh"]
 
 PROTOCOLS = ("2afc-reference", "2afc-noreference", "rating")
 PAIR_MODES = ("balanced", "asap")
@@ -71,9 +79,10 @@ class DesignOptions:
     practice : practice trials at the start (stored, never analysed).
     seed : seed of every random step of the design (per-observer seeds derive from it).
     size : stimulus side in pixels when a scene gives none (None: the material's measured size; the
-        measured original is centre-cropped to a smaller size, never enlarged).
+        measured original is centre-cropped to a smaller size, never enlarged); [W, H] for a rectangle.
     reference : the source id that is the reference / original.
-    renderer : the stimulus renderer (:func:`.stimuli.get_renderer`); 'sample' = the flat sample.
+    renderer : the stimulus renderer (:func:`.stimuli.get_renderer`); 'sample' = the flat sample;
+        a design whose scenes name a mesh and that names no renderer gets 'scene' (the viewport's).
     render : 'ahead' (every stimulus rendered by ``session new``) or 'live' (rendered at the trial,
         the frame time logged).
     blank_ms : blank (grey) interval between trials.
@@ -210,6 +219,40 @@ def _resolve(path, base: Path) -> str:
     return str(p if p.is_absolute() else (base / p).resolve())
 
 
+def _size(v, src, what):
+    """A stimulus size: a side (int) or [W, H]."""
+    if isinstance(v, (list, tuple)):
+        if len(v) != 2:
+            _fail(src, f"{what}: a side in pixels or [W, H]", repr(v))
+        return [_num(v[0], src, f"{what} W", 8, 4096, True), _num(v[1], src, f"{what} H", 8, 4096, True)]
+    return _num(v, src, what, 8, 4096, True)
+
+
+def size_wh(size) -> tuple[int, int] | None:
+    """(W, H) of a scene's ``size`` (a side or [W, H]); None for none."""
+    if size is None:
+        return None
+    if isinstance(size, (list, tuple)):
+        return int(size[0]), int(size[1])
+    return int(size), int(size)
+
+
+def _mesh(v, src, what, base: Path):
+    """A scene's mesh: a shape name (kept), a file (resolved), or a dict (its 'path' resolved)."""
+    if isinstance(v, dict):
+        m = dict(v)
+        if m.get("path"):
+            m["path"] = _resolve(m["path"], base)
+        return m
+    if not isinstance(v, str) or not v:
+        _fail(src, f"{what}: a shape name, a mesh file or a dict", repr(v))
+    return _resolve(v, base) if (Path(v).suffix or "/" in v) else v
+
+
+def scene_has_mesh(scene: dict) -> bool:
+    return scene.get("mesh") is not None
+
+
 def design_from_dict(d: dict, base=".", source: str = "design") -> Design:
     """Validate a design dict (see the module doc) and expand its conditions and groups.
 
@@ -241,7 +284,7 @@ def design_from_dict(d: dict, base=".", source: str = "design") -> Design:
     opts.asap_batch = _num(opts.asap_batch, source, "asap_batch", 1, 1000, True)
     opts.seed = _num(opts.seed, source, "seed", 0, 2 ** 63 - 1, True)
     if opts.size is not None:
-        opts.size = _num(opts.size, source, "size", 8, 4096, True)
+        opts.size = _size(opts.size, source, "size")
     opts.blank_ms = _num(opts.blank_ms, source, "blank_ms", 0, 60000, True)
     opts.surround = _num(opts.surround, source, "surround", 0, 255, True)
     if opts.time_limit_ms is not None:
@@ -265,15 +308,36 @@ def design_from_dict(d: dict, base=".", source: str = "design") -> Design:
         s["view"] = _pair(s.get("view", [0, 0]), source, f"scene {s['id']} view")
         s["light"] = _pair(s.get("light", [45, 0]), source, f"scene {s['id']} light")
         sz = s.get("size", opts.size)
-        s["size"] = None if sz is None else _num(sz, source, f"scene {s['id']} size", 8, 4096, True)
+        s["size"] = None if sz is None else _size(sz, source, f"scene {s['id']} size")
         if "exposure" in s and s["exposure"] is not None:
             s["exposure"] = _num(s["exposure"], source, f"scene {s['id']} exposure (stops)", -30, 30)
-        for key in ("mesh",):
-            if s.get(key) is not None:
-                s[key] = _resolve(s[key], base)
+        if s.get("mesh") is not None:
+            s["mesh"] = _mesh(s["mesh"], source, f"scene {s['id']} mesh", base)
+            if s.get("camera") is not None:
+                c = s["camera"]
+                if not isinstance(c, (list, tuple)) or len(c) not in (2, 3):
+                    _fail(source, f"scene {s['id']} camera: [θ, φ] or [θ, φ, distance mm]", repr(c))
+                s["camera"] = [_num(c[0], source, f"scene {s['id']} camera θ", 0, 179),
+                               _num(c[1], source, f"scene {s['id']} camera φ")] + \
+                              ([_num(c[2], source, f"scene {s['id']} camera distance", 0, 1e7)] if len(c) == 3 else [])
+            if s.get("light_distance") is not None:
+                s["light_distance"] = _num(s["light_distance"], source, f"scene {s['id']} light_distance (mm)",
+                                           1e-3, 1e7)
+            if s.get("background") is not None:
+                b = s["background"]
+                if not isinstance(b, (list, tuple)) or len(b) != 3:
+                    _fail(source, f"scene {s['id']} background: linear [r, g, b]", repr(b))
+                s["background"] = [_num(x, source, f"scene {s['id']} background", 0, 1e3) for x in b]
+        else:
+            extra = sorted(k for k in ("camera", "light_distance", "directional", "background") if k in s)
+            if extra:
+                _fail(source, f"scene {s['id']}: {extra} only with a 'mesh' (a flat-sample scene has view and "
+                      f"light)", "no mesh")
         scenes_out.append(s)
     if len({s["id"] for s in scenes_out}) != len(scenes_out):
         _fail(source, "unique scene ids", str([s["id"] for s in scenes_out]))
+    if d.get("renderer") is None and any(scene_has_mesh(s) for s in scenes_out):
+        opts.renderer = "scene"   # objects need the viewport's renderer
     conditions, groups = {}, {}
     for k, m in enumerate(mats):
         if not isinstance(m, dict):
@@ -506,12 +570,18 @@ def dataset_sources(dataset_path) -> list[dict]:
 
 def design_for_dataset(dataset_path, sources: list[dict], options: DesignOptions, *, view=(0.0, 0.0),
                        light=(45.0, 0.0), name: str = "session", material: str | None = None,
-                       instructions: str = "") -> dict:
-    """A design dict over one dataset and one flat-sample scene (what the Sessions panel builds)."""
+                       instructions: str = "", mesh=None) -> dict:
+    """A design dict over one dataset and one scene (what the Sessions panel builds): the flat sample, or
+    with ``mesh`` (a shape name or file) that object seen from ``view`` (the 'scene' renderer)."""
     d = asdict(options)
+    scene = {"id": "s0", "view": [float(view[0]), float(view[1])], "light": [float(light[0]), float(light[1])]}
+    if mesh:
+        scene["mesh"] = mesh
+        scene["id"] = Path(str(mesh)).stem if (Path(str(mesh)).suffix or "/" in str(mesh)) else str(mesh)
+        if options.renderer == DesignOptions.renderer:
+            d["renderer"] = "scene"
     d.update(name=name, instructions=instructions,
              materials=[{"id": material or Path(dataset_path).stem, "dataset": str(Path(dataset_path).resolve()),
                          "sources": [{k: v for k, v in s.items() if k != "label"} for s in sources]}],
-             scenes=[{"id": "s0", "view": [float(view[0]), float(view[1])],
-                      "light": [float(light[0]), float(light[1])]}])
+             scenes=[scene])
     return d

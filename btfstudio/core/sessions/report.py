@@ -109,7 +109,7 @@ def write_report(store, analysis: dict, out) -> Path:
             if h:
                 name = f"img/{h[:16]}.png"
                 atomic.write_bytes(out / name, store.stimulus_png(h), durable=False)
-                w = conds[c["id"]]["spec"]["scene"].get("size") or store.stimulus_pixels(h).shape[1]
+                w = store.stimulus_pixels(h).shape[1]
                 scale = max(1, 128 // int(w))
                 cells.append(f"<td align='center'><img src='{name}' width='{int(w) * scale}'><br>"
                              f"{html.escape(c['source'])}</td>")

@@ -213,7 +213,12 @@ def new_session(design, out, *, renderer: str | None = None, overwrite: bool = F
     elif not isinstance(design, Design):
         design = load_design(design)
     r = get_renderer(renderer or design.options.renderer)
-    st = create_session(design, out, renderer=r, overwrite=overwrite, progress=progress)
+    try:
+        st = create_session(design, out, renderer=r, overwrite=overwrite, progress=progress)
+    finally:
+        release = getattr(r, "release", None)   # a renderer holding a GL context lets it go
+        if callable(release):
+            release()
     try:
         info = st.info()
         info["renderer"] = r.name

@@ -11,9 +11,12 @@ today: the measured image of a dataset (the sampled (view, light) itself, or the
 the nine nearest images, thesis eq. 4.14), the ground-truth render of a procedural material, and any
 fitted model through the model registry (:mod:`btfstudio.core.models.registry`: LM/PLM/PLM-C by
 parametric synthesis, the MRF models by their render at the scene's view and light). A scene renderer
-that draws meshes (the viewport's, in ``btfstudio.render``, which core never imports) is registered with
-:func:`register_renderer` by the layer that offers it (the command line, the workstation); the design's
-``renderer`` option picks it, and :func:`create_session` also takes any renderer object directly.
+that draws meshes (the viewport's 'scene' renderer, :mod:`btfstudio.render.stimuli`, which core never
+imports) is registered with :func:`register_renderer` by the layer that offers it (the command line, the
+workstation, the demo); the design's ``renderer`` option picks it (designs whose scenes name a mesh get
+'scene' by default), and :func:`create_session` also takes any renderer object directly. A renderer may
+keep ``last_settings``: what it drew for its last image beyond the condition (the viewport scene, the
+fitted camera distance), stored with the stimulus.
 
 Distortions (:data:`DISTORTIONS`) are applied after the renderer, to make the grossly wrong catch
 stimuli and graded test conditions (blur, noise, ...) from any source.
@@ -34,6 +37,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from ..errors import InputError
+from .design import size_wh
 
 __all__ = ["StimulusRenderer", "SampleRenderer", "register_renderer", "get_renderer", "renderer_names",
            "DISTORTIONS", "distort", "render_condition", "stimulus_hash", "RenderedStimulus"]
@@ -62,7 +66,9 @@ def renderer_names() -> list[str]:
 def get_renderer(name: str = "sample") -> StimulusRenderer:
     """A new renderer instance of the registered ``name``."""
     if name not in _RENDERERS:
-        raise InputError("stimulus renderer", f"one of {sorted(_RENDERERS)}", repr(name))
+        hint = (" (the viewport's 'scene' renderer is registered by btfstudio.render.stimuli.register(), which "
+                "the btfstudio command line and the workstation call)") if name == "scene" else ""
+        raise InputError("stimulus renderer", f"one of {sorted(_RENDERERS)}{hint}", repr(name))
     return _RENDERERS[name]()
 
 
@@ -101,7 +107,7 @@ class SampleRenderer:
         if kind == "model":
             H, W = self._native_size(mat)
             if size:
-                H = W = int(size)
+                W, H = size_wh(size)
             model = self._cached(("model", src["model"]), lambda: _load_model(src["model"]))
             img = model.render(tl, pl, tv, pv, size=(H, W), seed=int(src.get("seed", 0)))
             return np.asarray(img, np.float32)
@@ -169,16 +175,16 @@ def dataset_image(ds, view, light) -> np.ndarray:
 
 
 def _fit_size(img, size, what):
-    """A centred crop to ``size`` (the measured original cannot be enlarged)."""
+    """A centred crop to ``size`` (a side or [W, H]; the measured original cannot be enlarged)."""
     if not size:
         return img
     H, W = img.shape[:2]
-    s = int(size)
-    if s > min(H, W):
-        raise InputError(f"scene size {s}", f"at most the measured size of {what} ({H}×{W}); leave 'size' out "
-                         "for the native size", f"{s}")
-    y0, x0 = (H - s) // 2, (W - s) // 2
-    return img[y0:y0 + s, x0:x0 + s]
+    w, h = size_wh(size)
+    if w > W or h > H:
+        raise InputError(f"scene size {size}", f"at most the measured size of {what} ({H}×{W}); leave 'size' out "
+                         "for the native size", f"{w}×{h}")
+    y0, x0 = (H - h) // 2, (W - w) // 2
+    return img[y0:y0 + h, x0:x0 + w]
 
 
 # ------------------------------------------------------------------------------------------ distortions
@@ -261,4 +267,7 @@ def render_display(spec: dict, renderer: StimulusRenderer, stops: float) -> tupl
     img = render_condition(spec, renderer)
     ms = (time.perf_counter() - t0) * 1000.0
     settings = dict(spec, exposure_stops=float(stops), renderer=getattr(renderer, "name", "custom"))
+    drawn = getattr(renderer, "last_settings", None)
+    if drawn:
+        settings["render"] = drawn
     return RenderedStimulus(to_display(img, stops), settings, ms, settings["renderer"]), img
