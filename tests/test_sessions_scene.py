@@ -102,9 +102,10 @@ def test_scene_renderer_draws_each_source_and_hashes_its_pixels(btf_models):
             assert 0.1 < drawn["coverage"] < 0.9
         assert stims["mrf"].settings["render"]["source_kind"] == "mrf"
         assert stims["plm"].settings["render"]["source_kind"] == "plm"
-        # the sources differ where the armrest is; the background is the same
-        bg = np.all(lins["original"] == lins["original"][0, 0], -1)
-        assert bg.mean() > 0.2
+        # the sources differ where the armrest is; where it is not, the surround grey (NaN in linear)
+        bg = np.isnan(lins["original"]).any(-1)
+        assert bg.mean() > 0.2 and np.all(stims["original"].pixels[bg] == 128)
+        assert stims["original"].settings["background"] == 128
         for a, b in (("original", "plm"), ("original", "mrf"), ("plm", "mrf")):
             pa, pb = stims[a].pixels.astype(int), stims[b].pixels.astype(int)
             assert stims[a].hash != stims[b].hash
@@ -120,6 +121,9 @@ def test_scene_renderer_draws_each_source_and_hashes_its_pixels(btf_models):
         assert again.hash == stims["plm"].hash
         moved = design_from_dict(_design(btf, models, view=[55, 230])).conditions["syn/plm/armrest"].spec
         assert render_display(moved, r, 1.0)[0].hash != stims["plm"].hash      # another camera, other pixels
+        lit = design_from_dict(_design(btf, models, background=[0.2, 0.2, 0.2])).conditions["syn/plm/armrest"].spec
+        px = render_display(lit, r, 0.0)[0].pixels
+        assert np.all(px[bg] == round(255 * ((1.055 * 0.2 ** (1 / 2.4)) - 0.055)))  # a background of its own
     finally:
         r.release()
 

@@ -25,14 +25,22 @@ ASSUMED_JOD = {"original": 0.0, "plm": -0.3, "plmc": -0.6, "car2d": -1.4}
 
 
 def _sources(ctx):
+    """The original, PLM and PLM-C (the dataset's latest, holding every view: the viewport interpolates
+    over the views, so stage 75's helper fits them for all views when the earlier stage fitted a few)
+    and the MRF model of stage 60. Returns (sources, notes)."""
+    from pathlib import Path
+
+    from ..render.sources import _model_dir
+    from .stage_75_viewport import _ensure_models
     out = [{"id": "original", "kind": "original"}]
     refl = ctx.state.get("reflectance_models") or {}
+    notes = _ensure_models(ctx, ctx.state["dataset"]) if (refl or ctx.state.get("mrf_model")) else []
     for k in ("plm", "plmc"):
         if refl.get(k):
-            out.append({"id": k, "kind": "model", "model": str(refl[k])})
+            out.append({"id": k, "kind": "model", "model": str(_model_dir(Path(ctx.state["dataset"]), k))})
     if ctx.state.get("mrf_model"):
         out.append({"id": "car2d", "kind": "model", "model": str(ctx.state["mrf_model"]), "seed": ctx.seed + 1})
-    return out
+    return out, notes
 
 
 def run(ctx, section):
@@ -46,7 +54,7 @@ def run(ctx, section):
     from ..render.stimuli import register
 
     register()   # the viewport's 'scene' stimulus renderer (core never imports render)
-    sources = _sources(ctx)
+    sources, notes = _sources(ctx)
     if len(sources) < 2:
         section.text("No fitted model from the earlier stages: nothing to compare.")
         return
@@ -75,7 +83,8 @@ def run(ctx, section):
                  f"pixels) and rendered once, headless, by the '{info['renderer']}' stimulus renderer (the scene "
                  f"viewport) from camera θ {view[0]:.0f}° φ {view[1]:.0f}° under a point light from θ "
                  f"{light[0]:.0f}° φ {light[1]:.0f}° at 600 mm ({info['stimuli']} stimuli stored by content "
-                 f"hash with their scene settings, {info['render_ms']:.0f} ms). "
+                 f"hash with their scene settings, {info['render_ms']:.0f} ms"
+                 + (f"; {'; '.join(notes)}" if notes else "") + "). "
                  f"{n_obs} simulated Thurstone observers (per-observer noise) and one random-answering observer "
                  f"each answered {trials} trials, {base['catch']} catch trials (the original against a scrambled "
                  f"copy) and {base['practice']} practice trial. The observers' truth is an assumption, not a "

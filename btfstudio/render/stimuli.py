@@ -6,10 +6,11 @@ the condition's source (the measured original, or the model folder's kind: LM, P
 seen from the scene's ``view`` (or ``camera`` [θ, φ, distance]; no distance fits the object in the
 picture) and lit by a point light from ``light`` at ``light_distance`` mm (default
 :class:`~.scene.ViewOptions`' 600; ``directional`` for a distant one), ``size`` pixels ([W, H] or a
-side), uncovered pixels the scene's ``background``. The image is linear; the session encodes it once
-with its group's exposure and stores it by content hash, with :attr:`SceneStimulusRenderer.last_settings`
-(the viewport scene actually drawn: fitted camera distance, materials and their options) beside the
-condition's settings.
+side, default 192×128). Uncovered pixels are NaN, which the session shows as its neutral surround grey
+at any exposure (or the scene's linear ``background`` when it names one). The image is linear; the
+session encodes it once with its group's exposure and stores it by content hash, with
+:attr:`SceneStimulusRenderer.last_settings` (the viewport scene actually drawn: fitted camera distance,
+materials and their options) beside the condition's settings.
 
 Core never imports this module: the layers that offer the renderer call :func:`register` (the
 ``btfstudio session`` commands, the Sessions panel, the demo), after which designs whose scenes name a
@@ -110,7 +111,7 @@ class SceneStimulusRenderer:
             frame = r.draw(scene, name, (W, H))
             img, mask = frame.read()
             frame.release()
-        bg = np.asarray(scene.background, np.float32)
+        bg = np.asarray(settings["scene"].get("background") or (np.nan,) * 3, np.float32)
         out = np.where(mask[..., None], img, bg[None, None, :]).astype(np.float32)
         src = r.source(scene, name)
         self.last_ms = float(frame.ms)

@@ -108,3 +108,43 @@ def test_design_create_simulate_analyse(qtbot, ctx, model_dataset, tmp_path):
     res = p.export(tmp_path / "answers.csv")
     assert res["rows"] == 7 * 15
 
+
+
+@pytest.mark.gl
+def test_object_scene_renders_through_the_viewport(qtbot, ctx, model_dataset, tmp_path):
+    """An object chosen in the panel makes a 'scene' design; its stimuli are the viewport's renders of the
+    armrest; a trial of it in the observer window (screenshot, looked at)."""
+    from PySide6.QtCore import Qt
+    from btfstudio.app.observer import ObserverWindow
+    from btfstudio.app.panels.sessions import SessionsPanel
+    from btfstudio.core.sessions.store import open_session
+    p = SessionsPanel(ctx)
+    qtbot.addWidget(p)
+    ctx.open_dataset(model_dataset)
+    p.object_combo.setCurrentIndex(p.object_combo.findData("armrest"))
+    p.view_edit.setText("55,250")
+    p.light_edit.setText("40,130")
+    p.trials_spin.setValue(3)
+    p.catch_spin.setValue(1)
+    p.practice_spin.setValue(0)
+    d = p.design_dict()
+    assert d["scenes"][0]["mesh"] == "armrest" and d["renderer"] == "scene"
+    p.object_combo.setCurrentIndex(p.object_combo.findData(""))
+    assert "mesh" not in p.design_dict()["scenes"][0] and p.design_dict()["renderer"] == "sample"
+    p.object_combo.setCurrentIndex(p.object_combo.findData("armrest"))
+    job = p.create(tmp_path / "armrest.sqlite")
+    assert job.wait(300) and job.state == "done", getattr(job, "error", None)
+    with open_session(tmp_path / "armrest.sqlite") as st:
+        stims = st.stimuli()
+        assert {x["renderer"] for x in stims} == {"scene"} and {(x["width"], x["height"]) for x in stims} == {(192, 128)}
+        assert all(x["settings"]["render"]["viewport_scene"]["objects"][0]["mesh"] == "armrest" for x in stims)
+    w = ObserverWindow(tmp_path / "armrest.sqlite", "P01", fullscreen=False)
+    qtbot.addWidget(w)
+    w.resize(1366, 768)
+    w.show()
+    qtbot.waitExposed(w)
+    w.setFocus()
+    qtbot.keyClick(w, Qt.Key_Space)
+    qtbot.waitUntil(lambda: w.state == "stimulus", timeout=5000)
+    w.grab().save(str(shot_path("observer_window_armrest.png")))
+    w.close()

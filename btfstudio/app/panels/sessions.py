@@ -39,6 +39,12 @@ def _angles(text: str, what: str) -> tuple[float, float]:
     return a, b
 
 
+def offer_scene_renderer() -> None:
+    """Register the viewport's 'scene' stimulus renderer (objects in a session; the app may import render)."""
+    from ...render.stimuli import register
+    register()
+
+
 def report_dir(session_path) -> Path:
     p = Path(session_path)
     return p.with_name(p.stem + ".report")
@@ -75,7 +81,12 @@ class SessionsPanel(Panel):
         self.sources_list.setMaximumHeight(110)
         add_row(f, "Sources", self.sources_list, tooltip="the original (the reference) and the stored models")
         row = QHBoxLayout()
-        self.view_edit = add_row(row, "view", QLineEdit("0,0"), tooltip="view direction θ,φ in degrees")
+        from ...render.mesh import SHAPES
+        self.object_combo = add_row(row, "object", combo_box(
+            [("", "flat sample")] + [(k, k) for k in SHAPES if k != "plane"], ""),
+            tooltip="flat sample: the sample at the view and light; an object: the scene viewport draws it wearing "
+                    "each source, the camera at the view, a point light from the light direction at 600 mm")
+        self.view_edit = add_row(row, "view", QLineEdit("0,0"), tooltip="view (camera) direction θ,φ in degrees")
         self.light_edit = add_row(row, "light", QLineEdit("45,0"), tooltip="light direction θ,φ in degrees")
         f.addRow("Scene", row)
         row = QHBoxLayout()
@@ -214,7 +225,8 @@ class SessionsPanel(Panel):
                              practice=self.practice_spin.value(), seed=self.seed_spin.value(),
                              blank_ms=self.blank_spin.value(), time_limit_ms=self.limit_spin.value() or None)
         return design_for_dataset(self.ds_path, sources, opts, view=_angles(self.view_edit.text(), "view"),
-                                  light=_angles(self.light_edit.text(), "light"), name=self.name_edit.text())
+                                  light=_angles(self.light_edit.text(), "light"), name=self.name_edit.text(),
+                                  mesh=self.object_combo.currentData() or None)
 
     def save_design(self, path) -> Path:
         import json
@@ -234,6 +246,7 @@ class SessionsPanel(Panel):
     def create(self, out, overwrite: bool = False):
         """Create a session file from the controls in a job (stimuli rendered ahead); returns the Job."""
         from ...core.sessions.runner import new_session
+        offer_scene_renderer()
         try:
             d = self.design_dict()
         except BTFStudioError as exc:
@@ -284,6 +297,7 @@ class SessionsPanel(Panel):
     def start_observer(self, observer: str | None = None, fullscreen: bool | None = None):
         """Open the observer window for ``observer`` (default: the id typed); returns the window."""
         from ..observer import ObserverWindow
+        offer_scene_renderer()   # a live session renders at the trials
         obs = (observer or self.observer_edit.text()).strip()
         if self.session_path is None or not obs:
             self.ctx.log("Sessions: open a session and type an observer id first", "warning")

@@ -44,9 +44,9 @@ def create_session(design: Design, out, *, renderer: StimulusRenderer | None = N
         for gid, cs in by_group.items():
             ref = next(c for c in cs if c["role"] == "reference")
             report(progress, done, total, f"rendering {ref['id']}")
-            stim, lin = render_display(ref["spec"], renderer, 0.0)
+            stim, lin = render_display(ref["spec"], renderer, 0.0, design.options.surround)
             stops = _group_stops(design, gid, lin)
-            stim, _ = render_display(ref["spec"], renderer, stops)
+            stim, _ = render_display(ref["spec"], renderer, stops, design.options.surround)
             st.put_stimulus(ref["id"], stim, stops)
             done += 1
             if design.options.render != "ahead":
@@ -55,7 +55,7 @@ def create_session(design: Design, out, *, renderer: StimulusRenderer | None = N
                 if c is ref:
                     continue
                 report(progress, done, total, f"rendering {c['id']}")
-                stim, _ = render_display(c["spec"], renderer, stops)
+                stim, _ = render_display(c["spec"], renderer, stops, design.options.surround)
                 st.put_stimulus(c["id"], stim, stops)
                 done += 1
         report(progress, total, total, "stimuli rendered")
@@ -141,7 +141,7 @@ class SessionRunner:
         ref = next(x for x in self._conds.values() if x["group"] == gid and x["role"] == "reference")
         stops = float(ref["exposure_stops"] or 0.0)   # fixed by create_session from the reference
         t0 = time.perf_counter()
-        stim, _ = render_display(c["spec"], self._renderer, stops)
+        stim, _ = render_display(c["spec"], self._renderer, stops, self.design.options.surround)
         ms = (time.perf_counter() - t0) * 1000.0
         self.store.put_stimulus(cid, stim, stops)
         return stim.pixels, ms

@@ -22,7 +22,8 @@ Distortions (:data:`DISTORTIONS`) are applied after the renderer, to make the gr
 stimuli and graded test conditions (blur, noise, ...) from any source.
 
 Every stimulus is shown as 8-bit sRGB with one exposure per group (the reference's auto exposure, or the
-scene's ``exposure`` in stops), so every observer sees the same pixels; :func:`stimulus_hash` is the
+scene's ``exposure`` in stops; NaN pixels, where a scene renderer drew no object, the session's neutral
+surround grey), so every observer sees the same pixels; :func:`stimulus_hash` is the
 SHA-256 of its shape and pixels.
 """
 from __future__ import annotations
@@ -259,9 +260,11 @@ class RenderedStimulus:
         self.renderer = renderer
 
 
-def render_display(spec: dict, renderer: StimulusRenderer, stops: float) -> tuple[RenderedStimulus, np.ndarray]:
+def render_display(spec: dict, renderer: StimulusRenderer, stops: float,
+                   surround: int = 128) -> tuple[RenderedStimulus, np.ndarray]:
     """Render a condition and encode it for display with ``stops`` of exposure (returns the stimulus and
-    the linear image)."""
+    the linear image). NaN pixels (a scene renderer's background, where no object is) show the session's
+    neutral ``surround`` grey (8-bit code), whatever the exposure."""
     from ..display import to_display
     t0 = time.perf_counter()
     img = render_condition(spec, renderer)
@@ -270,4 +273,7 @@ def render_display(spec: dict, renderer: StimulusRenderer, stops: float) -> tupl
     drawn = getattr(renderer, "last_settings", None)
     if drawn:
         settings["render"] = drawn
-    return RenderedStimulus(to_display(img, stops), settings, ms, settings["renderer"]), img
+    if not np.isfinite(img).all():
+        settings["background"] = int(surround)
+    pix = to_display(img, stops, missing=(int(surround),) * 3)
+    return RenderedStimulus(pix, settings, ms, settings["renderer"]), img
