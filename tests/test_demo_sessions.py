@@ -15,6 +15,7 @@ def test_demo_stage_sessions(tmp_path):
     assert sec["status"] == "ok"
     f = sec["figures"]
     assert f["sources"] == 4 and f["random_observer_flagged"]
+    assert f["renderer"] == "scene" and f["stimulus_size"] == [192, 128]      # the armrest, by the viewport
     assert f["jod_original"] == 0 and f["jod_car2d"] < f["jod_plm"]
     assert set(f["verdicts"]) == {"plm", "plmc", "car2d"}
     svg = list((tmp_path / "demo" / "img").glob("blind-comparison*-jod.svg"))
