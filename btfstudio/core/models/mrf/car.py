@@ -196,7 +196,7 @@ def prequential_loglik(Y, X, psi: float = 1.0, prior: float = 1e-6) -> float:
 
 
 def fit_car(planes, orders=(1, 2, 3), psis=(1.0,), prior: float = 1e-6, check_stability: bool = True,
-            seed: int = 0) -> CARModel:
+            seed: int = 0, stable_selection: bool = True) -> CARModel:
     """Fit a CAR model to ``planes`` (H, W) for 2D CAR or (H, W, d) for 3D CAR.
 
     Parameters
@@ -206,6 +206,11 @@ def fit_car(planes, orders=(1, 2, 3), psis=(1.0,), prior: float = 1e-6, check_st
     prior : strength of the normal-Wishart prior V(0) = prior · mean diag(Ṽ) · I (regularises
         near-singular estimates, e.g. constant images).
     check_stability : probe the synthesis and regularise a diverging model (reported).
+    stable_selection : with ``check_stability``, the chosen model is the candidate of the highest D_j (or
+        prequential likelihood) among those whose synthesis is stable, as the thesis does by inspecting
+        the syntheses (7.4.1: "using the set of model parameters producing stable synthesis"); only when no
+        candidate is stable is the best one shrunk. Without it the best candidate is always taken and
+        shrunk when it diverges.
     """
     a = np.asarray(planes, np.float64)
     if a.ndim == 2:
@@ -215,7 +220,7 @@ def fit_car(planes, orders=(1, 2, 3), psis=(1.0,), prior: float = 1e-6, check_st
     mean = a.reshape(-1, a.shape[2]).mean(axis=0)
     c = a - mean
     d = c.shape[2]
-    best = None
+    found = []
     cands = []
     all_offs = np.concatenate([causal_neighbourhood(o) for o in orders])
     margins = (int(-all_offs[:, 0].min()), int(np.abs(all_offs[:, 1]).max()))
@@ -241,14 +246,22 @@ def fit_car(planes, orders=(1, 2, 3), psis=(1.0,), prior: float = 1e-6, check_st
             # For ψ = 1 that is the log evidence D_j estimates; for ψ < 1 it is its adaptive analogue.
             score = D if len(psis) == 1 else prequential_loglik(Y, X, psi, prior)
             cands.append((int(order), float(psi), D))
-            if best is None or score > best[0]:
-                best = (score, offs, thetaT.T.copy(), sigma, psi, D)
-    _, offs, theta, sigma, psi, D = best
+            found.append((score, len(found), offs, thetaT.T.copy(), sigma, psi, D))
+    found.sort(key=lambda f: (-f[0], f[1]))
     # constant or near-constant planes: a tiny noise floor keeps the synthesis well defined
     floor = 1e-12 * max(1.0, float(np.abs(mean).max()) ** 2)
-    sigma = sigma + floor * np.eye(d)
     tv = np.maximum(c.reshape(-1, d).var(axis=0), floor)
-    model = CARModel(offs, theta, sigma, mean, psi=psi, statistic=D, candidates=cands, train_var=tv)
+
+    def make(f):
+        _, _, offs, theta, sigma, psi, D = f
+        return CARModel(offs, theta, sigma + floor * np.eye(d), mean, psi=psi, statistic=D, candidates=cands,
+                        train_var=tv)
+    if check_stability and stable_selection and len(found) > 1:
+        for f in found:
+            m = make(f)
+            if _probe_ok(m, tv, seed, (320, 320)):
+                return m
+    model = make(found[0])
     if check_stability:
         stabilise(model, reference_var=tv, seed=seed)
     return model

@@ -1,13 +1,27 @@
 """Gaussian–Markov random field (GMRF) on a torus (thesis 7.3.7).
 
 Model: Ỹ_r = Σ_{s ∈ I_r} a_s Ỹ_{r−s} + e_r with a symmetric non-causal neighbourhood (s ∈ I ⇒ −s ∈ I,
-a_s = a_−s) and correlated noise (eq. 7.38). Parameters are the pseudo-likelihood (least-squares)
-estimates of eqs 7.39–7.41 on the toroidal lattice. The support set is chosen by the correlation
-method: candidate lags ranked by their sample autocorrelation, added while the pseudo-likelihood
-criterion n·ln σ² + k·ln n (BIC) improves. Synthesis is the exact non-iterative FFT method on the
-torus (eq. 7.42): the power spectrum S(ω) = σ² / (1 − 2 Σ_s a_s cos(ω·s)) must be positive; an
-estimate that violates it (a non-valid GMRF) is shrunk until it holds, σ² is then rescaled so the field keeps
-the sample variance, and this is reported (``regularised``, ``shrink`` and a NumericalWarning).
+a_s = a_−s) and correlated noise (eq. 7.38). The support set is chosen by the correlation method: candidate
+lags ranked by their sample autocorrelation, added while the criterion n·ln σ² + k·ln n (BIC; with the exact
+likelihood for ``method='ml'``) improves. Synthesis is the exact non-iterative FFT method on the torus
+(eq. 7.42): the power spectrum S(ω) = σ² / (1 − 2 Σ_s a_s cos(ω·s)) must be positive.
+
+Two estimators:
+
+* ``method='ml'`` (default): the exact Gaussian likelihood on the torus, maximised under the validity
+  constraint. On a toroidal lattice the likelihood is Σ_ω ½[ln(τ·d(ω)) − I(ω)·τ·d(ω)] with I the
+  periodogram, d(ω) = 1 − 2 Σ a_s cos(ω·s) and τ = 1/σ²; in θ = (τ, τ·a) it is concave, and it tends to −∞
+  as d(ω) → 0, so its maximum (found by Newton's method with a backtracking line search that keeps d > 0)
+  is always a valid GMRF. As an exponential family, the maximum reproduces the sample autocovariance at
+  the support lags exactly. The support lags are tried in correlation order, each warm-started from the
+  previous solution.
+* ``method='ls'``: the thesis's pseudo-likelihood (least-squares) estimate of eqs 7.39–7.41. It can give a
+  non-valid GMRF (on real photographs it usually does); the estimate is then shrunk until it is valid, σ²
+  rescaled so the field keeps the sample variance, and this is reported (``regularised``, ``shrink`` and a
+  NumericalWarning).
+
+An ML estimate is checked on a fine frequency grid as well (the constraint holds on the training grid);
+should it dip below zero between the grid points it is shrunk and reported the same way.
 """
 from __future__ import annotations
 
@@ -72,13 +86,85 @@ def _ls(c, lags, prior):
     return a, float(np.mean(r * r))
 
 
-def fit_gmrf(plane, radius: int = 3, max_lags: int = 12, prior: float = 1e-6, min_positive: float = 1e-4) -> GMRFModel:
-    """Fit a GMRF to one monospectral plane (H, W)."""
+def _periodogram_half(c):
+    """Periodogram of a centred plane on the rfft2 grid, with the weights that make sums over it sums over
+    the full grid (2 for the columns with a conjugate twin)."""
+    H, W = c.shape
+    F = np.fft.rfft2(c)
+    I = (np.abs(F) ** 2) / c.size
+    w = np.full(F.shape[1], 2.0)
+    w[0] = 1.0
+    if W % 2 == 0:
+        w[-1] = 1.0
+    wy = 2 * np.pi * np.fft.fftfreq(H)[:, None]
+    wx = 2 * np.pi * np.fft.rfftfreq(W)[None, :]
+    return I.ravel(), np.broadcast_to(w[None, :], F.shape).ravel(), wy, wx
+
+
+def _basis(lags, wy, wx):
+    """(n_freq, 1 + k) features φ(ω) = (1, −2cos(ω·s_1), ..., −2cos(ω·s_k))."""
+    cols = [np.ones(wy.shape[0] * wx.shape[1])]
+    for dy, dx in lags:
+        cols.append((-2.0 * np.cos(wy * dy + wx * dx)).ravel())
+    return np.stack(cols, axis=1)
+
+
+def _ml(Phi, I, w, theta0, C=None, margin: float = 1e-3, max_iter: int = 60, tol: float = 1e-10):
+    """Maximise g(θ) = Σ w [ln(φᵀθ) − I φᵀθ] over φᵀθ > 0 (Newton, backtracking). Returns θ, g(θ).
+
+    ``C`` (m, 1 + k): the features on a finer frequency grid where the spectrum must stay valid too:
+    every step keeps Cθ ≥ ``margin``·θ_0 (d(ω) ≥ margin between the training grid's frequencies)."""
+    theta = np.asarray(theta0, np.float64).copy()
+    lin = Phi @ theta
+    if np.any(lin <= 0):
+        raise ValueError("start point is not valid")
+
+    def feasible(th):
+        return C is None or bool(np.all(C @ th >= margin * th[0]))
+    g = float(np.sum(w * (np.log(lin) - I * lin)))
+    b = (w * I) @ Phi
+    for _ in range(max_iter):
+        inv = w / lin
+        grad = inv @ Phi - b
+        Hm = (Phi * (inv / lin)[:, None]).T @ Phi
+        try:
+            step = np.linalg.solve(Hm + 1e-12 * np.trace(Hm) * np.eye(len(theta)), grad)
+        except np.linalg.LinAlgError:
+            break
+        dec = float(grad @ step)
+        if dec < tol * max(1.0, abs(g)):
+            break
+        t = 1.0
+        dl = Phi @ step
+        neg = dl < 0
+        if np.any(neg):
+            t = min(1.0, 0.99 * float(np.min(-lin[neg] / dl[neg])))
+        while t > 1e-12:
+            new_lin = lin + t * dl
+            if np.all(new_lin > 0) and feasible(theta + t * step):
+                gn = float(np.sum(w * (np.log(new_lin) - I * new_lin)))
+                if gn >= g + 1e-4 * t * dec:
+                    break
+            t *= 0.5
+        else:
+            break
+        theta = theta + t * step
+        lin = lin + t * dl
+        g = gn
+    return theta, g
+
+
+def fit_gmrf(plane, radius: int = 3, max_lags: int = 12, prior: float = 1e-6, min_positive: float = 1e-4,
+             method: str = "ml") -> GMRFModel:
+    """Fit a GMRF to one monospectral plane (H, W); ``method`` 'ml' (constrained exact likelihood, default)
+    or 'ls' (the thesis's pseudo-likelihood, shrunk to validity when needed)."""
     y = np.asarray(plane, np.float64)
     if y.ndim != 2:
         raise InputError("GMRF estimation", "a monospectral plane (H, W)", f"shape {y.shape}")
     if not np.all(np.isfinite(y)):
         raise InputError("GMRF estimation", "finite pixel values", "NaN or inf")
+    if method not in ("ml", "ls"):
+        raise InputError("GMRF estimation method", "'ml' or 'ls'", repr(method))
     mean = float(y.mean())
     c = y - mean
     var = float(np.mean(c * c))
@@ -88,6 +174,8 @@ def fit_gmrf(plane, radius: int = 3, max_lags: int = 12, prior: float = 1e-6, mi
     cand = half_plane_lags(radius)
     rho = np.array([np.mean(c * np.roll(c, (dy, dx), (0, 1))) / var for dy, dx in cand])
     order = np.argsort(-np.abs(rho), kind="stable")
+    if method == "ml":
+        return _fit_ml(c, cand, order[:max_lags], mean, var, min_positive)
     chosen = []
     best_bic = n * np.log(var)
     best = (np.zeros(0), var)
@@ -103,6 +191,40 @@ def fit_gmrf(plane, radius: int = 3, max_lags: int = 12, prior: float = 1e-6, mi
     _make_valid(model, c.shape, min_positive)
     if model.regularised:
         # shrinking the coefficients removes low-frequency power; give the field back its sample variance
+        implied = model.sigma2 * float(np.mean(1.0 / _full_denominator(model, c.shape)))
+        model.sigma2 *= var / max(implied, 1e-300)
+    return model
+
+
+def _fit_ml(c, cand, order, mean, var, min_positive):
+    n = c.size
+    I, w, wy, wx = _periodogram_half(c)
+    w = np.ascontiguousarray(w)
+    scale = 1.0 / var
+    Iu = I * scale                              # work in units of the sample variance
+    theta = np.array([1.0])
+    g = float(np.sum(w * (np.log(1.0) - Iu)))
+    best_bic = -2.0 * g
+    chosen: list = []
+    # validity between the training grid's frequencies: a grid twice as fine (at least 64²)
+    Hc, Wc = max(2 * c.shape[0], 64), max(2 * c.shape[1], 64)
+    cy = 2 * np.pi * np.fft.fftfreq(Hc)[:, None]
+    cx = 2 * np.pi * np.fft.rfftfreq(Wc)[None, :]
+    for idx in order:
+        trial = chosen + [int(idx)]
+        Phi = _basis(cand[trial], wy, wx)
+        th, gt = _ml(Phi, Iu, w, np.concatenate([theta, [0.0]]), C=_basis(cand[trial], cy, cx),
+                     margin=min_positive)
+        bic = -2.0 * gt + len(trial) * np.log(n)
+        if bic < best_bic - 1e-9:
+            chosen, theta, g, best_bic = trial, th, gt, bic
+        else:
+            break
+    # φᵀθ = θ_0 (1 − 2 Σ (θ_s/θ_0) cos(ω·s)) in units of the sample variance: a_s = θ_s/θ_0, σ² = var/θ_0
+    a = theta[1:] / theta[0]
+    model = GMRFModel(cand[chosen].reshape(-1, 2), np.asarray(a, np.float64), float(var / theta[0]), mean)
+    _make_valid(model, (Hc, Wc), min_positive * 0.5)
+    if model.regularised:
         implied = model.sigma2 * float(np.mean(1.0 / _full_denominator(model, c.shape)))
         model.sigma2 *= var / max(implied, 1e-300)
     return model
