@@ -1,16 +1,19 @@
-"""``btfstudio import {utia,ubo2003,ubo2014} SRC --out DATASET``: bring a measured BTF into a dataset."""
+"""``btfstudio import {utia,ubo2003,ubo2014} SRC --out DATASET``: bring a measured BTF into a dataset;
+``btfstudio import image PHOTO [PHOTO ...] --light θ,φ [--light θ,φ ...] --out DATASET``: a single photograph
+(or a sparse set) with its light direction(s)."""
 from __future__ import annotations
 
 
 def register(sub):
     from ..cli import add_json_flag
-    p = sub.add_parser("import", help="import a UTIA folder, UBO2003 zip or UBO2014 .btf file into a dataset",
+    p = sub.add_parser("import", help="import a UTIA folder, UBO2003 zip, UBO2014 .btf file or photograph into a dataset",
                        description="Import a BTF in an exchange format into a new BTF Studio dataset, one image at "
                                    "a time. The dataset is built in a hidden folder beside --out and renamed at the "
                                    "end: a failed import (bad input) leaves nothing behind; an interrupted one "
                                    "(Ctrl-C) is resumed by running the same command again.")
-    p.add_argument("format", choices=("utia", "ubo2003", "ubo2014"), help="source format")
-    p.add_argument("src", help="UTIA folder, UBO2003 .zip or UBO2014 .btf")
+    p.add_argument("format", choices=("utia", "ubo2003", "ubo2014", "image"), help="source format")
+    p.add_argument("src", nargs="+", help="UTIA folder, UBO2003 .zip or UBO2014 .btf; for 'image' one or more "
+                                          "photographs (PNG/JPEG sRGB, 16-bit PNG/TIFF or EXR linear)")
     p.add_argument("--out", required=True, help="dataset folder to create")
     p.add_argument("--size", help="bring images to N or HxW pixels (default: keep the source size)")
     p.add_argument("--resize", choices=("area", "crop"), default="area",
@@ -18,6 +21,10 @@ def register(sub):
     p.add_argument("--dtype", choices=("float32", "float16"), default="float32", help="storage precision")
     p.add_argument("--material", help="material name (default: the source's name)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset once the new one is done")
+    gi = p.add_argument_group("image options")
+    gi.add_argument("--light", action="append", default=None,
+                    help="light direction θ,φ (degrees) of the photograph; once per photograph (default 0,0)")
+    gi.add_argument("--view", default="0,0", help="view direction θ,φ of the photographs (default 0,0)")
     g = p.add_argument_group("UBO2014 options")
     g.add_argument("--quality", type=float, default=1.0,
                    help="fraction of the stored components to use (1 = all; lower is faster and coarser)")
@@ -31,15 +38,28 @@ def register(sub):
 
 
 def run(args):
+    from ..core.errors import InputError
     from ..core.formats import import_dataset
     from ..core.progress import terminal_progress
+    if args.format != "image" and len(args.src) != 1:
+        raise InputError("import SRC", f"one {args.format} source", f"{len(args.src)}: {args.src}")
     kw = {"size": args.size, "resize": args.resize, "dtype": args.dtype, "material": args.material,
           "overwrite": args.overwrite,
           "progress": terminal_progress(f"import {args.format}", quiet=args.quiet or args.json)}
     if args.format == "ubo2014":
         kw.update(quality=args.quality, remove_cosine=not args.keep_cosine, apply_rgb_scale=args.apply_rgb_scale,
                   light_batch=args.light_batch)
-    res = import_dataset(args.format, args.src, args.out, **kw)
+    if args.format == "image":
+        lights = args.light or ["0,0"]
+        kw.update(light=lights if len(args.src) > 1 else lights[0], view=args.view)
+        if len(lights) != len(args.src):
+            raise InputError("--light", f"one light direction per photograph ({len(args.src)})", f"{len(lights)}")
+        src = args.src if len(args.src) > 1 else args.src[0]
+    else:
+        src = args.src[0]
+        if args.light:
+            raise InputError("--light", "only for 'import image'", f"given for {args.format}")
+    res = import_dataset(args.format, src, args.out, **kw)
     if not args.json:
         print(f"imported {res['views']} views x {res['lights']} lights of {res['height']}x{res['width']} "
               f"into {res['dataset']}")

@@ -1,4 +1,4 @@
-"""Exchange formats: UTIA folders, UBO2003 zips, UBO2014 ``.btf`` files.
+"""Exchange formats: UTIA folders, UBO2003 zips, UBO2014 ``.btf`` files; single photographs (``image``).
 
 Every importer streams one image at a time into a new dataset built in a hidden folder that is
 renamed at the end (a failed import leaves nothing behind; a cancelled one is resumed by the same
@@ -16,15 +16,16 @@ from __future__ import annotations
 
 from ..errors import InputError
 
-IMPORTERS = ("utia", "ubo2003", "ubo2014")
+IMPORTERS = ("utia", "ubo2003", "ubo2014", "image")
 EXPORTERS = ("utia", "ubo2003", "ubo2014")
 
 
 def import_dataset(kind: str, src, out, **kwargs) -> dict:
-    """Import ``src`` of format ``kind`` ('utia', 'ubo2003', 'ubo2014') into a new dataset ``out``.
+    """Import ``src`` of format ``kind`` ('utia', 'ubo2003', 'ubo2014', 'image') into a new dataset ``out``.
 
-    Keyword arguments go to :func:`.utia.import_utia`, :func:`.ubo2003.import_ubo2003` or
-    :func:`.ubo2014.import_ubo2014` (``size``, ``resize``, ``dtype``, ``progress``, ...).
+    Keyword arguments go to :func:`.utia.import_utia`, :func:`.ubo2003.import_ubo2003`,
+    :func:`.ubo2014.import_ubo2014` or :func:`.image.import_image` (``size``, ``resize``, ``dtype``,
+    ``progress``, ...; ``light`` and ``view`` for a photograph).
     """
     if kind == "utia":
         from .utia import import_utia as fn
@@ -32,6 +33,8 @@ def import_dataset(kind: str, src, out, **kwargs) -> dict:
         from .ubo2003 import import_ubo2003 as fn
     elif kind == "ubo2014":
         from .ubo2014 import import_ubo2014 as fn
+    elif kind == "image":
+        from .image import import_image as fn
     else:
         raise InputError("import format", f"one of {IMPORTERS}", repr(kind))
     return fn(src, out, **kwargs)

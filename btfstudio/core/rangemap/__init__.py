@@ -235,7 +235,8 @@ def range_map_from_dataset(dataset, *, view=(0.0, 0.0), method: str = "dct", rob
 
 
 def sfs_from_dataset(dataset, *, view=(0.0, 0.0), light=(45.0, 0.0), lam: float = 0.5, max_iter: int = 500,
-                     albedo: float | None = None, save: bool = True, progress=None) -> RangeMapResult:
+                     albedo: float | None = None, init: str | None = None, save: bool = True,
+                     progress=None) -> RangeMapResult:
     """Range map of one image by shape from shading (thesis Alg. 2), stored as ``range_map``.
 
     Parameters
@@ -243,7 +244,7 @@ def sfs_from_dataset(dataset, *, view=(0.0, 0.0), light=(45.0, 0.0), lam: float 
     dataset : BTFDataset or path
     view : (θ, φ) in degrees or int
     light : (θ, φ) in degrees (the nearest written light is used) or int
-    lam, max_iter, albedo
+    lam, max_iter, albedo, init
         See :func:`btfstudio.core.rangemap.sfs.shape_from_shading`.
     save : bool, default True
         Store a new ``range_map`` version (method ``sfs``) with provenance.
@@ -264,7 +265,7 @@ def sfs_from_dataset(dataset, *, view=(0.0, 0.0), light=(45.0, 0.0), lam: float 
         with warnings.catch_warnings(record=True) as rec:
             warnings.simplefilter("always", NumericalWarning)
             r = shape_from_shading(img, ldeg, lam=lam, max_iter=max_iter, albedo=albedo, spacing=spacing,
-                                   progress=progress)
+                                   init=init, progress=progress)
         msgs = [str(w.message) for w in rec]
         res = RangeMapResult(r.normals.astype(np.float32), np.full(img.shape, r.albedo, np.float32),
                              r.height.astype(np.float32), np.ones(img.shape[:2], bool), "sfs", False,

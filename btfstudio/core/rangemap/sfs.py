@@ -65,9 +65,24 @@ def _smooth(a):
     return e / 5.0 + d / 20.0
 
 
+def _luminance_slopes(E):
+    """Initial slopes for a head-on light: the smoothed image taken as a height (bright = high), scaled so
+    that the median slope magnitude is the one the Lambertian image implies, |∇z| = √(1/E² − 1)."""
+    from scipy import ndimage
+    z0 = ndimage.gaussian_filter(E, 1.0, mode="wrap")
+    p0 = 0.5 * (np.roll(z0, -1, 1) - np.roll(z0, 1, 1))
+    q0 = 0.5 * (np.roll(z0, 1, 0) - np.roll(z0, -1, 0))        # +y up = decreasing row
+    g = np.hypot(p0, q0)
+    # the median, and E ≥ 0.5 (slopes up to 60°): dark pixels of a photograph are as often dark albedo or
+    # shadow as steep facets
+    want = float(np.median(np.sqrt(1.0 / np.clip(E, 0.5, 1.0) ** 2 - 1.0)))
+    k = want / max(float(g.mean()), 1e-12)
+    return p0 * k, q0 * k
+
+
 def shape_from_shading(image, light_deg, *, albedo: float | None = None, lam: float = 0.5,
                        max_iter: int = 500, tol: float = 1e-8, albedo_percentile: float = 99.5,
-                       spacing: float = 1.0, progress=None) -> SFSResult:
+                       spacing: float = 1.0, init: str | None = None, progress=None) -> SFSResult:
     """Range map from a single image with a known light direction (thesis Alg. 2).
 
     Parameters
@@ -89,6 +104,12 @@ def shape_from_shading(image, light_deg, *, albedo: float | None = None, lam: fl
     albedo_percentile : float, default 99.5
     spacing : float, default 1.0
         Pixel pitch in height units.
+    init : {None, "luminance"}, default None
+        Start from flat slopes (the thesis), or from the smoothed image taken as a height with the slope
+        magnitude the image implies. Under a head-on light the reflectance map's gradient is zero at flat
+        slopes, so the iteration never leaves a flat start: use "luminance" there (with ``max_iter=0`` the
+        result is that start, projected on integrable slopes; more passes drift into broad spurious relief
+        on photographs, whose darkness is not all shading).
     progress : Progress, optional
 
     Returns
@@ -127,7 +148,11 @@ def shape_from_shading(image, light_deg, *, albedo: float | None = None, lam: fl
                       NumericalWarning, stacklevel=2)
     light = sph_to_vec_deg(theta, phi)
     h, w = E.shape
+    if init not in (None, "luminance"):
+        raise InputError("shape from shading init", "None or 'luminance'", repr(init))
     pt = np.zeros((h, w)); qt = np.zeros((h, w)); z = np.zeros((h, w))
+    if init == "luminance":
+        z, pt, qt = fc_project(*_luminance_slopes(E))
     dist, change = [], []
     converged = False
     it = 0
@@ -153,5 +178,5 @@ def shape_from_shading(image, light_deg, *, albedo: float | None = None, lam: fl
         z = np.nan_to_num(z); pt = np.nan_to_num(pt); qt = np.nan_to_num(qt)
     z = (z - z.mean()) * spacing                                            # eq. 5.10 (zero mean)
     return SFSResult(z, pt, qt, gradients_to_normals(pt, qt), float(albedo), it, converged, dist, change,
-                     {"light_deg": [theta, phi], "lam": lam, "max_iter": int(max_iter), "tol": tol,
+                     {"light_deg": [theta, phi], "lam": lam, "max_iter": int(max_iter), "tol": tol, "init": init,
                       "albedo": float(albedo), "albedo_percentile": albedo_percentile})

@@ -10,11 +10,23 @@ _HELP = {"car2d": "probabilistic BTF model: K-L + pyramid + 2D causal auto-regre
 
 def _add_arguments(kind):
     def add(p):
-        p.add_argument("--levels", type=int, default=3, help="Gaussian-Laplacian pyramid levels (default 3)")
-        p.add_argument("--orders", default="1,2,3",
-                       help="candidate causal neighbourhood orders for CAR (default 1,2,3; order 3 = 6 pixels)")
+        p.add_argument("--levels", default="auto",
+                       help="Gaussian-Laplacian pyramid levels, or 'auto' from the correlation length (default)")
+        p.add_argument("--orders", default="1,2,3,4,5,6,7,8",
+                       help="candidate causal neighbourhood orders for CAR, chosen by D_j among the stable ones "
+                            "(default 1-8; order 3 = 6 pixels, order 8 = 22)")
         p.add_argument("--psis", default="1.0", help="candidate forgetting factors for CAR (default 1.0)")
         p.add_argument("--gmrf-radius", type=int, default=3, help="GMRF candidate lag radius (default 3)")
+        p.add_argument("--gmrf-method", default="ml", choices=["ml", "ls"],
+                       help="GMRF estimate: constrained exact likelihood (ml, default) or pseudo-likelihood (ls)")
+        p.add_argument("--match", default="levels", choices=["levels", "final", "none"],
+                       help="marginal histogram matching after synthesis: every pyramid plane and the colour "
+                            "channels (levels, default), the colour channels only (final), none")
+        p.add_argument("--domain", default="linear", choices=["linear", "log"],
+                       help="domain the MRF models (default linear; log = log(x + 1%% of the mean))")
+        p.add_argument("--structure", default="fallback", choices=["fallback", "check", "off"],
+                       help="check each subspace's spectral peaks and orientation; 'fallback' (default) tiles a "
+                            "subspace no MRF reproduces")
         p.add_argument("--kinds", default=None,
                        help=f"comma-separated kind per subspace, overriding {kind} (e.g. car2d,gmrf,car2d)")
         p.add_argument("--relight", default="bump", choices=["bump", "displacement", "none"],
@@ -38,9 +50,17 @@ def _fit(kind):
         kinds = [k.strip() for k in args.kinds.split(",")] if getattr(args, "kinds", None) else kind
         if progress is None:
             progress = terminal_progress(f"fit {kind}", quiet=getattr(args, "quiet", False))
-        m = fit_btf_model(dataset_path, kinds, n_levels=args.levels, orders=orders, psis=psis,
-                          gmrf_radius=args.gmrf_radius, range_tile=args.range_tile, relight=args.relight,
-                          seed=args.seed, progress=progress)
+        levels = str(args.levels)
+        if levels != "auto":
+            try:
+                levels = int(levels)
+            except ValueError:
+                raise InputError("--levels", "a number of pyramid levels or 'auto'", repr(args.levels)) from None
+        m = fit_btf_model(dataset_path, kinds, n_levels=levels, orders=orders, psis=psis,
+                          gmrf_radius=args.gmrf_radius, gmrf_method=getattr(args, "gmrf_method", "ml"),
+                          match=getattr(args, "match", "levels"), domain=getattr(args, "domain", "linear"),
+                          structure=getattr(args, "structure", "fallback"), range_tile=args.range_tile,
+                          relight=args.relight, seed=args.seed, progress=progress)
         out = m.info()
         out["model"] = str(m.path)
         return out
@@ -52,10 +72,14 @@ def _load(model_dir):
     return load_btf_model(model_dir)
 
 
-def _matches(meta):
-    a = meta.get("attrs", {})
-    return "kinds" in a and a.get("kind") in ("car2d", "car3d", "gmrf", "mrf")
+def _matches(kind):
+    """A stored model is this kind's (a mixed-kind 'mrf' model is reported as car2d's: one loader serves all)."""
+    def matches(meta):
+        a = meta.get("attrs", {})
+        return "kinds" in a and (a.get("kind") == kind or (kind == "car2d" and a.get("kind") == "mrf"))
+    return matches
 
 
 for _k in ("car2d", "car3d", "gmrf"):
-    register_kind(_k, help=_HELP[_k], add_arguments=_add_arguments(_k), fit=_fit(_k), load=_load, matches=_matches)
+    register_kind(_k, help=_HELP[_k], add_arguments=_add_arguments(_k), fit=_fit(_k), load=_load,
+                  matches=_matches(_k))

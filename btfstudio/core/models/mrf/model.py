@@ -12,15 +12,31 @@ Fitting
    ``range_tile`` pixels, float16), cut with minimum-error boundaries (:mod:`btfstudio.core.models.tiling`,
    thesis 8.3.1 / 7.4.3), and lays them out (seeded) to any size at synthesis time.
 3. Each subspace image gets its own model: ``car2d``, ``car3d`` or ``gmrf`` (the choice is per subspace,
-   since the thesis chooses by visual inspection; :func:`fit_btf_model` takes one kind or a list).
+   since the thesis chooses by visual inspection; :func:`fit_btf_model` takes one kind or a list). By
+   default each model's synthesis is checked for the original's spectral peaks and orientation, and a
+   subspace that no MRF reproduces is tiled instead (:func:`~.subspace.fit_subspace`); ``info()`` and the
+   model's attrs (``tiled``, ``structure``) say which subspaces are tiled and why.
+
+Sparse sets and single images (thesis 7.4.2)
+---------------------------------------------
+A dataset of a few images (at most :data:`SPARSE_IMAGES` written, e.g. one photograph brought in by
+``btfstudio import image``) is not segmented by K-means: every written image is its own subspace, and every
+(view, light) maps to the nearest written image. Where photometric stereo is impossible (fewer than three
+written lights of the head-on view) the range map comes from shape from shading of the representative image
+under its light (thesis 5.2.2; under a head-on light, which leaves SFS no shading gradient, from the
+luminance taken as a height with the slope magnitudes SFS's reflectance map implies), high-passed (broad
+relief from one image is drift), and the bump or displacement filter relights it for any new light. With fewer
+than three view (or light) directions the interpolation weights are those of the nearest direction.
 
 Model file
 ----------
 A derived product ``model-<kind>`` of the dataset (``model-mrf`` for mixed kinds) whose arrays are only
 parameters: ``params`` (all subspace models packed into one float32 vector, see
 :meth:`SubspaceModel.pack`) with ``params_offsets``, ``index`` (the cluster
-index, uint8), ``views``/``lights`` (float32 directions) and ``range_tiles`` (T, t, t float16). ``model_bytes``
-is the size of the version folder on disk.
+index, uint8), ``views``/``lights`` (float32 directions) and ``range_tiles`` (T, t, t float16); a model with
+tiled subspaces adds ``texture_tiles`` (all their tiles, float16, (n, t, t, C) per subspace flattened) with
+``texture_tiles_offsets`` and ``texture_tiles_shapes``. ``model_bytes`` is the size of the version folder on
+disk.
 
 Synthesis
 ---------
@@ -41,14 +57,38 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import DatasetError, InputError, NumericalWarning
-from ...geometry import HemisphereTriangulation, pair_weights, sph_to_vec_deg
+from ...geometry import HemisphereTriangulation, sph_to_vec_deg
 from ...progress import report
 from ...lru import ArrayLRU
 from .relight import bump_filter, displacement_filter
-from .subspace import KINDS, SubspaceModel, fit_subspace
+from .marginals import DOMAINS, MATCHES
+from .subspace import DEFAULT_ORDERS, KINDS, STRUCTURE_MODES, SubspaceModel, fit_subspace
 
 # Synthesised subspace images kept per model: a 1024² float64 RGB image is 24 MiB, so about 21 of them.
 SUBSPACE_CACHE_BYTES = 512 * 2**20
+#: datasets with at most this many written images are modelled image by image (no K-means)
+SPARSE_IMAGES = 20
+
+
+class DirectionWeights:
+    """Barycentric weights over a direction set (thesis eq. 4.11), or, for fewer than three directions or a
+    degenerate (collinear) set, weight 1 on the nearest direction."""
+
+    def __init__(self, angles_deg):
+        a = np.asarray(angles_deg, np.float64).reshape(-1, 2)
+        self.vectors = sph_to_vec_deg(a[:, 0], a[:, 1])
+        self.tri = None
+        if len(a) >= 3:
+            try:
+                self.tri = HemisphereTriangulation(self.vectors)
+            except InputError:
+                self.tri = None
+
+    def weights(self, direction):
+        if self.tri is not None:
+            return self.tri.weights(direction)
+        i = int(np.argmax(self.vectors @ np.asarray(direction, np.float64)))
+        return np.array([i]), np.array([1.0])
 
 
 @dataclass
@@ -75,27 +115,36 @@ class ProbabilisticBTFModel:
     # ---------------------------------------------------------------- synthesis
     def subspace_image(self, k: int, size, seed: int = 0) -> np.ndarray:
         """Synthesised image of subspace ``k`` at ``size`` (H, W), cached (read-only; the cache keeps at
-        most ``SUBSPACE_CACHE_BYTES``, least recently used out)."""
+        most ``SUBSPACE_CACHE_BYTES``, least recently used out). A subspace whose marginals are matched is
+        never negative; one stored without (an older model) is clipped at zero."""
         key = (int(k), tuple(int(s) for s in size), int(seed))
-        return self._cache.get(key, lambda: np.maximum(self.subspaces[k].synthesize(size, seed=seed), 0.0))
+        sub = self.subspaces[k]
+
+        def make():
+            y = sub.synthesize(size, seed=seed)
+            return y if (sub.match != "none" or sub.tiled) else np.maximum(y, 0.0)
+        return self._cache.get(key, make)
 
     @cached_property
-    def _view_triangulation(self) -> HemisphereTriangulation:
-        return HemisphereTriangulation(sph_to_vec_deg(self.views[:, 0], self.views[:, 1]))
+    def _view_weights(self) -> DirectionWeights:
+        return DirectionWeights(self.views)
 
     @cached_property
-    def _light_triangulation(self) -> HemisphereTriangulation:
-        return HemisphereTriangulation(sph_to_vec_deg(self.lights[:, 0], self.lights[:, 1]))
+    def _light_weights(self) -> DirectionWeights:
+        return DirectionWeights(self.lights)
 
     def subspace_weights(self, view_deg, light_deg) -> dict:
-        """{subspace: weight} for a (view, light) pair (barycentric weights through the cluster index)."""
-        vi, li, w = pair_weights(self._view_triangulation, self._light_triangulation,
-                                 sph_to_vec_deg(*view_deg), sph_to_vec_deg(*light_deg))
+        """{subspace: weight} for a (view, light) pair (barycentric weights through the cluster index,
+        eq. 4.14; the nearest direction where a set has fewer than three)."""
+        vi, vw = self._view_weights.weights(sph_to_vec_deg(*view_deg))
+        li, lw = self._light_weights.weights(sph_to_vec_deg(*light_deg))
         out: dict = {}
-        for a, b, ww in zip(vi, li, w):
-            if ww > 0:
-                c = int(self.index[a, b])
-                out[c] = out.get(c, 0.0) + float(ww)
+        for a, wa in zip(np.ravel(vi), np.ravel(vw)):
+            for b, wb in zip(np.ravel(li), np.ravel(lw)):
+                ww = float(wa) * float(wb)
+                if ww > 0:
+                    c = int(self.index[a, b])
+                    out[c] = out.get(c, 0.0) + ww
         return out
 
     def range_map(self, size, seed: int = 0, tiles: int | None = None) -> np.ndarray | None:
@@ -129,13 +178,22 @@ class ProbabilisticBTFModel:
                 img = displacement_filter(img, h, (theta_l, phi_l), (theta_v, phi_v), strength)
             else:
                 img = bump_filter(img, h, (theta_l, phi_l), strength)
+        # the subspace images are non-negative and the relighting only scales (shading ≥ 0) or resamples
+        # them (bilinear), so nothing here can be negative; float rounding can leave -0.0 at most
         return np.maximum(img, 0.0).astype(np.float32)
 
     def info(self) -> dict:
+        tiled = [k for k, s in enumerate(self.subspaces) if s.tiled]
         return {"kind": self.kind, "subspaces": self.n_subspaces, "kinds": list(self.kinds),
                 "parameters": int(sum(s.n_parameters() for s in self.subspaces)),
                 "regularised": [bool(s.regularised) for s in self.subspaces],
+                "tiled": tiled, "tiled_why": {str(k): self.subspaces[k].fallback for k in tiled},
+                "levels": [int(s.n_levels) for s in self.subspaces],
                 "model_bytes": self.attrs.get("model_bytes"), "compression": self.attrs.get("compression")}
+
+    def describe(self) -> list:
+        """One line per subspace: its model, or its tiles and why it is tiled."""
+        return [f"subspace {k}: {s.describe()}" for k, s in enumerate(self.subspaces)]
 
     # ---------------------------------------------------------------- storage
     def to_arrays(self) -> dict:
@@ -146,13 +204,28 @@ class ProbabilisticBTFModel:
                   "views": self.views.astype(np.float32), "lights": self.lights.astype(np.float32)}
         if self.range_tiles is not None:
             arrays["range_tiles"] = self.range_tiles.astype(np.float16)
+        tiled = [s.tiles if s.tiled else np.zeros((0, 0, 0, 0), np.float32) for s in self.subspaces]
+        if any(s.tiled for s in self.subspaces):
+            arrays["texture_tiles"] = np.concatenate([t.ravel() for t in tiled]).astype(np.float16)
+            arrays["texture_tiles_offsets"] = np.cumsum([0] + [t.size for t in tiled]).astype(np.int64)
+            arrays["texture_tiles_shapes"] = np.array([t.shape for t in tiled], np.int32)
         return arrays
 
     @classmethod
     def from_arrays(cls, arrays: dict, attrs: dict, path=None) -> "ProbabilisticBTFModel":
         params = np.asarray(arrays["params"])
         offs = np.asarray(arrays["params_offsets"])
-        subs = [SubspaceModel.unpack(params[offs[k]:offs[k + 1]]) for k in range(len(offs) - 1)]
+        tiles = [None] * (len(offs) - 1)
+        if "texture_tiles" in arrays:
+            tt = np.asarray(arrays["texture_tiles"])
+            to = np.asarray(arrays["texture_tiles_offsets"])
+            ts = np.asarray(arrays["texture_tiles_shapes"])
+            tiles = [tt[to[k]:to[k + 1]].reshape(tuple(ts[k])).astype(np.float32) if to[k + 1] > to[k] else None
+                     for k in range(len(offs) - 1)]
+        subs = [SubspaceModel.unpack(params[offs[k]:offs[k + 1]], tiles=tiles[k]) for k in range(len(offs) - 1)]
+        for k, why in (attrs.get("tiled_why") or {}).items():
+            if int(k) < len(subs) and subs[int(k)].tiled:
+                subs[int(k)].fallback = why
         rt = arrays.get("range_tiles")
         return cls(list(attrs["kinds"]), subs, np.asarray(arrays["index"]).astype(np.int64),
                    np.asarray(arrays["views"], np.float64), np.asarray(arrays["lights"], np.float64),
@@ -181,32 +254,88 @@ def range_map_tiles(height, n_tiles: int = 4, tile: int = 64, *, method: str = "
 
 
 def _range_map(ds, progress=None):
-    """The dataset's range map in pixel units, estimating and storing one when there is none."""
+    """The dataset's range map in pixel units, estimating and storing one when there is none: photometric
+    stereo of the head-on view, or, where that view has fewer than three written lights, shape from shading
+    of one image under its light (thesis 5.2.2, 7.4.2)."""
     from ... import rangemap as rm
     if not ds.has_derived("range_map"):
-        rm.range_map_from_dataset(ds, view=(0.0, 0.0), save=True, progress=progress)
+        v = int(ds.views.nearest(0.0, 0.0))
+        if int(np.count_nonzero(ds.written[v])) >= 3:
+            rm.range_map_from_dataset(ds, view=(0.0, 0.0), save=True, progress=progress)
+        else:
+            vv, ll = _sfs_image(ds)
+            head_on = float(ds.lights.theta_deg[ll]) < 10.0
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", NumericalWarning)
+                rm.sfs_from_dataset(ds, view=int(vv), light=int(ll), save=True, progress=progress,
+                                    init="luminance" if head_on else None, max_iter=0 if head_on else 500)
     d = ds.load_derived("range_map")
     h = np.asarray(d["height"], np.float64)
     spacing = float(d.attrs.get("spacing", 1.0)) or 1.0
+    if d.attrs.get("method") == "sfs":
+        # shape from shading of one image drifts into broad relief no light would show; the mesostructure
+        # the relighting needs is finer than an eighth of the image (a Gaussian high-pass, periodic)
+        from scipy import ndimage
+        h = h - ndimage.gaussian_filter(h, max(2.0, min(h.shape) / 8.0), mode="wrap")
     return h / spacing, d
+
+
+def _sfs_image(ds):
+    """The written image for shape from shading: the most head-on view, then the light nearest 45° (oblique
+    enough to shade, far from grazing); a head-on light is used when it is all there is."""
+    w = ds.written
+    if not w.any():
+        raise DatasetError(ds.path, "at least one written image", "none")
+    vt = ds.views.theta_deg
+    v = min((i for i in range(ds.n_views) if w[i].any()), key=lambda i: vt[i])
+    lt = ds.lights.theta_deg
+    l = min((j for j in range(ds.n_lights) if w[v, j] and lt[j] < 75.0), key=lambda j: abs(lt[j] - 45.0),
+            default=int(np.flatnonzero(w[v])[0]))
+    return v, l
+
+
+def sparse_segmentation(ds):
+    """One subspace per written image (a sparse set or a single image, thesis 7.4.2); every (view, light)
+    maps to the written image nearest in view and light angle."""
+    from ... import segment as sg
+    w = ds.written
+    reps = np.argwhere(w).astype(np.int32)
+    if len(reps) == 0:
+        raise DatasetError(ds.path, "at least one written image", "none")
+    vv, lv = ds.views.vectors, ds.lights.vectors
+    dv = np.arccos(np.clip(vv @ vv[reps[:, 0]].T, -1, 1))          # (V, D)
+    dl = np.arccos(np.clip(lv @ lv[reps[:, 1]].T, -1, 1))          # (L, D)
+    index = np.argmin(dv[:, None, :] + dl[None, :, :], axis=2).astype(np.int32)
+    return sg.Segmentation(index=index, representatives=reps,
+                           params={"method": "sparse: one subspace per written image (thesis 7.4.2)"},
+                           attrs={"reviewed": False, "sparse": True})
 
 
 def _segmentation(ds, progress=None):
     from ... import segment as sg
     if not ds.has_derived(sg.PRODUCT):
-        sg.segment_dataset(ds, save=True, progress=progress)
+        if int(np.count_nonzero(ds.written)) <= SPARSE_IMAGES:
+            sg.save_segmentation(ds, sparse_segmentation(ds))
+        else:
+            sg.segment_dataset(ds, save=True, progress=progress)
     return sg.load_segmentation(ds)
 
 
-def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3), psis=(1.0,),
-                  gmrf_radius: int = 3, range_tile: int = 64, range_tiles: int = 4, tiling_method: str = "dp",
-                  relight: str = "bump", relight_strength: float = 1.0, seed: int = 0, save: bool = True,
-                  progress=None) -> ProbabilisticBTFModel:
+def fit_btf_model(dataset, kind="car2d", *, n_levels="auto", orders=DEFAULT_ORDERS, psis=(1.0,),
+                  gmrf_radius: int = 3, gmrf_method: str = "ml", domain: str = "linear", match: str = "levels",
+                  structure: str = "fallback", range_tile: int = 64, range_tiles: int = 4,
+                  tiling_method: str = "dp", relight: str = "bump", relight_strength: float = 1.0, seed: int = 0,
+                  save: bool = True, progress=None) -> ProbabilisticBTFModel:
     """Fit the probabilistic BTF model to a dataset (a path or an open :class:`BTFDataset`).
 
-    ``kind`` is one of ``car2d``, ``car3d``, ``gmrf`` or a list with one kind per subspace.
+    ``kind`` is one of ``car2d``, ``car3d``, ``gmrf`` or a list with one kind per subspace. ``n_levels``
+    (an int or 'auto'), ``orders``, ``psis``, ``gmrf_radius``, ``gmrf_method``, ``domain``, ``match`` and
+    ``structure`` go to :func:`~.subspace.fit_subspace`.
     """
     from ...store import open_dataset, provenance_step
+    if domain not in DOMAINS or match not in MATCHES or structure not in STRUCTURE_MODES:
+        raise InputError("MRF options", f"domain in {DOMAINS}, match in {MATCHES}, structure in {STRUCTURE_MODES}",
+                         f"{domain!r}, {match!r}, {structure!r}")
     own = not hasattr(dataset, "read_image")
     ds = open_dataset(dataset, "a") if own else dataset
     try:
@@ -235,11 +364,17 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
             v, l = (int(x) for x in seg.representatives[k])
             img = ds.read_image(v, l)
             s = fit_subspace(img, kinds[k], n_levels, orders=orders, psis=psis, gmrf_radius=gmrf_radius,
+                             gmrf_method=gmrf_method, domain=domain, match=match, structure=structure,
                              seed=seed + k)
             subs.append(s)
             notes += [f"subspace {k}: {n}" for n in s.notes]
+        tiled = {str(k): s.fallback for k, s in enumerate(subs) if s.tiled}
         attrs = {"kind": kinds[0] if len(set(kinds)) == 1 else "mrf", "kinds": kinds, "subspaces": D,
-                 "n_levels": n_levels, "orders": list(orders), "psis": list(psis), "relight": relight,
+                 "n_levels": n_levels, "levels": [int(s.n_levels) for s in subs], "orders": list(orders),
+                 "psis": list(psis), "gmrf_method": gmrf_method, "domain": domain, "match": match,
+                 "structure_mode": structure, "tiled": sorted(int(k) for k in tiled), "tiled_why": tiled,
+                 "structure": [_structure_summary(s.structure) for s in subs],
+                 "sparse": bool(seg.attrs.get("sparse", False)), "relight": relight,
                  "relight_strength": relight_strength, "train_size": [ds.height, ds.width],
                  "segmentation_version": seg_d.version, **rm_ref, "notes": notes,
                  "representatives": seg.representatives.tolist(), "fit_seconds": round(time.perf_counter() - t0, 3),
@@ -249,7 +384,8 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
         if save:
             name = f"model-{attrs['kind']}"
             prov = [provenance_step(f"fit {attrs['kind']}", {k: attrs[k] for k in ("kinds", "n_levels", "orders",
-                                    "psis", "relight")} | {"seed": seed}, inputs=[str(ds.path)])]
+                                    "psis", "gmrf_method", "domain", "match", "structure_mode", "relight")}
+                                    | {"seed": seed}, inputs=[str(ds.path)])]
             d = ds.save_derived(name, model.to_arrays(), attrs, prov)
             _record_model_bytes(d.path, attrs)
             model.path = d.path
@@ -258,6 +394,18 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
     finally:
         if own:
             ds.close()
+
+
+def _structure_summary(chk: dict) -> dict:
+    """The structure check of a subspace's fit, as stored in the model's attrs."""
+    if not chk:
+        return {}
+    keys = ("ok", "peaks_ok", "orientation_ok", "original_peaks", "peak_errors_bins", "original_orientation_deg",
+            "synthesis_orientation_deg", "orientation_error_deg", "anisotropy", "oriented", "reasons", "scan")
+    out = {k: chk[k] for k in keys if k in chk}
+    if "mrf" in chk:
+        out["mrf"] = {k: chk["mrf"][k] for k in keys if k in chk["mrf"]}
+    return out
 
 
 def _record_model_bytes(folder: Path, attrs: dict) -> None:
