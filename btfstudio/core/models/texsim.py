@@ -123,25 +123,31 @@ def higher_order_statistics(plane, n_scales: int | None = None, n_orientations: 
     pixel = np.array([np.clip(c3, -10, 10), _logkurt(y), np.clip(y.min(), -10, 0), np.clip(y.max(), 0, 10)])
     pyr = steerable_pyramid(y, n_scales, n_orientations)
     K = n_orientations
-    mags = [[np.abs(b) for b in sc] for sc in pyr.bands]
+
+    def z(a):
+        a = a.ravel() - a.mean()
+        sd = float(np.sqrt(np.mean(a * a)))
+        return a / sd if sd > 1e-30 else a * 0.0
     kurt, morient, mscale, phase, mac = [], [], [], [], []
+    iu = np.triu_indices(K, 1)
     for s_, sc in enumerate(pyr.bands):
+        mags = [np.abs(b) for b in sc]
+        n = mags[0].size
+        Zm = np.stack([z(m) for m in mags])                       # (K, n)
+        morient.extend((Zm @ Zm.T / n)[iu])
         for k in range(K):
             kurt.append(_logkurt(np.real(sc[k])))
-            m = mags[s_][k]
-            mac.append(_autocorr(m, radius))
-            for j in range(k + 1, K):
-                morient.append(_corr(m, mags[s_][j]))
+            mac.append(_autocorr(mags[k], radius))
         if s_ + 1 < len(pyr.bands):
             coarse = [upsample_complex(b, sc[0].shape) for b in pyr.bands[s_ + 1]]
-            for k in range(K):
-                for j in range(K):
-                    cm = np.abs(coarse[j])
-                    mscale.append(_corr(mags[s_][k], cm))
-                    dbl = coarse[j] ** 2 / np.maximum(cm, 1e-12)
-                    fr = np.real(sc[k])
-                    phase.append(_corr(fr, np.real(dbl)))
-                    phase.append(_corr(fr, np.imag(dbl)))
+            cm = [np.abs(c) for c in coarse]
+            Zc = np.stack([z(m) for m in cm])
+            mscale.extend((Zm @ Zc.T / n).ravel())
+            dbl = [c * c / np.maximum(m, 1e-12) for c, m in zip(coarse, cm)]
+            Zd = np.stack([z(np.real(d)) for d in dbl] + [z(np.imag(d)) for d in dbl])   # (2K, n)
+            Zr = np.stack([z(np.real(b)) for b in sc])
+            P = Zr @ Zd.T / n                                      # (K, 2K): real, then imaginary parts
+            phase.extend(np.stack([P[:, :K], P[:, K:]], axis=-1).ravel())
     return {"pixel": pixel, "band_kurtosis": np.array(kurt), "mag_orient": np.array(morient),
             "mag_scale": np.array(mscale), "phase": np.array(phase), "mag_autocorr": np.array(mac)}
 

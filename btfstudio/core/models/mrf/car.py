@@ -125,6 +125,27 @@ def _statistics(Y, X, psi, prior):
     return Vxx, Vxy, Vyy, count
 
 
+def _raw_statistics(Y, X, psi):
+    """Σ w X Xᵀ, Σ w X Yᵀ, Σ w Y Yᵀ and Σ w (w = ψ^(n−k), 1 for ψ = 1), without the prior."""
+    n = len(Y)
+    if psi < 1.0:
+        w = psi ** np.arange(n - 1, -1, -1, dtype=np.float64)
+        Xw = X * w[:, None]
+        return Xw.T @ X, Xw.T @ Y, (Y * w[:, None]).T @ Y, float(w.sum())
+    return X.T @ X, X.T @ Y, Y.T @ Y, float(n)
+
+
+def _block(raw, m):
+    Vxx, Vxy, Vyy, count = raw
+    return Vxx[:m, :m], Vxy[:m], Vyy, count
+
+
+def _prior_statistics(Vxx, Vxy, Vyy, count, prior):
+    """The sums with the normal-Wishart prior V(0) = prior · mean diag(Ṽ_XX) · I added (as :func:`_statistics`)."""
+    scale = max(np.trace(Vxx) / max(1, Vxx.shape[0]), 1e-300)
+    return (Vxx + prior * scale * np.eye(Vxx.shape[0]), Vxy, Vyy + prior * scale * np.eye(Vyy.shape[0]), count)
+
+
 def decision_statistic(Vxx, lam, beta, beta0, d, eta) -> float:
     """D_j of eq. 7.16 (up to the common constant k)."""
     s1, logdet_xx = np.linalg.slogdet(Vxx)
@@ -222,17 +243,30 @@ def fit_car(planes, orders=(1, 2, 3), psis=(1.0,), prior: float = 1e-6, check_st
     d = c.shape[2]
     found = []
     cands = []
+    for psi in psis:
+        if not 0 < psi <= 1:
+            raise InputError("CAR estimation", "forgetting factor 0 < ψ ≤ 1", str(psi))
     all_offs = np.concatenate([causal_neighbourhood(o) for o in orders])
     margins = (int(-all_offs[:, 0].min()), int(np.abs(all_offs[:, 1]).max()))
+    # hierarchical neighbourhoods are nested: each order's offsets are a prefix of the largest one's (sorted
+    # by distance, then angle), so one design matrix and one set of sums serve every candidate
+    big = causal_neighbourhood(max(orders))
+    Yb, Xb = _design(c, big, margins)
+    sums = {psi: _raw_statistics(Yb, Xb, psi) for psi in psis}
     for order in orders:
         offs = causal_neighbourhood(order)
-        Y, X = _design(c, offs, margins)
+        if not np.array_equal(offs, big[:len(offs)]):       # not nested (cannot happen for these orders)
+            Y, X = _design(c, offs, margins)
+            sub = None
+        else:
+            sub = d * len(offs)
         eta = len(offs)
         beta0 = d * eta + 1.0
         for psi in psis:
-            if not 0 < psi <= 1:
-                raise InputError("CAR estimation", "forgetting factor 0 < ψ ≤ 1", str(psi))
-            Vxx, Vxy, Vyy, count = _statistics(Y, X, psi, prior)
+            if sub is not None:
+                Vxx, Vxy, Vyy, count = _prior_statistics(*(a for a in _block(sums[psi], sub)), prior)
+            else:
+                Vxx, Vxy, Vyy, count = _statistics(Y, X, psi, prior)
             thetaT = np.linalg.solve(Vxx, Vxy)            # (dη, d)
             lam = Vyy - Vxy.T @ thetaT
             lam = 0.5 * (lam + lam.T)
@@ -256,14 +290,16 @@ def fit_car(planes, orders=(1, 2, 3), psis=(1.0,), prior: float = 1e-6, check_st
         _, _, offs, theta, sigma, psi, D = f
         return CARModel(offs, theta, sigma + floor * np.eye(d), mean, psi=psi, statistic=D, candidates=cands,
                         train_var=tv)
+    # the probe: four times the plane's size (a divergence shows within a few hundred rows), 128 to 320 a side
+    probe = int(np.clip(4 * max(c.shape[:2]), 128, 320))
     if check_stability and stable_selection and len(found) > 1:
         for f in found:
             m = make(f)
-            if _probe_ok(m, tv, seed, (320, 320)):
+            if _probe_ok(m, tv, seed, (probe, probe)):
                 return m
     model = make(found[0])
     if check_stability:
-        stabilise(model, reference_var=tv, seed=seed)
+        stabilise(model, reference_var=tv, seed=seed, probe=(probe, probe))
     return model
 
 

@@ -10,7 +10,8 @@ subspace that no MRF reproduces can fall back to tiles (:mod:`btfstudio.core.mod
   of colour images; mean removed; ``fftshift``-ed, DC at (H//2, W//2).
 * :func:`spectral_peaks`: local maxima of the (3×3 box-smoothed) power spectrum on one half-plane, outside
   the lowest ``min_radius`` bins, that stand ``prominence`` times above the spectrum's smooth background
-  (a wide median of the log spectrum): the periodic structure. A stochastic texture has none (its
+  (the larger of a wide median of the log spectrum and the median over the ring of the same frequency):
+  the periodic structure. A stochastic texture has none (its
   periodogram's largest smoothed spikes stay within ~3× its background), a weave has its fundamentals
   and harmonics. Ordered by power; at most ``n``.
 * :func:`orientation_histogram`, :func:`dominant_orientation`: spectral energy per orientation of the
@@ -122,6 +123,16 @@ def spectral_peaks(image, n: int = 4, *, min_radius: float = 3.0, prominence: fl
     bg = np.exp(np.repeat(np.repeat(small, 2, axis=0), 2, axis=1)[:H, :W])
     ky, kx = _freq_grid(P.shape)
     r = np.hypot(ky, kx)
+    # and at least the median over the ring of the same frequency: near DC the spectrum falls steeply and a
+    # square window's median lies below the local level (a stochastic texture would show "peaks" there)
+    ri = np.rint(r).astype(np.int64)
+    order = np.argsort(ri.ravel(), kind="stable")
+    rs = ri.ravel()[order]
+    starts = np.searchsorted(rs, np.arange(rs.max() + 2))
+    vals = Ps.ravel()[order]
+    ring = np.array([np.median(vals[starts[k]:starts[k + 1]]) if starts[k + 1] > starts[k] else 0.0
+                     for k in range(rs.max() + 1)])
+    bg = np.maximum(bg, ring[ri])
     half = (ky < 0) | ((ky == 0) & (kx > 0))
     local_max = Ps >= ndimage.maximum_filter(Ps, size=3, mode="wrap")
     prom = Ps / np.maximum(bg, 1e-300)
@@ -132,8 +143,8 @@ def spectral_peaks(image, n: int = 4, *, min_radius: float = 3.0, prominence: fl
     for i in order:
         y, x = divmod(int(i), W)
         b = (int(ky[y, x]), int(kx[y, x]))
-        if any(max(abs(b[0] - c[0]), abs(b[1] - c[1])) <= 1 for c in chosen):
-            continue   # a plateau of the smoothed spectrum: one peak
+        if any(max(abs(b[0] - c[0]), abs(b[1] - c[1])) <= 2 for c in chosen):
+            continue   # a plateau or a split top of the smoothed spectrum: one peak
         chosen.append(b)
         if len(chosen) == n:
             break
@@ -279,7 +290,7 @@ def _peak_distance(a, b) -> float:
 
 def structure_check(original, synthesis, *, n_peaks: int = 4, peak_tol: float = 1.0, angle_tol: float = 5.0,
                     min_anisotropy: float = 2.5, prominence: float = 6.0, weak_prominence: float = 3.0,
-                    n_candidates: int = 8) -> StructureCheck:
+                    n_candidates: int = 16) -> StructureCheck:
     """Whether ``synthesis`` keeps ``original``'s structure (both images of one size, so that the frequency
     bins are the same frequencies).
 
@@ -291,7 +302,7 @@ def structure_check(original, synthesis, *, n_peaks: int = 4, peak_tol: float = 
       nearly equal power from failing the check by swapping places.
     * Orientation: when the original has a dominant orientation (anisotropy ≥ ``min_anisotropy``), the
       synthesis's dominant orientation is within ``angle_tol`` degrees of one of the original's
-      orientation maxima that reach 70 % of its maximum (a square weave has two), and vice versa.
+      orientation maxima that reach 60 % of its maximum (a square weave has two), and vice versa.
 
     Calibrated on two disjoint crops of each preset and of scikit-image's textures (tests/test_mrf.py):
     crops of one texture pass where the texture is stationary."""
@@ -316,8 +327,11 @@ def structure_check(original, synthesis, *, n_peaks: int = 4, peak_tol: float = 
     reasons = []
 
     def modes(h):
-        loc = (h >= np.roll(h, 1)) & (h >= np.roll(h, -1)) & (h >= 0.7 * h.max())
-        out = [(dominant_orientation(hist=np.roll(h, 90 - int(k)))[0] + int(k) - 90) % 180.0 for k in np.flatnonzero(loc)]
+        out = []
+        for k in np.flatnonzero((h >= np.roll(h, 1)) & (h >= np.roll(h, -1)) & (h >= 0.6 * h.max())):
+            a, b, c = h[(k - 1) % 180], h[k], h[(k + 1) % 180]
+            den = a - 2 * b + c
+            out.append((k + 0.5 + (0.5 * (a - c) / den if den < 0 else 0.0)) % 180.0)
         return out or [dominant_orientation(hist=h)[0]]
     if oriented:
         mo, ms = modes(ho), modes(hs)

@@ -28,7 +28,8 @@ What people see (issue "MRF synthesis that keeps what people see")
   mirrored (a direction bias of the row scan shows as a wrong orientation; the scan that keeps the
   structure best is kept, ``scan``). With ``'fallback'``, a subspace that no MRF reproduces is represented by
   seamless minimum-error tiles of its image (:mod:`btfstudio.core.models.tiling`, thesis 8.3.1, Table
-  10.1), their size a multiple of the texture's period where it has one; ``fallback`` says why.
+  10.1), their size a multiple of the texture's period where it has one (and then one tile, repeated as the
+  texture repeats itself); ``fallback`` says why.
 """
 
 from __future__ import annotations
@@ -381,10 +382,16 @@ def fit_subspace(image, kind: str = "car2d", n_levels=3, *, orders=DEFAULT_ORDER
     return model
 
 
-def _check(img, model, seed):
-    chk = structure_check(img, model.synthesize(img.shape[:2], seed=seed + 1009))
-    d = chk.as_dict()
-    d["badness"] = chk.badness
+def _check(img, model, seed, n_seeds: int = 2):
+    """The structure check of ``model``'s syntheses at the training size: the worst of ``n_seeds`` seeds (a
+    stochastic synthesis that keeps the structure only now and then does not keep it)."""
+    worst = None
+    for k in range(n_seeds):
+        chk = structure_check(img, model.synthesize(img.shape[:2], seed=seed + 1009 + 7919 * k))
+        if worst is None or chk.badness > worst.badness or (worst.ok and not chk.ok):
+            worst = chk
+    d = worst.as_dict()
+    d["badness"] = worst.badness
     return d
 
 
@@ -394,7 +401,9 @@ def _check_structure(model, img, kind, n_levels, mode, scans, n_tiles, seed, kw,
     if chk["ok"]:
         return model
     best, best_chk = model, chk
-    if kind in ("car2d", "car3d"):
+    # another scan frame can remove a direction bias of the row scan (a wrong orientation, a few spurious or
+    # shifted peaks); it does not bring back a lost period, so it is tried only where the row scan is close
+    if kind in ("car2d", "car3d") and (not chk["orientation_ok"] or _badness(chk) < 4.0):
         for scan in scans:
             if scan == 0:
                 continue
@@ -449,10 +458,14 @@ def period_tile_size(img, lo: float = 0.5, hi: float = 0.8) -> int:
 
 def _tile_fallback(img, model, n_tiles, seed):
     from ..tiling import make_tiles
+    from .structure import spectral_peaks
     try:
         t = period_tile_size(img)
         best = None
-        for n in (n_tiles, 1):
+        # a periodic texture (prominent spectral peaks) repeats one seamless tile of a multiple of its period
+        # exactly as it repeats itself; further tiles patch the template with pieces of another phase
+        periodic = len(spectral_peaks(img, 1)) > 0
+        for n in ((1, n_tiles) if periodic else (n_tiles, 1)):
             ts = make_tiles(img, n, tile_size=t, seed=seed)
             tiles = np.asarray(ts.apply(img), np.float32)
             if tiles.ndim == 3:
