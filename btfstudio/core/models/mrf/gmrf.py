@@ -8,8 +8,10 @@ likelihood for ``method='ml'``) improves. Synthesis is the exact non-iterative F
 
 Two estimators:
 
-* ``method='ml'`` (default): the exact Gaussian likelihood on the torus, maximised under the validity
-  constraint. On a toroidal lattice the likelihood is Σ_ω ½[ln(τ·d(ω)) − I(ω)·τ·d(ω)] with I the
+* ``method='ml'`` (default): the exact Gaussian likelihood on the torus (of the plane's periodic
+  component, so that the jump across the border does not become stripes), maximised under the validity
+  constraint (on a grid twice as fine as the plane's for planes under 128², with the model's spectral density at most four times
+  the largest smoothed periodogram value, so that no zero of d(ω) hides between the grid's frequencies). On a toroidal lattice the likelihood is Σ_ω ½[ln(τ·d(ω)) − I(ω)·τ·d(ω)] with I the
   periodogram, d(ω) = 1 − 2 Σ a_s cos(ω·s) and τ = 1/σ²; in θ = (τ, τ·a) it is concave, and it tends to −∞
   as d(ω) → 0, so its maximum (found by Newton's method with a backtracking line search that keeps d > 0)
   is always a valid GMRF. As an exponential family, the maximum reproduces the sample autocovariance at
@@ -101,26 +103,31 @@ def _periodogram_half(c):
     return I.ravel(), np.broadcast_to(w[None, :], F.shape).ravel(), wy, wx
 
 
-def _basis(lags, wy, wx):
-    """(n_freq, 1 + k) features φ(ω) = (1, −2cos(ω·s_1), ..., −2cos(ω·s_k))."""
-    cols = [np.ones(wy.shape[0] * wx.shape[1])]
-    for dy, dx in lags:
-        cols.append((-2.0 * np.cos(wy * dy + wx * dx)).ravel())
+def _basis(lags, wy, wx, cache=None):
+    """(n_freq, 1 + k) features φ(ω) = (1, −2cos(ω·s_1), ..., −2cos(ω·s_k)); columns kept in ``cache``."""
+    def col(dy, dx):
+        key = (int(dy), int(dx))
+        if cache is not None and key in cache:
+            return cache[key]
+        v = (-2.0 * np.cos(wy * dy + wx * dx)).ravel()
+        if cache is not None:
+            cache[key] = v
+        return v
+    cols = [np.ones(wy.shape[0] * wx.shape[1])] + [col(dy, dx) for dy, dx in lags]
     return np.stack(cols, axis=1)
 
 
-def _ml(Phi, I, w, theta0, C=None, margin: float = 1e-3, max_iter: int = 60, tol: float = 1e-10):
+def _ml(Phi, I, w, theta0, C=None, floor: float = 1e-3, max_iter: int = 60, tol: float = 1e-10):
     """Maximise g(θ) = Σ w [ln(φᵀθ) − I φᵀθ] over φᵀθ > 0 (Newton, backtracking). Returns θ, g(θ).
 
     ``C`` (m, 1 + k): the features on a finer frequency grid where the spectrum must stay valid too:
-    every step keeps Cθ ≥ ``margin``·θ_0 (d(ω) ≥ margin between the training grid's frequencies)."""
+    every step keeps Cθ ≥ ``floor``, i.e. the model's spectral density 1/(φᵀθ) (in units of the sample
+    variance) stays below 1/floor between the training grid's frequencies as well."""
     theta = np.asarray(theta0, np.float64).copy()
     lin = Phi @ theta
     if np.any(lin <= 0):
         raise ValueError("start point is not valid")
-
-    def feasible(th):
-        return C is None or bool(np.all(C @ th >= margin * th[0]))
+    cl = None if C is None else C @ theta
     g = float(np.sum(w * (np.log(lin) - I * lin)))
     b = (w * I) @ Phi
     for _ in range(max_iter):
@@ -139,9 +146,17 @@ def _ml(Phi, I, w, theta0, C=None, margin: float = 1e-3, max_iter: int = 60, tol
         neg = dl < 0
         if np.any(neg):
             t = min(1.0, 0.99 * float(np.min(-lin[neg] / dl[neg])))
+        if cl is not None:
+            # the fine-grid constraint is linear in the step: C(θ + t·s) ≥ floor up to t_max
+            dc = C @ step
+            down = dc < 0
+            if np.any(down):
+                t = min(t, float(np.min((cl[down] - floor) / -dc[down])))
+            if t <= 0:
+                break
         while t > 1e-12:
             new_lin = lin + t * dl
-            if np.all(new_lin > 0) and feasible(theta + t * step):
+            if np.all(new_lin > 0):
                 gn = float(np.sum(w * (np.log(new_lin) - I * new_lin)))
                 if gn >= g + 1e-4 * t * dec:
                     break
@@ -150,6 +165,8 @@ def _ml(Phi, I, w, theta0, C=None, margin: float = 1e-3, max_iter: int = 60, tol
             break
         theta = theta + t * step
         lin = lin + t * dl
+        if cl is not None:
+            cl = cl + t * dc
         g = gn
     return theta, g
 
@@ -198,6 +215,12 @@ def fit_gmrf(plane, radius: int = 3, max_lags: int = 12, prior: float = 1e-6, mi
 
 def _fit_ml(c, cand, order, mean, var, min_positive):
     n = c.size
+    # the periodogram of the plane's periodic component (Moisan): a photograph is not periodic, and the jump
+    # across its border would put a cross of power along both frequency axes that a toroidal model then
+    # reproduces as stripes along the image axes
+    from .structure import periodic_component
+    c = periodic_component(c)
+    c = c - c.mean()
     I, w, wy, wx = _periodogram_half(c)
     w = np.ascontiguousarray(w)
     scale = 1.0 / var
@@ -206,15 +229,23 @@ def _fit_ml(c, cand, order, mean, var, min_positive):
     g = float(np.sum(w * (np.log(1.0) - Iu)))
     best_bic = -2.0 * g
     chosen: list = []
-    # validity between the training grid's frequencies: a grid twice as fine (at least 64²)
-    Hc, Wc = max(2 * c.shape[0], 64), max(2 * c.shape[1], 64)
+    # validity between the training grid's frequencies: for planes under 128² a grid twice as fine (at least
+    # 64²; larger planes' grids are fine enough for a trig polynomial of degree ≤ 3), where the
+    # model's spectral density may not exceed 4× the largest (3×3-smoothed) periodogram value: without the
+    # bound the optimum can park a zero of d(ω) between two grid frequencies, a spectral spike that the
+    # synthesis shows as a sinusoid the texture does not have
+    Hc, Wc = (max(2 * c.shape[0], 64), max(2 * c.shape[1], 64)) if min(c.shape) < 128 else c.shape
+    Ifull = np.abs(np.fft.fft2(c)) ** 2 / c.size / var
+    from scipy import ndimage
+    floor = 1.0 / (4.0 * float(ndimage.uniform_filter(Ifull, 3, mode="wrap").max()))
     cy = 2 * np.pi * np.fft.fftfreq(Hc)[:, None]
     cx = 2 * np.pi * np.fft.rfftfreq(Wc)[None, :]
+    train_cols, fine_cols = {}, {}
     for idx in order:
         trial = chosen + [int(idx)]
-        Phi = _basis(cand[trial], wy, wx)
-        th, gt = _ml(Phi, Iu, w, np.concatenate([theta, [0.0]]), C=_basis(cand[trial], cy, cx),
-                     margin=min_positive)
+        Phi = _basis(cand[trial], wy, wx, train_cols)
+        th, gt = _ml(Phi, Iu, w, np.concatenate([theta, [0.0]]), C=_basis(cand[trial], cy, cx, fine_cols),
+                     floor=floor)
         bic = -2.0 * gt + len(trial) * np.log(n)
         if bic < best_bic - 1e-9:
             chosen, theta, g, best_bic = trial, th, gt, bic
@@ -223,7 +254,7 @@ def _fit_ml(c, cand, order, mean, var, min_positive):
     # φᵀθ = θ_0 (1 − 2 Σ (θ_s/θ_0) cos(ω·s)) in units of the sample variance: a_s = θ_s/θ_0, σ² = var/θ_0
     a = theta[1:] / theta[0]
     model = GMRFModel(cand[chosen].reshape(-1, 2), np.asarray(a, np.float64), float(var / theta[0]), mean)
-    _make_valid(model, (Hc, Wc), min_positive * 0.5)
+    _make_valid(model, (max(2 * c.shape[0], 128), max(2 * c.shape[1], 128)), min_positive * 0.5)
     if model.regularised:
         implied = model.sigma2 * float(np.mean(1.0 / _full_denominator(model, c.shape)))
         model.sigma2 *= var / max(implied, 1e-300)

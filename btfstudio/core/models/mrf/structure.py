@@ -10,8 +10,8 @@ subspace that no MRF reproduces can fall back to tiles (:mod:`btfstudio.core.mod
   of colour images; mean removed; ``fftshift``-ed, DC at (H//2, W//2).
 * :func:`spectral_peaks`: local maxima of the (3×3 box-smoothed) power spectrum on one half-plane, outside
   the lowest ``min_radius`` bins, that stand ``prominence`` times above the spectrum's smooth background
-  (the larger of a wide median of the log spectrum and the median over the ring of the same frequency):
-  the periodic structure. A stochastic texture has none (its
+  (the largest of a wide median of the log spectrum, the median over the ring of the same frequency and
+  the median along the radial line through it): the periodic structure, not a ridge of an oriented one. A stochastic texture has none (its
   periodogram's largest smoothed spikes stay within ~3× its background), a weave has its fundamentals
   and harmonics. Ordered by power; at most ``n``.
 * :func:`orientation_histogram`, :func:`dominant_orientation`: spectral energy per orientation of the
@@ -116,11 +116,12 @@ def spectral_peaks(image, n: int = 4, *, min_radius: float = 3.0, prominence: fl
     H, W = P.shape
     Ps = ndimage.uniform_filter(P, 3, mode="wrap")
     size = background_size or max(9, (min(H, W) // 8) | 1)
-    # the background: a median of the log spectrum over size² bins, computed on every second bin (4× fewer
-    # bins, a 4× smaller window) and repeated back
+    # the background: a median of the log spectrum over size² bins, computed on every f-th bin (f = 2 up to
+    # 128², N/64 above: f² fewer bins, an f-times smaller window) and repeated back
     ls = np.log(Ps + 1e-30)
-    small = ndimage.median_filter(ls[::2, ::2], size=max(3, (size // 2) | 1), mode="wrap")
-    bg = np.exp(np.repeat(np.repeat(small, 2, axis=0), 2, axis=1)[:H, :W])
+    f = max(2, min(H, W) // 64)
+    small = ndimage.median_filter(ls[::f, ::f], size=max(3, (size // f) | 1), mode="wrap")
+    bg = np.exp(np.repeat(np.repeat(small, f, axis=0), f, axis=1)[:H, :W])
     ky, kx = _freq_grid(P.shape)
     r = np.hypot(ky, kx)
     # and at least the median over the ring of the same frequency: near DC the spectrum falls steeply and a
@@ -133,6 +134,10 @@ def spectral_peaks(image, n: int = 4, *, min_radius: float = 3.0, prominence: fl
     ring = np.array([np.median(vals[starts[k]:starts[k + 1]]) if starts[k + 1] > starts[k] else 0.0
                      for k in range(rs.max() + 1)])
     bg = np.maximum(bg, ring[ri])
+    # and at least the median along the radial line through the bin (9 bins): a point on a ridge of the
+    # spectrum (an oriented stochastic texture: energy along one direction at all frequencies) stands above
+    # its ring and its square window, but not above the ridge itself; a periodic peak stands above all three
+    bg = np.maximum(bg, _radial_median(Ps, ky, kx, r))
     half = (ky < 0) | ((ky == 0) & (kx > 0))
     local_max = Ps >= ndimage.maximum_filter(Ps, size=3, mode="wrap")
     prom = Ps / np.maximum(bg, 1e-300)
@@ -162,6 +167,21 @@ def spectral_peaks(image, n: int = 4, *, min_radius: float = 3.0, prominence: fl
         dx = float((w.sum(axis=0) * np.arange(-1, 2)).sum() / tot) if tot > 0 else 0.0
         pos.append((cy + dy, cx + dx))
     return Peaks(np.array(pos, np.float64).reshape(-1, 2), pw, pr, (H, W))
+
+
+def _radial_median(Ps, ky, kx, r, length: int = 9, n_angles: int = 360):
+    """Median of the (DC-centred) spectrum ``Ps`` along the radial line through every bin, ``length`` samples."""
+    H, W = Ps.shape
+    R = int(np.ceil(r.max())) + 1
+    th = np.linspace(0.0, 2 * np.pi, n_angles, endpoint=False)
+    rr = np.arange(R, dtype=np.float64)
+    yy = H // 2 + rr[:, None] * -np.sin(th)[None, :]
+    xx = W // 2 + rr[:, None] * np.cos(th)[None, :]
+    polar = ndimage.map_coordinates(np.log(Ps + 1e-30), [yy, xx], order=1, mode="grid-wrap")
+    polar = ndimage.median_filter(polar, size=(length, 1), mode="nearest")
+    ang = np.mod(np.arctan2(-ky, kx), 2 * np.pi)
+    ai = np.rint(ang / (2 * np.pi) * n_angles).astype(np.int64) % n_angles
+    return np.exp(polar[np.minimum(np.rint(r).astype(np.int64), R - 1), ai])
 
 
 def orientation_histogram(image, *, min_radius: float = 3.0, smooth_deg: float = 3.0, spectrum=None) -> np.ndarray:
