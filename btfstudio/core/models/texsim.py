@@ -190,8 +190,12 @@ def texture_statistics(image, n_levels: int = 4, radius: int = 3, higher_order: 
         colour = np.zeros(0)
         chroma = np.zeros(0)
     marg, acs, ors, scs = [], [], [], []
+    total = float(np.mean(planes[..., 0] ** 2)) if C > 1 else 1.0
     for c in range(min(C, 3)):
-        pyr = laplacian_pyramid(planes[..., c], n_levels)
+        plane = planes[..., c]
+        if C > 1 and c > 0 and float(np.mean(plane ** 2)) <= 1e-12 * max(total, 1e-300):
+            plane = np.zeros_like(plane)   # a degenerate colour plane (a grey image): rounding noise, no texture
+        pyr = laplacian_pyramid(plane, n_levels)
         prev_mag = None
         for k, band in enumerate(pyr.levels):
             marg.append(_moments(band))

@@ -260,6 +260,7 @@ def fit_car(planes, orders=(1, 2, 3), psis=(1.0,), prior: float = 1e-6, check_st
             sub = None
         else:
             sub = d * len(offs)
+            Y, X = Yb, Xb[:, :sub]
         eta = len(offs)
         beta0 = d * eta + 1.0
         for psi in psis:

@@ -11,8 +11,9 @@ between by measurement (``docs/mrf.md``, ``btfstudio bench mrf``):
   band's skewness and kurtosis back, as in Heeger–Bergen) and to the final colour channels
   (``match='final'`` and ``'levels'``): the output lies in the original's range, so it is never negative
   when the original is not, and has its marginal histogram; the mean is then restored exactly by a gain.
-  The map is the synthesis's own empirical CDF (planes of 256² and more: a 4096-bin histogram between its
-  minimum and maximum, linear within a bin; smaller planes: exact mid-ranks) followed by the original's quantile function: two passes over the plane (numba,
+  The map is the synthesis's own empirical CDF (planes of 128² and more: a histogram of at least 16 pixels a
+  bin, 4096 bins from 256² up, between its minimum and maximum, linear within a bin; smaller planes: exact
+  mid-ranks) followed by the original's quantile function: two passes over the plane (numba,
   ``nogil``), no sort, for the large planes.
 * **A range-keeping domain** (:func:`to_domain`, :func:`from_domain`): the model is fitted to
   log(x + ε) (ε = 1 % of the channel mean), so its synthesis exp(y) − ε cannot fall far below zero;
@@ -30,7 +31,7 @@ DEFAULT_QUANTILES = 65
 DOMAINS = ("linear", "log")
 MATCHES = ("none", "final", "levels")
 _BINS = 4096
-_EXACT_BELOW = 65536
+_EXACT_BELOW = 16384
 
 
 def quantiles(x, n: int = DEFAULT_QUANTILES) -> np.ndarray:
@@ -98,14 +99,15 @@ def match_plane(plane, q) -> np.ndarray:
     flat = np.ascontiguousarray(a, dt).ravel()
     q = np.ascontiguousarray(q, np.float64)
     if flat.size < _EXACT_BELOW:
-        # small planes: exact mid-ranks (a sort), so that a small change of the synthesis (float32 parameters)
+        # small planes (below 128²): exact mid-ranks (a sort), so that a small change of the synthesis (float32 parameters)
         # moves a pixel by at most the step between neighbouring ranks; a histogram CDF would move every
         # pixel of a bin by 1/n whenever one value crosses a bin edge
         order = np.argsort(flat, kind="stable")
         p = np.empty(flat.size)
         p[order] = (np.arange(flat.size) + 0.5) / flat.size
         return np.interp(p, np.linspace(0.0, 1.0, q.size), q).astype(dt).reshape(a.shape)
-    return _match(flat, q, _BINS).reshape(a.shape)
+    # at least 16 pixels a bin (4096 bins from 256² up): a crossing of a bin edge moves the CDF by 1/n only
+    return _match(flat, q, int(min(_BINS, flat.size // 16))).reshape(a.shape)
 
 
 def match_channels(image, qs, means=None) -> np.ndarray:
