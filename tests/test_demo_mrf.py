@@ -14,5 +14,6 @@ def test_demo_stage_mrf(tmp_path):
     assert f["subspaces"] >= 1 and f["model_bytes"] > 0
     assert f["compression"] == round(f["raw_bytes_8bit"] / f["model_bytes"], 1)
     assert 0 < f["similarity_wrong_texture"] < f["similarity_bump"] <= 1
+    assert f["negative_pixels"] == 0 and 0 <= f["histogram_distance"] < 0.2
     imgs = list((tmp_path / "demo" / "img").glob("probabilistic-btf-model*.png"))
     assert len(imgs) >= 3

@@ -1,4 +1,4 @@
-"""Demo stage: the probabilistic BTF model (issue 9, thesis ch. 7) on the demo dataset.
+"""Demo stage: the probabilistic BTF model (issues 9 and 19, thesis ch. 7) on the demo dataset.
 
 Fits the multiscale 2D CAR model (K-L colour decorrelation, Gaussian–Laplacian pyramid, one 2D CAR
 per plane and level, support set chosen by D_j) to every subspace of the demo dataset through
@@ -8,7 +8,10 @@ image beside the synthesis without and with range-map relighting (bump filter) a
 synthesis; the model size and compression against the 8-bit raw data; the subspaces with their
 chosen neighbourhoods; and the texture similarity of each synthesis to its measured image (statistics,
 no pixel correspondence), beside the similarity of the same measured image to another material's
-synthesis (a wrong texture) as the baseline.
+synthesis (a wrong texture) as the baseline, with the per-term scores of the measure (second-order and
+Portilla–Simoncelli-style higher-order statistics). Issue 19's checks are shown too: the negative pixels of
+every synthesis (none: the marginals are matched), the histogram distance to the measured image, and per
+subspace whether the MRF keeps the spectral peaks and orientation or the subspace is tiled, and why.
 """
 from __future__ import annotations
 
@@ -45,10 +48,11 @@ def run(ctx, section):
     from ..core.models.mrf.model import fit_btf_model
     from ..core.models.mrf.subspace import fit_subspace
     from ..core.store import open_dataset
-    from ..core.models.texsim import texture_similarity
+    from ..core.models.mrf.marginals import histogram_distance
+    from ..core.models.texsim import HIGHER_ORDER_GROUPS, SECOND_ORDER_GROUPS, texture_scores, texture_similarity
 
-    n_levels = 2 if ctx.quick else 3
-    orders = (1, 2) if ctx.quick else (1, 2, 3)
+    n_levels = 2 if ctx.quick else "auto"
+    orders = (1, 2, 3) if ctx.quick else tuple(range(1, 9))
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", NumericalWarning)
@@ -56,9 +60,10 @@ def run(ctx, section):
     t_fit = time.perf_counter() - t0
     a = model.attrs
     section.text(f"2D CAR model fitted to {model.n_subspaces} subspaces (segmentation v{a['segmentation_version']}, "
-                 f"range map v{a.get('range_map_version')}): K-L colour decorrelation, {n_levels}-level "
-                 f"Gaussian–Laplacian pyramid, one 2D CAR per decorrelated plane and level with the causal "
-                 f"neighbourhood chosen among orders {list(orders)} by the posterior statistic D_j. "
+                 f"range map v{a.get('range_map_version')}): K-L colour decorrelation, Gaussian–Laplacian pyramid "
+                 f"({n_levels} levels; per subspace {a.get('levels')}), one 2D CAR per decorrelated plane and "
+                 f"level with the causal neighbourhood chosen among orders {list(orders)} by the posterior "
+                 f"statistic D_j among the stable candidates, every plane matched to the original's marginal. "
                  f"Stored as {model.path.parent.name} v{int(model.path.name)}: only parameters, the cluster "
                  f"index and {_tiles_text(model)}.")
     notes = [str(w.message) for w in caught]
@@ -74,6 +79,7 @@ def run(ctx, section):
         def similarity(x, y):
             return texture_similarity(x, y, n_levels=sim_levels)
         rows, sims, shown = [], [], []
+        negatives, hdists, scores = 0, [], []
         pairs = []
         for vdeg, ldeg in PAIRS_DEG:
             v, l = _nearest(ds.views, *vdeg), _nearest(ds.lights, *ldeg)
@@ -95,6 +101,9 @@ def run(ctx, section):
             big = model.render(tl, pl, tv, pv, (2 * H, 2 * W), seed=ctx.seed + 2, relight="bump")
             s_plain, s_bump = similarity(orig, plain), similarity(orig, bump)
             s_wrong = similarity(orig, osyn)
+            negatives += int((plain < 0).sum() + (bump < 0).sum() + (big < 0).sum())
+            hdists.append(histogram_distance(orig, plain))
+            scores.append(texture_scores(orig, bump, n_levels=sim_levels))
             sims.append((s_plain, s_bump, s_wrong))
             subs = model.subspace_weights((tv, pv), (tl, pl))
             rows.append([f"v{v} (θ {tv:.0f}°, φ {pv:.0f}°)", f"l{l} (θ {tl:.0f}°, φ {pl:.0f}°)",
@@ -115,10 +124,16 @@ def run(ctx, section):
                          f"similarity to a {other} synthesis (wrong texture)"])
     sub_rows = []
     for k, s in enumerate(model.subspaces):
-        etas = "/".join(str(m.eta) for m in s.levels[0])
+        etas = "/".join(str(getattr(m, "eta", len(getattr(m, "a", [])))) for m in s.levels[0]) if s.levels else "tiled"
         sub_rows.append([k, s.kind, f"{s.n_levels}", etas, s.n_parameters(), "yes" if s.regularised else "no"])
     section.table(sub_rows, ["subspace", "model", "levels", "η per plane (finest level)", "parameters",
                              "regularised"])
+    section.text("What represents each subspace (issue 19: the structure check of the fit; a subspace whose "
+                 "spectral peaks or orientation no MRF keeps is tiled instead): " + "; ".join(model.describe()))
+    groups = list(SECOND_ORDER_GROUPS) + list(HIGHER_ORDER_GROUPS)
+    section.table([[g, "higher order" if g in HIGHER_ORDER_GROUPS else "second order"]
+                   + [f"{sc.get(g, float('nan')):.3f}" for sc in scores] for g in groups],
+                  ["term", "kind"] + [f"distance, pair {k + 1} (bump)" for k in range(len(scores))])
     sims = np.array(sims)
     section.figure("subspaces", model.n_subspaces)
     section.figure("model_bytes", int(a["model_bytes"]))
@@ -131,4 +146,7 @@ def run(ctx, section):
     section.figure("similarity_wrong_texture", round(float(sims[:, 2].mean()), 4))
     section.figure("ranked_right", bool(np.all(sims[:, :2].max(axis=1) > sims[:, 2])))
     section.figure("regularised_subspaces", int(sum(s.regularised for s in model.subspaces)))
+    section.figure("tiled_subspaces", list(a.get("tiled", [])))
+    section.figure("negative_pixels", int(negatives))
+    section.figure("histogram_distance", round(float(np.mean(hdists)), 4))
     ctx.state["mrf_model"] = str(model.path)
