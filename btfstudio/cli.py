@@ -48,6 +48,7 @@ def has_display() -> bool:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args._argv = list(argv) if argv is not None else sys.argv[1:]   # for --quality (commands/_quality.py)
     if args.command is None:
         if has_display():
             from .app.main import run_app

@@ -6,6 +6,10 @@ appears here without any edit to this file.
 from __future__ import annotations
 
 
+#: the kinds with measured --quality presets (btfstudio bench trade)
+QUALITY_KINDS = ("lm", "plm", "plmc")
+
+
 def register(sub):
     from ..cli import add_json_flag
     from ..core.models.registry import get_kind, model_kinds
@@ -17,13 +21,22 @@ def register(sub):
         kp.add_argument("dataset", help="the dataset folder (the model is stored beside it as derived/model-KIND)")
         add_json_flag(kp)
         k.add_arguments(kp)
+        if name in QUALITY_KINDS:
+            from ._quality import add_quality
+            add_quality(kp, f"fit {name}")
         kp.set_defaults(func=_runner(name))
 
 
 def _runner(name):
     def run(args):
         from ..core.models.registry import get_kind
+        quality = None
+        if name in QUALITY_KINDS:
+            from ._quality import apply_quality
+            quality = apply_quality(args, f"fit {name}")
         result = get_kind(name).fit(args.dataset, args)
+        if quality:
+            result["quality"] = quality
         if not args.json:
             for key, v in result.items():
                 if isinstance(v, list) and len(v) > 8:

@@ -59,6 +59,8 @@ def register(sub):
                         "any), 'none' (every pixel) or a mask file (image, non-zero inside, or .npy)")
     p.add_argument("--no-save", action="store_true", help="compute and report only, store nothing")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    from ._quality import add_quality
+    add_quality(p, "rangemap")
     add_json_flag(p)
     p.set_defaults(func=run)
 
@@ -69,6 +71,8 @@ def run(args):
     from ..core.errors import NumericalWarning
     from ..core.progress import terminal_progress
     from ..core.rangemap import range_map_from_dataset
+    from ._quality import apply_quality
+    quality = apply_quality(args, "rangemap")
     sat = args.saturation
     if sat not in ("auto", "none"):
         try:
@@ -94,6 +98,8 @@ def run(args):
                                          progress=terminal_progress("rangemap", quiet=args.quiet or args.json))
     out = res.summary()
     out["dataset"] = str(args.dataset)
+    if quality:
+        out["quality"] = quality
     if not args.json:
         for k, v in out.items():
             print(f"{k}: {json.dumps(v, default=str) if isinstance(v, (list, dict)) else v}")

@@ -39,8 +39,17 @@ def register(sub):
                         "(btfstudio calibrate lens), 'session' (default: the session's rig.toml [lens], if any) "
                         "or 'none'")
     p.add_argument("--quiet", action="store_true")
+    from ._quality import add_quality
+    add_quality(p, "rectify")
     add_json_flag(p)
     p.set_defaults(func=run)
+
+
+#: RectifyParams field -> the argument that sets it (fields without a flag: None, set on the params directly)
+_RECTIFY_DESTS = {"size": "size", "method": "method", "refine": "refine", "min_markers": "min_markers",
+                  "max_residual_px": "max_residual", "max_blur_px": "max_blur",
+                  "max_saturated_fraction": "max_saturated", "min_signal": "min_signal",
+                  "supersample": "supersample", "detect_max_side": "detect_max_side"}
 
 
 def open_session_any(path):
@@ -61,10 +70,16 @@ def run(args):
     from ..core.rectify.frame import RectifyParams
     from ..core.rectify.batch import rectify_session
 
+    from ._quality import apply_quality
+    quality = apply_quality(args, "rectify", dest_of=_RECTIFY_DESTS.get)
     params = RectifyParams(size=args.size, method=args.method, refine=args.refine, min_markers=args.min_markers,
                            max_residual_px=args.max_residual, max_blur_px=args.max_blur,
                            max_saturated_fraction=args.max_saturated, min_signal=args.min_signal,
-                           supersample=args.supersample, detect_max_side=args.detect_max_side).check()
+                           supersample=args.supersample, detect_max_side=args.detect_max_side)
+    if quality:
+        import dataclasses
+        params = dataclasses.replace(params, **quality["not_flags"])
+    params = params.check()
     kw = {}
     if args.views:
         kw["views"] = sampling(args.views)
@@ -76,6 +91,8 @@ def run(args):
                           colour=args.colour, dtype=args.dtype, material=args.material, follow=args.follow,
                           progress=terminal_progress("rectify", quiet=args.quiet or args.json),
                           lens=None if args.lens == "none" else args.lens, **kw)
+    if quality:
+        res["quality"] = quality
     if not args.json:
         print(f"rectified {res['written']}/{res['planned_slots']} slots into {res['dataset']} "
               f"({res['processed']} processed, {res['skipped']} unchanged, {len(res['flagged'])} flagged)",

@@ -65,6 +65,8 @@ def register(sub):
                    help="pixels counted in the histograms: 'dataset' (default: the dataset's stored mask, if any), "
                         "'none' or a mask file (image, non-zero inside, or .npy)")
     p.add_argument("--dry-run", action="store_true", help="do not store the result")
+    from ._quality import add_quality
+    add_quality(p, "segment")
     add_json_flag(p)
     p.set_defaults(func=run)
 
@@ -73,6 +75,8 @@ def run(args):
     from ..core.progress import terminal_progress
     from ..core.segment import segment_dataset
     from ..core.store import open_dataset
+    from ._quality import apply_quality
+    quality = apply_quality(args, "segment")
     clusters = _clusters(args.clusters)
     window = _window(args.window)
     if args.scale == "auto":
@@ -92,6 +96,8 @@ def run(args):
     out = {"dataset": str(args.dataset), "version": None if derived is None else derived.version,
            "path": None if derived is None else str(derived.path)}
     out.update(seg.summary())
+    if quality:
+        out["quality"] = quality
     out["seconds_features"] = seg.attrs.get("seconds_features")
     out["seconds_clustering"] = seg.attrs.get("seconds_clustering")
     out["features_cached"] = seg.attrs.get("features_cached")

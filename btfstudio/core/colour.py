@@ -43,6 +43,23 @@ def linear_rgb_to_lab(rgb) -> np.ndarray:
     return np.stack([L, a, b], axis=-1)
 
 
+def lab_to_linear_rgb(lab) -> np.ndarray:
+    """CIE L*a*b* (D65) back to linear sRGB-primaries RGB (..., 3): the inverse of :func:`linear_rgb_to_lab`."""
+    lab = np.asarray(lab, dtype=np.float64)
+    fy = (lab[..., 0] + 16) / 116
+    fx = fy + lab[..., 1] / 500
+    fz = fy - lab[..., 2] / 200
+    d = 6 / 29
+    f = np.stack([fx, fy, fz], axis=-1)
+    xyz = np.where(f > d, f ** 3, 3 * d * d * (f - 4 / 29)) * _WHITE_D65
+    return xyz @ np.linalg.inv(_M_RGB2XYZ).T
+
+
+def delta_e76(lab_a, lab_b) -> np.ndarray:
+    """CIE 1976 colour difference ΔE*ab (Euclidean distance in L*a*b*) of two arrays (..., 3)."""
+    return np.sqrt(np.sum((np.asarray(lab_a, np.float64) - np.asarray(lab_b, np.float64)) ** 2, axis=-1))
+
+
 def luminance(rgb) -> np.ndarray:
     rgb = np.asarray(rgb, dtype=np.float32)
     return rgb[..., 0] * 0.2126 + rgb[..., 1] * 0.7152 + rgb[..., 2] * 0.0722
