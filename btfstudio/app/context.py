@@ -69,11 +69,16 @@ class AppContext(QObject):
         Every log message (from :meth:`log` or Python logging), on the GUI thread.
     recent_files_changed(list)
         The recent-files list after a change.
+    options_applied(str, object)
+        A target (``"rectify"``, ``"rangemap"``, ``"segment"``, ``"fit lm"``, ``"fit plm"``, ``"fit plmc"``) and
+        options (a dict) to put in that panel's controls: a point chosen on a trade front, or a quality preset
+        (see :meth:`apply_options`).
     """
 
     dataset_changed = Signal(object)
     message_logged = Signal(str, str, float, str)
     recent_files_changed = Signal(list)
+    options_applied = Signal(str, object)
 
     MAX_RECENT = 10
 
@@ -122,6 +127,12 @@ class AppContext(QObject):
         if self._handler is not None:
             logging.getLogger().removeHandler(self._handler)
             self._handler = None
+
+    def apply_options(self, target: str, options: dict, source: str = "") -> None:
+        """Ask the panel of ``target`` to take ``options`` into its controls (:attr:`options_applied`)."""
+        self.log(f"{target}: settings applied{f' from {source}' if source else ''}: "
+                 + ", ".join(f"{k}={v}" for k, v in options.items()))
+        self.options_applied.emit(target, dict(options))
 
     # ------------------------------------------------------------------ dataset
     def open_dataset(self, path) -> BTFDataset:

@@ -69,7 +69,9 @@ def add_arguments(p):
     p.add_argument("--out", default=None, help="folder for the plots, points and tables (e.g. docs/trade)")
     p.add_argument("--write-presets", action="store_true",
                    help="store the fronts' fast/balanced/best points in btfstudio/resources/trade/presets.json")
-    p.add_argument("--no-reproduce", action="store_true", help="skip running the fit presets alone")
+    p.add_argument("--reproduce", default="fit plm",
+                   help="targets whose presets run alone through the command line after the sweep (comma-separated "
+                        "among 'fit lm', 'fit plm', 'fit plmc'; 'none' to skip; default 'fit plm')")
     p.add_argument("--material-preset", default="leather")
     p.add_argument("--material-size", type=int, default=64)
     p.add_argument("--material-views", default="bonn81", help="view sampling of the whole material (bonn81)")
@@ -178,13 +180,29 @@ def _fit_cli(path, kind, quality=None, extra=()):
     return res
 
 
+def _stored_fit(path, kind: str, settings: dict):
+    """The MAE and seconds of a stored ``model-<kind>`` version of the dataset fitted with ``settings``."""
+    from ..core.store import open_dataset
+    with open_dataset(path) as ds:
+        name = f"model-{kind}"
+        for v in reversed(ds.derived_versions(name)):
+            a = ds.load_derived(name, v).attrs
+            if a.get("settings") == settings and "mae" in a:
+                return {"mae": a["mae"], "version": v}
+    return None
+
+
 def _material(args, work: Path, presets_file):
-    """Whole-material figures: fit lm, fit plm --quality balanced and best on one bonn81 x bonn81 dataset."""
+    """Whole-material figures: ``fit lm`` and ``fit plm --quality balanced`` timed in the same run on one
+    bonn81 x bonn81 dataset; ``fit plm --quality best`` for its MAE (stored as a model version, so a later run
+    reuses it; its time is reported when it ran in this run)."""
     import shutil
     from ..core.geometry import sampling
     from ..core.materials import simulate_dataset
+    from ..core.models.reflectance.fitting import settings_for
     from ..core.store import is_dataset, open_dataset
-    size, vs = (32, "rings:0/1,30/6,60/6") if args.quick else (args.material_size, args.material_views)
+    from ..core.trade.presets import preset_options
+    size, vs = (32, "rings:0/1,45/4") if args.quick else (args.material_size, args.material_views)
     tag = vs.replace("rings:", "r").replace("/", "-").replace(",", "_")
     path = work / f"material-{args.material_preset}-{size}-{tag}.btfd"
     t0 = time.perf_counter()
@@ -197,14 +215,28 @@ def _material(args, work: Path, presets_file):
     with open_dataset(path) as ds:
         out["images"] = int(ds.n_views * ds.n_lights)
     runs = {}
-    order = [("lm", None), ("plm", "balanced"), ("plm", "best")] + ([("plm", None)] if args.material_default else [])
-    for kind, q in order:
+    for kind, q in [("lm", None), ("plm", "balanced")] + ([("plm", None)] if args.material_default else []):
         la = _load()
         r = _fit_cli(path, kind, q, extra)
         runs[f"{kind}_{q or 'default'}"] = {"wall_s": round(r["wall_s"], 2), "mae": r["mae"],
                                             "compression": r.get("compression"), "load_average": la,
-                                            "settings": r.get("settings"), "quality": q}
-        shutil.rmtree(Path(r["path"]), ignore_errors=True) if r.get("path") else None
+                                            "options": (r.get("quality") or {}).get("options"), "quality": q,
+                                            "command": f"btfstudio fit {kind} {path}" + (f" --quality {q}" if q else "")
+                                            + " --json"}
+        if r.get("path"):
+            shutil.rmtree(Path(r["path"]), ignore_errors=True)
+    best_opts = preset_options("fit plm", "best", presets_file)
+    st = settings_for("plm", seed=0, **best_opts)
+    stored = _stored_fit(path, "plm", st)
+    if stored is None:
+        la = _load()
+        r = _fit_cli(path, "plm", "best", extra)
+        runs["plm_best"] = {"wall_s": round(r["wall_s"], 2), "mae": r["mae"], "load_average": la,
+                            "options": best_opts, "quality": "best", "measured_in_this_run": True}
+    else:
+        runs["plm_best"] = {"mae": stored["mae"], "options": best_opts, "quality": "best",
+                            "measured_in_this_run": False, "stored_version": stored["version"],
+                            "note": "MAE of the stored fit with the same settings (deterministic); time not re-measured"}
     out["runs"] = runs
     lm, bal, best = runs["lm_default"], runs["plm_balanced"], runs["plm_best"]
     out["plm_balanced_over_lm_time"] = round(bal["wall_s"] / lm["wall_s"], 3)
@@ -299,7 +331,7 @@ def run(args) -> dict:
         tmp = Path(tempfile.mkdtemp(prefix="trade-presets-")) / "presets.json"
         presets_file = write_presets(res["presets"], commit=commit, command="(this run)", load_average=_load(),
                                      path=tmp)
-    if "reflectance" in res["fronts"] and not args.no_reproduce:
+    if "reflectance" in res["fronts"] and args.reproduce != "none":
         res["reproduction"] = _reproduce(args, work, res["presets"], presets_file)
     if args.stage in ("material", "all") and not res["incomplete"]:
         res["material"] = _material(args, work, presets_file if presets_file is not None else
@@ -308,11 +340,11 @@ def run(args) -> dict:
         res["plm_balanced_over_lm_time"] = m["plm_balanced_over_lm_time"]
         res["plm_balanced_over_best_mae"] = m["plm_balanced_over_best_mae"]
         runs = m["runs"]
-        ref = runs.get("plm_default", runs["plm_best"])
-        res["baseline"] = (f"fit lm on the same whole material in the same run (time ratio); the "
-                           f"{'default' if 'plm_default' in runs else 'best'} PLM for the speedup")
+        ref = runs.get("plm_default") or (runs["plm_best"] if runs["plm_best"].get("wall_s") else None)
+        res["baseline"] = ("fit lm on the same whole material in the same run (plm_balanced_over_lm_time); speedup: "
+                           "the default (or best) fit plm's time over the balanced one's, when it ran in this run")
         from ._common import speedup
-        res["speedup"] = speedup(ref["wall_s"], runs["plm_balanced"]["wall_s"])
+        res["speedup"] = speedup(ref["wall_s"], runs["plm_balanced"]["wall_s"]) if ref else None
     else:
         res["baseline"] = "every setting's errors against ground truth in the same run; times under the same load"
     res["seconds"] = round(time.perf_counter() - t_all, 1)
@@ -348,7 +380,7 @@ def _reproduce(args, work: Path, presets: dict, presets_file):
     ds.close()
     out = {"dataset": str(path), "preset": first, "runs": []}
     extra = [] if presets_file is None else ["--quality-file", str(presets_file)]
-    for target in ("fit lm", "fit plm", "fit plmc"):
+    for target in [t.strip() for t in args.reproduce.split(",")]:
         if target not in presets:
             continue
         kind = target.split()[1]

@@ -106,6 +106,10 @@ class ModelsReflectancePanel(Panel):
                     "the MAE measures (L2 or reweighted L1), or both, keeping the better per pixel (twice the cost)"))
         self.iter_spin = add_row(top, "LM iterations", spin_box(1, 500, 40))
         self.seed_spin = add_row(top, "Seed", spin_box(0, SEED_MAX, 0))
+        from ..quality import connect_quality, quality_combo
+        self.trade_extra: dict = {}
+        self.quality_combo = add_row(top, "Quality", quality_combo(self.quality_target()))
+        connect_quality(self, self.quality_combo, lambda t: t in ("fit lm", "fit plm", "fit plmc"))
         self.fit_button = QPushButton("Fit")
         self.fit_button.clicked.connect(lambda: self.run_fit())
         top.addWidget(self.fit_button)
@@ -210,12 +214,38 @@ class ModelsReflectancePanel(Panel):
         if kind in ("plm", "plmc"):
             opts["refine"] = self.refine_spin.value()
             opts["refine_domain"] = self.domain_combo.currentData()
+        from ...core.models.reflectance.fitting import settings_for
+        known = settings_for(kind)
+        opts.update({k: v for k, v in self.trade_extra.items() if k in known})
         opts.update(options)
         self.status_label.setText(f"fitting {kind}…")
         return self.run_job(fit_model_path, self.ds.path, kind, title=f"fit {kind}", done=self._on_done,
                             failed=lambda exc: self.status_label.setText(f"fit failed: {exc}"),
                             cancelled=lambda _e: self.status_label.setText("fit cancelled (run Fit again to resume)"),
                             **opts)
+
+    def quality_target(self) -> str:
+        return f"fit {self.kind_combo.currentData()}"
+
+    def apply_options(self, options: dict, target: str | None = None) -> None:
+        """Take fit options (a quality preset or a trade point of ``target`` = 'fit KIND') into the controls:
+        the kind, clusters, refinement rounds and domain, LM iterations; the others (mapping, degree, start,
+        index mode, features) are kept for the next fit."""
+        options = dict(options)
+        if target and target.startswith("fit "):
+            i = self.kind_combo.findData(target.split()[1])
+            if i >= 0:
+                self.kind_combo.blockSignals(True)
+                self.kind_combo.setCurrentIndex(i)
+                self.kind_combo.blockSignals(False)
+        for key, spin in (("clusters", self.clusters_spin), ("refine", self.refine_spin), ("max_iter", self.iter_spin)):
+            if key in options:
+                spin.setValue(int(options.pop(key)))
+        if "refine_domain" in options:
+            i = self.domain_combo.findData(options.pop("refine_domain"))
+            if i >= 0:
+                self.domain_combo.setCurrentIndex(i)
+        self.trade_extra = options
 
     def cancel(self) -> None:
         self.cancel_job()

@@ -88,6 +88,10 @@ class RangeMapPanel(Panel):
         self.robust_check = QCheckBox("Robust (reject shadows and highlights)")
         self.robust_check.setChecked(True)
         og.addWidget(self.robust_check, 2, 0, 1, 2)
+        from ..quality import connect_quality, quality_combo
+        self.trade_extra: dict = {}
+        self.quality_combo = add_row(og, "Quality", quality_combo("rangemap"), row=7)
+        connect_quality(self, self.quality_combo, lambda t: t == "rangemap")
         self.compute_button = QPushButton("Compute range map")
         self.compute_button.setObjectName("compute_button")
         self.compute_button.clicked.connect(lambda: self.compute())
@@ -248,7 +252,27 @@ class RangeMapPanel(Panel):
         return self.run_job(compute_range_map, str(self.ds.path), self.view, self.checked_lights(),
                             self.method_combo.currentData(), self.robust_check.isChecked(),
                             self.kernel_combo.currentData(), title="Range map", what="range map",
-                            done=self._on_done, failed=self._on_failed)
+                            done=self._on_done, failed=self._on_failed, **self.trade_extra)
+
+    def quality_target(self) -> str:
+        return "rangemap"
+
+    def apply_options(self, options: dict, target: str | None = None) -> None:
+        """Take range-map options (a quality preset or a trade point) into the controls: integration method,
+        robust, the lights' θ limit; the others (robust iterations) are kept for the next computation."""
+        options = dict(options)
+        if "method" in options:
+            i = self.method_combo.findData(options.pop("method"))
+            if i >= 0:
+                self.method_combo.setCurrentIndex(i)
+        if "robust" in options:
+            self.robust_check.setChecked(bool(options.pop("robust")))
+        if "max_theta" in options:
+            t = options.pop("max_theta")
+            self.theta_spin.setValue(90.0 if t is None else float(t))
+            if self.ds is not None:
+                self.set_lights_max_theta(self.theta_spin.value())
+        self.trade_extra = {k: v for k, v in options.items() if k == "iterations"}
 
     def compute_sfs(self):
         """Start shape from shading on the image of the first checked light; returns the Job."""

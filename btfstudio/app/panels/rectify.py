@@ -81,6 +81,10 @@ class RectifyPanel(Panel):
         self.method_combo = add_row(opts, "Method", combo_box(
             [("auto", "markers, else Hough lines"), ("markers", "ArUco markers"), ("hough", "Hough lines (thesis)")]))
         self.colour_combo = add_row(opts, "Colour", combo_box([("raw", "camera raw RGB"), ("wb", "white-balanced")]))
+        from ..quality import connect_quality, quality_combo
+        self.trade_extra: dict = {}
+        self.quality_combo = add_row(opts, "Quality", quality_combo("rectify"))
+        connect_quality(self, self.quality_combo, lambda t: t == "rectify")
         self.open_check = QCheckBox("open the dataset when done")
         self.open_check.setChecked(True)
         opts.addWidget(self.open_check)
@@ -208,7 +212,26 @@ class RectifyPanel(Panel):
 
     # ------------------------------------------------------------------ run
     def params(self) -> RectifyParams:
-        return RectifyParams(size=int(self.size_spin.value()), method=self.method_combo.currentData())
+        """The rectification knobs: the controls, plus the other options of a chosen quality or trade point."""
+        import dataclasses
+        p = RectifyParams(size=int(self.size_spin.value()), method=self.method_combo.currentData())
+        extra = {k: v for k, v in self.trade_extra.items() if k in RectifyParams.__dataclass_fields__}
+        return dataclasses.replace(p, **extra) if extra else p
+
+    def quality_target(self) -> str:
+        return "rectify"
+
+    def apply_options(self, options: dict, target: str | None = None) -> None:
+        """Take rectification options (a quality preset or a trade point) into the controls; the options
+        without a control are kept for the next run (:meth:`params`)."""
+        options = dict(options)
+        if "size" in options:
+            self.size_spin.setValue(int(options.pop("size")))
+        if "method" in options:
+            i = self.method_combo.findData(options.pop("method"))
+            if i >= 0:
+                self.method_combo.setCurrentIndex(i)
+        self.trade_extra = options
 
     def run_rectify(self):
         """Rectify the session into the output dataset in a background job; returns the Job."""

@@ -63,6 +63,10 @@ class SegmentationPanel(Panel):
         self.clusters_spin = add_row(top, "Clusters (0 = auto)", spin_box(
             0, 64, 0, tooltip="0: D from splitting the cluster of largest inner variance (6.2)"))
         self.bins_spin = add_row(top, "Bins", spin_box(8, 1024, 256))
+        from ..quality import connect_quality, quality_combo
+        self.trade_extra: dict = {}
+        self.quality_combo = add_row(top, "Quality", quality_combo("segment"))
+        connect_quality(self, self.quality_combo, lambda t: t == "segment")
         self.seed_spin = add_row(top, "Seed", spin_box(0, SEED_MAX, 0))
         self.run_button = QPushButton("Run segmentation")
         self.run_button.clicked.connect(lambda: self.run_segmentation())
@@ -260,7 +264,18 @@ class SegmentationPanel(Panel):
         k = self.clusters_spin.value() if clusters is None else int(clusters)
         return self.run_job(S.segment_path, str(self.ds.path), "auto" if k == 0 else k,
                             bins=self.bins_spin.value(), seed=self.seed_spin.value(),
-                            title="Segmentation", what="segmentation", done=self.load_version)
+                            title="Segmentation", what="segmentation", done=self.load_version, **self.trade_extra)
+
+    def quality_target(self) -> str:
+        return "segment"
+
+    def apply_options(self, options: dict, target: str | None = None) -> None:
+        """Take segmentation options (a quality preset or a trade point): the histogram bins into their
+        control, the others (pixel step, K-means restarts, the dimensionality estimate) for the next run."""
+        options = dict(options)
+        if "bins" in options:
+            self.bins_spin.setValue(int(options.pop("bins")))
+        self.trade_extra = {k: v for k, v in options.items() if k in ("step", "n_init", "auto_method")}
 
     # ------------------------------------------------------------------ picture and lists
     def cell_position(self, view: int, light: int):

@@ -99,12 +99,15 @@ def _with_pictures(path, res, relief_exaggeration, progress) -> dict:
 
 
 def range_map_with_pictures(path, view: int, lights, method: str = "dct", robust: bool = False,
-                            fc_kernel: str = "spectral", relief_exaggeration: float = 3.0, progress=None) -> dict:
+                            fc_kernel: str = "spectral", relief_exaggeration: float = 3.0, progress=None,
+                            **ps_options) -> dict:
     """The range map of a view (:func:`~btfstudio.core.rangemap.range_map_from_dataset`, stored in the dataset)
-    and its pictures: ``{"result", "truth", "spacing", "units", "pictures"}``."""
+    and its pictures: ``{"result", "truth", "spacing", "units", "pictures"}``. ``ps_options`` (e.g.
+    ``iterations``) go to photometric stereo."""
     from . import range_map_from_dataset
     res = range_map_from_dataset(path, view=int(view), lights=lights, method=method, robust=robust,
-                                 fc_kernel=fc_kernel, progress=progress.sub(0.0, 0.8) if progress else None)
+                                 fc_kernel=fc_kernel, progress=progress.sub(0.0, 0.8) if progress else None,
+                                 **ps_options)
     return _with_pictures(path, res, relief_exaggeration, progress)
 
 

@@ -34,7 +34,7 @@ KINDS = ("lm", "plm", "plmc")
 DEFAULTS = {
     "lm": dict(start_mode="peak+median", init_sample=4096, max_iter=40, tol=1e-6, saturation=None,
                n_max=1e4, retry_rel=0.3, n_peak=0.0),
-    "plm": dict(degree=5, mapping="best", keep_identity=True, refine=3, refine_domain="both"),
+    "plm": dict(degree=5, mapping="best", keep_identity=True, refine=3, refine_domain="both", refine_max_iter=None),
     "plmc": dict(clusters=256, n_subset=10, index_mode="rgb", features="subset", pca_dims=24,
                  table_dtype="float16", kmeans_sample=20000, degree=5, reassign=True),
 }
@@ -43,6 +43,15 @@ DEFAULTS = {
 def _lm_options(opts):
     keys = ("start_mode", "init_sample", "max_iter", "tol", "saturation", "n_max", "n_min", "retry_rel", "n_peak")
     return {k: opts[k] for k in keys if k in opts}
+
+
+def _refine_options(settings):
+    """The LM options of the refinement's lobe refits: the LM stage's, with ``refine_max_iter`` (when set) as
+    their iteration budget (the refits start from the current lobes, so they need fewer iterations)."""
+    o = _lm_options(settings)
+    if settings.get("refine_max_iter"):
+        o["max_iter"] = int(settings["refine_max_iter"])
+    return o
 
 
 def settings_for(kind: str, **overrides) -> dict:
@@ -96,7 +105,8 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
                                                 degree=int(settings["degree"]), white=white,
                                                 mapping=settings["mapping"],
                                                 keep_identity=bool(settings["keep_identity"]),
-                                                domain=settings.get("refine_domain", "linear"), **lmo)
+                                                domain=settings.get("refine_domain", "linear"),
+                                                **_refine_options(settings))
                 out["params"] = params
                 out["refine_history"] = np.asarray(hist)
                 lm = lafortune_eval(params, lights_deg)
@@ -117,7 +127,8 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
                 F, lights_deg, idx, table, coef, iterations=int(settings["refine"]),
                 reassign=bool(settings.get("reassign", True)), degree=int(settings["degree"]), white=white,
                 mapping=settings["mapping"], keep_identity=bool(settings["keep_identity"]),
-                table_dtype=settings["table_dtype"], domain=settings.get("refine_domain", "linear"), **lmo)
+                table_dtype=settings["table_dtype"], domain=settings.get("refine_domain", "linear"),
+                **_refine_options(settings))
             out["refine_history"] = np.asarray(hist)
         out.update(index=idx, table=table, coef=coef, subset=sub)
         t32 = table.astype(np.float32)

@@ -38,6 +38,9 @@ def _add_arguments(kind):
                            choices=DOMAINS,
                            help="how the refinement refits lobes: plain least squares (linear), on the 8-bit codes "
                                 "(encoded: L2, encoded-l1: reweighted L1), or both per pixel (default both)")
+            p.add_argument("--refine-max-iter", type=int, default=None,
+                           help="LM iteration budget of the refinement's lobe refits (default: --max-iter; the "
+                                "refits start from the current lobes)")
         if kind == "plmc":
             p.add_argument("--clusters", type=int, default=None, help="clusters per reflectance field (256)")
             p.add_argument("--subset", dest="n_subset", type=int, default=None,
@@ -75,7 +78,7 @@ def _fit(kind):
         opts = {}
         for k in ("start_mode", "init_sample", "max_iter", "tol", "degree", "clusters", "n_subset",
                   "index_mode", "table_dtype", "features", "mapping", "keep_identity", "refine", "reassign",
-                  "refine_domain"):
+                  "refine_domain", "refine_max_iter"):
             v = getattr(args, k, None)
             if v is not None:
                 opts[k] = v

@@ -53,7 +53,10 @@ def grid(quick: bool) -> list[dict]:
           {"codec": "plm", "refine": 2, "refine_domain": "encoded-l1"},
           {"codec": "plm", "refine": 2, "refine_domain": "both"},
           {"codec": "plm", "refine": 3, "refine_domain": "both"},
-          {"codec": "plm", "refine": 3, "refine_domain": "both", "degree": 3}]
+          {"codec": "plm", "refine": 3, "refine_domain": "both", "degree": 3},
+          {"codec": "plm", "refine": 1, "refine_domain": "both", "mapping": "histogram"},
+          {"codec": "plm", "refine": 2, "refine_domain": "encoded-l1", "mapping": "histogram"},
+          {"codec": "plm", "refine": 2, "refine_domain": "both", "refine_max_iter": 8}]
     g += [{"codec": "plmc", "clusters": k, "index_mode": "rgb", "refine": 3} for k in (64, 128, 256, 512, 1024)]
     g += [{"codec": "plmc", "clusters": 256, "index_mode": "rgb", "refine": 0},
           {"codec": "plmc", "clusters": 256, "index_mode": "rgb", "refine": 1, "refine_domain": "encoded-l1"},
