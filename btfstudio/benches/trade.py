@@ -301,7 +301,7 @@ def run(args) -> dict:
                                    errors=list(stage.errors))
         qp = FR.quality_presets(agg, stage)
         res["presets"].update(qp)
-        res["extremes"][name] = FR.extremes_summary(pts)
+        res["extremes"][name] = FR.extremes_summary(pts, stage)
         table = None
         if name == "reflectance":
             table = FR.reflectance_table(pts, presets)

@@ -14,8 +14,8 @@ there is no bend and the knee is the most accurate end.
 
 :func:`quality_points` names three points of a time–error front: ``best`` (the lowest error; the faster of
 equal errors), ``fast`` (the fastest front point whose error is at most ``max(fast_factor × best error,
-best error + fast_slack)``: the fastest setting that is still usable) and ``balanced`` (the knee of the front
-between ``fast`` and ``best``).
+best error + fast_slack)``: the fastest setting that is still usable) and ``balanced`` (the knee of the front;
+the knee of its usable part when the bend lies among the unusable points).
 """
 from __future__ import annotations
 
@@ -83,7 +83,7 @@ def knee(front: list, x: str, y: str):
     dist = [((x1 - x0) * (v[i] - y0) - (u[i] - x0) * (y1 - y0)) / norm for i in range(len(front))]
     # the chord runs from (fast, high error) down to (slow, low error): points under it have dist < 0
     i = min(range(len(front)), key=lambda k: (dist[k], float(front[k][y])))
-    if dist[i] >= 0:          # no point bends below the chord: the front is straight or concave
+    if dist[i] >= -1e-6:      # no point bends below the chord: the front is straight or concave
         return min(front, key=lambda p: (float(p[y]), float(p[x])))
     return front[i]
 
@@ -102,7 +102,7 @@ def quality_points(points, time_key: str, error_key: str, *, fast_factor: float 
     limit = max(fast_factor * e_best, e_best + fast_slack)
     usable = [p for p in front if float(p[error_key]) <= limit + 1e-15]
     fast = min(usable, key=lambda p: (float(p[time_key]), float(p[error_key])))
-    lo, hi = float(fast[time_key]), float(best[time_key])
-    between = [p for p in front if lo <= float(p[time_key]) <= hi]
-    balanced = knee(between, time_key, error_key) or best
+    balanced = knee(front, time_key, error_key)
+    if balanced is None or float(balanced[error_key]) > limit + 1e-15:   # the bend is in the unusable part
+        balanced = knee(usable, time_key, error_key) or best
     return {"fast": fast, "balanced": balanced, "best": best}

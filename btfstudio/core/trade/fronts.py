@@ -76,14 +76,21 @@ def stage_fronts(agg: list, stage) -> dict:
     return out
 
 
-def extremes_summary(points) -> dict:
+def extremes_summary(points, stage=None) -> dict:
     """Counts of finite / flagged / failed over the extreme inputs, the silent non-finite points (a NaN or inf
-    that nothing flagged: must be 0) and, per extreme input, the settings that failed on it."""
+    that nothing flagged: must be 0), per extreme input the settings that failed on it and, with ``stage``,
+    the primary error of every *unflagged* result on an extreme input (``unflagged``: finite answers the
+    stage gave without a warning, so a large error there is a setting breaking silently)."""
     ext = [p for p in points if p.get("input") not in (None, "data")]
     out = {"points": len(ext), "finite": 0, "flagged": 0, "failed": 0, "silent_nonfinite": 0, "failed_on": {}}
+    if stage is not None:
+        out["unflagged"] = {}
     for p in ext:
         st = p.get("status", "failed")
         out[st] = out.get(st, 0) + 1
+        if stage is not None and st == "finite":
+            v = p.get(stage.errors[0])
+            out["unflagged"].setdefault(p["input"], {})[p["label"]] = round(float(v), 6) if finite_number(v) else v
         if st == "failed":
             out["failed_on"].setdefault(p["input"], []).append(p["label"])
             if p.get("nonfinite") and not p.get("flags"):

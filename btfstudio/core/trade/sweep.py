@@ -245,7 +245,7 @@ def sweep(ds, stage, preset: str = "", *, quick: bool = False, seed: int = 0, se
             points.append(rec)
             reused += 1
             continue
-        if budget_s is not None and time.perf_counter() - t0 > budget_s:
+        if budget_s is not None and measured and time.perf_counter() - t0 > budget_s:   # one point at least
             complete = False
             break
         report(progress, n, len(todo), f"{stage.name} {preset}: {stage.label(s)} [{name}]")
