@@ -1,6 +1,7 @@
 """Demo stage: the speed/accuracy trade, measured on the demo dataset (issue "The speed/accuracy trade").
 
-The quick grids of two stages run on the demo dataset itself (:func:`btfstudio.core.trade.sweep.sweep`,
+Two stages' grids run on the demo dataset itself (the quick photometric grid, a short reflectance grid; the
+numerical extremes with the photometric grid, and with the reflectance grid too outside ``--quick``) (:func:`btfstudio.core.trade.sweep.sweep`,
 stored in it as ``trade-photometric`` and ``trade-reflectance``): photometric stereo and integration settings
 against the material's true normals, and every reflectance codec (LM, PLM, PLM-C, per-view PCA, whole-BTF
 CIELab PCA, per-view VQ, the tiled original) on the bytes–MAE axes. The report plots every point with its
@@ -11,6 +12,19 @@ from __future__ import annotations
 
 TITLE = "Trade: speed, size and accuracy of every setting, measured (fronts and presets)"
 REQUIRES = ("dataset",)
+
+#: the demo's reflectance grid (a few points of each codec, so that the stage stays short)
+DEMO_REFLECTANCE = [
+    {"codec": "lm", "start_mode": "peak+median", "max_iter": 40},
+    {"codec": "plm", "refine": 0, "mapping": "histogram"},
+    {"codec": "plm", "refine": 1, "refine_domain": "encoded-l1"},
+    {"codec": "plmc", "clusters": 32, "index_mode": "rgb", "refine": 0},
+    {"codec": "plmc", "clusters": 128, "index_mode": "rgb", "refine": 0},
+    {"codec": "pca", "k": 1}, {"codec": "pca", "k": 3},
+    {"codec": "labpca", "components": [1, 1, 1]}, {"codec": "labpca", "components": [4, 1, 1]},
+    {"codec": "vq", "clusters": 8}, {"codec": "vq", "clusters": 32},
+    {"codec": "tile", "tile": 8},
+]
 
 
 def run(ctx, section):
@@ -25,7 +39,9 @@ def run(ctx, section):
         preset = ds.material or "demo"
         for name, x, err in (("photometric", "wall_s", "normal_error_deg"), ("reflectance", "bytes", "mae")):
             stage = get_stage(name)
-            r = sweep(ds, stage, preset, quick=True, seed=ctx.seed)
+            r = sweep(ds, stage, preset, quick=True, seed=ctx.seed,
+                      settings=DEMO_REFLECTANCE if name == "reflectance" else None,
+                      extremes=name == "photometric" or not ctx.quick)
             pts = r["points"]
             data = [p for p in pts if p["input"] == "data"]
             front = FR.pareto_front(data, x, err)

@@ -82,6 +82,7 @@ class TradePanel(Panel):
         self.plot.showGrid(x=True, y=True, alpha=0.25)
         for ax in ("bottom", "left"):
             self.plot.getAxis(ax).setLogMode(True)
+            self.plot.getAxis(ax).enableAutoSIPrefix(False)
         self.plot.addLegend(offset=(-10, 10))
         self.scatters: list = []
         self.front_curve = pg.PlotCurveItem(pen=pg.mkPen((200, 0, 0), width=2))
@@ -95,7 +96,7 @@ class TradePanel(Panel):
         self.info_label.setObjectName("info_label")
         self.info_label.setWordWrap(True)
         self.info_label.setTextInteractionFlags(Qt.TextSelectableByMouse)
-        self.info_label.setMinimumHeight(48)
+        self.info_label.setMinimumHeight(84)
         self.info_label.setAlignment(Qt.AlignTop | Qt.AlignLeft)
 
         lay = QVBoxLayout(self)
@@ -172,6 +173,14 @@ class TradePanel(Panel):
         self._fill_presets()
         self.replot()
 
+    def set_axes(self, x: str, error: str) -> bool:
+        """Choose the objective pair (``x`` in wall_s / bytes, an error of the stage); False when absent."""
+        for i in range(self.axes_combo.count()):
+            if tuple(self.axes_combo.itemData(i)) == (x, error):
+                self.axes_combo.setCurrentIndex(i)
+                return True
+        return False
+
     def _fill_presets(self) -> None:
         pts = self.points.get(self.stage_combo.currentData(), [])
         presets = sorted({p.get("preset") for p in pts if p.get("input") == "data" and p.get("preset")})
@@ -201,7 +210,7 @@ class TradePanel(Panel):
             self.front_curve.setData([], [])
             self.knee_item.setData([])
             return
-        x, y = axes
+        x, y = tuple(axes)
         pts = points_view(self.points.get(name, []), name, self.preset_combo.currentData() or None)
         pts = [p for p in pts if finite_number(p.get(x)) and finite_number(p.get(y)) and float(p[x]) > 0
                and float(p[y]) > 0 and p.get("status") != "failed"]

@@ -578,21 +578,50 @@ def _peak_start_py(y, U, n0: float = 1.0) -> np.ndarray:
     return out
 
 
+@nb.njit(cache=True, parallel=True)
+def _eval_kernel(P, U, out):
+    """out[l, k] = ρ_k (max(D_k·u_l, 0))^n_k (the arithmetic of :func:`_lafortune_eval_np`), over (N, 5) lobes."""
+    N = P.shape[0]
+    L = U.shape[0]
+    for k in nb.prange(N):
+        rho, dx, dy, dz, n = P[k, 0], P[k, 1], P[k, 2], P[k, 3], P[k, 4]
+        for l in range(L):
+            s = dx * U[l, 0] + dy * U[l, 1] + dz * U[l, 2]
+            if s > _EPS_S:
+                e = n * np.log(s)
+                if e > 80.0:
+                    e = 80.0
+                out[l, k] = np.float32(rho * np.exp(e))
+            else:
+                out[l, k] = np.float32(rho * 0.0)
+
+
+def _lafortune_eval_np(P, U):
+    s = np.einsum("...k,lk->l...", P[..., 1:4], U)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        ln = np.log(np.where(s > _EPS_S, s, 1.0))
+        g = np.where(s > _EPS_S, np.exp(np.minimum(P[..., 4] * ln, 80.0)), 0.0)
+    return (P[..., 0] * g).astype(np.float32)
+
+
 def lafortune_eval(params, lights) -> np.ndarray:
     """Evaluate LM parameters (..., 5) at lights (L, ...) -> values (L, ...), float32.
 
-    ``lights`` as in :func:`fit_lafortune`, or a single (3,) vector / (θ, φ) pair in degrees.
+    ``lights`` as in :func:`fit_lafortune`, or a single (3,) vector / (θ, φ) pair in degrees. One fused
+    numba pass over the lobes (parallel); tiny inputs and non-finite parameters take the numpy path.
     """
     P = np.asarray(params, dtype=np.float64)
     a = np.asarray(lights, dtype=np.float64)
     if a.ndim == 1:
         a = a[None]
     U = light_vectors(a)
-    s = np.einsum("...k,lk->l...", P[..., 1:4], U)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        ln = np.log(np.where(s > _EPS_S, s, 1.0))
-        g = np.where(s > _EPS_S, np.exp(np.minimum(P[..., 4] * ln, 80.0)), 0.0)
-    return (P[..., 0] * g).astype(np.float32)
+    lead = P.shape[:-1]
+    flat = np.ascontiguousarray(P.reshape(-1, 5))
+    if flat.shape[0] * U.shape[0] < 4096 or not np.isfinite(flat).all():
+        return _lafortune_eval_np(P, U)
+    out = np.empty((U.shape[0], flat.shape[0]), np.float32)
+    _eval_kernel(flat, U, out)
+    return out.reshape((U.shape[0],) + lead)
 
 
 def lafortune_image(params, light) -> np.ndarray:

@@ -29,9 +29,37 @@ __all__ = ["encode", "decode", "match_mapping", "fit_mapping", "fit_mapping_regr
            "apply_mapping", "fit_mappings_field", "apply_mappings_field", "mapped_codes8"]
 
 
+@nb.njit(cache=True, parallel=True)
+def _encode_kernel(x, white, out):
+    """The float32 arithmetic of ``linear_to_srgb(x / white)`` (NaN stays NaN), in parallel."""
+    a = np.float32(1.055)
+    b = np.float32(0.055)
+    c = np.float32(12.92)
+    e = np.float32(1 / 2.4)
+    for i in nb.prange(x.size):
+        v = x[i] / white
+        if v != v:
+            out[i] = v
+            continue
+        if v < np.float32(0.0):
+            v = np.float32(0.0)
+        elif v > np.float32(1.0):
+            v = np.float32(1.0)
+        if v <= np.float32(0.0031308):
+            out[i] = v * c
+        else:
+            out[i] = a * v ** e - b
+
+
 def encode(v, white: float = 1.0) -> np.ndarray:
-    """Linear values to encoded [0, 1] (sRGB of v / white, clipped)."""
-    return linear_to_srgb(np.asarray(v, np.float32) / np.float32(white))
+    """Linear values to encoded [0, 1] (sRGB of v / white, clipped; a fused parallel pass for large arrays,
+    the same float32 arithmetic as :func:`~btfstudio.core.colour.linear_to_srgb`)."""
+    a = np.asarray(v, np.float32)
+    if a.size < 65536:
+        return linear_to_srgb(a / np.float32(white))
+    out = np.empty(a.shape, np.float32)
+    _encode_kernel(np.ascontiguousarray(a).reshape(-1), np.float32(white), out.reshape(-1))
+    return out
 
 
 def decode(s, white: float = 1.0) -> np.ndarray:
