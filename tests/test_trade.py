@@ -195,8 +195,7 @@ def test_presets_file_and_quality_flag(tmp_path, monkeypatch):
     argv = ["rectify", "SESSION", "--out", "X", "--quality", "fast", "--quality-file", str(f)]
     args = build_parser().parse_args(argv)
     args._argv = argv
-    from btfstudio.commands.rectify import _RECTIFY_DESTS
-    q = apply_quality(args, "rectify", dest_of=_RECTIFY_DESTS.get)
+    q = apply_quality(args, "rectify")
     assert args.refine == "none" and args.detect_max_side == 1200
     assert q["not_flags"] == {"refine_iterations": 1}
 

@@ -44,31 +44,35 @@ def explicit_dests(argv) -> set:
     return {k for k, v in vars(ns).items() if v is not _UNSET}
 
 
-def apply_quality(args, target: str, *, dest_of=None) -> dict | None:
+def apply_quality(args, target: str) -> dict | None:
     """Apply ``args.quality``'s preset of ``target`` to ``args`` (see the module docstring).
 
-    ``dest_of(option) -> str | None`` names the argument of an option (default: the option's own name).
-    Returns None without ``--quality``, else ``{"quality", "target", "options" (the preset), "applied" (set on
-    args), "overridden" (given explicitly, kept), "not_flags" (preset options the command has no flag for:
-    the caller applies them), "commit", "measured"}``.
+    The preset's options are fields of the target's options dataclass
+    (:func:`btfstudio.core.trade.presets.options_class`); one the command offers as a flag is set on ``args``
+    unless the user gave that flag; one without a flag (``cli=False`` fields, e.g. ``refine_iterations`` of
+    :class:`~btfstudio.core.rectify.options.RectifyParams`) is returned in ``not_flags`` for the command to pass
+    as an override to :func:`~btfstudio.commands._options.options_from_args`. Returns None without
+    ``--quality``, else ``{"quality", "target", "options" (the preset), "applied" (set on args), "overridden"
+    (given explicitly, kept), "not_flags", "commit", "measured", "front_figures"}``.
     """
     q = getattr(args, "quality", None)
     if not q:
         return None
-    from ..core.trade.presets import load_presets, preset_entry
-    entry = preset_entry(target, q, getattr(args, "quality_file", None))
-    info = load_presets(getattr(args, "quality_file", None)).get("targets", {}).get(target, {})
+    from ..core.trade.presets import load_presets, preset_entry, preset_instance
+    path = getattr(args, "quality_file", None)
+    entry = preset_entry(target, q, path)
+    preset_instance(target, q, path=path)            # the names and values are fields of the options class
+    info = load_presets(path).get("targets", {}).get(target, {})
     argv = getattr(args, "_argv", None)
     explicit = explicit_dests(argv if argv is not None else sys.argv[1:])
     applied, overridden, not_flags = {}, {}, {}
     for name, value in entry["options"].items():
-        dest = dest_of(name) if dest_of is not None else name
-        if dest is None or not hasattr(args, dest):
+        if not hasattr(args, name):
             not_flags[name] = value
-        elif dest in explicit:
-            overridden[name] = getattr(args, dest)
+        elif name in explicit:
+            overridden[name] = getattr(args, name)
         else:
-            setattr(args, dest, value)
+            setattr(args, name, value)
             applied[name] = value
     return {"quality": q, "target": target, "options": dict(entry["options"]), "applied": applied,
             "overridden": overridden, "not_flags": not_flags, "commit": info.get("commit"),

@@ -1,9 +1,12 @@
 """``btfstudio fit KIND DATASET``: fit a BTF model of any registered kind (lm, plm, plmc, ...).
 
 Kinds come from :mod:`btfstudio.core.models.registry`; a new kind registers itself there and
-appears here without any edit to this file.
+appears here without any edit to this file. Each kind's flags are the fields of its options dataclass
+and of its run options (:mod:`btfstudio.commands._options`).
 """
 from __future__ import annotations
+
+from . import _options as O
 
 
 #: the kinds with measured --quality presets (btfstudio bench trade)
@@ -11,7 +14,6 @@ QUALITY_KINDS = ("lm", "plm", "plmc")
 
 
 def register(sub):
-    from ..cli import add_json_flag
     from ..core.models.registry import get_kind, model_kinds
     p = sub.add_parser("fit", help="fit a BTF model (lm, plm, plmc, ...) to a dataset")
     kinds = p.add_subparsers(dest="kind", metavar="KIND", required=True)
@@ -19,22 +21,28 @@ def register(sub):
         k = get_kind(name)
         kp = kinds.add_parser(name, help=k.help)
         kp.add_argument("dataset", help="the dataset folder (the model is stored beside it as derived/model-KIND)")
-        add_json_flag(kp)
-        k.add_arguments(kp)
+        O.add_options(kp, k.options)
+        if k.run_options is not None:
+            O.add_options(kp, k.run_options)
         if name in QUALITY_KINDS:
             from ._quality import add_quality
             add_quality(kp, f"fit {name}")
+        O.add_quiet(kp)
+        O.add_json(kp)
         kp.set_defaults(func=_runner(name))
 
 
 def _runner(name):
     def run(args):
         from ..core.models.registry import get_kind
+        k = get_kind(name)
         quality = None
         if name in QUALITY_KINDS:
             from ._quality import apply_quality
             quality = apply_quality(args, f"fit {name}")
-        result = get_kind(name).fit(args.dataset, args)
+        options = O.options_from_args(k.options, args, **(quality or {}).get("not_flags", {}))
+        run_options = O.options_from_args(k.run_options, args) if k.run_options is not None else None
+        result = k.fit(args.dataset, options, run_options, O.progress_for(args, f"fit {name}"))
         if quality:
             result["quality"] = quality
         if not args.json:

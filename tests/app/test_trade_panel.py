@@ -65,7 +65,8 @@ def test_panel_plots_hovers_and_applies(qtbot, ctx, measured):
     k = next(k for k, q in enumerate(p.shown) if q["settings"].get("robust"))
     assert p.apply_point(k) == "rangemap"
     assert rm.method_combo.currentData() == "fc" and rm.robust_check.isChecked()
-    assert rm.theta_spin.value() == 60.0 and rm.trade_extra == {"iterations": 2}
+    assert rm.theta_spin.value() == 60.0 and rm.DEFAULTS.iterations == 2
+    assert rm.options().iterations == 2 and rm.options().max_theta == 60.0
     # the bytes axis: every setting stores the same arrays, so the front is one point
     assert p.set_axes("bytes", "normal_error_deg")
     assert len(p.front) == 1

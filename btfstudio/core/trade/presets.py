@@ -17,11 +17,43 @@ from pathlib import Path
 from ..errors import InputError
 
 __all__ = ["QUALITIES", "TARGETS", "presets_path", "load_presets", "preset_options", "preset_entry",
-           "write_presets"]
+           "preset_instance", "options_class", "write_presets"]
 
 QUALITIES = ("fast", "balanced", "best")
 TARGETS = ("rectify", "rangemap", "segment", "fit lm", "fit plm", "fit plmc")
 FORMAT = "btfstudio-trade-presets"
+
+
+#: target -> (module, options dataclass): the one definition of the options a preset sets
+_OPTIONS = {"rectify": ("btfstudio.core.rectify.options", "RectifyParams"),
+            "rangemap": ("btfstudio.core.rangemap.options", "RangeMapOptions"),
+            "segment": ("btfstudio.core.segment.options", "SegmentOptions"),
+            "fit lm": ("btfstudio.core.models.reflectance.options", "LMOptions"),
+            "fit plm": ("btfstudio.core.models.reflectance.options", "PLMOptions"),
+            "fit plmc": ("btfstudio.core.models.reflectance.options", "PLMCOptions")}
+
+
+def options_class(target: str):
+    """The options dataclass of a ``--quality`` target (its fields are what a preset may set)."""
+    import importlib
+    if target not in _OPTIONS:
+        raise InputError("quality target", f"one of {', '.join(TARGETS)}", repr(target))
+    mod, name = _OPTIONS[target]
+    return getattr(importlib.import_module(mod), name)
+
+
+def preset_instance(target: str, quality: str, base=None, path=None):
+    """``base`` (an instance of :func:`options_class`; default its defaults) with the preset's options: the
+    options dataclass the stage's CLI, panel and core share. A preset naming an option the class does not have
+    (a presets file older than the code) is an :class:`InputError` naming the file."""
+    from ..options import resolve
+    cls = options_class(target)
+    opts = preset_options(target, quality, path)
+    try:
+        return resolve(cls, base, **{k: tuple(v) if isinstance(v, list) else v for k, v in opts.items()})
+    except InputError as exc:
+        raise InputError(presets_path() if path is None else path,
+                         f"{target} options that are fields of {cls.__name__}", str(exc.found)) from None
 
 
 def presets_path() -> Path:
