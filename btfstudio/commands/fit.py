@@ -9,6 +9,10 @@ from __future__ import annotations
 from . import _options as O
 
 
+#: the kinds with measured --quality presets (btfstudio bench trade)
+QUALITY_KINDS = ("lm", "plm", "plmc")
+
+
 def register(sub):
     from ..core.models.registry import get_kind, model_kinds
     p = sub.add_parser("fit", help="fit a BTF model (lm, plm, plmc, ...) to a dataset")
@@ -20,6 +24,9 @@ def register(sub):
         O.add_options(kp, k.options)
         if k.run_options is not None:
             O.add_options(kp, k.run_options)
+        if name in QUALITY_KINDS:
+            from ._quality import add_quality
+            add_quality(kp, f"fit {name}")
         O.add_quiet(kp)
         O.add_json(kp)
         kp.set_defaults(func=_runner(name))
@@ -29,9 +36,15 @@ def _runner(name):
     def run(args):
         from ..core.models.registry import get_kind
         k = get_kind(name)
-        options = O.options_from_args(k.options, args)
+        quality = None
+        if name in QUALITY_KINDS:
+            from ._quality import apply_quality
+            quality = apply_quality(args, f"fit {name}")
+        options = O.options_from_args(k.options, args, **(quality or {}).get("not_flags", {}))
         run_options = O.options_from_args(k.run_options, args) if k.run_options is not None else None
         result = k.fit(args.dataset, options, run_options, O.progress_for(args, f"fit {name}"))
+        if quality:
+            result["quality"] = quality
         if not args.json:
             for key, v in result.items():
                 if isinstance(v, list) and len(v) > 8:

@@ -29,6 +29,8 @@ def register(sub):
                    help="lens distortion undone before the homography: a rig TOML with a [lens] table "
                         "(btfstudio calibrate lens), 'session' (default: the session's rig.toml [lens], if any) "
                         "or 'none'")
+    from ._quality import add_quality
+    add_quality(p, "rectify")
     O.add_quiet(p)
     O.add_json(p)
     p.set_defaults(func=run)
@@ -46,7 +48,9 @@ def run(args):
     from ..core.rectify.batch import rectify_session
     from ..core.rectify.options import RectifyParams
 
-    params = O.options_from_args(RectifyParams, args).check()
+    from ._quality import apply_quality
+    quality = apply_quality(args, "rectify")
+    params = O.options_from_args(RectifyParams, args, **(quality or {}).get("not_flags", {})).check()
     kw = {}
     if args.view_directions:
         kw["views"] = sampling(args.view_directions)
@@ -59,6 +63,8 @@ def run(args):
                           colour=args.colour, dtype=args.dtype, material=args.material, follow=args.follow,
                           progress=O.progress_for(args, "rectify"),
                           lens=None if args.lens == "none" else args.lens, **kw)
+    if quality:
+        res["quality"] = quality
     if not args.json:
         print(f"rectified {res['written']}/{res['planned_slots']} slots into {res['dataset']} "
               f"({res['processed']} processed, {res['skipped']} unchanged, {len(res['flagged'])} flagged)",

@@ -18,6 +18,8 @@ def register(sub):
     p.add_argument("dataset", help="dataset folder")
     O.add_options(p, SegmentOptions)
     p.add_argument("--dry-run", action="store_true", help="do not store the result")
+    from ._quality import add_quality
+    add_quality(p, "segment")
     O.add_quiet(p)
     O.add_json(p)
     p.set_defaults(func=run)
@@ -27,13 +29,17 @@ def run(args):
     from ..core.segment import segment_dataset
     from ..core.segment.options import SegmentOptions
     from ..core.store import open_dataset
-    options = O.options_from_args(SegmentOptions, args)
+    from ._quality import apply_quality
+    quality = apply_quality(args, "segment")
+    options = O.options_from_args(SegmentOptions, args, **(quality or {}).get("not_flags", {}))
     with open_dataset(args.dataset, "r" if args.dry_run else "a") as ds:
         seg, derived = segment_dataset(ds, options=options, save=not args.dry_run,
                                        progress=O.progress_for(args, "segment"))
     out = {"dataset": str(args.dataset), "version": None if derived is None else derived.version,
            "path": None if derived is None else str(derived.path)}
     out.update(seg.summary())
+    if quality:
+        out["quality"] = quality
     out["seconds_features"] = seg.attrs.get("seconds_features")
     out["seconds_clustering"] = seg.attrs.get("seconds_clustering")
     out["features_cached"] = seg.attrs.get("features_cached")

@@ -111,6 +111,9 @@ class ModelsReflectancePanel(Panel):
                     "the MAE measures (L2 or reweighted L1), or both, keeping the better per pixel (twice the cost)"))
         self.iter_spin = add_row(top, "LM iterations", spin_box(1, 500, d.max_iter))
         self.seed_spin = add_row(top, "Seed", spin_box(0, SEED_MAX, d.seed))
+        from ..quality import connect_quality, quality_combo
+        self.quality_combo = add_row(top, "Quality", quality_combo("fit plm"))
+        connect_quality(self, self.quality_combo, lambda t: t in ("fit lm", "fit plm", "fit plmc"))
         self.fit_button = QPushButton("Fit")
         self.fit_button.clicked.connect(lambda: self.run_fit())
         top.addWidget(self.fit_button)
@@ -202,6 +205,26 @@ class ModelsReflectancePanel(Panel):
         self.update_comparison()
 
     # ------------------------------------------------------------------ fitting
+    def quality_target(self) -> str:
+        return f"fit {self.kind_combo.currentData()}"
+
+    def set_controls(self, options: dict) -> None:
+        """Show fit options (a quality preset or a trade point) in the controls: the kind (of the applied
+        target), clusters, refinement rounds and domain, LM iterations."""
+        target = getattr(self, "applied_target", None)
+        if target and target.startswith("fit "):
+            i = self.kind_combo.findData(target.split()[1])
+            if i >= 0:
+                self.kind_combo.setCurrentIndex(i)
+            self.applied_target = None
+        for key, spin in (("clusters", self.clusters_spin), ("refine", self.refine_spin), ("max_iter", self.iter_spin)):
+            if key in options:
+                spin.setValue(int(options[key]))
+        if "refine_domain" in options:
+            i = self.domain_combo.findData(options["refine_domain"])
+            if i >= 0:
+                self.domain_combo.setCurrentIndex(i)
+
     def options(self, kind: str):
         """The options of a ``kind`` fit the controls say (the others as :attr:`DEFAULTS`)."""
         cls = OPTIONS[kind]

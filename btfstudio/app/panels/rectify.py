@@ -69,6 +69,9 @@ class RectifyPanel(Panel):
             [("auto", "markers, else Hough lines"), ("markers", "ArUco markers"), ("hough", "Hough lines (thesis)")],
             current=d.method))
         self.colour_combo = add_row(opts, "Colour", combo_box([("raw", "camera raw RGB"), ("wb", "white-balanced")]))
+        from ..quality import connect_quality, quality_combo
+        self.quality_combo = add_row(opts, "Quality", quality_combo("rectify"))
+        connect_quality(self, self.quality_combo, lambda t: t == "rectify")
         self.open_check = QCheckBox("open the dataset when done")
         self.open_check.setChecked(True)
         opts.addWidget(self.open_check)
@@ -193,6 +196,18 @@ class RectifyPanel(Panel):
         self.flag_list.blockSignals(False)
 
     # ------------------------------------------------------------------ run
+    def quality_target(self) -> str:
+        return "rectify"
+
+    def set_controls(self, options: dict) -> None:
+        """Show rectification options (a quality preset or a trade point) in the controls that take them."""
+        if "size" in options:
+            self.size_spin.setValue(int(options["size"]))
+        if "method" in options:
+            i = self.method_combo.findData(options["method"])
+            if i >= 0:
+                self.method_combo.setCurrentIndex(i)
+
     def params(self) -> RectifyParams:
         """The rectification options the controls say (the others as :attr:`DEFAULTS`)."""
         import dataclasses

@@ -49,6 +49,15 @@ def _lm_options(opts):
     return {k: opts[k] for k in keys if k in opts}
 
 
+def _refine_options(settings):
+    """The LM options of the refinement's lobe refits: the LM stage's, with ``refine_max_iter`` (when set) as
+    their iteration budget (the refits start from the current lobes, so they need fewer iterations)."""
+    o = _lm_options(settings)
+    if settings.get("refine_max_iter"):
+        o["max_iter"] = int(settings["refine_max_iter"])
+    return o
+
+
 def settings_for(kind: str, options=None, **overrides) -> dict:
     """The complete settings of a fit of ``kind``: ``options`` (an instance of the kind's options class,
     :data:`.options.OPTIONS`; default its defaults) updated by ``overrides`` (a None override is ignored,
@@ -100,7 +109,8 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
                                                 degree=int(settings["degree"]), white=white,
                                                 mapping=settings["mapping"],
                                                 keep_identity=bool(settings["keep_identity"]),
-                                                domain=settings.get("refine_domain", "linear"), **lmo)
+                                                domain=settings.get("refine_domain", "linear"),
+                                                **_refine_options(settings))
                 out["params"] = params
                 out["refine_history"] = np.asarray(hist)
                 lm = lafortune_eval(params, lights_deg)
@@ -121,7 +131,8 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
                 F, lights_deg, idx, table, coef, iterations=int(settings["refine"]),
                 reassign=bool(settings.get("reassign", True)), degree=int(settings["degree"]), white=white,
                 mapping=settings["mapping"], keep_identity=bool(settings["keep_identity"]),
-                table_dtype=settings["table_dtype"], domain=settings.get("refine_domain", "linear"), **lmo)
+                table_dtype=settings["table_dtype"], domain=settings.get("refine_domain", "linear"),
+                **_refine_options(settings))
             out["refine_history"] = np.asarray(hist)
         out.update(index=idx, table=table, coef=coef, subset=sub)
         t32 = table.astype(np.float32)

@@ -46,6 +46,8 @@ class PLMOptions(LMOptions):
     refine_domain: str = option("both", "how the refinement refits lobes: plain least squares (linear), on the 8-bit "
                                         "codes (encoded: L2, encoded-l1: reweighted L1), or both per pixel",
                                 choices=DOMAINS)
+    refine_max_iter: int | None = option(None, "LM iteration budget of the refinement's lobe refits (default: max_iter; "
+                                               "the refits start from the current lobes)", kind="int")
 
 
 @dataclass(frozen=True)
