@@ -243,18 +243,17 @@ def _domains(seed, textures256):
 
 
 def run(args) -> dict:
-    import os
-
     from ..core.models.mrf.car import causal_neighbourhood
     from ..core.models.mrf.subspace import fit_subspace
     warnings.simplefilter("ignore")
+    from ._common import speedup
     t_start = time.perf_counter()
     res = {"images": args.images, "size": args.size, "levels": args.levels, "threads": args.threads,
            "preset": args.preset, "thesis_table_7_1_s": THESIS_TABLE_7_1,
-           "load_average_at_start": round(os.getloadavg()[0], 2),
-           "baseline": "the same run: *_baseline_s = the Table 7.1 models synthesised without marginal matching; "
-                       "*_old_default_s = the defaults before issue 19 (orders 1-3, 3 levels, LS GMRF, no "
-                       "matching, no structure check)"}
+           "baseline": "the same run: *_baseline_s = the Table 7.1 models synthesised without marginal matching "
+                       "(the synthesis before issue 19); *_old_default_s = the defaults before issue 19 (orders "
+                       "1-3, 3 levels, LS GMRF, no matching, no structure check); speedup = car2d_baseline_s / "
+                       "car2d_s (below 1: the cost of the matching)"}
     imgs = _training_images(args.preset, args.images, 256, args.seed)
     order = next(o for o in range(1, 9) if len(causal_neighbourhood(o)) >= args.cn_size)
     res["cn_size"] = {"car_eta": len(causal_neighbourhood(order)), "gmrf_lag_pairs": args.cn_size}
@@ -293,6 +292,7 @@ def run(args) -> dict:
                                 seed=args.seed + k) for k, im in enumerate(imgs)]
             res[f"{kind}_old_default_s"] = round(_time_synthesis(old, args.size, args.threads, args.repeats,
                                                                  args.seed)[0], 4)
+    res["speedup"] = speedup(res["car2d_baseline_s"], res["car2d_s"])
     if not args.skip_size:
         work = Path(tempfile.mkdtemp(prefix="btf-bench-mrf-"))
         try:

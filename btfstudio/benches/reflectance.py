@@ -1,6 +1,6 @@
 """``btfstudio bench reflectance --json``: LM fitter speed vs scipy, and LM / PLM / PLM-C / PCA on the presets.
 
-For every virtual-material preset a dataset is rendered (``--size``² pixels, ``--views`` view
+For every virtual-material preset a dataset is rendered (``--size``² pixels, ``--view-directions`` view
 sampling × bonn81 lights; the presets exactly as :mod:`btfstudio.core.materials` defines them),
 then LM+PLM and PLM-C are fitted and stored as derived products, and measured:
 
@@ -24,11 +24,11 @@ Speed: ``fits_per_s`` is the number of (pixel, channel) fits of the LM stage of 
 by its wall time (stage-1 fits included in the time, not in the count). ``scipy_fits_per_s`` fits
 ``--scipy-fits`` of the same ABRDFs (drawn with the seed) with ``scipy.optimize.least_squares``
 (Levenberg–Marquardt, the same analytic Jacobian, the same start) in the same run; our fitter refits
-exactly those ABRDFs and ``residual_ours`` / ``residual_scipy`` give the summed squared residuals.
+exactly those ABRDFs and ``residual_ours`` / ``residual_scipy`` give the summed squared residuals;
+``speedup`` is ``speedup_vs_scipy``.
 """
 from __future__ import annotations
 
-import os
 import shutil
 import tempfile
 import time
@@ -38,6 +38,9 @@ import numpy as np
 
 from ..core.models.reflectance.choices import DOMAINS, MAPPINGS
 
+SCIPY_BASELINE = ("scipy.optimize.least_squares (Levenberg-Marquardt) on --scipy-fits of the same ABRDFs, the same "
+                  "start and analytic Jacobian (scipy_fits_per_s)")
+
 STAGE = "reflectance"
 HELP = "LM fitter speed vs scipy; LM/PLM/PLM-C/PCA MAE and compression on the virtual presets"
 
@@ -45,7 +48,7 @@ HELP = "LM fitter speed vs scipy; LM/PLM/PLM-C/PCA MAE and compression on the vi
 def add_arguments(p):
     p.add_argument("--presets", default=None, help="comma-separated presets (default: all)")
     p.add_argument("--size", type=int, default=256, help="pixels per side of each preset dataset (256)")
-    p.add_argument("--views", default="rings:0/1,30/1,60/1,75/1",
+    p.add_argument("--view-directions", default="rings:0/1,30/1,60/1,75/1",
                    help="view sampling (default 4 views, one per elevation 0/30/60/75)")
     p.add_argument("--plmc-features", default="pca", choices=["subset", "pca"],
                    help="PLM-C clustering features (default pca; 'subset' is Alg. 5)")
@@ -62,7 +65,7 @@ def add_arguments(p):
     p.add_argument("--refine-domain", default=None, choices=DOMAINS,
                    help="how the refinement refits lobes (default: the fit default, both; linear = plain least "
                         "squares as in the LM stage)")
-    p.add_argument("--lights", default="bonn81", help="light sampling (bonn81)")
+    p.add_argument("--light-directions", default="bonn81", help="light sampling (bonn81)")
     p.add_argument("--scipy-fits", type=int, default=300, help="ABRDFs fitted by scipy for the baseline")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--work", default=None, help="folder for the datasets (default: a temporary folder)")
@@ -118,9 +121,7 @@ def _speed_only(args, preset, views, lights, root):
     lmo = {k: s[k] for k in ("start_mode", "init_sample", "max_iter", "tol", "retry_rel", "n_max", "n_peak")}
     fit_reflectance_field(fields[0][:, :4, :4], lights.angles_deg, **lmo)  # compile / load the cache
     best = np.inf
-    load = []
     for _ in range(max(1, args.repeat)):
-        load.append(os.getloadavg()[0])
         t0 = time.perf_counter()
         for v, f in enumerate(fields):
             fit_reflectance_field(f, lights.angles_deg, seed=args.seed + v, **lmo)
@@ -143,8 +144,7 @@ def _speed_only(args, preset, views, lights, root):
     out["residual_ours"] = float(cost_ours.sum())
     out["residual_scipy"] = float(cost_sp.sum())
     out["residual_ours_le_scipy_fraction"] = float(np.mean(cost_ours <= cost_sp * (1 + 1e-6) + 1e-12))
-    out["load_avg"] = load + [os.getloadavg()[0]]
-    out["cpus"] = os.cpu_count()
+    out.update(baseline=SCIPY_BASELINE, speedup=out["speedup_vs_scipy"])
     return out
 
 
@@ -158,8 +158,8 @@ def run(args):
     from ..core.store import open_dataset
 
     presets = [p for p in (args.presets.split(",") if args.presets else PRESETS) if p]
-    views = sampling(args.views)
-    lights = sampling(args.lights)
+    views = sampling(args.view_directions)
+    lights = sampling(args.light_directions)
     root = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench-reflectance-"))
     root.mkdir(parents=True, exist_ok=True)
     if args.speed_only:
@@ -171,8 +171,7 @@ def run(args):
     eff = settings_for("plm", mapping=args.mapping, refine=args.refine, refine_domain=args.refine_domain)
     out = {"size": args.size, "views": len(views), "plmc_features": args.plmc_features,
            "plmc_clusters": args.plmc_clusters, "mapping": eff["mapping"], "degree": args.degree,
-           "refine": eff["refine"], "refine_domain": eff["refine_domain"], "lights": len(lights), "presets": presets,
-           "load_avg_start": os.getloadavg()[0]}
+           "refine": eff["refine"], "refine_domain": eff["refine_domain"], "lights": len(lights), "presets": presets}
     mae_lm, mae_plm, mae_plmc, mae_pca, comp_plm, comp_plmc, pca_k = {}, {}, {}, {}, {}, {}, {}
     bound_plm, bound_plmc, vq_floor, sec_plm, sec_plmc = {}, {}, {}, {}, {}
     fit_seconds = 0.0
@@ -275,7 +274,7 @@ def run(args):
     out["ratio_plmc_plm"] = {p: mae_plmc[p] / max(mae_plm[p], 1e-12) for p in presets}
     out["max_ratio_plmc_plm"] = float(max(mae_plmc[p] / max(mae_plm[p], 1e-12) for p in presets))
     out["min_compression_plmc"] = float(min(comp_plmc.values()))
-    out["load_avg_end"] = os.getloadavg()[0]
+    out.update(baseline=SCIPY_BASELINE, speedup=out["speedup_vs_scipy"])
     if not args.work and not args.keep:
         shutil.rmtree(root, ignore_errors=True)
     return out

@@ -10,14 +10,14 @@ as are the one-off Numba cache load and scikit-learn import (``seconds_warmup_ex
 
 The baseline, measured in the same run, is the plain numpy feature definition
 (:func:`~btfstudio.core.segment.lab_cumulative_histograms_reference`) on a subset of the images,
-extrapolated to all of them; the agreement of the fast kernel with it is reported too.
+extrapolated to all of them, plus the same clustering (``baseline_seconds``; ``speedup`` = baseline_seconds /
+seconds); the agreement of the fast kernel with it is reported too.
 
 ``cpu_seconds`` is the process CPU time (all threads) of the timed part: on the shared 2-core
 machine the wall time follows the load average, the CPU time much less.
 """
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
@@ -27,7 +27,7 @@ HELP = "segment 6561 images of 256² (features + dimensionality + K-means) again
 
 
 def add_arguments(p):
-    p.add_argument("--sampling", default="bonn81", help="view and light sampling (default bonn81: 6561 images)")
+    p.add_argument("--directions", default="bonn81", help="view and light sampling (default bonn81: 6561 images)")
     p.add_argument("--size", type=int, default=256, help="image side (default 256)")
     p.add_argument("--groups", type=int, default=6, help="appearance groups of the generated BTF")
     p.add_argument("--clusters", default="auto", help="'auto' or a number of clusters")
@@ -39,21 +39,14 @@ def add_arguments(p):
     p.add_argument("--dataset", default=None, help="segment this dataset instead of generated images")
 
 
-def _load():
-    try:
-        return float(os.getloadavg()[0])
-    except OSError:
-        return None
-
-
 def run(args) -> dict:
     from sklearn.metrics import adjusted_rand_score
     from ..core import segment as S
     from ..core.geometry import sampling
     from ..core.segment.synth import GroupBTF
 
+    from ._common import speedup
     clusters = args.clusters if args.clusters == "auto" else int(args.clusters)
-    load0 = _load()
     # one-off costs outside the timing (reported): Numba cache load, scikit-learn import
     tw = time.perf_counter()
     S.lab_cumulative_histograms(np.zeros((1, 8, 8, 3), np.float32))
@@ -72,7 +65,7 @@ def run(args) -> dict:
         sample = np.stack([ds.read_image(0, l) for l in range(min(args.baseline_images, ds.n_lights))])
         source = f"dataset {args.dataset}"
     else:
-        samp = sampling(args.sampling)
+        samp = sampling(args.directions)
         gen = GroupBTF(samp, samp, args.size, n_groups=args.groups, assignment="light-rings",
                        shading=0.35, specular=0.4, noise=0.01, seed=args.seed)
         truth = gen.groups.ravel()
@@ -93,7 +86,7 @@ def run(args) -> dict:
         t_feat = time.perf_counter() - t0 - gen_s
         cpu_feat = time.process_time() - c0 - gen_cpu
         sample = gen.field(0)[:args.baseline_images]
-        source = (f"generated in memory: GroupBTF({args.sampling} x {args.sampling}, {args.size}², "
+        source = (f"generated in memory: GroupBTF({args.directions} x {args.directions}, {args.size}², "
                   f"{args.groups} groups by light-elevation ring, shading, specular, noise)")
     t1, c1 = time.perf_counter(), time.process_time()
     seg = S.segment(df.features, shape, clusters, patches=df.patches, mean_lab=df.mean_lab, seed=args.seed)
@@ -125,11 +118,9 @@ def run(args) -> dict:
                     f"timed on {len(sample)} images and extrapolated, + the same clustering",
         "baseline_seconds": round(base_feat + t_clu, 3),
         "speedup_features": round(base_feat / max(t_feat, 1e-9), 2),
+        "speedup": speedup(base_feat + t_clu, t_feat + t_clu),
         "kernel_vs_reference_max_abs": float(np.abs(fast - ref).max()),
         "source": source,
-        "load_before": load0,
-        "load_after": _load(),
-        "cpus": os.cpu_count(),
     }
     if truth is not None:
         out["ari_vs_truth"] = round(float(adjusted_rand_score(truth, seg.labels)), 4)

@@ -1,23 +1,19 @@
 """``btfstudio info PATH``: what a dataset, capture session, model or exchange-format source (UTIA folder,
-UBO2003 zip, UBO2014 ``.btf``, before it is imported) holds."""
+UBO2003 zip, UBO2014 ``.btf``, photometric-stereo folder, before it is imported) holds."""
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
 from ..core.errors import InputError
-
-
-# Other kinds of folder (capture sessions, models) register a describer here: (predicate, function).
-DESCRIBERS: list = []
+from . import _options as O
 
 
 def register(sub):
-    from ..cli import add_json_flag
-    p = sub.add_parser("info", help="describe a dataset, capture session, model, or a UTIA/UBO2003/UBO2014 "
-                                    "source before import")
+    p = sub.add_parser("info", help="describe a dataset, capture session, model, or a UTIA/UBO2003/UBO2014/"
+                                    "photometric-stereo source before import")
     p.add_argument("path")
-    add_json_flag(p)
+    O.add_json(p)
     p.set_defaults(func=run)
 
 
@@ -27,26 +23,23 @@ def describe(path) -> dict:
     if store.is_dataset(path):
         with store.open_dataset(path) as ds:
             return ds.info()
-    _load_describers()
-    for pred, fn in DESCRIBERS:
+    for pred, fn in describers():
         if pred(path):
             return fn(path)
     from ..core import formats
     kind = formats.detect(path)
     if kind is not None:
         return formats.describe(path, kind)
-    raise InputError(path, "a BTF Studio dataset, capture session or model, or a UTIA folder, UBO2003 zip or "
-                     "UBO2014 .btf file", "none of these" if path.exists() else "no such file or folder")
+    raise InputError(path, "a BTF Studio dataset, capture session or model, or a UTIA folder, UBO2003 zip, "
+                     "UBO2014 .btf file or photometric-stereo folder (DiLiGenT, Seitz, CSV)", "none of these" if path.exists() else "no such file or folder")
 
 
-def _load_describers():
-    # modules that know other folder kinds add themselves to DESCRIBERS on import
-    import importlib
-    for name in ("btfstudio.hardware.capture", "btfstudio.core.models.describe"):
-        try:
-            importlib.import_module(name)
-        except ImportError:
-            pass
+def describers() -> list:
+    """The (predicate, describe) pairs of the folder kinds besides datasets, tried in this order: capture
+    sessions, then stored models. Listed here, explicitly: no module registers itself by being imported."""
+    from ..core.models.describe import describe_model, is_model_folder
+    from ..core.rectify.session import describe_session, is_session
+    return [(is_session, describe_session), (is_model_folder, describe_model)]
 
 
 def run(args):

@@ -527,12 +527,19 @@ def test_gui_screenshot_command(qapp, tiny_dataset, tmp_path, capsys):
     import json
     from btfstudio.cli import main
     png = tmp_path / "w.png"
-    code = main(["gui", str(tiny_dataset), "--screenshot", str(png), "--data-only", "--view", "3",
-                 "--light", "8", "--pixel", "2,5", "--size", "1400x900", "--json"])
+    code = main(["gui", str(tiny_dataset), "--screenshot", str(png), "--data-only", "--view-index", "3",
+                 "--light-index", "8", "--pixel", "2,5", "--window-size", "1400x900", "--json"])
     assert code == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert (res["view"], res["light"], res["pixel"], res["abrdf_shape"]) == (3, 8, [2, 5], [15, 15, 3])
     assert res["panels"] == ["Data"] and res["width"] == 1400 and png.stat().st_size > 5000
+    # --view / --light are directions θ,φ in degrees, as everywhere: the dataset's nearest is shown
+    with open_dataset(tiny_dataset) as ds:
+        (tv, pv), (tl, pl) = ds.views.angles_deg[3], ds.lights.angles_deg[8]
+    code = main(["gui", str(tiny_dataset), "--screenshot", str(png), "--data-only", "--view", f"{tv + 1},{pv}",
+                 "--light", f"{tl},{pl - 1}", "--window-size", "1300x800", "--json"])
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert code == 0 and (res["view"], res["light"], res["width"]) == (3, 8, 1300)
     assert main(["gui", str(tiny_dataset), "--screenshot", str(png), "--pixel", "2;5"]) == 2
 
 
@@ -568,3 +575,21 @@ def test_size_text():
     from btfstudio.app.widgets import size_text
     assert [size_text(n) for n in (0, 1000, 19200, 15925248, 81 * 81 * 256 * 256 * 3, 200 * 1024, 5 * 2 ** 40)] == \
         ["0 B", "1000 B", "18.8 KiB", "15.2 MiB", "1.2 GiB", "200 KiB", "5 TiB"]
+
+
+def test_import_job_reads_a_photometric_set(qtbot, ctx, tmp_path):
+    """The Import dialog's photometric format: a DiLiGenT folder imported in a background job, mask and
+    ground truth stored, the same core importer as ``btfstudio import photometric``."""
+    import sys
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from _psfixtures import scene, write_diligent
+    from btfstudio.app import importers
+    fmt = {f.name: f for f in importers.available_formats()}["photometric"]
+    src = write_diligent(tmp_path / "capPNG", scene(24, 26, n=8))
+    assert importers.detect_format(src) == "photometric"
+    assert importers.describe_source(src).startswith("photometric: 1 views × 8 lights of 24×26 px")
+    win = _window(qtbot, ctx)
+    job = win.start_import(fmt, src, tmp_path / "ps.btfd")
+    assert job.wait(20), job
+    assert job.state == DONE, job.error
+    assert ctx.dataset is not None and ctx.dataset.has_derived("mask") and ctx.dataset.has_derived("ground_truth")

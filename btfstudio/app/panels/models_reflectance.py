@@ -15,11 +15,14 @@ import numpy as np
 from PySide6.QtCore import QPointF, QSize, Qt
 from PySide6.QtGui import QColor, QPainter, QPen
 from PySide6.QtWidgets import (QComboBox, QGridLayout, QGroupBox, QHBoxLayout, QLabel, QPushButton, QSizePolicy,
-                               QSpinBox, QVBoxLayout, QWidget)
+                               QVBoxLayout, QWidget)
 
 from ...core.colour import to_srgb8
 from ...core.models.reflectance.choices import DOMAINS
-from ...core.errors import BTFStudioError, Cancelled
+from ...core.models.reflectance.options import OPTIONS, PLMCOptions
+from ...core.errors import BTFStudioError
+from ...core.options import as_dict
+from ..forms import SEED_MAX, add_row, combo_box, spin_box
 from ..widgets import ImageCanvas
 from .base import Panel
 
@@ -80,64 +83,40 @@ class ModelsReflectancePanel(Panel):
     TITLE = "Models: reflectance"
     ORDER = 50
     DESCRIPTION = "One-lobe Lafortune (LM), polynomial (PLM) and clustered (PLM-C) models: fit, MAE, compare"
+    #: the options the controls start from (PLM-C's hold every kind's); those it does not show are passed as they are
+    DEFAULTS = PLMCOptions()
 
     def __init__(self, ctx, parent=None):
         super().__init__(ctx, parent)
         self.ds = None
-        self.job = None
         self.models: dict = {}
         self.last_result: dict | None = None
         self._build()
-        ctx.dataset_changed.connect(self.on_dataset)
-        if ctx.dataset is not None:
-            self.on_dataset(ctx.dataset)
+        self.follow_dataset()
 
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
         top = QHBoxLayout()
-        top.addWidget(QLabel("Model"))
-        self.kind_combo = QComboBox()
-        for k, label in KINDS:
-            self.kind_combo.addItem(label, k)
-        top.addWidget(self.kind_combo)
-        top.addWidget(QLabel("Clusters"))
-        self.clusters_spin = QSpinBox()
-        self.clusters_spin.setRange(2, 4096)
-        self.clusters_spin.setValue(256)
-        self.clusters_spin.setToolTip("PLM-C clusters per reflectance field (thesis: 256)")
-        top.addWidget(self.clusters_spin)
-        top.addWidget(QLabel("Refine"))
-        self.refine_spin = QSpinBox()
-        self.refine_spin.setRange(0, 10)
-        self.refine_spin.setValue(3)
-        self.refine_spin.setToolTip("rounds of joint lobe/mapping refinement for PLM and PLM-C "
-                                    "(0 = the thesis's two-step estimate; each round costs about one LM fit)")
-        top.addWidget(self.refine_spin)
-        top.addWidget(QLabel("in"))
-        self.domain_combo = QComboBox()
+        d = self.DEFAULTS
+        self.kind_combo = add_row(top, "Model", combo_box(KINDS))
+        self.clusters_spin = add_row(top, "Clusters", spin_box(
+            2, 4096, d.clusters, tooltip="PLM-C clusters per reflectance field (thesis: 256)"))
+        self.refine_spin = add_row(top, "Refine", spin_box(
+            0, 10, d.refine, tooltip="rounds of joint lobe/mapping refinement for PLM and PLM-C "
+                              "(0 = the thesis's two-step estimate; each round costs about one LM fit)"))
         labels = {"both": "both", "linear": "least squares", "encoded": "8-bit L2", "encoded-l1": "8-bit L1"}
-        for d in sorted(DOMAINS, key=lambda d: d != "both"):  # the default first
-            self.domain_combo.addItem(labels[d], d)
-        self.domain_combo.setToolTip("how refinement refits the lobes: plain least squares (as the LM stage), on "
-                                     "the 8-bit codes the MAE measures (L2 or reweighted L1), or both, keeping the "
-                                     "better per pixel (twice the cost)")
-        top.addWidget(self.domain_combo)
-        top.addWidget(QLabel("LM iterations"))
-        self.iter_spin = QSpinBox()
-        self.iter_spin.setRange(1, 500)
-        self.iter_spin.setValue(40)
-        top.addWidget(self.iter_spin)
-        top.addWidget(QLabel("Seed"))
-        self.seed_spin = QSpinBox()
-        self.seed_spin.setRange(0, 2 ** 31 - 1)
-        top.addWidget(self.seed_spin)
+        self.domain_combo = add_row(top, "in", combo_box(
+            [(m, labels[m]) for m in sorted(DOMAINS, key=lambda m: m != d.refine_domain)], current=d.refine_domain,
+            tooltip="how refinement refits the lobes: plain least squares (as the LM stage), on the 8-bit codes "
+                    "the MAE measures (L2 or reweighted L1), or both, keeping the better per pixel (twice the cost)"))
+        self.iter_spin = add_row(top, "LM iterations", spin_box(1, 500, d.max_iter))
+        self.seed_spin = add_row(top, "Seed", spin_box(0, SEED_MAX, d.seed))
+        from ..quality import connect_quality, quality_combo
+        self.quality_combo = add_row(top, "Quality", quality_combo("fit plm"))
+        connect_quality(self, self.quality_combo, lambda t: t in ("fit lm", "fit plm", "fit plmc"))
         self.fit_button = QPushButton("Fit")
         self.fit_button.clicked.connect(lambda: self.run_fit())
         top.addWidget(self.fit_button)
-        self.cancel_button = QPushButton("Cancel")
-        self.cancel_button.setEnabled(False)
-        self.cancel_button.clicked.connect(self.cancel)
-        top.addWidget(self.cancel_button)
         top.addStretch(1)
 
         self.status_label = QLabel("open a dataset")
@@ -178,6 +157,7 @@ class ModelsReflectancePanel(Panel):
         lay = QVBoxLayout(self)
         lay.addLayout(top)
         lay.addWidget(self.status_label)
+        lay.addWidget(self.job_bar())
         lay.addWidget(QLabel("MAE per reflectance field (eq. 8.15 on 8-bit sRGB; thesis fig. 8.5)"))
         lay.addWidget(self.plot, 1)
         lay.addWidget(cmp_box, 2)
@@ -225,50 +205,61 @@ class ModelsReflectancePanel(Panel):
         self.update_comparison()
 
     # ------------------------------------------------------------------ fitting
-    def run_fit(self, kind: str | None = None, **options):
+    def quality_target(self) -> str:
+        return f"fit {self.kind_combo.currentData()}"
+
+    def set_controls(self, options: dict) -> None:
+        """Show fit options (a quality preset or a trade point) in the controls: the kind (of the applied
+        target), clusters, refinement rounds and domain, LM iterations."""
+        target = getattr(self, "applied_target", None)
+        if target and target.startswith("fit "):
+            i = self.kind_combo.findData(target.split()[1])
+            if i >= 0:
+                self.kind_combo.setCurrentIndex(i)
+            self.applied_target = None
+        for key, spin in (("clusters", self.clusters_spin), ("refine", self.refine_spin), ("max_iter", self.iter_spin)):
+            if key in options:
+                spin.setValue(int(options[key]))
+        if "refine_domain" in options:
+            i = self.domain_combo.findData(options["refine_domain"])
+            if i >= 0:
+                self.domain_combo.setCurrentIndex(i)
+
+    def options(self, kind: str):
+        """The options of a ``kind`` fit the controls say (the others as :attr:`DEFAULTS`)."""
+        cls = OPTIONS[kind]
+        shown = {"seed": self.seed_spin.value(), "max_iter": self.iter_spin.value(), "clusters": self.clusters_spin.value(),
+                 "refine": self.refine_spin.value(), "refine_domain": self.domain_combo.currentData()}
+        values = {k: v for k, v in as_dict(self.DEFAULTS).items() if k in cls.__dataclass_fields__}
+        values.update({k: v for k, v in shown.items() if k in cls.__dataclass_fields__})
+        return cls(**values)
+
+    def run_fit(self, kind: str | None = None, **overrides):
         """Start a fit of ``kind`` (default: the combo's) as a background job; returns the job."""
         from ...core.models.reflectance.fitting import fit_model_path
         if self.ds is None:
             self.status_label.setText("open a dataset first")
             return None
         kind = kind or self.kind_combo.currentData()
-        opts = {"seed": self.seed_spin.value(), "max_iter": self.iter_spin.value()}
-        if kind == "plmc":
-            opts["clusters"] = self.clusters_spin.value()
-        if kind in ("plm", "plmc"):
-            opts["refine"] = self.refine_spin.value()
-            opts["refine_domain"] = self.domain_combo.currentData()
-        opts.update(options)
-        self.fit_button.setEnabled(False)
-        self.cancel_button.setEnabled(True)
         self.status_label.setText(f"fitting {kind}…")
-        self.job = self.submit(fit_model_path, self.ds.path, kind, title=f"fit {kind}", on_done=self._on_done,
-                               on_error=self._on_error, **opts)
-        return self.job
+        return self.run_job(fit_model_path, self.ds.path, kind, options=self.options(kind), title=f"fit {kind}",
+                            done=self._on_done,
+                            failed=lambda exc: self.status_label.setText(f"fit failed: {exc}"),
+                            cancelled=lambda _e: self.status_label.setText("fit cancelled (run Fit again to resume)"),
+                            **overrides)
 
     def cancel(self) -> None:
-        if self.job is not None:
-            self.job.cancel()
+        self.cancel_job()
+
+    def update_controls(self) -> None:
+        self.fit_button.setEnabled(not self.running())
 
     def _on_done(self, result) -> None:
-        self.fit_button.setEnabled(True)
-        self.cancel_button.setEnabled(False)
-        self.job = None
         result = dict(result)
         result.pop("model", None)
         self.last_result = result
         self.ctx.log(f"fit {result['kind']}: MAE {result['mae']:.4f}, compression {result.get('compression', 0):.1f}")
         self.reload_models()
-
-    def _on_error(self, exc) -> None:
-        self.fit_button.setEnabled(True)
-        self.cancel_button.setEnabled(False)
-        self.job = None
-        if isinstance(exc, Cancelled):
-            self.status_label.setText("fit cancelled (run Fit again to resume)")
-        else:
-            self.status_label.setText(f"fit failed: {exc}")
-            self.ctx.log(f"fit failed: {exc}")
 
     # ------------------------------------------------------------------ comparison
     def update_comparison(self) -> None:

@@ -20,24 +20,17 @@ from pathlib import Path
 import numpy as np
 from PySide6.QtCore import Qt
 from PySide6.QtGui import QColor
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QGridLayout, QHBoxLayout, QLabel, QLineEdit,
-                               QListWidget, QListWidgetItem, QPushButton, QSpinBox, QSplitter, QVBoxLayout,
-                               QWidget)
+from PySide6.QtWidgets import (QCheckBox, QFileDialog, QGridLayout, QHBoxLayout, QLabel,
+                               QListWidget, QListWidgetItem, QPushButton, QSplitter, QVBoxLayout, QWidget)
 
 from ...core.colour import to_srgb8
 from ...core.errors import BTFStudioError, Cancelled
 from ...core.rectify.frame import RectifyParams
 from ...core.rectify.batch import frame_overview, inspect_frame, rectify_session, session_records
+from ...core.rectify.session import open_session_or_folder as _open_session
+from ..forms import add_row, column, combo_box, path_row, spin_box
 from ..widgets import ImageCanvas
 from .base import Panel
-
-
-def _open_session(path):
-    try:
-        from ...hardware.capture import open_session
-        return open_session(path)
-    except Exception:
-        return Path(path)
 
 
 class RectifyPanel(Panel):
@@ -46,6 +39,8 @@ class RectifyPanel(Panel):
     TITLE = "Rectify"
     ORDER = 25
     DESCRIPTION = "Find the holder in each raw frame, fit the homography, warp to head-on textures"
+    #: the options the controls start from (those it does not show are passed as they are)
+    DEFAULTS = RectifyParams()
 
     def __init__(self, ctx, parent=None):
         super().__init__(ctx, parent)
@@ -53,7 +48,6 @@ class RectifyPanel(Panel):
         self.records: list[dict] = []
         self.rows: list[dict] = []
         self.summary: dict | None = None
-        self.job = None
         self.inspect_job = None
         self.inspected: dict | None = None
         self._build()
@@ -61,40 +55,23 @@ class RectifyPanel(Panel):
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
         form = QGridLayout()
-        form.addWidget(QLabel("Session"), 0, 0)
-        self.session_edit = QLineEdit(str(self.ctx.settings.value("rectify/session", "") or ""))
-        self.session_edit.setPlaceholderText("capture session folder (journal.jsonl + frames/)")
+        self.session_edit = path_row(form, 0, "Session", str(self.ctx.settings.value("rectify/session", "") or ""),
+                                     placeholder="capture session folder (journal.jsonl + frames/)",
+                                     on_browse=self._browse_session)
         self.session_edit.editingFinished.connect(self.load_session)
-        form.addWidget(self.session_edit, 0, 1)
-        b = QPushButton("Browse…")
-        b.clicked.connect(self._browse_session)
-        form.addWidget(b, 0, 2)
-        form.addWidget(QLabel("Output dataset"), 1, 0)
-        self.out_edit = QLineEdit(str(self.ctx.settings.value("rectify/out", "") or ""))
-        self.out_edit.setPlaceholderText("dataset folder to create or continue (*.btfd)")
-        form.addWidget(self.out_edit, 1, 1)
-        b2 = QPushButton("Browse…")
-        b2.clicked.connect(self._browse_out)
-        form.addWidget(b2, 1, 2)
+        self.out_edit = path_row(form, 1, "Output dataset", str(self.ctx.settings.value("rectify/out", "") or ""),
+                                 placeholder="dataset folder to create or continue (*.btfd)", on_browse=self._browse_out)
 
         opts = QHBoxLayout()
-        opts.addWidget(QLabel("Size"))
-        self.size_spin = QSpinBox()
-        self.size_spin.setRange(16, 4096)
-        self.size_spin.setValue(256)
-        self.size_spin.setSuffix(" px")
-        opts.addWidget(self.size_spin)
-        opts.addWidget(QLabel("Method"))
-        self.method_combo = QComboBox()
-        for m, label in (("auto", "markers, else Hough lines"), ("markers", "ArUco markers"),
-                         ("hough", "Hough lines (thesis)")):
-            self.method_combo.addItem(label, m)
-        opts.addWidget(self.method_combo)
-        opts.addWidget(QLabel("Colour"))
-        self.colour_combo = QComboBox()
-        self.colour_combo.addItem("camera raw RGB", "raw")
-        self.colour_combo.addItem("white-balanced", "wb")
-        opts.addWidget(self.colour_combo)
+        d = self.DEFAULTS
+        self.size_spin = add_row(opts, "Size", spin_box(16, 4096, d.size, suffix=" px"))
+        self.method_combo = add_row(opts, "Method", combo_box(
+            [("auto", "markers, else Hough lines"), ("markers", "ArUco markers"), ("hough", "Hough lines (thesis)")],
+            current=d.method))
+        self.colour_combo = add_row(opts, "Colour", combo_box([("raw", "camera raw RGB"), ("wb", "white-balanced")]))
+        from ..quality import connect_quality, quality_combo
+        self.quality_combo = add_row(opts, "Quality", quality_combo("rectify"))
+        connect_quality(self, self.quality_combo, lambda t: t == "rectify")
         self.open_check = QCheckBox("open the dataset when done")
         self.open_check.setChecked(True)
         opts.addWidget(self.open_check)
@@ -128,9 +105,7 @@ class RectifyPanel(Panel):
         il.addWidget(self.frame_label, 2, 0, 1, 2)
 
         # lists
-        lists = QWidget()
-        ll = QVBoxLayout(lists)
-        ll.setContentsMargins(0, 0, 0, 0)
+        lists, ll = column()
         ll.addWidget(QLabel("Frames"))
         self.frame_list = QListWidget()
         self.frame_list.setObjectName("frame_list")
@@ -152,6 +127,7 @@ class RectifyPanel(Panel):
         lay.addLayout(form)
         lay.addLayout(opts)
         lay.addWidget(self.stats_label)
+        lay.addWidget(self.job_bar())
         lay.addWidget(split, 1)
         if self.session_edit.text():
             self.load_session()
@@ -220,8 +196,24 @@ class RectifyPanel(Panel):
         self.flag_list.blockSignals(False)
 
     # ------------------------------------------------------------------ run
+    def quality_target(self) -> str:
+        return "rectify"
+
+    def set_controls(self, options: dict) -> None:
+        """Show rectification options (a quality preset or a trade point) in the controls that take them."""
+        if "size" in options:
+            self.size_spin.setValue(int(options["size"]))
+        if "method" in options:
+            i = self.method_combo.findData(options["method"])
+            if i >= 0:
+                self.method_combo.setCurrentIndex(i)
+
     def params(self) -> RectifyParams:
-        return RectifyParams(size=int(self.size_spin.value()), method=self.method_combo.currentData())
+        """The rectification options the controls say (the others as :attr:`DEFAULTS`)."""
+        import dataclasses
+        return dataclasses.replace(self.DEFAULTS, size=int(self.size_spin.value()), method=self.method_combo.currentData())
+
+    options = params
 
     def run_rectify(self):
         """Rectify the session into the output dataset in a background job; returns the Job."""
@@ -234,16 +226,16 @@ class RectifyPanel(Panel):
             self.stats_label.setText("<b>Choose an output dataset folder.</b>")
             return None
         self.ctx.settings.setValue("rectify/out", out)
-        self.run_button.setEnabled(False)
         self.stats_label.setText("Rectifying…")
-        self.job = self.submit(rectify_session, _open_session(str(self.root)), out, params=self.params(),
-                               colour=self.colour_combo.currentData(), title="Rectify session",
-                               on_done=self._on_done, on_error=self._on_error)
-        return self.job
+        return self.run_job(rectify_session, _open_session(str(self.root)), out, params=self.params(),
+                            colour=self.colour_combo.currentData(), title="Rectify session", what="rectification",
+                            done=self._on_done, failed=self._on_error, cancelled=self._on_error)
+
+    def update_controls(self) -> None:
+        self.run_button.setEnabled(not self.running())
 
     def _on_done(self, summary: dict) -> None:
         self.summary = summary
-        self.run_button.setEnabled(True)
         st = summary["stats"]
 
         def fmt(d, unit="px"):
@@ -265,7 +257,6 @@ class RectifyPanel(Panel):
                 self.ctx.log(f"could not open {summary['dataset']}: {exc}")
 
     def _on_error(self, exc) -> None:
-        self.run_button.setEnabled(True)
         if isinstance(exc, Cancelled):
             self.stats_label.setText("Cancelled; run again to continue where it stopped.")
         else:
@@ -288,10 +279,9 @@ class RectifyPanel(Panel):
         """Decode and rectify frame ``row`` in a background job and show it; returns the Job."""
         rec = self.records[row]
         self.frame_label.setText(f"frame #{rec.get('index')} {rec['file']}: working…")
-        self.inspect_job = self.submit(inspect_frame, self.root, rec, params=self.params(),
-                                       colour=self.colour_combo.currentData(), title=f"Inspect frame {rec.get('index')}",
-                                       on_done=self._show_inspected, on_error=self._inspect_error)
-        return self.inspect_job
+        return self.run_job(inspect_frame, self.root, rec, params=self.params(), colour=self.colour_combo.currentData(),
+                            title=f"Inspect frame {rec.get('index')}", slot="inspect_job", bar=False,
+                            done=self._show_inspected, failed=self._inspect_error)
 
     def _show_inspected(self, res: dict) -> None:
         self.inspected = res

@@ -22,13 +22,16 @@ from __future__ import annotations
 import numpy as np
 from PySide6.QtCore import QSize, Qt
 from PySide6.QtGui import QColor, QIcon, QKeySequence, QPixmap, QShortcut
-from PySide6.QtWidgets import (QComboBox, QFormLayout, QGridLayout, QGroupBox, QHBoxLayout, QLabel,
-                               QLineEdit, QListView, QListWidget, QListWidgetItem, QMessageBox,
-                               QPlainTextEdit, QPushButton, QSpinBox, QSplitter, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QComboBox, QFormLayout, QGridLayout, QGroupBox, QHBoxLayout, QLabel, QLineEdit,
+                               QListView, QListWidget, QListWidgetItem, QMessageBox, QPlainTextEdit,
+                               QPushButton, QSplitter, QVBoxLayout)
 
 from ...core import display
 from ...core import segment as S
-from ...core.errors import BTFStudioError, Cancelled
+from ...core.errors import BTFStudioError
+from ...core.options import resolve
+from ...core.segment.options import SegmentOptions
+from ..forms import SEED_MAX, add_row, column, spin_box
 from ..widgets import ImageCanvas, qimage_from_rgb8
 from .base import Panel
 
@@ -41,6 +44,8 @@ class SegmentationPanel(Panel):
     TITLE = "Segmentation"
     ORDER = 40
     DESCRIPTION = "Cluster the images into subspaces (Lab histograms, K-means) and review the cluster index"
+    #: the options the controls start from (those it does not show are passed as they are)
+    DEFAULTS = SegmentOptions()
 
     def __init__(self, ctx, parent=None):
         super().__init__(ctx, parent)
@@ -52,30 +57,22 @@ class SegmentationPanel(Panel):
         self.hovered: tuple[int, int] | None = None
         self.cell = 4
         self.stops = 0.0
-        self.job = None
         self._thumbs: dict = {}
         self._build()
-        ctx.dataset_changed.connect(self.on_dataset)
-        if ctx.dataset is not None:
-            self.on_dataset(ctx.dataset)
+        self.follow_dataset()
 
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
         top = QHBoxLayout()
-        top.addWidget(QLabel("Clusters (0 = auto)"))
-        self.clusters_spin = QSpinBox()
-        self.clusters_spin.setRange(0, 64)
-        self.clusters_spin.setToolTip("0: D from splitting the cluster of largest inner variance (6.2)")
-        top.addWidget(self.clusters_spin)
-        top.addWidget(QLabel("Bins"))
-        self.bins_spin = QSpinBox()
-        self.bins_spin.setRange(8, 1024)
-        self.bins_spin.setValue(256)
-        top.addWidget(self.bins_spin)
-        top.addWidget(QLabel("Seed"))
-        self.seed_spin = QSpinBox()
-        self.seed_spin.setRange(0, 2 ** 31 - 1)
-        top.addWidget(self.seed_spin)
+        d = self.DEFAULTS
+        self.clusters_spin = add_row(top, "Clusters (0 = auto)", spin_box(
+            0, 64, 0 if d.clusters == "auto" else int(d.clusters),
+            tooltip="0: D from splitting the cluster of largest inner variance (6.2)"))
+        self.bins_spin = add_row(top, "Bins", spin_box(8, 1024, d.bins))
+        from ..quality import connect_quality, quality_combo
+        self.quality_combo = add_row(top, "Quality", quality_combo("segment"))
+        connect_quality(self, self.quality_combo, lambda t: t == "segment")
+        self.seed_spin = add_row(top, "Seed", spin_box(0, SEED_MAX, d.seed))
         self.run_button = QPushButton("Run segmentation")
         self.run_button.clicked.connect(lambda: self.run_segmentation())
         top.addWidget(self.run_button)
@@ -87,9 +84,7 @@ class SegmentationPanel(Panel):
         top.addWidget(self.version_combo, 1)
 
         # centre: index picture + info
-        centre = QWidget()
-        cl = QVBoxLayout(centre)
-        cl.setContentsMargins(0, 0, 0, 0)
+        centre, cl = column()
         self.summary_label = QLabel("No segmentation")
         cl.addWidget(self.summary_label)
         self.index_canvas = ImageCanvas(x_label="view →", y_label="light →", min_size=240)
@@ -104,9 +99,7 @@ class SegmentationPanel(Panel):
         cl.addWidget(self.hover_label)
 
         # right: image preview, clusters, edits, save
-        right = QWidget()
-        rl = QVBoxLayout(right)
-        rl.setContentsMargins(0, 0, 0, 0)
+        right, rl = column()
         self.preview_label = QLabel("image")
         rl.addWidget(self.preview_label)
         self.preview = ImageCanvas(min_size=160)
@@ -139,13 +132,9 @@ class SegmentationPanel(Panel):
         self.split_button = QPushButton("Split current into")
         self.split_button.clicked.connect(lambda: self.split_cluster())
         g.addWidget(self.split_button, 4, 0)
-        self.split_spin = QSpinBox()
-        self.split_spin.setRange(2, 16)
-        self.split_spin.setSuffix(" parts")
+        self.split_spin = spin_box(2, 16, 2, suffix=" parts")
         g.addWidget(self.split_spin, 4, 1)
-        self.split_seed = QSpinBox()
-        self.split_seed.setRange(0, 2 ** 31 - 1)
-        self.split_seed.setPrefix("seed ")
+        self.split_seed = spin_box(0, SEED_MAX, 0, prefix="seed ")
         g.addWidget(self.split_seed, 4, 2)
         self.rep_button = QPushButton("Make clicked image the representative")
         self.rep_button.clicked.connect(lambda: self.set_representative())
@@ -195,6 +184,7 @@ class SegmentationPanel(Panel):
         lay.addWidget(split, 1)
         lay.addWidget(QLabel("Representatives (image nearest each cluster centre)"))
         lay.addWidget(self.gallery)
+        lay.addWidget(self.job_bar())
 
         for seq, fn in ((QKeySequence.Undo, self.undo), (QKeySequence.Redo, self.redo),
                         (QKeySequence("Ctrl+Shift+Z"), self.redo)):
@@ -268,25 +258,30 @@ class SegmentationPanel(Panel):
         self.stops = display.auto_exposure(np.stack(imgs)) if imgs else 0.0
 
     # ------------------------------------------------------------------ running
+    def quality_target(self) -> str:
+        return "segment"
+
+    def set_controls(self, options: dict) -> None:
+        """Show segmentation options (a quality preset or a trade point): the bins (the pixel step, restarts
+        and dimensionality estimate have no control and reach the job through :attr:`DEFAULTS`)."""
+        if "bins" in options:
+            self.bins_spin.setValue(int(options["bins"]))
+
+    def options(self) -> SegmentOptions:
+        """The segmentation options the controls say (the others as :attr:`DEFAULTS`)."""
+        k = self.clusters_spin.value()
+        return resolve(SegmentOptions, self.DEFAULTS, clusters="auto" if k == 0 else k, bins=self.bins_spin.value(),
+                       seed=self.seed_spin.value())
+
     def run_segmentation(self, clusters: int | None = None):
         """Segment the current dataset in a job; returns the Job (None without a dataset)."""
         if self.ds is None:
             return None
-        k = self.clusters_spin.value() if clusters is None else int(clusters)
-        self.run_button.setEnabled(False)
-        self.job = self.submit(S.segment_path, str(self.ds.path), "auto" if k == 0 else k,
-                               bins=self.bins_spin.value(), seed=self.seed_spin.value(),
-                               title="Segmentation", on_done=self._on_segmented, on_error=self._on_failed)
-        return self.job
-
-    def _on_segmented(self, version: int) -> None:
-        self.run_button.setEnabled(True)
-        self.load_version(version)
-
-    def _on_failed(self, exc) -> None:
-        self.run_button.setEnabled(True)
-        if not isinstance(exc, Cancelled):
-            self.ctx.log(f"segmentation failed: {exc}", "error")
+        o = self.options()
+        if clusters is not None:
+            o = resolve(SegmentOptions, o, clusters="auto" if int(clusters) == 0 else int(clusters))
+        return self.run_job(S.segment_path, str(self.ds.path), options=o, title="Segmentation", what="segmentation",
+                            done=self.load_version)
 
     # ------------------------------------------------------------------ picture and lists
     def cell_position(self, view: int, light: int):
@@ -405,10 +400,13 @@ class SegmentationPanel(Panel):
         self.preview.set_image(display.to_display(self.ds.read_image(v, l, allow_missing=True), self.stops))
         self.preview_label.setText(self._describe(v, l))
 
+    def update_controls(self) -> None:
+        self._update_buttons()
+
     def _update_buttons(self) -> None:
         r = self.review
         have = r is not None
-        self.run_button.setEnabled(self.ds is not None and (self.job is None or self.job.is_finished))
+        self.run_button.setEnabled(self.ds is not None and not self.running())
         self.reassign_button.setEnabled(have and bool(self.selection))
         self.select_cluster_button.setEnabled(have)
         self.merge_button.setEnabled(have and r.n_clusters > 1)

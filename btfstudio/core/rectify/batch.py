@@ -2,7 +2,7 @@
 
 Input: frame records (dicts with ``index``, ``theta_v``, ``phi_v``, ``theta_l``, ``phi_l``, ``file``
 relative to the session folder; optional ``exposure_s``, ``gain``/``iso``, ``nominal_homography``), as
-yielded by ``btfstudio.hardware.capture.open_session(path).frames()`` or read from a session folder's
+yielded by :func:`btfstudio.core.rectify.session.open_session` (path)``.frames()`` or read from a folder's
 ``journal.jsonl`` (:func:`btfstudio.core.rectify.sim.read_journal`). A record's ``truth`` is never used.
 
 For each (view, light) slot the *latest* record wins (a re-taken frame replaces a flagged one). A frame is
@@ -79,7 +79,7 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
                     flat=None, dark=None, normalise_exposure: bool = True, demosaic: str = "bilinear",
                     colour: str = "raw", direction_tol_deg: float = 1.0, dtype: str = "float32",
                     keep_images: int = 0, progress=None, save_every: int = 8,
-                    orientation_margin: float = 0.05) -> dict:
+                    orientation_margin: float = 0.05, lens="session") -> dict:
     """Rectify frame records into the dataset ``out`` (created, or opened to continue).
 
     Parameters
@@ -108,6 +108,10 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
         this much (normalised cross-correlation), else the frame is flagged ``orientation``.
     keep_images : int
         Return this many (raw, rectified) previews per status in the summary (for reports and the GUI).
+    lens : LensModel, path, 'session' or None
+        Lens distortion undone before the homography (:mod:`btfstudio.core.rectify.lens`): a model, a rig
+        TOML/JSON file with a ``[lens]`` table, or 'session' (default): the ``[lens]`` table of the session's
+        ``rig.toml`` when it has one. None: no undistortion.
     progress : Progress, optional
 
     Returns
@@ -133,6 +137,14 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
                         break
             except ValueError:
                 pass
+    from .lens import LensModel, load_lens
+    if isinstance(lens, str) and lens == "session":
+        lens = load_lens(root / "rig.toml") if (root / "rig.toml").exists() else None
+    elif lens is not None and not isinstance(lens, LensModel):
+        src_lens = lens
+        lens = load_lens(lens)
+        if lens is None:
+            raise InputError(src_lens, "a rig file with a [lens] table (btfstudio calibrate lens --rig)", "no [lens]")
     if flat is not None and not isinstance(flat, np.ndarray):
         flat = load_flat_field(flat, demosaic=demosaic, colour=colour)
     if dark is not None and not isinstance(dark, np.ndarray):
@@ -214,7 +226,7 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
                 hint = None
                 if rec.get("nominal_homography") is not None:
                     hint = np.asarray(rec["nominal_homography"], float)
-                res = rectify_frame(img, spec=spec, params=params, saturated=fr.saturated, hint_H=hint)
+                res = rectify_frame(img, spec=spec, params=params, saturated=fr.saturated, hint_H=hint, lens=lens)
                 if res.ok and res.method == "hough":
                     if reference is None:
                         res.stats["orientation"] = ("from the nominal homography" if hint is not None else
@@ -261,6 +273,7 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
         progress.update(len(todo), max(1, len(todo)), "done")
 
     summary = _summarise(ds, state, unplaced)
+    summary["lens"] = None if lens is None else {"source": lens.source, "rms_px": lens.to_dict()["rms_px"]}
     summary.update(frames=len(records), processed=processed, skipped=skipped,
                    seconds=time.perf_counter() - t_start, dataset=str(out), state=str(state_path))
     # derived product with the per-slot geometry and flags
@@ -283,11 +296,14 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
             else:
                 flagbits[v, l] |= 1 << len(FLAG_NAMES)
     if processed:
-        ds.save_derived("rectification", {"homography": Hs, "residual_rmse_px": resid,
+        summary["paths"] = {"rectification": None}
+        d_rect = ds.save_derived("rectification", {"homography": Hs, "residual_rmse_px": resid,
                                           "registration_estimate_px": reg, "flags": flagbits},
                         attrs={"flag_bits": list(FLAG_NAMES) + ["other"], "flagged": summary["flagged"],
-                               "stats": summary["stats"], "holder": spec.to_dict(), "params": params.to_dict()},
+                               "stats": summary["stats"], "holder": spec.to_dict(), "params": params.to_dict(),
+                               "lens": None if lens is None else lens.to_dict()},
                         provenance=provenance_step("rectify", params.to_dict(), [str(root)]))
+        summary["paths"]["rectification"] = str(d_rect.path)
         ds.add_provenance(provenance_step("rectify", {**params.to_dict(), "processed": processed},
                                           [str(root)]))
     ds.close()
@@ -387,8 +403,9 @@ def _summarise(ds, state, unplaced) -> dict:
 def rectify_session(session, out, *, follow: float = 0.0, poll_s: float = 1.0, progress=None, **kw) -> dict:
     """Rectify a capture session folder (``journal.jsonl`` + ``frames/``) into the dataset ``out``.
 
-    ``session`` is a folder path or an object with ``.path`` and ``.frames()`` (the capture engine's
-    Session). With ``follow`` > 0 the journal is polled every ``poll_s`` seconds and new frames are
+    ``session`` is a folder path or an object with ``.path`` and ``.frames()`` (a
+    :class:`~btfstudio.core.rectify.session.CaptureSession`; its ``views`` and ``lights`` samplings are the
+    dataset's unless given). With ``follow`` > 0 the journal is polled every ``poll_s`` seconds and new frames are
     rectified as they arrive, until no new frame came for ``follow`` seconds (rectification during a
     capture; re-taken frames replace flagged ones).
     """
@@ -402,8 +419,8 @@ def rectify_session(session, out, *, follow: float = 0.0, poll_s: float = 1.0, p
         if not root.is_dir():
             raise InputError(root, "a capture session folder", "no such folder")
         get = lambda: read_journal(root)  # noqa: E731
-    plan = getattr(session, "plan", None)
-    if plan is not None and getattr(plan, "views", None) is not None and getattr(plan, "lights", None) is not None:
+    plan = getattr(session, "plan", session)          # a CaptureSession has views/lights, an engine Plan too
+    if getattr(plan, "views", None) is not None and getattr(plan, "lights", None) is not None:
         kw.setdefault("views", plan.views)
         kw.setdefault("lights", plan.lights)
     if "views" not in kw or "lights" not in kw:

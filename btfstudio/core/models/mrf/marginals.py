@@ -28,8 +28,7 @@ __all__ = ["DEFAULT_QUANTILES", "quantiles", "match_plane", "match_channels", "h
            "from_domain", "DOMAINS", "MATCHES"]
 
 DEFAULT_QUANTILES = 65
-DOMAINS = ("linear", "log")
-MATCHES = ("none", "final", "levels")
+from .options import DOMAINS, MATCHES  # noqa: E402  (the names live with the options, which import nothing heavy)
 _BINS = 4096
 _EXACT_BELOW = 16384
 

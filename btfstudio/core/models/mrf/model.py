@@ -60,9 +60,10 @@ from ...errors import DatasetError, InputError, NumericalWarning
 from ...geometry import HemisphereTriangulation, sph_to_vec_deg
 from ...progress import report
 from ...lru import ArrayLRU
+from ...options import resolve
+from .options import DOMAINS, MATCHES, STRUCTURE_MODES, MRFOptions
 from .relight import bump_filter, displacement_filter
-from .marginals import DOMAINS, MATCHES
-from .subspace import DEFAULT_ORDERS, KINDS, STRUCTURE_MODES, SubspaceModel, fit_subspace
+from .subspace import KINDS, SubspaceModel, fit_subspace
 
 # Synthesised subspace images kept per model: a 1024² float64 RGB image is 24 MiB, so about 21 of them.
 SUBSPACE_CACHE_BYTES = 512 * 2**20
@@ -101,6 +102,9 @@ class ProbabilisticBTFModel:
     range_tiles: np.ndarray | None    # (T, t, t) seamless range-map tiles, pixel units
     attrs: dict = field(default_factory=dict)
     path: Path | None = None
+    #: the options :func:`fit_btf_model` used (not stored; None for a loaded model): what
+    #: :func:`save_btf_model` needs to refit a subspace whose kind was edited
+    fit_options: MRFOptions | None = field(default=None, repr=False)
     _cache: ArrayLRU = field(default_factory=lambda: ArrayLRU(SUBSPACE_CACHE_BYTES), repr=False)
 
     @property
@@ -321,18 +325,22 @@ def _segmentation(ds, progress=None):
     return sg.load_segmentation(ds)
 
 
-def fit_btf_model(dataset, kind="car2d", *, n_levels="auto", orders=DEFAULT_ORDERS, psis=(1.0,),
-                  gmrf_radius: int = 3, gmrf_method: str = "ml", domain: str = "linear", match: str = "levels",
-                  structure: str = "fallback", range_tile: int = 64, range_tiles: int = 4,
-                  tiling_method: str = "dp", relight: str = "bump", relight_strength: float = 1.0, seed: int = 0,
-                  save: bool = True, progress=None) -> ProbabilisticBTFModel:
+def fit_btf_model(dataset, kind="car2d", *, options: MRFOptions | None = None, save: bool = True, progress=None,
+                  **overrides) -> ProbabilisticBTFModel:
     """Fit the probabilistic BTF model to a dataset (a path or an open :class:`BTFDataset`).
 
-    ``kind`` is one of ``car2d``, ``car3d``, ``gmrf`` or a list with one kind per subspace. ``n_levels``
-    (an int or 'auto'), ``orders``, ``psis``, ``gmrf_radius``, ``gmrf_method``, ``domain``, ``match`` and
-    ``structure`` go to :func:`~.subspace.fit_subspace`.
+    ``kind`` is one of ``car2d``, ``car3d``, ``gmrf`` or a list with one kind per subspace. ``options``
+    (default ``MRFOptions()``) holds the settings (``n_levels``, ``orders``, ``psis``, ``gmrf_radius``,
+    ``gmrf_method``, ``match``, ``domain``, ``structure`` for :func:`~.subspace.fit_subspace`; ``range_tile``,
+    ``range_tiles``, ``tiling_method``, ``relight``, ``relight_strength``, ``seed``); ``overrides`` change
+    single ones by name.
     """
-    from ...store import open_dataset, provenance_step
+    from ...store import open_dataset
+    o = resolve(MRFOptions, options, **overrides)
+    n_levels, orders, psis, gmrf_radius, seed = o.n_levels, tuple(o.orders), tuple(o.psis), o.gmrf_radius, o.seed
+    range_tile, range_tiles, tiling_method = o.range_tile, o.range_tiles, o.tiling_method
+    relight, relight_strength = o.relight, o.relight_strength
+    gmrf_method, domain, match, structure = o.gmrf_method, o.domain, o.match, o.structure
     if domain not in DOMAINS or match not in MATCHES or structure not in STRUCTURE_MODES:
         raise InputError("MRF options", f"domain in {DOMAINS}, match in {MATCHES}, structure in {STRUCTURE_MODES}",
                          f"{domain!r}, {match!r}, {structure!r}")
@@ -361,11 +369,7 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels="auto", orders=DEFAULT_ORDE
         subs, notes = [], []
         for k in range(D):
             report(progress, 0.1 + 0.9 * k / D, 1, f"subspace {k + 1}/{D} ({kinds[k]})")
-            v, l = (int(x) for x in seg.representatives[k])
-            img = ds.read_image(v, l)
-            s = fit_subspace(img, kinds[k], n_levels, orders=orders, psis=psis, gmrf_radius=gmrf_radius,
-                             gmrf_method=gmrf_method, domain=domain, match=match, structure=structure,
-                             seed=seed + k)
+            s = _fit_one(ds, seg.representatives[k], kinds[k], k, o)
             subs.append(s)
             notes += [f"subspace {k}: {n}" for n in s.notes]
         tiled = {str(k): s.fallback for k, s in enumerate(subs) if s.tiled}
@@ -380,15 +384,9 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels="auto", orders=DEFAULT_ORDE
                  "representatives": seg.representatives.tolist(), "fit_seconds": round(time.perf_counter() - t0, 3),
                  "raw_bytes_8bit": raw_size_bytes(ds.n_views, ds.n_lights, ds.height, ds.width)}
         model = ProbabilisticBTFModel(kinds, subs, seg.index.astype(np.int64), ds.views.angles_deg,
-                                      ds.lights.angles_deg, tile, attrs)
+                                      ds.lights.angles_deg, tile, attrs, fit_options=o)
         if save:
-            name = f"model-{attrs['kind']}"
-            prov = [provenance_step(f"fit {attrs['kind']}", {k: attrs[k] for k in ("kinds", "n_levels", "orders",
-                                    "psis", "gmrf_method", "domain", "match", "structure_mode", "relight")}
-                                    | {"seed": seed}, inputs=[str(ds.path)])]
-            d = ds.save_derived(name, model.to_arrays(), attrs, prov)
-            _record_model_bytes(d.path, attrs)
-            model.path = d.path
+            _store(ds, model, seed)
         report(progress, 1, 1, "done")
         return model
     finally:
@@ -405,6 +403,108 @@ def _structure_summary(chk: dict) -> dict:
     out = {k: chk[k] for k in keys if k in chk}
     if "mrf" in chk:
         out["mrf"] = {k: chk["mrf"][k] for k in keys if k in chk["mrf"]}
+    return out
+
+
+def _fit_one(ds, representative, kind: str, k: int, o: MRFOptions) -> SubspaceModel:
+    """The model of subspace ``k``: ``kind`` fitted to its representative image (seed + k)."""
+    v, l = (int(x) for x in representative)
+    img = ds.read_image(v, l)
+    return fit_subspace(img, kind, o.n_levels, orders=tuple(o.orders), psis=tuple(o.psis), gmrf_radius=o.gmrf_radius,
+                        gmrf_method=o.gmrf_method, domain=o.domain, match=o.match, structure=o.structure,
+                        seed=o.seed + k)
+
+
+def _store(ds, model: ProbabilisticBTFModel, seed: int) -> None:
+    """Store ``model`` as a new version of ``model-<kind>`` (provenance, exact size on disk); sets its path."""
+    from ...store import provenance_step
+    attrs = model.attrs
+    name = f"model-{attrs['kind']}"
+    prov = [provenance_step(f"fit {attrs['kind']}", {k: attrs.get(k) for k in ("kinds", "n_levels", "orders",
+                            "psis", "gmrf_method", "domain", "match", "structure_mode", "relight")}
+                            | {"seed": seed}, inputs=[str(ds.path)])]
+    d = ds.save_derived(name, model.to_arrays(), attrs, prov)
+    _record_model_bytes(d.path, attrs)
+    model.path = d.path
+
+
+def save_btf_model(dataset, model: ProbabilisticBTFModel, kinds=None, *, progress=None) -> ProbabilisticBTFModel:
+    """Store a fitted (preview) model as a new version of the dataset's ``model-<kind>``; returns the stored model.
+
+    ``kinds`` (one per subspace, default: the model's) may differ from the model's for some subspaces (the
+    kinds edited after the preview): only those subspaces are fitted again, with the settings of the fit
+    that made ``model`` (:attr:`ProbabilisticBTFModel.fit_options`), and the others are stored as they are,
+    which is what fitting the whole model again with these kinds gives (the fit is deterministic), without
+    redoing it. ``model`` itself is not changed. A model without fit settings (loaded from disk) can be
+    stored only with its own kinds.
+    """
+    from ...store import open_dataset
+    kinds = list(model.kinds) if kinds is None else ([kinds] * model.n_subspaces if isinstance(kinds, str)
+                                                     else list(kinds))
+    if len(kinds) != model.n_subspaces:
+        raise InputError("model kinds", f"one kind or {model.n_subspaces} kinds (one per subspace)", f"{len(kinds)}")
+    for k in kinds:
+        if k not in KINDS:
+            raise InputError("model kind", f"one of {KINDS}", repr(k))
+    changed = [k for k in range(model.n_subspaces) if kinds[k] != model.kinds[k]]
+    settings = model.fit_options
+    if changed and settings is None:
+        raise InputError("model kinds", "the kinds of the fitted model (a loaded model has no fit settings to "
+                         "refit a subspace with)", f"kinds changed for subspaces {changed}")
+    own = not hasattr(dataset, "read_image")
+    ds = open_dataset(dataset, "a") if own else dataset
+    try:
+        reps = model.attrs.get("representatives") or []
+        subs = list(model.subspaces)
+        notes = [n for n in model.attrs.get("notes", []) if int(n.split(":", 1)[0].split()[-1]) not in changed]
+        for i, k in enumerate(changed):
+            report(progress, i, len(changed), f"subspace {k + 1} ({kinds[k]})")
+            subs[k] = _fit_one(ds, reps[k], kinds[k], k, settings)
+            notes += [f"subspace {k}: {n}" for n in subs[k].notes]
+        notes.sort(key=lambda n: int(n.split(":", 1)[0].split()[-1]))
+        attrs = dict(model.attrs)
+        attrs.update({"kind": kinds[0] if len(set(kinds)) == 1 else "mrf", "kinds": kinds, "notes": notes})
+        tiled = {str(k): s.fallback for k, s in enumerate(subs) if s.tiled}
+        attrs.update({"tiled": sorted(int(k) for k in tiled), "tiled_why": tiled,
+                      "levels": [int(s.n_levels) for s in subs]})
+        if changed:
+            attrs["structure"] = [_structure_summary(s.structure) if (k in changed or not model.attrs.get("structure"))
+                                  else model.attrs["structure"][k] for k, s in enumerate(subs)]
+        attrs.pop("model_bytes", None)
+        attrs.pop("compression", None)
+        out = ProbabilisticBTFModel(kinds, subs, model.index, model.views, model.lights, model.range_tiles, attrs,
+                                    fit_options=settings)
+        if not changed:
+            out._cache = model._cache          # the same subspace models: their syntheses stay valid
+        _store(ds, out, settings.seed if settings is not None else 0)
+        report(progress, 1, 1, "stored")
+        return out
+    finally:
+        if own:
+            ds.close()
+
+
+def synthesize_subspaces(model: ProbabilisticBTFModel, size, seed: int = 0, relight: bool = False,
+                         progress=None) -> list:
+    """Synthesis of every subspace of ``model`` at ``size`` (the Models panel's gallery).
+
+    Without ``relight`` the smooth subspace images (:meth:`ProbabilisticBTFModel.subspace_image`, RGB); with
+    it the full render for each representative's (view, light) with the model's range-map filter.
+    """
+    out = []
+    reps = model.attrs.get("representatives") or []
+    D = model.n_subspaces
+    for k in range(D):
+        report(progress, k, D, f"synthesis of subspace {k + 1}/{D}")
+        if relight and k < len(reps):
+            v, l = (int(x) for x in reps[k])
+            tv, pv = model.views[v]
+            tl, pl = model.lights[l]
+            out.append(model.render(tl, pl, tv, pv, size, seed=seed))
+        else:
+            s = model.subspace_image(k, tuple(size), seed)
+            out.append(s if s.shape[2] == 3 else np.repeat(s, 3, axis=2))
+    report(progress, D, D, "done")
     return out
 
 

@@ -45,14 +45,13 @@ from ...errors import InputError, NumericalWarning
 from ..pyramid import KLTransform, Pyramid, collapse, kl_fit, laplacian_pyramid, level_shapes
 from .car import CARModel, fit_car, synthesize_car_checked
 from .gmrf import GMRFModel, fit_gmrf, synthesize_gmrf
-from .marginals import (DEFAULT_QUANTILES, DOMAINS, MATCHES, domain_offset, from_domain, match_channels, match_plane,
-                        quantiles, to_domain)
+from .marginals import DEFAULT_QUANTILES, domain_offset, from_domain, match_channels, match_plane, quantiles, to_domain
+from .options import DEFAULT_ORDERS, DOMAINS, MATCHES, STRUCTURE_MODES, MRFOptions
 from .structure import correlation_length, levels_for, structure_check
 
+_D = MRFOptions()
+
 KINDS = ("car2d", "car3d", "gmrf")
-STRUCTURE_MODES = ("off", "check", "fallback")
-#: default candidate CAR orders: hierarchical causal neighbourhoods up to η = 22 (radius √13)
-DEFAULT_ORDERS = tuple(range(1, 9))
 _PACK_V2 = -2.0
 
 
@@ -320,10 +319,11 @@ def _badness(chk) -> float:
     return float(chk.get("badness", 0.0))
 
 
-def fit_subspace(image, kind: str = "car2d", n_levels=3, *, orders=DEFAULT_ORDERS, psis=(1.0,),
-                 gmrf_radius: int = 3, gmrf_max_lags: int = 12, gmrf_method: str = "ml", alpha: float = 0.4,
-                 seed: int = 0, domain: str = "linear", match: str = "levels", n_quantiles: int = DEFAULT_QUANTILES,
-                 structure: str = "fallback", scans=(0, 1, 2, 3), tiles: int = 4) -> SubspaceModel:
+def fit_subspace(image, kind: str = "car2d", n_levels=_D.n_levels, *, orders=_D.orders, psis=_D.psis,
+                 gmrf_radius: int = _D.gmrf_radius, gmrf_max_lags: int = 12, gmrf_method: str = _D.gmrf_method,
+                 alpha: float = 0.4, seed: int = _D.seed, domain: str = _D.domain, match: str = _D.match,
+                 n_quantiles: int = DEFAULT_QUANTILES, structure: str = _D.structure, scans=(0, 1, 2, 3),
+                 tiles: int = 4) -> SubspaceModel:
     """Fit a multiscale model of ``kind`` to a subspace image (H, W, C) or (H, W).
 
     Parameters

@@ -25,19 +25,23 @@ from .lafortune import fit_reflectance_field, lafortune_eval
 from .plm import apply_mappings_field, fit_mappings_field
 from .plmc import fit_plmc_field
 from .choices import DOMAINS
+from .options import OPTIONS, LMOptions, PLMCOptions, PLMOptions, ReflectanceRunOptions
 from .refine import refine_plm, refine_plmc
+from ...options import as_dict
 
 __all__ = ["KINDS", "DEFAULTS", "fit_view", "fit_model", "fit_model_path", "stored_curves", "settings_for"]
 
 KINDS = ("lm", "plm", "plmc")
 
-DEFAULTS = {
-    "lm": dict(start_mode="peak+median", init_sample=4096, max_iter=40, tol=1e-6, saturation=None,
-               n_max=1e4, retry_rel=0.3, n_peak=0.0),
-    "plm": dict(degree=5, mapping="best", keep_identity=True, refine=3, refine_domain="both"),
-    "plmc": dict(clusters=256, n_subset=10, index_mode="rgb", features="subset", pca_dims=24,
-                 table_dtype="float16", kmeans_sample=20000, degree=5, reassign=True),
-}
+
+def _own(cls, base=None) -> dict:
+    """The defaults ``cls`` adds to ``base`` (white and seed are the fit's, not a kind's)."""
+    skip = set() if base is None else set(base.__dataclass_fields__)
+    return {k: v for k, v in as_dict(cls()).items() if k not in skip | {"white", "seed"}}
+
+
+#: The settings each kind adds, from :mod:`.options` (kept for callers of the dict).
+DEFAULTS = {"lm": _own(LMOptions), "plm": _own(PLMOptions, LMOptions), "plmc": _own(PLMCOptions, PLMOptions)}
 
 
 def _lm_options(opts):
@@ -45,16 +49,25 @@ def _lm_options(opts):
     return {k: opts[k] for k in keys if k in opts}
 
 
-def settings_for(kind: str, **overrides) -> dict:
-    """The complete settings of a fit of ``kind`` (defaults updated by ``overrides``)."""
+def _refine_options(settings):
+    """The LM options of the refinement's lobe refits: the LM stage's, with ``refine_max_iter`` (when set) as
+    their iteration budget (the refits start from the current lobes, so they need fewer iterations)."""
+    o = _lm_options(settings)
+    if settings.get("refine_max_iter"):
+        o["max_iter"] = int(settings["refine_max_iter"])
+    return o
+
+
+def settings_for(kind: str, options=None, **overrides) -> dict:
+    """The complete settings of a fit of ``kind``: ``options`` (an instance of the kind's options class,
+    :data:`.options.OPTIONS`; default its defaults) updated by ``overrides`` (a None override is ignored,
+    except ``saturation``)."""
     if kind not in KINDS:
         raise InputError("model kind", f"one of {KINDS}", repr(kind))
-    s = dict(DEFAULTS["lm"])
-    if kind in ("plm", "plmc"):
-        s.update(DEFAULTS["plm"])
-    if kind == "plmc":
-        s.update(DEFAULTS["plmc"])
-    s.update({"white": 1.0, "seed": 0})
+    cls = OPTIONS[kind]
+    if options is not None and not isinstance(options, cls):
+        raise InputError("fit options", f"{cls.__name__} for a {kind} fit", type(options).__name__)
+    s = as_dict(cls() if options is None else options)
     for k, v in overrides.items():
         if v is not None or k == "saturation":
             if k not in s:
@@ -96,7 +109,8 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
                                                 degree=int(settings["degree"]), white=white,
                                                 mapping=settings["mapping"],
                                                 keep_identity=bool(settings["keep_identity"]),
-                                                domain=settings.get("refine_domain", "linear"), **lmo)
+                                                domain=settings.get("refine_domain", "linear"),
+                                                **_refine_options(settings))
                 out["params"] = params
                 out["refine_history"] = np.asarray(hist)
                 lm = lafortune_eval(params, lights_deg)
@@ -117,7 +131,8 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
                 F, lights_deg, idx, table, coef, iterations=int(settings["refine"]),
                 reassign=bool(settings.get("reassign", True)), degree=int(settings["degree"]), white=white,
                 mapping=settings["mapping"], keep_identity=bool(settings["keep_identity"]),
-                table_dtype=settings["table_dtype"], domain=settings.get("refine_domain", "linear"), **lmo)
+                table_dtype=settings["table_dtype"], domain=settings.get("refine_domain", "linear"),
+                **_refine_options(settings))
             out["refine_history"] = np.asarray(hist)
         out.update(index=idx, table=table, coef=coef, subset=sub)
         t32 = table.astype(np.float32)
@@ -136,8 +151,28 @@ def _settings_key(kind, settings, views, ds) -> str:
     return hashlib.sha1(blob.encode()).hexdigest()[:16]
 
 
-def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = True, resume: bool = True,
-              **options):
+def _masked_field(field, mask):
+    """The masked pixels of a reflectance field (L, H, W, 3) as a one-row field (L, 1, P, 3)."""
+    return np.ascontiguousarray(field[:, mask][:, None])
+
+
+def _unmask(res: dict, mask) -> dict:
+    """Put the per-pixel arrays of a fit of :func:`_masked_field` back in place (zero outside the mask)."""
+    P = int(mask.sum())
+    out = {}
+    for k, a in res.items():
+        a = np.asarray(a)
+        if a.ndim >= 2 and a.shape[:2] == (1, P) and k not in ("mae", "mae_lm", "mae_bound"):
+            full = np.zeros(mask.shape + a.shape[2:], a.dtype)
+            full[mask] = a[0]
+            out[k] = full
+        else:
+            out[k] = a
+    return out
+
+
+def fit_model(ds, kind: str = "plm", *, options=None, views=None, progress=None, save: bool = True,
+              resume: bool = True, mask=ReflectanceRunOptions.mask, **overrides):
     """Fit a reflectance model of ``kind`` ('lm', 'plm', 'plmc') to dataset ``ds``.
 
     Parameters
@@ -148,7 +183,11 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
     progress : optional Progress (cancellable; a cancelled run resumes from its checkpoint).
     save : store the model as derived product ``model-<kind>`` (else only return it).
     resume : reuse a matching checkpoint.
-    **options : fit settings (see :data:`DEFAULTS`; also ``white`` and ``seed``).
+    mask : 'dataset' (default: the dataset's stored mask, if any), 'none', a file or a bool (H, W) array:
+        only the pixels inside are fitted (the model is zero outside) and the MAE is computed inside.
+    options : the kind's options (:class:`~.options.LMOptions`, :class:`~.options.PLMOptions` or
+        :class:`~.options.PLMCOptions`; default its defaults).
+    **overrides : single settings by name over ``options`` (see :func:`settings_for`).
 
     Returns
     -------
@@ -157,7 +196,7 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
     and when saved ``path``, ``bytes``, ``raw_bytes``, ``compression``.
     """
     from .model import ReflectanceModel
-    settings = settings_for(kind, **options)
+    settings = settings_for(kind, options, **overrides)
     seed = int(settings["seed"])
     V = ds.n_views
     views = list(range(V)) if views is None else [int(v) for v in np.atleast_1d(views)]
@@ -165,7 +204,10 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
         if not 0 <= v < V:
             raise InputError(ds.path, f"view indices in [0, {V})", str(v))
     lights_deg = ds.lights.angles_deg
-    key = _settings_key(kind, settings, views, ds)
+    from ...masks import resolve_mask
+    mask, mask_source = resolve_mask(ds, mask)
+    key = _settings_key(kind, dict(settings, mask=None if mask is None else
+                                   hashlib.sha1(np.packbits(mask).tobytes()).hexdigest()[:16]), views, ds)
     work = ds.path / "derived" / f".partial-model-{kind}"
     if work.exists():
         try:
@@ -186,7 +228,10 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
             continue
         report(progress, n, len(views), f"{kind}: view {n + 1}/{len(views)}")
         field = ds.read_reflectance_field(v, allow_missing=True)
-        res = fit_view(field, lights_deg, kind, settings, seed=seed + v)
+        if mask is None:
+            res = fit_view(field, lights_deg, kind, settings, seed=seed + v)
+        else:
+            res = _unmask(fit_view(_masked_field(field, mask), lights_deg, kind, settings, seed=seed + v), mask)
         with atomic.atomic_path(f) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, **{k: np.asarray(a) for k, a in res.items()})
@@ -199,12 +244,13 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
     mae_curve = [float(np.mean(per_view[v]["mae"])) for v in views]
     mae_lm_curve = [float(np.mean(per_view[v]["mae_lm"])) for v in views]
     H, W = ds.height, ds.width
-    fits = len(views) * H * W * 3 if kind != "plmc" else 0
+    fits = len(views) * (H * W if mask is None else int(mask.sum())) * 3 if kind != "plmc" else 0
     attrs = {"kind": kind, "views": ds.views.angles_deg[views].tolist(), "lights": lights_deg.tolist(),
              "view_indices": views, "white": settings["white"], "degree": settings.get("degree"),
              "settings": settings, "mae": float(np.mean(mae_curve)), "mae_curve": mae_curve,
              "mae_lm": float(np.mean(mae_lm_curve)), "mae_lm_curve": mae_lm_curve,
-             "raw_bytes": raw_bytes(len(views), ds.n_lights, H, W)}
+             "raw_bytes": raw_bytes(len(views), ds.n_lights, H, W), "mask": mask_source,
+             "mask_pixels": None if mask is None else int(mask.sum())}
     if all("refine_history" in per_view[v] for v in views):
         attrs["refine_history"] = [[float(x) for x in per_view[v]["refine_history"]] for v in views]
     if kind != "lm" and all("mae_bound" in per_view[v] for v in views):  # (checkpoints of older runs lack it)
@@ -215,7 +261,8 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
     lm_seconds = float(sum(float(per_view[v].get("lm_seconds", 0.0)) for v in views))
     result = {"lm_seconds": lm_seconds, "kind": kind, "mae": attrs["mae"], "mae_curve": mae_curve, "mae_lm": attrs["mae_lm"],
               "mae_lm_curve": mae_lm_curve, "mae_bound": attrs.get("mae_bound"), "fits": fits,
-              "mae_images": np.stack([np.asarray(per_view[v]["mae"]) for v in views]), "seconds": seconds, "raw_bytes": attrs["raw_bytes"]}
+              "mae_images": np.stack([np.asarray(per_view[v]["mae"]) for v in views]), "seconds": seconds, "raw_bytes": attrs["raw_bytes"],
+              "mask": mask_source, "mask_pixels": attrs["mask_pixels"]}
     model = ReflectanceModel(kind, np.asarray(attrs["views"]), lights_deg.copy(), arrays, attrs)
     if save:
         prov = provenance_step(f"fit {kind}", settings, inputs=[str(ds.path)])
@@ -229,11 +276,11 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
     return result
 
 
-def fit_model_path(path, kind: str = "plm", *, progress=None, **options) -> dict:
+def fit_model_path(path, kind: str = "plm", *, progress=None, **kw) -> dict:
     """Open the dataset at ``path`` for writing and :func:`fit_model` it (for background jobs)."""
     from ...store import open_dataset
     with open_dataset(path, "a") as ds:
-        return fit_model(ds, kind, progress=progress, **options)
+        return fit_model(ds, kind, progress=progress, **kw)
 
 
 def stored_curves(ds) -> dict:
