@@ -340,6 +340,10 @@ class Renderer:
             self._vaos[key] = v
         return v
 
+    #: frame targets kept for reuse that no live Frame holds, and display targets kept (adaptive resolution
+    #: makes many sizes)
+    SPARE_FRAME_TARGETS = FREE_FRAME_TARGETS
+
     def _frame_target(self, size):
         """A linear RGBA32F target (fbo, colour, depth, slot) that no live :class:`Frame` holds."""
         size = tuple(size)
@@ -362,7 +366,7 @@ class Renderer:
         free = [(sz, sl) for sz, slots in self._frame_slots.items() for sl in slots
                 if sl[3] is None or sl[3]() is None]
         free.sort(key=lambda x: x[0] == keep)
-        for sz, sl in free[:max(0, len(free) - FREE_FRAME_TARGETS)]:
+        for sz, sl in free[:max(0, len(free) - self.SPARE_FRAME_TARGETS)]:
             for x in sl[:3]:
                 x.release()
             self._frame_slots[sz].remove(sl)
@@ -387,6 +391,11 @@ class Renderer:
                 col.repeat_x = col.repeat_y = False
                 t = (self.ctx.framebuffer([col]), col)
             self._targets[key] = t
+            if kind == "display":      # used within one present call only: keep the few latest sizes
+                old = [k for k in self._targets if k[0] == "display" and k != key]
+                for k in old[:max(0, len(old) - self.SPARE_FRAME_TARGETS)]:
+                    for x in self._targets.pop(k):
+                        x.release()
             while len(self._targets) > TARGET_CACHE:   # least recently used first
                 (k, sz), old = self._targets.popitem(last=False)
                 if k == "gbuffer":

@@ -25,19 +25,23 @@ from .lafortune import fit_reflectance_field, lafortune_eval
 from .plm import apply_mappings_field, fit_mappings_field
 from .plmc import fit_plmc_field
 from .choices import DOMAINS
+from .options import OPTIONS, LMOptions, PLMCOptions, PLMOptions, ReflectanceRunOptions
 from .refine import refine_plm, refine_plmc
+from ...options import as_dict
 
 __all__ = ["KINDS", "DEFAULTS", "fit_view", "fit_model", "fit_model_path", "stored_curves", "settings_for"]
 
 KINDS = ("lm", "plm", "plmc")
 
-DEFAULTS = {
-    "lm": dict(start_mode="peak+median", init_sample=4096, max_iter=40, tol=1e-6, saturation=None,
-               n_max=1e4, retry_rel=0.3, n_peak=0.0),
-    "plm": dict(degree=5, mapping="best", keep_identity=True, refine=3, refine_domain="both"),
-    "plmc": dict(clusters=256, n_subset=10, index_mode="rgb", features="subset", pca_dims=24,
-                 table_dtype="float16", kmeans_sample=20000, degree=5, reassign=True),
-}
+
+def _own(cls, base=None) -> dict:
+    """The defaults ``cls`` adds to ``base`` (white and seed are the fit's, not a kind's)."""
+    skip = set() if base is None else set(base.__dataclass_fields__)
+    return {k: v for k, v in as_dict(cls()).items() if k not in skip | {"white", "seed"}}
+
+
+#: The settings each kind adds, from :mod:`.options` (kept for callers of the dict).
+DEFAULTS = {"lm": _own(LMOptions), "plm": _own(PLMOptions, LMOptions), "plmc": _own(PLMCOptions, PLMOptions)}
 
 
 def _lm_options(opts):
@@ -45,16 +49,25 @@ def _lm_options(opts):
     return {k: opts[k] for k in keys if k in opts}
 
 
-def settings_for(kind: str, **overrides) -> dict:
-    """The complete settings of a fit of ``kind`` (defaults updated by ``overrides``)."""
+def _refine_options(settings):
+    """The LM options of the refinement's lobe refits: the LM stage's, with ``refine_max_iter`` (when set) as
+    their iteration budget (the refits start from the current lobes, so they need fewer iterations)."""
+    o = _lm_options(settings)
+    if settings.get("refine_max_iter"):
+        o["max_iter"] = int(settings["refine_max_iter"])
+    return o
+
+
+def settings_for(kind: str, options=None, **overrides) -> dict:
+    """The complete settings of a fit of ``kind``: ``options`` (an instance of the kind's options class,
+    :data:`.options.OPTIONS`; default its defaults) updated by ``overrides`` (a None override is ignored,
+    except ``saturation``)."""
     if kind not in KINDS:
         raise InputError("model kind", f"one of {KINDS}", repr(kind))
-    s = dict(DEFAULTS["lm"])
-    if kind in ("plm", "plmc"):
-        s.update(DEFAULTS["plm"])
-    if kind == "plmc":
-        s.update(DEFAULTS["plmc"])
-    s.update({"white": 1.0, "seed": 0})
+    cls = OPTIONS[kind]
+    if options is not None and not isinstance(options, cls):
+        raise InputError("fit options", f"{cls.__name__} for a {kind} fit", type(options).__name__)
+    s = as_dict(cls() if options is None else options)
     for k, v in overrides.items():
         if v is not None or k == "saturation":
             if k not in s:
@@ -96,7 +109,8 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
                                                 degree=int(settings["degree"]), white=white,
                                                 mapping=settings["mapping"],
                                                 keep_identity=bool(settings["keep_identity"]),
-                                                domain=settings.get("refine_domain", "linear"), **lmo)
+                                                domain=settings.get("refine_domain", "linear"),
+                                                **_refine_options(settings))
                 out["params"] = params
                 out["refine_history"] = np.asarray(hist)
                 lm = lafortune_eval(params, lights_deg)
@@ -117,7 +131,8 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
                 F, lights_deg, idx, table, coef, iterations=int(settings["refine"]),
                 reassign=bool(settings.get("reassign", True)), degree=int(settings["degree"]), white=white,
                 mapping=settings["mapping"], keep_identity=bool(settings["keep_identity"]),
-                table_dtype=settings["table_dtype"], domain=settings.get("refine_domain", "linear"), **lmo)
+                table_dtype=settings["table_dtype"], domain=settings.get("refine_domain", "linear"),
+                **_refine_options(settings))
             out["refine_history"] = np.asarray(hist)
         out.update(index=idx, table=table, coef=coef, subset=sub)
         t32 = table.astype(np.float32)
@@ -156,8 +171,8 @@ def _unmask(res: dict, mask) -> dict:
     return out
 
 
-def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = True, resume: bool = True,
-              mask="dataset", **options):
+def fit_model(ds, kind: str = "plm", *, options=None, views=None, progress=None, save: bool = True,
+              resume: bool = True, mask=ReflectanceRunOptions.mask, **overrides):
     """Fit a reflectance model of ``kind`` ('lm', 'plm', 'plmc') to dataset ``ds``.
 
     Parameters
@@ -170,7 +185,9 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
     resume : reuse a matching checkpoint.
     mask : 'dataset' (default: the dataset's stored mask, if any), 'none', a file or a bool (H, W) array:
         only the pixels inside are fitted (the model is zero outside) and the MAE is computed inside.
-    **options : fit settings (see :data:`DEFAULTS`; also ``white`` and ``seed``).
+    options : the kind's options (:class:`~.options.LMOptions`, :class:`~.options.PLMOptions` or
+        :class:`~.options.PLMCOptions`; default its defaults).
+    **overrides : single settings by name over ``options`` (see :func:`settings_for`).
 
     Returns
     -------
@@ -179,7 +196,7 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
     and when saved ``path``, ``bytes``, ``raw_bytes``, ``compression``.
     """
     from .model import ReflectanceModel
-    settings = settings_for(kind, **options)
+    settings = settings_for(kind, options, **overrides)
     seed = int(settings["seed"])
     V = ds.n_views
     views = list(range(V)) if views is None else [int(v) for v in np.atleast_1d(views)]
@@ -259,11 +276,11 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
     return result
 
 
-def fit_model_path(path, kind: str = "plm", *, progress=None, **options) -> dict:
+def fit_model_path(path, kind: str = "plm", *, progress=None, **kw) -> dict:
     """Open the dataset at ``path`` for writing and :func:`fit_model` it (for background jobs)."""
     from ...store import open_dataset
     with open_dataset(path, "a") as ds:
-        return fit_model(ds, kind, progress=progress, **options)
+        return fit_model(ds, kind, progress=progress, **kw)
 
 
 def stored_curves(ds) -> dict:
