@@ -201,3 +201,56 @@ def test_cli_info_json(ds_path):
     r = subprocess.run([sys.executable, "-m", "btfstudio", "info", str(ds_path / "nope"), "--json"],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "nope" in r.stderr
+
+
+def test_view_block_write_parts_mode_and_mark(tmp_path):
+    """A view written in one pwrite equals the same view written image by image; mode 'p' writes bytes
+    but neither the mask nor btf.json, and mark_written marks them."""
+    from btfstudio.core.geometry import sparse
+    from btfstudio.core.store import create_dataset, open_dataset
+    vs = sparse()
+    rng = np.random.default_rng(3)
+    F = rng.random((len(vs), len(vs), 20, 18, 3), dtype=np.float32)
+    with create_dataset(tmp_path / "a.btfd", vs, vs, 20, 18) as a:
+        for v in range(len(vs)):
+            for l in range(len(vs)):
+                a.write_image(v, l, F[v, l])
+    create_dataset(tmp_path / "b.btfd", vs, vs, 20, 18).close()
+    meta_before = (tmp_path / "b.btfd" / "btf.json").read_bytes()
+    p = open_dataset(tmp_path / "b.btfd", "p")
+    for v in range(len(vs)):
+        p.write_reflectance_field(v, F[v])
+    with pytest.raises(DatasetError):
+        p.save_derived("x", {"a": np.zeros(2)})
+    p.close()
+    assert (tmp_path / "b.btfd" / "btf.json").read_bytes() == meta_before
+    assert open_dataset(tmp_path / "b.btfd").written.sum() == 0
+    with open_dataset(tmp_path / "b.btfd", "a") as b:
+        b.mark_written(np.ones((len(vs), len(vs)), bool))
+    assert (tmp_path / "a.btfd" / "images.raw").read_bytes() == (tmp_path / "b.btfd" / "images.raw").read_bytes()
+    b = open_dataset(tmp_path / "b.btfd")
+    assert b.complete and np.array_equal(b.read_reflectance_field(4), F[4])
+    with pytest.raises(DatasetError, match="shape"):
+        open_dataset(tmp_path / "b.btfd", "a").write_reflectance_field(0, F[0, :3])
+
+
+def test_write_npz_is_byte_deterministic(tmp_path):
+    from btfstudio.core import atomic
+    arrays = {"b": np.arange(7.0), "a": np.array('{"x": 1}'), "c": np.ones((3, 2), np.int16)}
+    atomic.write_npz(tmp_path / "1.npz", arrays)
+    import time
+    time.sleep(2.1)   # zip time stamps have 2 s resolution: numpy.savez would differ now
+    atomic.write_npz(tmp_path / "2.npz", dict(reversed(list(arrays.items()))))
+    assert (tmp_path / "1.npz").read_bytes() == (tmp_path / "2.npz").read_bytes()
+    with np.load(tmp_path / "1.npz") as z:
+        assert sorted(z.files) == ["a", "b", "c"] and str(z["a"]) == '{"x": 1}' and z["c"].dtype == np.int16
+
+
+def test_errors_pickle_whole():
+    import pickle
+    from btfstudio.core.errors import DeviceError
+    e = pickle.loads(pickle.dumps(DatasetError("/data/x.btfd/images.raw", "an image file of 10 bytes", "4 bytes")))
+    assert isinstance(e, DatasetError) and e.source.endswith("images.raw") and e.found == "4 bytes"
+    assert str(e) == "/data/x.btfd/images.raw: expected an image file of 10 bytes, found 4 bytes"
+    d = pickle.loads(pickle.dumps(DeviceError("camera", "a frame", "timeout")))
+    assert d.device == "camera" and str(d) == "camera: expected a frame, found timeout"

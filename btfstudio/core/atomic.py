@@ -80,6 +80,26 @@ def write_npy(target, array, *, durable: bool = True) -> None:
             np.save(fh, np.asarray(array), allow_pickle=False)
 
 
+def write_npz(target, arrays: dict, *, durable: bool = True) -> None:
+    """Write ``arrays`` as an uncompressed ``.npz`` whose bytes depend only on the arrays.
+
+    ``numpy.savez`` stamps each member with the current time, so writing the same arrays twice gives
+    different files. Here the members are sorted by name and dated 1980-01-01, so a task that is run
+    again writes the same bytes (batch parts and checkpoints are compared byte for byte).
+    ``numpy.load`` reads the result as any ``.npz``.
+    """
+    import zipfile
+    with atomic_path(target, durable=durable) as tmp:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
+            for name in sorted(arrays):
+                info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_STORED
+                info.create_system = 3
+                info.external_attr = 0o644 << 16
+                with zf.open(info, "w", force_zip64=True) as fh:
+                    np.lib.format.write_array(fh, np.asanyarray(arrays[name]), allow_pickle=False)
+
+
 @contextlib.contextmanager
 def atomic_dir(target) -> Iterator[Path]:
     """Yield a temporary folder beside ``target``; on success rename it to ``target``.

@@ -9,7 +9,21 @@ import os
 
 
 class BTFStudioError(Exception):
-    """Base class of all errors raised on purpose by BTF Studio."""
+    """Base class of all errors raised on purpose by BTF Studio.
+
+    Errors pickle with their attributes (``source``, ``expected``, ``found``...), whatever their
+    ``__init__`` takes: a batch task's error crosses processes and machines and must arrive whole.
+    """
+
+    def __reduce__(self):
+        return (_rebuild, (type(self), self.args, dict(self.__dict__)))
+
+
+def _rebuild(cls, args, state):
+    obj = cls.__new__(cls)
+    Exception.__init__(obj, *args)
+    obj.__dict__.update(state)
+    return obj
 
 
 class InputError(BTFStudioError):
@@ -30,6 +44,7 @@ class InputError(BTFStudioError):
         self.expected = expected
         self.found = found
         super().__init__(f"{self.source}: expected {expected}, found {found}")
+
 
 
 class FormatError(InputError):

@@ -290,10 +290,16 @@ class BTFDataset:
             raise DatasetError(self.path, f"a light index in [0, {self.n_lights})", f"{l}")
 
     # ----------------------------------------------------------------- writing
-    def write_image(self, view: int, light: int, image) -> None:
-        """Write one image (H, W, 3) into its slot; streaming, constant memory."""
+    def _check_writable(self):
         if self.mode == "r":
             raise DatasetError(self.path, "a dataset opened for writing", "read-only mode")
+
+    def write_image(self, view: int, light: int, image) -> None:
+        """Write one image (H, W, 3) into its slot; streaming, constant memory.
+
+        In mode ``'p'`` (parts) the bytes are written but the image is not marked: see :meth:`mark_written`.
+        """
+        self._check_writable()
         self._check_index(view, light)
         img = np.asarray(image)
         if img.shape != (self.height, self.width, 3):
@@ -313,15 +319,60 @@ class BTFDataset:
                     if n != len(data):
                         raise DatasetError(self._image_file(), f"{len(data)} bytes written",
                                            f"{n} (disk full?)")
-            self._mask[view, light] = True
+            self._mark_locked(view, light)
+
+    def write_reflectance_field(self, view: int, field) -> None:
+        """Write all lights of one view (L, H, W, 3): one contiguous ``pwrite`` of the view's block.
+
+        Memory: the field plus one tiled copy of it. In mode ``'p'`` the images are not marked.
+        """
+        self._check_writable()
+        self._check_index(view)
+        f = np.asarray(field)
+        L, H, W = self.n_lights, self.height, self.width
+        if f.shape != (L, H, W, 3):
+            raise DatasetError(self.path, f"a reflectance field of shape {(L, H, W, 3)}", f"shape {f.shape}")
+        if not np.all(np.isfinite(f)):
+            raise DatasetError(self.path, "finite radiance values", f"NaN or inf in the field of view {view}")
+        t = self.tile
+        nty, ntx = self._tiles
+        pad = np.zeros((L, nty * t, ntx * t, 3), self._dtype)
+        pad[:, :H, :W] = f
+        blk = np.ascontiguousarray(pad.reshape(L, nty, t, ntx, t, 3).transpose(1, 3, 0, 2, 4, 5))
+        data = blk.tobytes()
+        with self._lock:
+            if self._fd is None:
+                self._fd = os.open(self._image_file(), os.O_RDWR)
+            n = os.pwrite(self._fd, data, view * self._view_bytes)
+            if n != len(data):
+                raise DatasetError(self._image_file(), f"{len(data)} bytes written", f"{n} (disk full?)")
+            self._mark_locked(view, slice(None))
+
+    def _mark_locked(self, view, light):
+        if self.mode == "p":
+            return
+        self._mask[view, light] = True
+        self._dirty = True
+        if time.monotonic() - self._last_flush > self.flush_interval:
+            self._flush_locked()
+
+    def mark_written(self, mask) -> None:
+        """Mark the images of the bool [view, light] ``mask`` as written (after their bytes were written
+        in mode ``'p'``, by batch tasks) and replace the mask file atomically."""
+        if self.mode not in ("a", "w"):
+            raise DatasetError(self.path, "a dataset opened with mode 'a' to mark images", f"mode {self.mode!r}")
+        m = np.asarray(mask, bool)
+        if m.shape != self._mask.shape:
+            raise DatasetError(self.path, f"a mask of shape {self._mask.shape}", f"shape {m.shape}")
+        with self._lock:
+            self._mask |= m
             self._dirty = True
-            if time.monotonic() - self._last_flush > self.flush_interval:
-                self._flush_locked()
+            self._flush_locked()
 
     def _flush_locked(self):
         if self._fd is not None:
             os.fdatasync(self._fd)
-        if self._dirty:
+        if self._dirty and self.mode != "p":
             atomic.write_npy(self.path / "written.npy", self._mask, durable=False)
             self._dirty = False
         self._last_flush = time.monotonic()
@@ -331,6 +382,8 @@ class BTFDataset:
             self._flush_locked()
 
     def save_meta(self) -> None:
+        if self.mode == "p":
+            raise DatasetError(self.path, "a dataset opened with mode 'a' to change btf.json", "mode 'p'")
         atomic.write_json(self.path / "btf.json", self.meta)
 
     def add_provenance(self, record: dict) -> None:
@@ -338,7 +391,9 @@ class BTFDataset:
         self.save_meta()
 
     def close(self) -> None:
-        if self.mode != "r":
+        if self.mode == "p":
+            self.flush()
+        elif self.mode != "r":
             self.flush()
             self.save_meta()
         if self._fd is not None:
@@ -465,8 +520,9 @@ class BTFDataset:
         """Store a new version of a derived product, atomically; returns it."""
         if not _NAME_RE.match(name):
             raise DatasetError(self.path, "a derived product name of letters, digits, '_', '-', '.'", repr(name))
-        if self.mode == "r":
-            raise DatasetError(self.path, "a dataset opened for writing", "read-only mode")
+        if self.mode in ("r", "p"):
+            raise DatasetError(self.path, "a dataset opened with mode 'a' to store a derived product",
+                               f"mode {self.mode!r}")
         if isinstance(provenance, dict):
             provenance = [provenance]
         base = self._derived_root() / name
@@ -557,8 +613,16 @@ def create_dataset(path, views, lights, height: int, width: int, *, dtype: str =
 
 
 def open_dataset(path, mode: str = "r") -> BTFDataset:
-    """Open a dataset folder lazily (``mode`` 'r' or 'a')."""
+    """Open a dataset folder lazily.
+
+    ``mode`` is 'r' (read), 'a' (append: images, derived products, metadata) or 'p' (parts: write image
+    bytes only, never the write mask nor ``btf.json``, so that several batch tasks, on one machine or
+    many, can fill disjoint images of one dataset at once; one 'a' opener marks them afterwards with
+    :meth:`BTFDataset.mark_written`).
+    """
     path = Path(path)
+    if mode not in ("r", "a", "p"):
+        raise DatasetError(path, "an open mode 'r', 'a' or 'p'", repr(mode))
     f = path / "btf.json"
     if not f.exists():
         raise DatasetError(path, "a BTF Studio dataset folder with btf.json", "no btf.json" if path.exists()

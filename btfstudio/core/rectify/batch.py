@@ -120,6 +120,77 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
     root = Path(root)
     out = Path(out)
     records = [r for r in records if isinstance(r, dict) and "file" in r]
+    ds, spec, state, todo, unplaced, skipped = prepare_rectification(
+        records, root, out, params=params, spec=spec, views=views, lights=lights, material=material,
+        normalise_exposure=normalise_exposure, dtype=dtype, direction_tol_deg=direction_tol_deg)
+    state_path = out / STATE_FILE
+    if flat is not None and not isinstance(flat, np.ndarray):
+        flat = load_flat_field(flat, demosaic=demosaic, colour=colour)
+    if dark is not None and not isinstance(dark, np.ndarray):
+        dark = decode_frame(dark, demosaic=demosaic, colour=colour).image
+    previews = {"ok": [], "flagged": []}
+    reference = None
+    ref_file = out / "rectify_reference.npy"
+    if ref_file.exists():
+        reference = np.load(ref_file)
+    processed = 0
+    t_start = time.perf_counter()
+    try:
+        for n, ((v, l), rec, k) in enumerate(todo):
+            if progress is not None:
+                progress.update(n, len(todo), f"frame {rec.get('index', '?')} (view {v}, light {l})")
+            entry, image, res, img = rectify_record(rec, root, (v, l), k, params=params, spec=spec, flat=flat,
+                                                    dark=dark, demosaic=demosaic, colour=colour,
+                                                    normalise_exposure=normalise_exposure, reference=reference,
+                                                    orientation_margin=orientation_margin)
+            if image is not None:
+                ds.write_image(v, l, image)
+            if res is not None:
+                if res.ok and reference is None:
+                    reference = _orientation_thumb(res.image)
+                if keep_images and len(previews["ok" if res.ok else "flagged"]) < keep_images:
+                    previews["ok" if res.ok else "flagged"].append(
+                        {"entry": entry, "raw": img, "rectified": res.image, "detection": res.detection})
+            record_entry(state, rec, entry)
+            processed += 1
+            if processed % save_every == 0:
+                ds.flush()
+                atomic.write_json(state_path, state, durable=False)
+    except Cancelled:
+        ds.flush()
+        atomic.write_json(state_path, state)
+        ds.close()
+        raise
+    ds.flush()
+    atomic.write_json(state_path, state)
+    if reference is not None and not ref_file.exists():
+        atomic.write_npy(ref_file, reference)
+    if progress is not None:
+        progress.update(len(todo), max(1, len(todo)), "done")
+
+    summary = finish_rectification(ds, state, unplaced, processed, root, params, spec)
+    summary.update(frames=len(records), processed=processed, skipped=skipped,
+                   seconds=time.perf_counter() - t_start, dataset=str(out), state=str(state_path))
+    ds.close()
+    if keep_images:
+        summary["previews"] = previews
+    return summary
+
+
+def prepare_rectification(records, root, out, *, params: RectifyParams, spec: HolderSpec | None = None,
+                          views: Sampling | None = None, lights: Sampling | None = None, material: str = "",
+                          normalise_exposure: bool = True, dtype: str = "float32",
+                          direction_tol_deg: float = 1.0):
+    """Open (or create) the dataset and work out what a run has to do.
+
+    Returns ``(ds, spec, state, todo, unplaced, skipped)``: the dataset opened with mode 'a', the holder
+    spec (from ``session.json`` when not given), the saved state, the frames to process as
+    ``((view, light), record, key)`` in journal order (the latest record of each slot, new or changed
+    since the state), the records outside the samplings, and the count of unchanged frames.
+    """
+    root = Path(root)
+    out = Path(out)
+    records = [r for r in records if isinstance(r, dict) and "file" in r]
     params.check()
     if spec is None:
         spec = HolderSpec()
@@ -133,10 +204,6 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
                         break
             except ValueError:
                 pass
-    if flat is not None and not isinstance(flat, np.ndarray):
-        flat = load_flat_field(flat, demosaic=demosaic, colour=colour)
-    if dark is not None and not isinstance(dark, np.ndarray):
-        dark = decode_frame(dark, demosaic=demosaic, colour=colour).image
 
     # --- the dataset
     if is_dataset(out):
@@ -185,84 +252,26 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
             skipped += 1
             continue
         todo.append(((v, l), rec, k))
-    previews = {"ok": [], "flagged": []}
-    reference = None
-    ref_file = out / "rectify_reference.npy"
-    if ref_file.exists():
-        reference = np.load(ref_file)
-    processed = 0
-    t_start = time.perf_counter()
-    try:
-        for n, ((v, l), rec, k) in enumerate(todo):
-            if progress is not None:
-                progress.update(n, len(todo), f"frame {rec.get('index', '?')} (view {v}, light {l})")
-            path = root / rec["file"]
-            entry = {"index": rec.get("index"), "file": rec["file"], "view": v, "light": l, "key": k}
-            try:
-                fr = decode_frame(path, demosaic=demosaic, colour=colour,
-                                  exposure_s=rec.get("exposure_s"), gain=_gain(rec))
-            except InputError as exc:
-                entry.update(ok=False, flags=["unreadable"], error=str(exc))
-                res = None
-            else:
-                img = fr.image
-                if flat is not None or dark is not None:
-                    img = normalise(img, flat=flat, dark=dark, source=str(path))
-                # orientation hint for the Hough method: the record's nominal homography (rig model of
-                # the commanded pose). A marker fit of the same *view* is no hint: the rig may reach the
-                # same view with another sample rotation (for another light).
-                hint = None
-                if rec.get("nominal_homography") is not None:
-                    hint = np.asarray(rec["nominal_homography"], float)
-                res = rectify_frame(img, spec=spec, params=params, saturated=fr.saturated, hint_H=hint)
-                if res.ok and res.method == "hough":
-                    if reference is None:
-                        res.stats["orientation"] = ("from the nominal homography" if hint is not None else
-                                                    "assumed upright (first marker-less frame: the reference)")
-                    else:
-                        resolve_orientation(res, img, reference, spec, params, min_margin=orientation_margin,
-                                            check_only=hint is not None)
-                if res.ok and reference is None:
-                    reference = _orientation_thumb(res.image)
-                entry.update(ok=res.ok, flags=list(res.flags), method=res.method,
-                             H=None if res.H is None else res.H.tolist(),
-                             stats={kk: (float(vv) if isinstance(vv, (float, np.floating)) else vv)
-                                    for kk, vv in res.stats.items()})
-                if res.ok:
-                    scale = 1.0
-                    if normalise_exposure:
-                        scale = float(fr.exposure_s or 1.0) * float(fr.gain or 1.0)
-                    ds.write_image(v, l, res.image / np.float32(scale))
-                    entry["scale"] = scale
-                if keep_images and len(previews["ok" if res.ok else "flagged"]) < keep_images:
-                    previews["ok" if res.ok else "flagged"].append(
-                        {"entry": entry, "raw": img, "rectified": res.image, "detection": res.detection})
-            state["frames"][str(rec.get("index", rec["file"]))] = entry
-            slot = state["slots"].get(f"{v},{l}")
-            if entry["ok"] or slot is None or not slot.get("ok"):
-                state["slots"][f"{v},{l}"] = {kk: entry.get(kk) for kk in ("index", "file", "ok", "flags", "method", "H")}
-            else:
-                # a flagged re-take does not replace a good earlier frame
-                slot["later_flagged"] = {"index": entry["index"], "file": entry["file"], "flags": entry["flags"]}
-            processed += 1
-            if processed % save_every == 0:
-                ds.flush()
-                atomic.write_json(state_path, state, durable=False)
-    except Cancelled:
-        ds.flush()
-        atomic.write_json(state_path, state)
-        ds.close()
-        raise
-    ds.flush()
-    atomic.write_json(state_path, state)
-    if reference is not None and not ref_file.exists():
-        atomic.write_npy(ref_file, reference)
-    if progress is not None:
-        progress.update(len(todo), max(1, len(todo)), "done")
+    return ds, spec, state, todo, unplaced, skipped
 
+
+def record_entry(state: dict, rec: dict, entry: dict) -> None:
+    """Enter a processed frame into the rectification state (a flagged re-take does not replace a good
+    earlier frame of its slot)."""
+    v, l = entry["view"], entry["light"]
+    state["frames"][str(rec.get("index", rec["file"]))] = entry
+    slot = state["slots"].get(f"{v},{l}")
+    if entry["ok"] or slot is None or not slot.get("ok"):
+        state["slots"][f"{v},{l}"] = {kk: entry.get(kk) for kk in ("index", "file", "ok", "flags", "method", "H")}
+    else:
+        slot["later_flagged"] = {"index": entry["index"], "file": entry["file"], "flags": entry["flags"]}
+
+
+def finish_rectification(ds, state: dict, unplaced: list, processed: int, root, params: RectifyParams,
+                         spec: HolderSpec) -> dict:
+    """Summarise a run and, when it processed frames, store the ``rectification`` product (per-slot
+    homographies, residuals, flags) and a provenance step. Returns the summary."""
     summary = _summarise(ds, state, unplaced)
-    summary.update(frames=len(records), processed=processed, skipped=skipped,
-                   seconds=time.perf_counter() - t_start, dataset=str(out), state=str(state_path))
     # derived product with the per-slot geometry and flags
     V, L = ds.n_views, ds.n_lights
     Hs = np.full((V, L, 3, 3), np.nan)
@@ -290,10 +299,58 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
                         provenance=provenance_step("rectify", params.to_dict(), [str(root)]))
         ds.add_provenance(provenance_step("rectify", {**params.to_dict(), "processed": processed},
                                           [str(root)]))
-    ds.close()
-    if keep_images:
-        summary["previews"] = previews
     return summary
+
+
+def rectify_record(rec, root, slot, key, *, params: RectifyParams, spec: HolderSpec, flat=None, dark=None,
+                   demosaic: str = "bilinear", colour: str = "raw", normalise_exposure: bool = True,
+                   reference=None, orientation_margin: float = 0.05):
+    """Decode and rectify one frame record into its (view, light) ``slot``: the unit of work of
+    :func:`rectify_records` and of a batch task (a range of frames).
+
+    ``reference`` is the orientation thumbnail of the first good frame (None while there is none: this
+    frame then defines the orientation). ``flat`` and ``dark`` are arrays (or None).
+
+    Returns ``(entry, image, res, raw)``: the state entry of the frame, the image to write (already
+    divided by exposure × gain; None when the frame is flagged or unreadable), the
+    :class:`~.frame.FrameResult` (None when unreadable) and the decoded raw image.
+    """
+    v, l = slot
+    path = Path(root) / rec["file"]
+    entry = {"index": rec.get("index"), "file": rec["file"], "view": v, "light": l, "key": key}
+    try:
+        fr = decode_frame(path, demosaic=demosaic, colour=colour, exposure_s=rec.get("exposure_s"), gain=_gain(rec))
+    except InputError as exc:
+        entry.update(ok=False, flags=["unreadable"], error=str(exc))
+        return entry, None, None, None
+    img = fr.image
+    if flat is not None or dark is not None:
+        img = normalise(img, flat=flat, dark=dark, source=str(path))
+    # orientation hint for the Hough method: the record's nominal homography (rig model of the commanded
+    # pose). A marker fit of the same *view* is no hint: the rig may reach the same view with another
+    # sample rotation (for another light).
+    hint = None
+    if rec.get("nominal_homography") is not None:
+        hint = np.asarray(rec["nominal_homography"], float)
+    res = rectify_frame(img, spec=spec, params=params, saturated=fr.saturated, hint_H=hint)
+    if res.ok and res.method == "hough":
+        if reference is None:
+            res.stats["orientation"] = ("from the nominal homography" if hint is not None else
+                                        "assumed upright (first marker-less frame: the reference)")
+        else:
+            resolve_orientation(res, img, reference, spec, params, min_margin=orientation_margin,
+                                check_only=hint is not None)
+    entry.update(ok=res.ok, flags=list(res.flags), method=res.method, H=None if res.H is None else res.H.tolist(),
+                 stats={kk: (float(vv) if isinstance(vv, (float, np.floating)) else vv)
+                        for kk, vv in res.stats.items()})
+    image = None
+    if res.ok:
+        scale = 1.0
+        if normalise_exposure:
+            scale = float(fr.exposure_s or 1.0) * float(fr.gain or 1.0)
+        image = res.image / np.float32(scale)
+        entry["scale"] = scale
+    return entry, image, res, img
 
 
 def _orientation_thumb(image, size: int = 64) -> np.ndarray:

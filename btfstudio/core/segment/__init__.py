@@ -38,7 +38,7 @@ from ..progress import Progress, report
 __all__ = [
     "DEFAULT_RANGES", "FeatureSpec", "DatasetFeatures", "Segmentation", "SegmentationReview",
     "lab_cumulative_histograms", "lab_cumulative_histograms_reference", "estimate_scale",
-    "dataset_features", "features_from_fields", "pca_dimensionality", "inner_variance", "kmeans", "split_clustering",
+    "dataset_features", "features_from_fields", "feature_block", "features_from_blocks", "segment_features", "pca_dimensionality", "inner_variance", "kmeans", "split_clustering",
     "cluster_means", "choose_representatives", "segment", "segment_dataset", "save_segmentation",
     "load_segmentation", "PRODUCT", "PALETTE", "cluster_colours", "index_image", "representative_montage",
     "segment_path", "save_review", "version_label",
@@ -366,12 +366,11 @@ def features_from_fields(fields, shape, *, bins: int = 256, ranges=DEFAULT_RANGE
                 mean_lab[:k] = resume["mean_lab"][:k]
                 if patches is not None:
                     patches[:k] = resume["patches"][:k]
-        f, m = lab_cumulative_histograms(rf, bins, ranges=ranges, window=window, step=step, scale=scale,
-                                         return_mean_lab=True)
+        f, m, pt = _field_features(rf, bins, ranges, window, step, scale, pw)
         feats[v * L:(v + 1) * L] = f
         mean_lab[v * L:(v + 1) * L] = m
         if patches is not None:
-            patches[v * L:(v + 1) * L] = rf[:, pw[0]:pw[1], pw[2]:pw[3], :].reshape(L, -1) * scale
+            patches[v * L:(v + 1) * L] = pt
         n += 1
         if checkpoint is not None:
             checkpoint(n, {"features": feats, "mean_lab": mean_lab, "patches": patches})
@@ -379,6 +378,52 @@ def features_from_fields(fields, shape, *, bins: int = 256, ranges=DEFAULT_RANGE
     if n != V:
         raise InputError(source, f"{V} reflectance fields", f"{n}")
     return DatasetFeatures(feats, mean_lab, patches, (V, L), spec, time.perf_counter() - t0)
+
+
+def _field_features(rf, bins, ranges, window, step, scale, pw):
+    """Features, mean Lab and PCA-window pixels (or None) of the images of one reflectance field."""
+    f, m = lab_cumulative_histograms(rf, bins, ranges=ranges, window=window, step=step, scale=scale,
+                                     return_mean_lab=True)
+    pt = None if pw is None else rf[:, pw[0]:pw[1], pw[2]:pw[3], :].reshape(len(rf), -1) * scale
+    return f, m, pt
+
+
+def feature_block(ds, views, *, bins: int = 256, ranges=DEFAULT_RANGES, window=None, step: int = 1,
+                  scale: float = 1.0, pca_window: int | None = 20) -> dict:
+    """Features of the images of the given views of ``ds``: the unit of work of a batch task.
+
+    Reads one reflectance field per view (one contiguous read each) and returns ``features``,
+    ``mean_lab`` and (when ``pca_window``) ``patches`` for those views' images, in (view, light)
+    order: exactly the rows :func:`dataset_features` computes for them, so blocks stacked in view
+    order equal a whole pass byte for byte. ``scale`` must be a number (see :func:`estimate_scale`).
+    """
+    rng, win = _check_spec(bins, ranges, window, step, (ds.height, ds.width), str(ds.path))
+    pw = _pca_window(win, pca_window)
+    out = {"features": [], "mean_lab": [], "patches": []}
+    for v in views:
+        f, m, pt = _field_features(ds.read_reflectance_field(int(v)), bins, ranges, window, step, float(scale), pw)
+        out["features"].append(f)
+        out["mean_lab"].append(m.astype(np.float32))
+        if pt is not None:
+            out["patches"].append(pt.astype(np.float32))
+    return {k: np.concatenate(a) for k, a in out.items() if a}
+
+
+def features_from_blocks(blocks, shape, image_shape, *, bins: int = 256, ranges=DEFAULT_RANGES, window=None,
+                         step: int = 1, scale: float = 1.0, source: str = "images") -> DatasetFeatures:
+    """:class:`DatasetFeatures` of a (V, L) dataset of ``image_shape`` (H, W) images from its
+    :func:`feature_block` results, given in view order."""
+    rng, win = _check_spec(bins, ranges, window, step, image_shape, source)
+    spec = FeatureSpec(int(bins), tuple(tuple(map(float, r)) for r in rng), None if window is None else win,
+                       int(step), float(scale))
+    feats = np.concatenate([b["features"] for b in blocks]).astype(np.float32)
+    V, L = shape
+    if feats.shape[0] != V * L:
+        raise InputError(source, f"features of {V * L} images", f"{feats.shape[0]}")
+    mean_lab = np.concatenate([b["mean_lab"] for b in blocks]).astype(np.float32)
+    patches = (np.concatenate([b["patches"] for b in blocks]).astype(np.float32)
+               if all("patches" in b for b in blocks) else None)
+    return DatasetFeatures(feats, mean_lab, patches, (V, L), spec)
 
 
 def _prefetched(read, n):
@@ -903,12 +948,23 @@ def segment_dataset(ds, n_clusters="auto", *, bins: int = 256, ranges=DEFAULT_RA
     t0 = time.perf_counter()
     df = dataset_features(ds, bins=bins, ranges=ranges, window=window, step=step, scale=scale,
                           pca_window=pca_window, cache=cache, progress=p_feat)
+    return segment_features(ds, df, n_clusters, pca_window=pca_window, save=save, progress=p_seg,
+                            seconds_features=time.perf_counter() - t0, **segment_kw)
+
+
+def segment_features(ds, df: DatasetFeatures, n_clusters="auto", *, pca_window: int | None = 20,
+                     save: bool = True, progress: Progress | None = None, seconds_features: float | None = None,
+                     **segment_kw):
+    """Cluster the features ``df`` of dataset ``ds`` (:func:`segment`) and store the result when ``save``:
+    the second half of :func:`segment_dataset` (the batch's clustering task calls it on the features
+    of its blocks). Returns (Segmentation, Derived or None)."""
     t1 = time.perf_counter()
     seg = segment(df.features, df.shape, n_clusters, patches=df.patches, mean_lab=df.mean_lab,
-                  progress=p_seg, **segment_kw)
+                  progress=progress, **segment_kw)
     t2 = time.perf_counter()
     seg.params.update({"features": df.spec.as_dict(), "pca_window": pca_window})
-    seg.attrs.update({"seconds_features": round(t1 - t0, 3), "seconds_clustering": round(t2 - t1, 3),
+    seg.attrs.update({"seconds_features": round(df.seconds if seconds_features is None else seconds_features, 3),
+                      "seconds_clustering": round(t2 - t1, 3),
                       "features_cached": bool(df.cached), "features_resumed_from_view": int(df.resumed_from),
                       "reviewed": False})
     derived = save_segmentation(ds, seg) if save else None

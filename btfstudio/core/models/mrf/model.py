@@ -204,60 +204,98 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
                   progress=None) -> ProbabilisticBTFModel:
     """Fit the probabilistic BTF model to a dataset (a path or an open :class:`BTFDataset`).
 
-    ``kind`` is one of ``car2d``, ``car3d``, ``gmrf`` or a list with one kind per subspace.
+    ``kind`` is one of ``car2d``, ``car3d``, ``gmrf`` or a list with one kind per subspace. The work is
+    :func:`prepare_btf_model` (segmentation, range-map tiles), one :func:`fit_btf_subspace` per
+    subspace (the batch runs them as separate tasks) and :func:`assemble_btf_model`.
     """
-    from ...store import open_dataset, provenance_step
+    from ...store import open_dataset
     own = not hasattr(dataset, "read_image")
     ds = open_dataset(dataset, "a") if own else dataset
     try:
         t0 = time.perf_counter()
         report(progress, 0, 1, "segmentation")
-        seg, seg_d = _segmentation(ds)
-        D = seg.n_clusters
-        kinds = [kind] * D if isinstance(kind, str) else list(kind)
-        if len(kinds) != D:
-            raise InputError("model kinds", f"one kind or {D} kinds (one per subspace)", f"{len(kinds)}")
-        for k in kinds:
-            if k not in KINDS:
-                raise InputError("model kind", f"one of {KINDS}", repr(k))
-        report(progress, 0.05, 1, "range map")
-        try:
-            height, rm_d = _range_map(ds)
-            tile = range_map_tiles(height, range_tiles, range_tile, method=tiling_method, seed=seed)
-            rm_ref = {"range_map_version": rm_d.version, "range_tiles": int(len(tile)),
-                      "range_tile": int(tile.shape[1])}
-        except (DatasetError, InputError) as exc:
-            warnings.warn(f"{ds.path}: no range map ({exc}); the model will not relight", NumericalWarning)
-            tile, rm_ref = None, {"range_map_version": None, "range_map_error": str(exc)}
-        subs, notes = [], []
+        prep = prepare_btf_model(ds, kind, range_tile=range_tile, range_tiles=range_tiles,
+                                 tiling_method=tiling_method, seed=seed, progress=progress)
+        D = len(prep["kinds"])
+        subs = []
         for k in range(D):
-            report(progress, 0.1 + 0.9 * k / D, 1, f"subspace {k + 1}/{D} ({kinds[k]})")
-            v, l = (int(x) for x in seg.representatives[k])
-            img = ds.read_image(v, l)
-            s = fit_subspace(img, kinds[k], n_levels, orders=orders, psis=psis, gmrf_radius=gmrf_radius,
-                             seed=seed + k)
-            subs.append(s)
-            notes += [f"subspace {k}: {n}" for n in s.notes]
-        attrs = {"kind": kinds[0] if len(set(kinds)) == 1 else "mrf", "kinds": kinds, "subspaces": D,
-                 "n_levels": n_levels, "orders": list(orders), "psis": list(psis), "relight": relight,
-                 "relight_strength": relight_strength, "train_size": [ds.height, ds.width],
-                 "segmentation_version": seg_d.version, **rm_ref, "notes": notes,
-                 "representatives": seg.representatives.tolist(), "fit_seconds": round(time.perf_counter() - t0, 3),
-                 "raw_bytes_8bit": raw_size_bytes(ds.n_views, ds.n_lights, ds.height, ds.width)}
-        model = ProbabilisticBTFModel(kinds, subs, seg.index.astype(np.int64), ds.views.angles_deg,
-                                      ds.lights.angles_deg, tile, attrs)
-        if save:
-            name = f"model-{attrs['kind']}"
-            prov = [provenance_step(f"fit {attrs['kind']}", {k: attrs[k] for k in ("kinds", "n_levels", "orders",
-                                    "psis", "relight")} | {"seed": seed}, inputs=[str(ds.path)])]
-            d = ds.save_derived(name, model.to_arrays(), attrs, prov)
-            _record_model_bytes(d.path, attrs)
-            model.path = d.path
+            report(progress, 0.1 + 0.9 * k / D, 1, f"subspace {k + 1}/{D} ({prep['kinds'][k]})")
+            subs.append(fit_btf_subspace(ds, prep, k, n_levels=n_levels, orders=orders, psis=psis,
+                                         gmrf_radius=gmrf_radius, seed=seed))
+        model = assemble_btf_model(ds, prep, subs, n_levels=n_levels, orders=orders, psis=psis, relight=relight,
+                                   relight_strength=relight_strength, seed=seed, save=save,
+                                   fit_seconds=time.perf_counter() - t0)
         report(progress, 1, 1, "done")
         return model
     finally:
         if own:
             ds.close()
+
+
+def prepare_btf_model(ds, kind="car2d", *, range_tile: int = 64, range_tiles: int = 4, tiling_method: str = "dp",
+                      seed: int = 0, progress=None) -> dict:
+    """What every subspace fit needs: the segmentation (computed and stored when the dataset has none),
+    the kind of each subspace and the seamless range-map tiles (the range map is estimated and stored
+    when there is none). Returns a dict of plain values and arrays: ``kinds``, ``representatives``
+    (D, 2), ``segmentation_version``, ``tile`` (T, t, t or None) and ``range`` (the range-map
+    reference recorded in the model's attributes)."""
+    seg, seg_d = _segmentation(ds)
+    D = seg.n_clusters
+    kinds = [kind] * D if isinstance(kind, str) else list(kind)
+    if len(kinds) != D:
+        raise InputError("model kinds", f"one kind or {D} kinds (one per subspace)", f"{len(kinds)}")
+    for k in kinds:
+        if k not in KINDS:
+            raise InputError("model kind", f"one of {KINDS}", repr(k))
+    report(progress, 0.05, 1, "range map")
+    try:
+        height, rm_d = _range_map(ds)
+        tile = range_map_tiles(height, range_tiles, range_tile, method=tiling_method, seed=seed)
+        rm_ref = {"range_map_version": rm_d.version, "range_tiles": int(len(tile)),
+                  "range_tile": int(tile.shape[1])}
+    except (DatasetError, InputError) as exc:
+        warnings.warn(f"{ds.path}: no range map ({exc}); the model will not relight", NumericalWarning)
+        tile, rm_ref = None, {"range_map_version": None, "range_map_error": str(exc)}
+    return {"kinds": kinds, "representatives": np.asarray(seg.representatives, np.int32),
+            "segmentation_version": int(seg_d.version), "tile": tile, "range": rm_ref}
+
+
+def fit_btf_subspace(ds, prep: dict, k: int, *, n_levels: int = 3, orders=(1, 2, 3), psis=(1.0,),
+                     gmrf_radius: int = 3, seed: int = 0) -> SubspaceModel:
+    """Fit the model of subspace ``k`` to its representative image (one image read)."""
+    v, l = (int(x) for x in prep["representatives"][k])
+    img = ds.read_image(v, l)
+    return fit_subspace(img, prep["kinds"][k], n_levels, orders=orders, psis=psis, gmrf_radius=gmrf_radius,
+                        seed=seed + k)
+
+
+def assemble_btf_model(ds, prep: dict, subspaces, *, n_levels: int = 3, orders=(1, 2, 3), psis=(1.0,),
+                       relight: str = "bump", relight_strength: float = 1.0, seed: int = 0, save: bool = True,
+                       fit_seconds: float = 0.0) -> ProbabilisticBTFModel:
+    """The model of the fitted ``subspaces`` (:class:`SubspaceModel` s, in subspace order), stored as a new
+    version of ``model-<kind>`` when ``save``."""
+    from ...store import provenance_step
+    from ... import segment as sg
+    seg, _ = sg.load_segmentation(ds, prep["segmentation_version"])
+    kinds = list(prep["kinds"])
+    D = len(kinds)
+    notes = [f"subspace {k}: {n}" for k, s in enumerate(subspaces) for n in s.notes]
+    attrs = {"kind": kinds[0] if len(set(kinds)) == 1 else "mrf", "kinds": kinds, "subspaces": D,
+             "n_levels": n_levels, "orders": list(orders), "psis": list(psis), "relight": relight,
+             "relight_strength": relight_strength, "train_size": [ds.height, ds.width],
+             "segmentation_version": int(prep["segmentation_version"]), **prep["range"], "notes": notes,
+             "representatives": np.asarray(prep["representatives"]).tolist(), "fit_seconds": round(fit_seconds, 3),
+             "raw_bytes_8bit": raw_size_bytes(ds.n_views, ds.n_lights, ds.height, ds.width)}
+    model = ProbabilisticBTFModel(kinds, list(subspaces), seg.index.astype(np.int64), ds.views.angles_deg,
+                                  ds.lights.angles_deg, prep["tile"], attrs)
+    if save:
+        name = f"model-{attrs['kind']}"
+        prov = [provenance_step(f"fit {attrs['kind']}", {k: attrs[k] for k in ("kinds", "n_levels", "orders",
+                                "psis", "relight")} | {"seed": seed}, inputs=[str(ds.path)])]
+        d = ds.save_derived(name, model.to_arrays(), attrs, prov)
+        _record_model_bytes(d.path, attrs)
+        model.path = d.path
+    return model
 
 
 def _record_model_bytes(folder: Path, attrs: dict) -> None:

@@ -27,7 +27,7 @@ from .plmc import fit_plmc_field
 from .choices import DOMAINS
 from .refine import refine_plm, refine_plmc
 
-__all__ = ["KINDS", "DEFAULTS", "fit_view", "fit_model", "fit_model_path", "stored_curves", "settings_for"]
+__all__ = ["KINDS", "DEFAULTS", "fit_view", "fit_dataset_view", "assemble_model", "fit_model", "fit_model_path", "stored_curves", "settings_for"]
 
 KINDS = ("lm", "plm", "plmc")
 
@@ -156,15 +156,12 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
     averaged over views), ``mae_curve`` (per view), ``mae_lm`` / ``mae_lm_curve``, ``fits``, ``seconds``,
     and when saved ``path``, ``bytes``, ``raw_bytes``, ``compression``.
     """
-    from .model import ReflectanceModel
     settings = settings_for(kind, **options)
-    seed = int(settings["seed"])
     V = ds.n_views
     views = list(range(V)) if views is None else [int(v) for v in np.atleast_1d(views)]
     for v in views:
         if not 0 <= v < V:
             raise InputError(ds.path, f"view indices in [0, {V})", str(v))
-    lights_deg = ds.lights.angles_deg
     key = _settings_key(kind, settings, views, ds)
     work = ds.path / "derived" / f".partial-model-{kind}"
     if work.exists():
@@ -185,13 +182,34 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
                 per_view[v] = {k: z[k] for k in z.files}
             continue
         report(progress, n, len(views), f"{kind}: view {n + 1}/{len(views)}")
-        field = ds.read_reflectance_field(v, allow_missing=True)
-        res = fit_view(field, lights_deg, kind, settings, seed=seed + v)
-        with atomic.atomic_path(f) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, **{k: np.asarray(a) for k, a in res.items()})
+        res = fit_dataset_view(ds, v, kind, settings)
+        atomic.write_npz(f, res)
         per_view[v] = res
     report(progress, len(views), len(views), f"{kind}: saving")
+    result = assemble_model(ds, kind, views, per_view, settings, save=save, t0=t0)
+    if save:
+        shutil.rmtree(work, ignore_errors=True)
+    return result
+
+
+def fit_dataset_view(ds, view: int, kind: str, settings: dict) -> dict:
+    """Fit reflectance field ``view`` of ``ds`` with the complete ``settings`` (:func:`settings_for`).
+
+    The unit of work of :func:`fit_model` and of a batch task (one view): reads one reflectance field
+    (L·H·W·3 float32), seeds the fit with ``settings['seed'] + view``. ``lm_seconds`` is the only
+    entry that depends on the machine.
+    """
+    field = ds.read_reflectance_field(int(view), allow_missing=True)
+    return fit_view(field, ds.lights.angles_deg, kind, settings, seed=int(settings["seed"]) + int(view))
+
+
+def assemble_model(ds, kind: str, views, per_view: dict, settings: dict, *, save: bool = True,
+                   t0: float | None = None) -> dict:
+    """Stack the per-view results (``{view: fit_view(...)}``) into the model, store it as a new version of
+    ``model-<kind>`` when ``save``; returns :func:`fit_model`'s dict."""
+    from .model import ReflectanceModel
+    t0 = time.perf_counter() if t0 is None else t0
+    lights_deg = ds.lights.angles_deg
     arrays = {}
     names = {"lm": ("params",), "plm": ("params", "coef"), "plmc": ("index", "table", "coef")}[kind]
     for name in names:
@@ -224,7 +242,6 @@ def fit_model(ds, kind: str = "plm", *, views=None, progress=None, save: bool = 
         result.update(path=str(d.path), bytes=nbytes,
                       compression=compression_ratio(nbytes, len(views), ds.n_lights, H, W))
         model.path = d.path
-        shutil.rmtree(work, ignore_errors=True)
     result["model"] = model
     return result
 
