@@ -1,4 +1,5 @@
-"""Rooms and doors: core imports neither Qt, OpenGL, app nor hardware; hardware does not import app."""
+"""Rooms and doors: core imports neither Qt, OpenGL, app nor hardware; hardware does not import app; batch
+(between core and the command line) imports neither Qt nor the command line."""
 import ast
 from pathlib import Path
 
@@ -38,6 +39,10 @@ def test_core_imports_no_gui_or_gl():
 
 def test_hardware_does_not_import_app():
     assert _violations("hardware", ("btfstudio.app", "PySide6", "pyqtgraph", "moderngl")) == []
+
+
+def test_batch_imports_no_gui_nor_command_line():
+    assert _violations("batch", FORBIDDEN_IN_CORE + ("btfstudio.commands", "btfstudio.cli", "argparse")) == []
 
 
 def test_rooms_check_can_fail(tmp_path):

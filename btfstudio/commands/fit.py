@@ -17,13 +17,20 @@ def register(sub):
         kp.add_argument("dataset", help="the dataset folder (the model is stored beside it as derived/model-KIND)")
         add_json_flag(kp)
         k.add_arguments(kp)
+        if k.batch_options is not None:
+            from .batch import add_scheduler_flag
+            add_scheduler_flag(kp)
         kp.set_defaults(func=_runner(name))
 
 
 def _runner(name):
     def run(args):
         from ..core.models.registry import get_kind
-        result = get_kind(name).fit(args.dataset, args)
+        k = get_kind(name)
+        if getattr(args, "scheduler", None):
+            result = _fit_on_cluster(k, args)
+        else:
+            result = k.fit(args.dataset, args)
         if not args.json:
             for key, v in result.items():
                 if isinstance(v, list) and len(v) > 8:
@@ -31,3 +38,20 @@ def _runner(name):
                 print(f"{key}: {v}")
         return result
     return run
+
+
+def _fit_on_cluster(kind, args) -> dict:
+    """``--scheduler``: the fit as batch tasks (one per view, or per subspace for MRF models)."""
+    from pathlib import Path
+
+    from ..core.store import open_dataset
+    from .batch import run_single_stage
+    stage, options = kind.batch_options(args)
+    ds = open_dataset(args.dataset)       # a clear error for a bad dataset before any cluster starts
+    work = ds.path / "derived" / f".batch-{stage}"
+    report, part = run_single_stage({"name": "dataset", "dataset": str(ds.path)}, stage, options, args.scheduler,
+                                    work, result="save", quiet=args.json or getattr(args, "quiet", False))
+    out = dict(part)
+    out.update(kind=kind.name, model=part["path"], scheduler=report["scheduler"], workers=report["workers"],
+               tasks=report["tasks"], seconds=report["seconds"], dataset=str(Path(args.dataset)))
+    return out

@@ -35,6 +35,8 @@ def register(sub):
     p.add_argument("--follow", type=float, default=0.0,
                    help="keep rectifying new frames of a running capture until none came for this many s")
     p.add_argument("--quiet", action="store_true")
+    from .batch import add_scheduler_flag
+    add_scheduler_flag(p)
     add_json_flag(p)
     p.set_defaults(func=run)
 
@@ -66,6 +68,8 @@ def run(args):
         kw["views"] = sampling(args.views)
     if args.lights:
         kw["lights"] = sampling(args.lights)
+    if args.scheduler:
+        return _rectify_on_cluster(args, params)
     session = open_session_any(args.session)
     res = rectify_session(session, args.out, params=params, flat=args.flat, dark=args.dark,
                           normalise_exposure=not args.no_exposure_normalise, demosaic=args.demosaic,
@@ -78,4 +82,30 @@ def run(args):
         for f in res["flagged"][:50]:
             print(f"  flagged frame {f.get('index')} {f.get('file')}: {', '.join(f.get('flags') or [])}",
                   file=sys.stderr)
+    return res
+
+
+def _rectify_on_cluster(args, params):
+    """``--scheduler``: rectification as batch tasks (a plan task, one task per --frames-per-task frames,
+    a finishing task); the same dataset as without the flag."""
+    from ..core.errors import InputError
+    from .batch import run_single_stage
+    if args.follow:
+        raise InputError("--follow", "no --follow with --scheduler (a batch rectifies the frames there are)",
+                         repr(args.follow))
+    out = Path(args.out).resolve()
+    opts = dict(params.to_dict())
+    opts.update(flat=args.flat, dark=args.dark, normalise_exposure=not args.no_exposure_normalise,
+                demosaic=args.demosaic, colour=args.colour, dtype=args.dtype, material=args.material,
+                views=args.views, lights=args.lights)
+    opts = {k: v for k, v in opts.items() if v is not None}
+    work = out.parent / f".{out.name}.batch"
+    source = {"name": out.stem, "session": str(Path(args.session).resolve()), "out": str(out)}
+    report, part = run_single_stage(source, "source", {}, args.scheduler, work, result="finish",
+                                    source_options={"rectify": opts}, quiet=args.quiet or args.json)
+    res = dict(part, dataset=str(out), scheduler=report["scheduler"], workers=report["workers"],
+               tasks=report["tasks"], seconds=report["seconds"])
+    if not args.json:
+        print(f"rectified {res['written']}/{res['planned_slots']} slots into {out} ({res['processed']} processed, "
+              f"{res['flagged']} flagged) on {res['scheduler']}", file=sys.stderr)
     return res

@@ -62,6 +62,8 @@ def register(sub):
     p.add_argument("--no-cache", action="store_true",
                    help="recompute the features even when an earlier pass with the same settings is cached")
     p.add_argument("--dry-run", action="store_true", help="do not store the result")
+    from .batch import add_scheduler_flag
+    add_scheduler_flag(p)
     add_json_flag(p)
     p.set_defaults(func=run)
 
@@ -79,6 +81,8 @@ def run(args):
             scale = float(args.scale)
         except ValueError:
             raise InputError("--scale", "'auto' or a number", repr(args.scale)) from None
+    if args.scheduler:
+        return _segment_on_cluster(args, clusters, window, scale)
     with open_dataset(args.dataset, "r" if args.dry_run else "a") as ds:
         seg, derived = segment_dataset(
             ds, clusters, bins=args.bins, window=window, step=args.step, scale=scale, pca_window=args.pca_window,
@@ -86,6 +90,10 @@ def run(args):
             energy=args.energy, eigen_power=args.eigen_power, auto_method=args.auto_method, k_min=args.k_min,
             k_max=args.k_max, max_size=args.max_size, variance_fraction=args.variance_fraction, seed=args.seed,
             n_init=args.n_init)
+    return _summary(args, seg, derived)
+
+
+def _summary(args, seg, derived):
     out = {"dataset": str(args.dataset), "version": None if derived is None else derived.version}
     out.update(seg.summary())
     out["seconds_features"] = seg.attrs.get("seconds_features")
@@ -99,4 +107,27 @@ def run(args):
         print("representatives (view, light): " + json.dumps(out["representatives"]))
         if derived is not None:
             print(f"stored in {derived.path}", file=sys.stderr)
+    return out
+
+
+def _segment_on_cluster(args, clusters, window, scale):
+    """``--scheduler``: features as batch tasks (one per view's reflectance field), then the clustering
+    task; stores the same segmentation as without the flag."""
+    from ..core.segment import load_segmentation
+    from ..core.store import open_dataset
+    from .batch import run_single_stage
+    if args.dry_run:
+        raise InputError("--dry-run", "no --dry-run with --scheduler (batch tasks store their result)", "both")
+    opts = {"clusters": clusters, "bins": args.bins, "window": list(window) if window else None, "step": args.step,
+            "scale": scale, "pca_window": args.pca_window, "energy": args.energy, "eigen_power": args.eigen_power,
+            "auto_method": args.auto_method, "k_min": args.k_min, "k_max": args.k_max, "max_size": args.max_size,
+            "variance_fraction": args.variance_fraction, "seed": args.seed, "n_init": args.n_init}
+    ds = open_dataset(args.dataset)
+    work = ds.path / "derived" / ".batch-segment"
+    report, part = run_single_stage({"name": "dataset", "dataset": str(ds.path)}, "segment", opts, args.scheduler,
+                                    work, result="cluster", quiet=args.json)
+    with open_dataset(args.dataset) as ds:
+        seg, derived = load_segmentation(ds, part["version"])
+    out = _summary(args, seg, derived)
+    out.update(scheduler=report["scheduler"], workers=report["workers"], tasks=report["tasks"])
     return out

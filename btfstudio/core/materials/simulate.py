@@ -12,7 +12,7 @@ from .material import Material
 from .presets import make_material
 from .render import _shade_view, prepare_view, render_image
 
-__all__ = ["ground_truth", "simulate_dataset", "material_from_dataset", "contact_sheet", "tone_map",
+__all__ = ["ground_truth", "simulate_dataset", "open_simulation", "render_view", "material_from_dataset", "contact_sheet", "tone_map",
            "write_sheet_png",
            "DEFAULT_SHEET_PAIRS"]
 
@@ -94,6 +94,61 @@ def simulate_dataset(preset, size: int, views, lights, out, seed: int = 0, progr
     Resumable: if ``out`` already holds an unfinished dataset of the same material, sampling and
     options, only the missing images are rendered (the dataset's write mask says which).
     """
+    ds, mat, vs, ls = open_simulation(preset, size, views, lights, out, seed, dtype=dtype, overwrite=overwrite,
+                                      **render_options)
+    try:
+        mask = ds.written
+        total = mask.size
+        done = int(mask.sum())
+        view_opts, shade_opts = _render_opts(render_options)
+        if progress is not None:
+            progress.update(done, total, f"{mat.preset}: {done}/{total} images")
+        for v in range(len(vs)):
+            if mask[v].all():
+                continue
+            vc = prepare_view(mat, vs.theta_deg[v], vs.phi_deg[v], **view_opts)
+            for l in range(len(ls)):
+                if mask[v, l]:
+                    continue
+                img = _shade_view(mat, vc, ls.theta_deg[l], ls.phi_deg[l], **shade_opts)
+                ds.write_image(v, l, img)
+                done += 1
+                if progress is not None:
+                    progress.update(done, total, f"{mat.preset}: view {v + 1}/{len(vs)}")
+    finally:
+        ds.close()
+    return open_dataset(out, "r")
+
+
+def _render_opts(render_options):
+    view_opts = {k: render_options[k] for k in ("masking", "step_px") if k in render_options}
+    shade_opts = dict(shadows=render_options.get("shadows", True),
+                      subsurface=render_options.get("subsurface"),
+                      interreflection=render_options.get("interreflection"),
+                      step_px=render_options.get("step_px", 0.5),
+                      shadow_softness_px=render_options.get("shadow_softness_px", 0.35))
+    return view_opts, shade_opts
+
+
+def render_view(material: Material, views, lights, view: int, **render_options) -> np.ndarray:
+    """All lights of one view of a simulation, float32 (L, H, W, 3): the unit of work of a batch task.
+
+    The same images, bit for bit, as :func:`simulate_dataset` writes for that view (the view's
+    ray-march cache is prepared once and shared by its lights).
+    """
+    vs, ls = _as_sampling(views, "view"), _as_sampling(lights, "light")
+    view_opts, shade_opts = _render_opts(render_options)
+    vc = prepare_view(material, vs.theta_deg[view], vs.phi_deg[view], **view_opts)
+    out = np.empty((len(ls), material.size, material.size, 3), np.float32)
+    for l in range(len(ls)):
+        out[l] = _shade_view(material, vc, ls.theta_deg[l], ls.phi_deg[l], **shade_opts)
+    return out
+
+
+def open_simulation(preset, size: int, views, lights, out, seed: int = 0, *, dtype: str = "float32",
+                    overwrite: bool = False, **render_options):
+    """Create the dataset of a simulation with its ground truth, or reopen an unfinished one made with the
+    same parameters (else :class:`DatasetError`). Returns ``(ds opened 'a', material, views, lights)``."""
     bad = sorted(set(render_options) - set(_RENDER_KEYS))
     if bad:
         raise InputError("simulate_dataset", f"render options among {', '.join(_RENDER_KEYS)}", ", ".join(bad))
@@ -135,32 +190,10 @@ def simulate_dataset(preset, size: int, views, lights, out, seed: int = 0, progr
                                    "brdf": "Lambertian + anisotropic GGX (height-correlated Smith); "
                                            "see btfstudio.core.materials.brdf"},
                             provenance=provenance_step("simulate.ground_truth", params), ground_truth=True)
-        mask = ds.written
-        total = mask.size
-        done = int(mask.sum())
-        view_opts = {k: render_options[k] for k in ("masking", "step_px") if k in render_options}
-        shade_opts = dict(shadows=render_options.get("shadows", True),
-                          subsurface=render_options.get("subsurface"),
-                          interreflection=render_options.get("interreflection"),
-                          step_px=render_options.get("step_px", 0.5),
-                          shadow_softness_px=render_options.get("shadow_softness_px", 0.35))
-        if progress is not None:
-            progress.update(done, total, f"{mat.preset}: {done}/{total} images")
-        for v in range(len(vs)):
-            if mask[v].all():
-                continue
-            vc = prepare_view(mat, vs.theta_deg[v], vs.phi_deg[v], **view_opts)
-            for l in range(len(ls)):
-                if mask[v, l]:
-                    continue
-                img = _shade_view(mat, vc, ls.theta_deg[l], ls.phi_deg[l], **shade_opts)
-                ds.write_image(v, l, img)
-                done += 1
-                if progress is not None:
-                    progress.update(done, total, f"{mat.preset}: view {v + 1}/{len(vs)}")
-    finally:
+    except BaseException:
         ds.close()
-    return open_dataset(out, "r")
+        raise
+    return ds, mat, vs, ls
 
 
 #: (θv, φv, θl, φl) pairs of the contact sheets: head-on; oblique and grazing light; a mirror pair;

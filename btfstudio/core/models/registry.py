@@ -13,7 +13,9 @@ A kind provides
 * ``fit(dataset_path, args, progress) -> dict``: fit, store, return the JSON summary;
 * ``load(model_dir) -> object`` with ``render(θl, φl, θv, φv, size=None) -> (H, W, 3)`` linear image
   (and optionally ``info() -> dict``): used by ``btfstudio synth``;
-* ``matches(meta) -> bool``: whether a stored model folder's ``meta.json`` content is this kind.
+* ``matches(meta) -> bool``: whether a stored model folder's ``meta.json`` content is this kind;
+* optionally ``batch_options(args) -> (stage, options)``: the batch stage (:mod:`btfstudio.batch`) and
+  its options for ``btfstudio fit KIND --scheduler``.
 """
 from __future__ import annotations
 
@@ -34,6 +36,7 @@ class ModelKind:
     fit: Callable
     load: Callable
     matches: Callable
+    batch_options: Callable | None = None
 
 
 _KINDS: dict[str, ModelKind] = {}
@@ -41,12 +44,12 @@ _loaded = False
 
 
 def register_kind(name: str, *, help: str, add_arguments: Callable, fit: Callable, load: Callable,
-                  matches: Callable | None = None) -> ModelKind:
+                  matches: Callable | None = None, batch_options: Callable | None = None) -> ModelKind:
     """Register (or replace) a model kind."""
     if matches is None:
         def matches(meta, _n=name):
             return meta.get("attrs", {}).get("kind") == _n
-    k = ModelKind(name, help, add_arguments, fit, load, matches)
+    k = ModelKind(name, help, add_arguments, fit, load, matches, batch_options)
     _KINDS[name] = k
     return k
 

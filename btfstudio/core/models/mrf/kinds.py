@@ -25,17 +25,34 @@ def _add_arguments(kind):
     return add
 
 
+def _parse(args, kind):
+    from ...errors import InputError
+    try:
+        orders = tuple(int(x) for x in str(args.orders).split(",") if x.strip())
+        psis = tuple(float(x) for x in str(args.psis).split(",") if x.strip())
+    except ValueError:
+        raise InputError("--orders/--psis", "comma-separated numbers", f"{args.orders!r} / {args.psis!r}") from None
+    kinds = [k.strip() for k in args.kinds.split(",")] if getattr(args, "kinds", None) else kind
+    return orders, psis, kinds
+
+
+def _batch_options(kind):
+    def batch_options(args):
+        orders, psis, kinds = _parse(args, kind)
+        opts = {"kind": kind, "n_levels": args.levels, "orders": list(orders), "psis": list(psis),
+                "gmrf_radius": args.gmrf_radius, "range_tile": args.range_tile, "relight": args.relight,
+                "seed": args.seed}
+        if not isinstance(kinds, str):
+            opts["kinds"] = kinds
+        return "mrf", opts
+    return batch_options
+
+
 def _fit(kind):
     def fit(dataset_path, args, progress=None):
-        from ...errors import InputError
         from ...progress import terminal_progress
         from .model import fit_btf_model
-        try:
-            orders = tuple(int(x) for x in str(args.orders).split(",") if x.strip())
-            psis = tuple(float(x) for x in str(args.psis).split(",") if x.strip())
-        except ValueError:
-            raise InputError("--orders/--psis", "comma-separated numbers", f"{args.orders!r} / {args.psis!r}") from None
-        kinds = [k.strip() for k in args.kinds.split(",")] if getattr(args, "kinds", None) else kind
+        orders, psis, kinds = _parse(args, kind)
         if progress is None:
             progress = terminal_progress(f"fit {kind}", quiet=getattr(args, "quiet", False))
         m = fit_btf_model(dataset_path, kinds, n_levels=args.levels, orders=orders, psis=psis,
@@ -58,4 +75,5 @@ def _matches(meta):
 
 
 for _k in ("car2d", "car3d", "gmrf"):
-    register_kind(_k, help=_HELP[_k], add_arguments=_add_arguments(_k), fit=_fit(_k), load=_load, matches=_matches)
+    register_kind(_k, help=_HELP[_k], add_arguments=_add_arguments(_k), fit=_fit(_k), load=_load, matches=_matches,
+                  batch_options=_batch_options(_k))

@@ -56,29 +56,47 @@ def _add_arguments(kind):
     return add
 
 
+def _options(args):
+    """(views or None, fit options) from the parsed ``btfstudio fit`` arguments."""
+    from ...errors import InputError
+    views = None
+    if getattr(args, "views", None):
+        try:
+            views = [int(x) for x in str(args.views).split(",") if x.strip()]
+        except ValueError:
+            raise InputError("--views", "comma-separated integers", repr(args.views)) from None
+    opts = {}
+    for k in ("start_mode", "init_sample", "max_iter", "tol", "degree", "clusters", "n_subset",
+              "index_mode", "table_dtype", "features", "mapping", "keep_identity", "refine", "reassign",
+              "refine_domain"):
+        v = getattr(args, k, None)
+        if v is not None:
+            opts[k] = v
+    if getattr(args, "saturation", None) is not None:
+        opts["saturation"] = args.saturation
+    opts["seed"] = args.seed
+    opts["white"] = args.white
+    return views, opts
+
+
+def _batch_options(kind):
+    def batch_options(args):
+        from ...errors import InputError
+        from .fitting import settings_for
+        views, opts = _options(args)
+        if views is not None:
+            raise InputError("--views", "all views with --scheduler (batch fits model every reflectance field)",
+                             repr(args.views))
+        return kind, settings_for(kind, **opts)
+    return batch_options
+
+
 def _fit(kind):
     def fit(dataset_path, args, progress=None):
-        from ...errors import InputError
         from ...progress import terminal_progress
         from ...store import open_dataset
         from .fitting import fit_model
-        views = None
-        if getattr(args, "views", None):
-            try:
-                views = [int(x) for x in str(args.views).split(",") if x.strip()]
-            except ValueError:
-                raise InputError("--views", "comma-separated integers", repr(args.views)) from None
-        opts = {}
-        for k in ("start_mode", "init_sample", "max_iter", "tol", "degree", "clusters", "n_subset",
-                  "index_mode", "table_dtype", "features", "mapping", "keep_identity", "refine", "reassign",
-                  "refine_domain"):
-            v = getattr(args, k, None)
-            if v is not None:
-                opts[k] = v
-        if getattr(args, "saturation", None) is not None:
-            opts["saturation"] = args.saturation
-        opts["seed"] = args.seed
-        opts["white"] = args.white
+        views, opts = _options(args)
         if progress is None:
             progress = terminal_progress(f"fit {kind}", quiet=getattr(args, "quiet", False))
         with open_dataset(dataset_path, "a") as ds:
@@ -110,4 +128,5 @@ class _Synth:
 
 
 for _k in ("lm", "plm", "plmc"):
-    register_kind(_k, help=_HELP[_k], add_arguments=_add_arguments(_k), fit=_fit(_k), load=_load)
+    register_kind(_k, help=_HELP[_k], add_arguments=_add_arguments(_k), fit=_fit(_k), load=_load,
+                  batch_options=_batch_options(_k))
