@@ -114,7 +114,7 @@ class DaskExecutor:
 
     def __init__(self, scheduler: str, *, threads: int = 0, memory_limit: str = "auto", client=None):
         from distributed import Client, LocalCluster
-        kind, n = parse_scheduler(scheduler)
+        kind, n = parse_scheduler(scheduler) if client is None else ("client", None)
         self.scheduler = scheduler
         self.cluster = None
         if client is not None:
