@@ -110,21 +110,27 @@ def journal_counts(workdir) -> dict:
 
 
 # --------------------------------------------------------------------------- threads and memory
+_BLAS_LIMIT: list = []      # [threadpool_limits object, n]: the process-wide BLAS/OpenMP limit in force
+
+
 @contextlib.contextmanager
 def thread_limits(n: int):
-    """Numba and BLAS/OpenMP threads limited to ``n`` (0: unchanged) for the duration."""
+    """Numba threads limited to ``n`` for the duration (numba's setting is per thread), and BLAS/OpenMP
+    threads limited to ``n`` for the process from now on (set once per value: threadpoolctl's
+    inspection of the loaded libraries costs milliseconds). ``n`` 0: both unchanged."""
     if not n:
         yield
         return
     import numba
-    from threadpoolctl import threadpool_limits
+    if not _BLAS_LIMIT or _BLAS_LIMIT[1] != int(n):
+        from threadpoolctl import threadpool_limits
+        _BLAS_LIMIT[:] = [threadpool_limits(limits=int(n)), int(n)]
     old = numba.get_num_threads()
     numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
-    with threadpool_limits(limits=int(n)):
-        try:
-            yield
-        finally:
-            numba.set_num_threads(old)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(old)
 
 
 class _PeakRSS:
@@ -258,12 +264,26 @@ def simulate_setup(spec, *, dataset, preset, size, views, lights, seed, options)
     return {"bytes_written": ds.file_bytes}
 
 
+_MATERIALS: dict = {}
+
+
+def _material(preset, size, seed):
+    """The virtual material, made once per process (a worker renders many views of the same material;
+    making it costs more than rendering a view of 81 lights at 64²). The last four are kept."""
+    from ..core.materials import make_material
+    key = (preset, int(size), int(seed))
+    if key not in _MATERIALS:
+        while len(_MATERIALS) >= 4:
+            _MATERIALS.pop(next(iter(_MATERIALS)))
+        _MATERIALS[key] = make_material(preset, size, seed)
+    return _MATERIALS[key]
+
+
 def simulate_view(spec, *, dataset, preset, size, views, lights, seed, options, view):
     """Render all lights of one view and write them as the view's block (one pwrite)."""
-    from ..core.materials import make_material
     from ..core.materials.simulate import render_view
     from ..core.store import open_dataset
-    mat = make_material(preset, size, seed)
+    mat = _material(preset, size, seed)
     opts = {k: v for k, v in options.items() if k != "dtype"}
     field_ = render_view(mat, views, lights, view, **opts)
     ds = open_dataset(dataset, "p")

@@ -21,7 +21,7 @@ default), each in a fresh work folder, all in this one run:
   function, from the one-worker run, plus probes of the fits (lm, plm, plmc: ``--probe-views`` views
   of the first material on one thread), and the capacity table of ``docs/batch.md`` computed from them.
 
-``--quick`` is a small variant for tests (2 materials, 16 × 16 images of 32², stages segment and lm).
+``--quick`` is a small variant for tests (2 materials, 5 × 5 images of 32², stages segment and lm).
 """
 from __future__ import annotations
 
@@ -252,7 +252,7 @@ def run(args) -> dict:
         from ..core.errors import InputError
         raise InputError("--parts", f"parts among {', '.join(PARTS)}", ", ".join(bad))
     if args.quick:
-        materials, size, directions, stages = ["leather", "wood"], 32, "rings:0/1,30/6,60/9", ["segment", "lm"]
+        materials, size, directions, stages = ["leather", "wood"], 32, "rings:0/1,45/4", ["segment", "lm"]
     else:
         materials = [m.strip() for m in args.materials.split(",") if m.strip()]
         size, directions = args.size, args.directions
