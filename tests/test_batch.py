@@ -212,3 +212,46 @@ init_sample = 256
     assert runs["completions"] == report["tasks"]["tasks"]            # every task finished exactly once
     assert report["tasks"]["done_before"] >= done_before
     assert report["tasks"]["ran"] == report["tasks"]["tasks"] - report["tasks"]["done_before"]
+
+
+def test_batch_rectification_by_frame_ranges_equals_rectify_session(tmp_path):
+    """A marker-less session without homography hints (orientation from the first good frame, which
+    one task finds and every frame-range task uses), one black frame: frames_per_task = 3 gives the
+    dataset, state and rectification product of rectify_session, byte for byte."""
+    import cv2
+    import tifffile
+    from btfstudio.core.rectify.batch import rectify_session
+    from btfstudio.core.rectify.frame import RectifyParams
+    from btfstudio.core.rectify.sim import read_journal, write_session
+    rng = np.random.default_rng(8)
+    samp = cv2.GaussianBlur(rng.uniform(0.05, 0.6, (96, 96)).astype(np.float32), (0, 0), 2.5)
+    sess = write_session(tmp_path / "s", [(0, 0), (30, 100), (45, 200), (60, 300)], lights_deg=[(0, 0), (30, 90)],
+                         sample_image=np.repeat(samp[..., None], 3, 2), markers=False, width=640, height=480,
+                         focal_px=1340.0, px_per_mm=6.0, seed=3)
+    recs = read_journal(sess)
+    for r in recs:
+        r.pop("nominal_homography")
+    (sess / "journal.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    tifffile.imwrite(str(sess / recs[0]["file"]), np.zeros((480, 640, 3), np.uint16), photometric="rgb")
+    ref = tmp_path / "ref.btfd"
+    res = rectify_session(sess, ref, params=RectifyParams(size=48))
+    assert res["written"] == 7 and len(res["flagged"]) == 1     # frame 0 black: the reference is frame 1
+    plan = plan_from_dict({"workdir": str(tmp_path / "work"), "options": {"frames_per_task": 3},
+                           "sources": [{"name": "s", "session": str(sess), "out": str(tmp_path / "b.btfd")}],
+                           "stages": {"rectify": {"size": 48}}})
+    report = run_plan(plan)
+    assert report["ok"], report
+    assert report["materials"]["s"]["stages"]["source"]["tasks"] == 1 + 3 + 1
+    b = tmp_path / "b.btfd"
+    for f in ("images.raw", "written.npy", "rectify_reference.npy"):
+        assert (b / f).read_bytes() == (ref / f).read_bytes(), f
+    for a in ("homography", "flags", "residual_rmse_px", "registration_estimate_px"):
+        assert (b / f"derived/rectification/001/{a}.npy").read_bytes() == \
+            (ref / f"derived/rectification/001/{a}.npy").read_bytes(), a
+    sb, sr = (json.loads((d / "rectify_state.json").read_text()) for d in (b, ref))
+    for e in sr["frames"].values():
+        e.get("stats", {}).pop("seconds", None)       # the only difference: the batch's times are in its journal
+    assert json.dumps(sb, sort_keys=True) == json.dumps(sr, sort_keys=True)
+    # the classic command continues the batch's dataset: nothing left to do
+    again = rectify_session(sess, b, params=RectifyParams(size=48))
+    assert again["processed"] == 0 and again["skipped"] == 8

@@ -145,9 +145,10 @@ class DaskExecutor:
             self.threads = 1
         self.client.register_plugin(WorkerSetup(self.threads), name=WorkerSetup.name)
         self.futures: dict = {}
+        self.token = os.urandom(4).hex()     # dask keys unique to this run (two runs may share a client)
 
     def submit(self, spec: TaskSpec) -> None:
-        fut = self.client.submit(execute, spec, key=spec.id, pure=False)
+        fut = self.client.submit(execute, spec, key=f"{spec.id}@{self.token}", pure=False)
         self.futures[spec.id] = (spec, fut)
 
     @property

@@ -254,7 +254,8 @@ class BatchRun:
                 totals["failed"] += v["failed"]
         ex = self.executor
         return {"plan": self.plan.path, "workdir": self.plan.workdir,
-                "scheduler": self.scheduler or "in-process", "workers": getattr(ex, "workers", 1),
+                "scheduler": self.scheduler or ("dask client" if self.client is not None else "in-process"),
+                "workers": getattr(ex, "workers", 1),
                 "threads_per_task": self.threads or (os.cpu_count() or 1), "seconds": round(self.seconds or 0.0, 3),
                 "ok": all(m["ok"] for m in mats.values()), "cancelled": self.cancelled, "columns": self.columns,
                 "materials": mats, "tasks": totals}

@@ -417,6 +417,7 @@ def rectify_frames(spec, *, session, dataset, options, plan_part, start, stop):
                 orientation_margin=options.get("orientation_margin", 0.05))
             if image is not None:
                 ds.write_image(v, l, image)
+            entry.get("stats", {}).pop("seconds", None)    # the part holds results only (the journal has times)
             entries.append(entry)
     finally:
         ds.close()

@@ -285,11 +285,13 @@ def run(args) -> dict:
         if any(p in parts for p in ("speedup", "identity", "kill")):
             cl, c = _cluster(2)
             try:
-                out["load_average_before_two_workers"] = _load()
-                two = _run(plan("two-workers"), client=c)
-                out["two_workers"] = _summary(two)
+                if "speedup" in parts or "identity" in parts:
+                    out["load_average_before_two_workers"] = _load()
+                    two = _run(plan("two-workers"), client=c)
+                    out["two_workers"] = _summary(two)
                 if "kill" in parts:
-                    t2 = two["seconds"]
+                    # a random moment inside the run: the two-worker time, else half the in-process time
+                    t2 = two["seconds"] if two is not None else 0.5 * ref["seconds"]
                     kill = _run(plan("worker-kill"), client=c, killer_delay=rng.uniform(0.15, 0.7) * t2)
                     out["worker_kill"] = dict(_summary(kill), killed=kill["killed"])
                     cmp = compare(ref["digest"], kill["digest"])
