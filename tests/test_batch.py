@@ -255,3 +255,29 @@ def test_batch_rectification_by_frame_ranges_equals_rectify_session(tmp_path):
     # the classic command continues the batch's dataset: nothing left to do
     again = rectify_session(sess, b, params=RectifyParams(size=48))
     assert again["processed"] == 0 and again["skipped"] == 8
+
+
+def test_fit_and_segment_commands_with_a_scheduler(reference, capsys):
+    """``btfstudio fit lm DS --scheduler local:1`` and ``segment DS --scheduler local:1`` store the same
+    arrays as without the flag, and leave no work folder behind."""
+    import shutil
+    from btfstudio.cli import main
+    report, _ = reference
+    src = Path(report["materials"]["leather"]["dataset"])
+    ds = src.parent / "copy.btfd"
+    shutil.copytree(src, ds)
+    assert main(["fit", "lm", str(ds), "--max-iter", "8", "--init-sample", "256", "--quiet", "--json"]) == 0
+    assert main(["fit", "lm", str(ds), "--max-iter", "8", "--init-sample", "256", "--scheduler", "local:1",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["scheduler"] == "local:1" and out["tasks"]["ran"] == out["tasks"]["tasks"] == 1 + 5 + 1
+    a, b = (ds / "derived/model-lm" / v / "params.npy" for v in ("002", "003"))
+    assert a.read_bytes() == b.read_bytes()
+    assert main(["segment", str(ds), "--clusters", "3", "--json"]) == 0
+    assert main(["segment", str(ds), "--clusters", "3", "--scheduler", "local:1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["clusters"] == 3 and out["version"] == 3
+    for arr in ("index", "features", "centres"):
+        assert (ds / f"derived/segmentation/002/{arr}.npy").read_bytes() == \
+            (ds / f"derived/segmentation/003/{arr}.npy").read_bytes()
+    assert not [p for p in (ds / "derived").iterdir() if p.name.startswith(".batch")]

@@ -22,12 +22,22 @@ side by side. So
 * a reflectance field is **one contiguous read** of the view's block (then a transpose in memory);
 * an ABRDF is **one contiguous read per view** (the tile holding the pixel, all lights: L·T²·12 bytes);
 * an image is one read per tile ((H/T)·(W/T) reads of T²·12 bytes);
-* writing an image is one ``pwrite`` per tile, so datasets are written by streaming with constant memory.
+* writing an image is one ``pwrite`` per tile, so datasets are written by streaming with constant memory;
+  writing a whole view (:meth:`BTFDataset.write_reflectance_field`) is one ``pwrite`` of its block.
 
 There is no decompression and no memory map, so resident memory does not grow with the dataset.
 A Zarr array needs one chunk shape for all three reads: whole-image chunks make an ABRDF read decode
 the whole dataset, and view × tile chunks make every streamed image write read-modify-write a chunk
-shared by all lights. ``btfstudio bench store`` measures both Zarr chunkings against this layout.
+shared by all lights. ``btfstudio bench store`` measures both Zarr chunkings against this layout, and
+Zarr v3 with a sharding codec laid out like it (a shard per view, inner chunks of one tile × all
+lights): at 128² bonn81 that reads an image 1.8x, an ABRDF 3.0x and writes a view 1.7x slower than
+this file (a reflectance field 0.8x), and cannot take images one at a time (each rewrites its shard),
+so this file stays (the rule: keep the store within 1.5x of the better on every access pattern;
+``docs/batch.md``).
+
+Batch tasks (``btfstudio.batch``) fill one dataset from many processes at once with mode ``'p'``:
+each writes only its own images' bytes (disjoint ranges of the preallocated file) and never the write
+mask or ``btf.json``; the stage's last task marks them (:meth:`BTFDataset.mark_written`).
 Compression is left to the models, which is where BTF Studio compresses; float16 storage halves the
 size when wanted.
 
