@@ -1,11 +1,11 @@
-"""The batch demo stage (stage 70) on the quick plan: in process and on two local workers, identical."""
+"""The batch demo stage (stage 80) on the quick plan: in process and on two local workers, identical."""
 import json
 
 from btfstudio.demo import run_demo
 
 
 def test_demo_stage_batch(tmp_path):
-    out = run_demo(tmp_path / "demo", quick=True, only=["stage_70"])
+    out = run_demo(tmp_path / "demo", quick=True, only=["stage_80"])
     assert not out["failed"], out
     rep = json.loads((tmp_path / "demo" / "report.json").read_text())
     sec = [s for s in rep["sections"] if s["title"].startswith("Batch:")][0]

@@ -63,14 +63,14 @@ MRF_KINDS = ("car2d", "car3d", "gmrf")
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 
-_SEGMENT_KEYS = ("clusters", "bins", "ranges", "window", "step", "scale", "pca_window", "energy", "eigen_power",
+_SEGMENT_KEYS = ("mask", "clusters", "bins", "ranges", "window", "step", "scale", "pca_window", "energy", "eigen_power",
                  "auto_method", "k_min", "k_max", "max_size", "variance_fraction", "seed", "n_init", "max_iter")
 _MRF_KEYS = ("kind", "kinds", "n_levels", "orders", "psis", "gmrf_radius", "range_tile", "range_tiles",
              "tiling_method", "relight", "relight_strength", "seed")
 _RENDER_KEYS = ("models", "frames", "size", "seed", "tiles", "exposure")
 _SIMULATE_KEYS = ("shadows", "masking", "subsurface", "interreflection", "step_px", "shadow_softness_px", "dtype")
 _RECTIFY_EXTRA = ("demosaic", "colour", "flat", "dark", "normalise_exposure", "views", "lights", "dtype",
-                  "material", "direction_tol_deg", "orientation_margin")
+                  "material", "direction_tol_deg", "orientation_margin", "lens")
 _IMPORT_KEYS = ("size", "resize", "dtype", "quality", "remove_cosine", "apply_rgb_scale", "light_batch")
 
 
@@ -267,6 +267,13 @@ def _source(s, base: Path, where: str) -> Source:
     return src
 
 
+def _mask_option(mask, base: Path):
+    """A mask option: 'dataset' (the dataset's stored mask, if any), 'none', or a mask file (made absolute)."""
+    if mask is None or mask in ("dataset", "none"):
+        return "none" if mask is None else mask
+    return _abs(base, mask)
+
+
 def check_stage_options(stage: str, opts: dict, where: str, base: Path = Path(".")) -> dict:
     """The complete options of ``stage`` (defaults filled in), checked against the core functions'."""
     if not isinstance(opts, dict):
@@ -280,11 +287,14 @@ def check_stage_options(stage: str, opts: dict, where: str, base: Path = Path(".
 
     if stage in FIT_KINDS:
         from ..core.models.reflectance.fitting import settings_for
-        return settings_for(stage, **opts)
+        mask = opts.pop("mask", "dataset")
+        return dict(settings_for(stage, **opts), mask=_mask_option(mask, base))
     if stage == "segment":
         only(_SEGMENT_KEYS)
-        out = {"clusters": "auto", "bins": 256, "window": None, "step": 1, "scale": "auto", "pca_window": 20}
+        out = {"clusters": "auto", "bins": 256, "window": None, "step": 1, "scale": "auto", "pca_window": 20,
+               "mask": "dataset"}
         out.update(opts)
+        out["mask"] = _mask_option(out["mask"], base)
         c = out["clusters"]
         if not (c == "auto" or (isinstance(c, int) and c >= 1)):
             raise InputError(where, "clusters 'auto' or a positive integer", repr(c))
@@ -327,6 +337,8 @@ def check_stage_options(stage: str, opts: dict, where: str, base: Path = Path(".
         for k in ("flat", "dark"):
             if opts.get(k):
                 opts[k] = _abs(base, opts[k])
+        if opts.get("lens") not in (None, "session", "none"):
+            opts["lens"] = _abs(base, opts["lens"])
         RectifyParams(**{k: v for k, v in opts.items() if k in {f.name for f in fields(RectifyParams)}}).check()
         return opts
     raise InputError(where, f"a stage among {', '.join(STAGES)}", repr(stage))

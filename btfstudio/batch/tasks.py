@@ -363,6 +363,7 @@ def rectify_plan(spec, *, session, dataset, options):
         dtype=options.get("dtype", "float32"), direction_tol_deg=options.get("direction_tol_deg", 1.0))
     ds.close()
     flat, dark = _flat_dark(options)
+    lens = _lens(options, session)
     reference, ref_pos = None, len(todo)
     ref_file = Path(dataset) / "rectify_reference.npy"
     if ref_file.exists():
@@ -372,7 +373,8 @@ def rectify_plan(spec, *, session, dataset, options):
             entry, image, res, _ = rectify_record(rec, session, (v, l), key, params=params, spec=hspec, flat=flat,
                                                   dark=dark, demosaic=options.get("demosaic", "bilinear"),
                                                   colour=options.get("colour", "raw"),
-                                                  normalise_exposure=options.get("normalise_exposure", True))
+                                                  normalise_exposure=options.get("normalise_exposure", True),
+                                                  lens=lens)
             if res is not None and res.ok:
                 reference, ref_pos = _orientation_thumb(res.image), i
                 break
@@ -381,6 +383,12 @@ def rectify_plan(spec, *, session, dataset, options):
     arrays = {} if reference is None else {"reference": reference}
     write_npz_part(spec, arrays, meta)
     return {}
+
+
+def _lens(options, session):
+    from ..core.rectify.batch import resolve_lens
+    lens = options.get("lens", "session")
+    return resolve_lens(None if lens == "none" else lens, session)
 
 
 def _flat_dark(options):
@@ -403,6 +411,7 @@ def rectify_frames(spec, *, session, dataset, options, plan_part, start, stop):
     params = _rectify_setup(options)
     hspec = HolderSpec.from_dict(meta["holder"])
     flat, dark = _flat_dark(options)
+    lens = _lens(options, session)
     entries, read = [], 0
     ds = open_dataset(dataset, "p")
     try:
@@ -414,7 +423,7 @@ def rectify_frames(spec, *, session, dataset, options, plan_part, start, stop):
                 demosaic=options.get("demosaic", "bilinear"), colour=options.get("colour", "raw"),
                 normalise_exposure=options.get("normalise_exposure", True),
                 reference=reference if i > ref_pos else None,
-                orientation_margin=options.get("orientation_margin", 0.05))
+                orientation_margin=options.get("orientation_margin", 0.05), lens=lens)
             if image is not None:
                 ds.write_image(v, l, image)
             entry.get("stats", {}).pop("seconds", None)    # the part holds results only (the journal has times)
@@ -454,7 +463,8 @@ def rectify_finish(spec, *, session, dataset, options, plan_part, frame_parts):
             atomic.write_npy(ref_file, plan["reference"])
         if processed:
             d = save_once(spec, ds, "rectification", lambda: finish_rectification(
-                ds, state, meta["unplaced"], processed, session, params, HolderSpec.from_dict(meta["holder"])))
+                ds, state, meta["unplaced"], processed, session, params, HolderSpec.from_dict(meta["holder"]),
+                _lens(options, session)))
             flagged = len(d.attrs.get("flagged", []))
         else:
             flagged = 0
@@ -476,12 +486,14 @@ def segment_scale(spec, *, dataset):
 
 def segment_block(spec, *, dataset, views, options, scale):
     """Features (Lab cumulative histograms, mean Lab, PCA window) of the images of a block of views."""
+    from ..core.masks import resolve_mask
     from ..core.segment import DEFAULT_RANGES, feature_block
     from ..core.store import open_dataset
     ds = open_dataset(dataset)
+    mask, _ = resolve_mask(ds, options.get("mask", "dataset"))
     arrays = feature_block(ds, views, bins=int(options["bins"]), ranges=options.get("ranges") or DEFAULT_RANGES,
                            window=options.get("window"), step=int(options["step"]), scale=float(scale),
-                           pca_window=options.get("pca_window"))
+                           pca_window=options.get("pca_window"), mask=mask)
     write_npz_part(spec, arrays)
     return {"bytes_read": len(views) * ds._view_bytes}
 
@@ -492,16 +504,19 @@ _SEGMENT_ONLY = ("energy", "eigen_power", "auto_method", "k_min", "k_max", "max_
 
 def segment_cluster(spec, *, dataset, options, scale, block_parts):
     """Stack the blocks' features, estimate D, cluster (K-means) and store the ``segmentation``."""
+    from ..core.masks import resolve_mask
     from ..core.segment import DEFAULT_RANGES, features_from_blocks, segment_features
     from ..core.store import open_dataset
     with open_dataset(dataset, "a") as ds:
+        mask, mask_source = resolve_mask(ds, options.get("mask", "dataset"))
         blocks = [read_part(p) for p in block_parts]
         df = features_from_blocks(blocks, (ds.n_views, ds.n_lights), (ds.height, ds.width),
                                   bins=int(options["bins"]), ranges=options.get("ranges") or DEFAULT_RANGES,
                                   window=options.get("window"), step=int(options["step"]), scale=float(scale),
                                   source=str(ds.path))
         d = save_once(spec, ds, "segmentation", lambda: segment_features(
-            ds, df, options["clusters"], pca_window=options.get("pca_window"), save=True,
+            ds, df, options["clusters"], pca_window=options.get("pca_window"), save=True, mask_source=mask_source,
+            mask_pixels=None if mask is None else int(mask.sum()),
             **{k: options[k] for k in _SEGMENT_ONLY if k in options}))
     a = d.attrs
     write_json_part(spec, {"version": d.version, "path": str(d.path), "clusters": a.get("clusters"),
@@ -510,12 +525,18 @@ def segment_cluster(spec, *, dataset, options, scale, block_parts):
 
 
 # --------------------------------------------------------------------------- reflectance fits
+def _fit_settings(settings):
+    return {k: v for k, v in settings.items() if k != "mask"}
+
+
 def fit_view_task(spec, *, dataset, kind, settings, view):
     """Fit one reflectance field (LM, PLM or PLM-C); the part holds the view's arrays and MAE curves."""
+    from ..core.masks import resolve_mask
     from ..core.models.reflectance.fitting import fit_dataset_view
     from ..core.store import open_dataset
     ds = open_dataset(dataset)
-    res = fit_dataset_view(ds, view, kind, settings)
+    mask, _ = resolve_mask(ds, settings.get("mask", "dataset"))
+    res = fit_dataset_view(ds, view, kind, _fit_settings(settings), mask)
     res.pop("lm_seconds", None)            # the one entry that depends on the machine
     write_npz_part(spec, res)
     return {"bytes_read": ds._view_bytes}
@@ -523,12 +544,15 @@ def fit_view_task(spec, *, dataset, kind, settings, view):
 
 def fit_save(spec, *, dataset, kind, settings, views, view_parts):
     """Stack the views' parts into the model and store it as a new version of ``model-<kind>``."""
+    from ..core.masks import resolve_mask
     from ..core.models.reflectance.fitting import assemble_model
     from ..core.store import open_dataset
     per_view = {int(v): read_part(p) for v, p in zip(views, view_parts)}
     with open_dataset(dataset, "a") as ds:
-        d = save_once(spec, ds, f"model-{kind}",
-                      lambda: assemble_model(ds, kind, [int(v) for v in views], per_view, settings, save=True))
+        mask, mask_source = resolve_mask(ds, settings.get("mask", "dataset"))
+        d = save_once(spec, ds, f"model-{kind}", lambda: assemble_model(
+            ds, kind, [int(v) for v in views], per_view, _fit_settings(settings), save=True, mask=mask,
+            mask_source=mask_source))
     write_json_part(spec, {"path": str(d.path), "version": d.version, "mae": d.attrs["mae"],
                            "mae_lm": d.attrs["mae_lm"]})
     return {}
@@ -591,7 +615,7 @@ def mrf_save(spec, *, dataset, options, prep_part, subspace_parts):
     with open_dataset(dataset, "a") as ds:
         d = save_once(spec, ds, product, lambda: assemble_btf_model(
             ds, prep, subs, n_levels=int(options["n_levels"]), orders=tuple(options["orders"]),
-            psis=tuple(options["psis"]), relight=options["relight"],
+            psis=tuple(options["psis"]), gmrf_radius=int(options["gmrf_radius"]), relight=options["relight"],
             relight_strength=float(options["relight_strength"]), seed=int(options["seed"]), save=True))
     write_json_part(spec, {"path": str(d.path), "version": d.version, "kind": d.attrs["kind"],
                            "subspaces": d.attrs["subspaces"]})

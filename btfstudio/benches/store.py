@@ -14,7 +14,9 @@ is written a view at a time (a shard is written whole; one image into an existin
 read-modify-write of the shard, timed as ``stream_image_write_ms``), and our store is timed writing a
 view at a time too (``ours.view_write_s``, :meth:`BTFDataset.write_reflectance_field`). ``decision``
 keeps whichever store is within 1.5x of the better on every access pattern (image, reflectance field,
-ABRDF, write of a view at a time) and says why.
+ABRDF, write of a view at a time) and says why. ``baseline`` is the sharded Zarr store and ``speedup``
+the smallest, over the four patterns, of its time over ours (below 1: Zarr is faster on that pattern);
+``speedups`` gives all four.
 """
 from __future__ import annotations
 
@@ -241,8 +243,7 @@ def run(args) -> dict:
         shutil.rmtree(tmp / "bench.btfd", ignore_errors=True)
         small = _bench_ours(tmp, views, lights, max(8, args.size // 4), 3, seed)
         shutil.rmtree(tmp / "bench.btfd", ignore_errors=True)
-        import os
-        out = {"load_avg_start": os.getloadavg()[0], "views": len(views), "lights": len(lights), "size": args.size,
+        out = {"views": len(views), "lights": len(lights), "size": args.size,
                "chunking": "one preallocated file, [view, tile_row, tile_col, light, 16, 16, 3] float32: a "
                            "reflectance field is one contiguous read, an ABRDF one contiguous read per view, an "
                            "image one read per 16x16 tile; no mmap, no decompression",
@@ -262,11 +263,14 @@ def run(args) -> dict:
                                                       (1, len(lights), 32, 32, 3), "tile")
         for k in ("image_ms", "reflectance_field_ms", "abrdf_ms", "write_s", "view_write_s"):
             out[k] = ours[k]
+        out["baseline"] = None
+        out["speedup"] = None
         if "zarr_sharded" in out:
+            from ._common import speedup
             z = out["zarr_sharded"]
-            out["baseline"] = "zarr v3 sharded (shard = view, inner chunk = 16x16 tile x all lights)"
-            out["speedup"] = {k: z[k] / ours[k] for k in PATTERNS}
-        out["load_avg_end"] = os.getloadavg()[0]
+            out["baseline"] = "Zarr v3 sharded: a shard per view, inner chunks of one 16x16 tile x all lights"
+            out["speedups"] = {k: speedup(z[k], ours[k], 3) for k in PATTERNS}
+            out["speedup"] = min(out["speedups"].values())
         out["peak_heap_mb"] = max(ours["heap_peak_write_mb"], ours["heap_peak_read_mb"])
         return out
     finally:

@@ -92,7 +92,7 @@ def test_batch_panel_runs_a_plan_live_and_shows_the_corrupt_source(qtbot, ctx, p
     assert p.grab().save(str(shot_path("batch_panel_large.png")))
     # a rerun resumes: nothing runs again but the corrupt source's check
     job = p.start()
-    qtbot.waitUntil(lambda: p.job is None, timeout=120000)
+    qtbot.waitUntil(lambda: not p.running() and p.job.is_finished, timeout=120000)
     assert p.report["tasks"]["ran"] == 0 and p.report["tasks"]["failed"] == 1
 
 
@@ -105,12 +105,12 @@ def test_batch_panel_cancel_keeps_finished_tasks(qtbot, ctx, plan_file, tmp_path
     p.start()
     qtbot.waitUntil(lambda: p.snapshot is not None and p.snapshot["done"] >= 4, timeout=120000)
     p.cancel()
-    qtbot.waitUntil(lambda: p.job is None, timeout=120000)
+    qtbot.waitUntil(lambda: not p.running() and p.job.is_finished, timeout=120000)
     assert p.report is None and "cancelled" in p.status_label.text()
     assert "cancelled" in {p.cell_state(m, c) for m in ("leather", "wood") for c in ("segment", "lm", "render")}
     done_before = sum(c["done"] for c in journal_counts(p.plan.workdir).values())
     p.start()
-    qtbot.waitUntil(lambda: p.job is None, timeout=240000)
+    qtbot.waitUntil(lambda: not p.running() and p.job.is_finished, timeout=240000)
     assert p.report["tasks"]["done_before"] >= done_before
     counts = journal_counts(p.plan.workdir)
     assert all(c["done"] <= 1 for c in counts.values())

@@ -2,8 +2,9 @@
 
 * Choose a plan (TOML, :mod:`btfstudio.batch.plan`) and where it runs: in this process, on N local
   worker processes (``local:N``) or on an existing dask scheduler (``tcp://HOST:PORT``); **Run**
-  starts :class:`btfstudio.batch.runner.BatchRun` in a background job (the job's bar shows all tasks;
-  **Cancel** stops it after the tasks in flight; a second run resumes: finished tasks are skipped).
+  starts :class:`btfstudio.batch.runner.BatchRun` as the panel's job (its bar shows the tasks done of the
+  tasks known; **Cancel** stops it after the tasks in flight; a second run resumes: finished tasks are
+  skipped).
 * The **grid** has one row per material and one column per stage (the source stage first: simulate,
   rectify, import or check). Each cell shows the state and the tasks done of the tasks known, coloured
   by state, and is updated live from the run's snapshot; a failed cell's tooltip, and the error list
@@ -17,11 +18,12 @@ from pathlib import Path
 
 from PySide6.QtCore import Qt, QTimer
 from PySide6.QtGui import QBrush, QColor
-from PySide6.QtWidgets import (QComboBox, QFileDialog, QGridLayout, QHBoxLayout, QHeaderView, QLabel, QLineEdit,
-                               QPlainTextEdit, QPushButton, QSpinBox, QTableWidget, QTableWidgetItem, QVBoxLayout)
+from PySide6.QtWidgets import (QFileDialog, QGridLayout, QHBoxLayout, QHeaderView, QLabel, QLineEdit, QPlainTextEdit,
+                               QPushButton, QTableWidget, QTableWidgetItem, QVBoxLayout)
 
 from ...batch import BatchRun, load_plan
-from ...core.errors import BTFStudioError, Cancelled
+from ...core.errors import BTFStudioError
+from ..forms import add_row, combo_box, spin_box
 from .base import Panel
 
 #: Cell colours by state.
@@ -48,7 +50,6 @@ class BatchPanel(Panel):
         super().__init__(ctx, parent)
         self.plan = None
         self.run_ = None
-        self.job = None
         self.report = None
         self.snapshot = None
         self.timer = QTimer(self)
@@ -69,18 +70,12 @@ class BatchPanel(Panel):
         form.addWidget(b, 0, 2)
 
         row = QHBoxLayout()
-        row.addWidget(QLabel("Run on"))
-        self.where_combo = QComboBox()
-        self.where_combo.setObjectName("where_combo")
-        self.where_combo.addItem("this process", "in-process")
-        self.where_combo.addItem("local workers", "local")
-        self.where_combo.addItem("a dask scheduler", "address")
+        self.where_combo = add_row(row, "Run on", combo_box(
+            [("in-process", "this process"), ("local", "local workers"), ("address", "a dask scheduler")],
+            tooltip="this process (all cores), N local worker processes (cores / N threads each), or an existing "
+                    "dask scheduler whose workers see the plan's paths", name="where_combo"))
         self.where_combo.currentIndexChanged.connect(self._where_changed)
-        row.addWidget(self.where_combo)
-        self.workers_spin = QSpinBox()
-        self.workers_spin.setRange(1, 256)
-        self.workers_spin.setValue(2)
-        self.workers_spin.setSuffix(" workers")
+        self.workers_spin = spin_box(1, 256, 2, suffix=" workers", tooltip="local worker processes (local:N)")
         row.addWidget(self.workers_spin)
         self.address_edit = QLineEdit("tcp://127.0.0.1:8786")
         self.address_edit.setPlaceholderText("tcp://HOST:PORT")
@@ -88,12 +83,9 @@ class BatchPanel(Panel):
         row.addStretch(1)
         self.run_button = QPushButton("Run")
         self.run_button.setObjectName("run_button")
+        self.run_button.setToolTip("run the plan; a rerun resumes (finished tasks are skipped)")
         self.run_button.clicked.connect(lambda: self.start())
         row.addWidget(self.run_button)
-        self.cancel_button = QPushButton("Cancel")
-        self.cancel_button.setEnabled(False)
-        self.cancel_button.clicked.connect(self.cancel)
-        row.addWidget(self.cancel_button)
 
         self.status_label = QLabel("No plan")
         self.status_label.setObjectName("status_label")
@@ -115,6 +107,7 @@ class BatchPanel(Panel):
         lay = QVBoxLayout(self)
         lay.addLayout(form)
         lay.addLayout(row)
+        lay.addWidget(self.job_bar())
         lay.addWidget(self.status_label)
         lay.addWidget(self.grid, 1)
         lay.addWidget(QLabel("Errors"))
@@ -122,6 +115,7 @@ class BatchPanel(Panel):
         self._where_changed()
         if self.plan_edit.text():
             self.load_plan()
+        self.update_controls()
 
     def _where_changed(self, *_):
         w = self.where_combo.currentData()
@@ -214,27 +208,25 @@ class BatchPanel(Panel):
     # ------------------------------------------------------------------ running
     def start(self):
         """Run the plan in a background job; returns the Job (None without a plan or while one runs)."""
-        if self.job is not None or (self.plan is None and not self.load_plan()):
-            return None
-        self.load_plan()            # re-read: the file may have changed
-        if self.plan is None:
+        if self.running() or not self.load_plan():      # (re-read: the file may have changed)
             return None
         self.report = None
         self.errors.clear()
         self.run_ = BatchRun(self.plan, self.scheduler())
-        self.job = self.submit(self.run_.run, title=f"Batch {Path(self.plan_edit.text()).name}",
-                               on_done=self._done, on_error=self._failed)
-        self.run_button.setEnabled(False)
-        self.cancel_button.setEnabled(True)
+        job = self.run_job(self.run_.run, title=f"Batch {Path(self.plan_edit.text()).name}", done=self._done,
+                           failed=self._failed, cancelled=self._cancelled, what="Batch")
         self.status_label.setText(f"running on {self.scheduler() or 'this process'}…")
         self.timer.start()
-        return self.job
+        return job
 
     def cancel(self) -> None:
-        if self.job is not None:
-            self.job.cancel()
-            self.cancel_button.setEnabled(False)
+        """Stop after the tasks in flight (the finished ones are kept: Run resumes)."""
+        if self.running():
+            self.cancel_job()
             self.status_label.setText("cancelling after the tasks in flight…")
+
+    def update_controls(self) -> None:
+        self.run_button.setEnabled(self.plan is not None and not self.running())
 
     def refresh(self) -> None:
         """Show the run's latest snapshot in the grid."""
@@ -253,16 +245,13 @@ class BatchPanel(Panel):
         text = "\n".join(errs)
         if text != self.errors.toPlainText():
             self.errors.setPlainText(text)
-        if self.job is not None:
+        if self.running():
             self.status_label.setText(f"running on {self.scheduler() or 'this process'}: {snap['done']}/{snap['total']} "
                                       f"tasks known, {snap['elapsed']:.1f} s")
 
     def _finish(self) -> None:
         self.timer.stop()
         self.refresh()
-        self.job = None
-        self.run_button.setEnabled(True)
-        self.cancel_button.setEnabled(False)
 
     def _done(self, report) -> None:
         self.report = report
@@ -278,15 +267,15 @@ class BatchPanel(Panel):
 
     def _failed(self, exc) -> None:
         self._finish()
-        if isinstance(exc, Cancelled):
-            self.status_label.setText("<b>cancelled</b>: finished tasks are kept; Run again to resume")
-        else:
-            self.status_label.setText(f"<b>batch failed:</b> {exc}")
+        self.status_label.setText(f"<b>batch failed:</b> {exc}")
+
+    def _cancelled(self, exc) -> None:
+        self._finish()
+        self.status_label.setText("<b>cancelled</b>: finished tasks are kept; Run again to resume")
 
     def shutdown(self) -> None:
         self.timer.stop()
-        if self.job is not None:
-            self.job.cancel()
+        self.cancel_job()
 
 
 PANEL = BatchPanel

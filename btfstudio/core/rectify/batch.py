@@ -79,7 +79,7 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
                     flat=None, dark=None, normalise_exposure: bool = True, demosaic: str = "bilinear",
                     colour: str = "raw", direction_tol_deg: float = 1.0, dtype: str = "float32",
                     keep_images: int = 0, progress=None, save_every: int = 8,
-                    orientation_margin: float = 0.05) -> dict:
+                    orientation_margin: float = 0.05, lens="session") -> dict:
     """Rectify frame records into the dataset ``out`` (created, or opened to continue).
 
     Parameters
@@ -108,6 +108,10 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
         this much (normalised cross-correlation), else the frame is flagged ``orientation``.
     keep_images : int
         Return this many (raw, rectified) previews per status in the summary (for reports and the GUI).
+    lens : LensModel, path, 'session' or None
+        Lens distortion undone before the homography (:mod:`btfstudio.core.rectify.lens`): a model, a rig
+        TOML/JSON file with a ``[lens]`` table, or 'session' (default): the ``[lens]`` table of the session's
+        ``rig.toml`` when it has one. None: no undistortion.
     progress : Progress, optional
 
     Returns
@@ -124,6 +128,11 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
         records, root, out, params=params, spec=spec, views=views, lights=lights, material=material,
         normalise_exposure=normalise_exposure, dtype=dtype, direction_tol_deg=direction_tol_deg)
     state_path = out / STATE_FILE
+    try:
+        lens = resolve_lens(lens, root)
+    except BaseException:
+        ds.close()
+        raise
     if flat is not None and not isinstance(flat, np.ndarray):
         flat = load_flat_field(flat, demosaic=demosaic, colour=colour)
     if dark is not None and not isinstance(dark, np.ndarray):
@@ -142,7 +151,7 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
             entry, image, res, img = rectify_record(rec, root, (v, l), k, params=params, spec=spec, flat=flat,
                                                     dark=dark, demosaic=demosaic, colour=colour,
                                                     normalise_exposure=normalise_exposure, reference=reference,
-                                                    orientation_margin=orientation_margin)
+                                                    orientation_margin=orientation_margin, lens=lens)
             if image is not None:
                 ds.write_image(v, l, image)
             if res is not None:
@@ -168,13 +177,28 @@ def rectify_records(records, root, out, *, params: RectifyParams = RectifyParams
     if progress is not None:
         progress.update(len(todo), max(1, len(todo)), "done")
 
-    summary = finish_rectification(ds, state, unplaced, processed, root, params, spec)
+    summary = finish_rectification(ds, state, unplaced, processed, root, params, spec, lens)
     summary.update(frames=len(records), processed=processed, skipped=skipped,
                    seconds=time.perf_counter() - t_start, dataset=str(out), state=str(state_path))
     ds.close()
     if keep_images:
         summary["previews"] = previews
     return summary
+
+
+def resolve_lens(lens, root):
+    """The :class:`~.lens.LensModel` of a ``lens`` argument: a model, a rig TOML/JSON file with a ``[lens]``
+    table, 'session' (the ``[lens]`` of the session's ``rig.toml`` when it has one) or None."""
+    from .lens import LensModel, load_lens
+    root = Path(root)
+    if isinstance(lens, str) and lens == "session":
+        return load_lens(root / "rig.toml") if (root / "rig.toml").exists() else None
+    if lens is not None and not isinstance(lens, LensModel):
+        src_lens = lens
+        lens = load_lens(lens)
+        if lens is None:
+            raise InputError(src_lens, "a rig file with a [lens] table (btfstudio calibrate lens --rig)", "no [lens]")
+    return lens
 
 
 def prepare_rectification(records, root, out, *, params: RectifyParams, spec: HolderSpec | None = None,
@@ -268,10 +292,11 @@ def record_entry(state: dict, rec: dict, entry: dict) -> None:
 
 
 def finish_rectification(ds, state: dict, unplaced: list, processed: int, root, params: RectifyParams,
-                         spec: HolderSpec) -> dict:
+                         spec: HolderSpec, lens=None) -> dict:
     """Summarise a run and, when it processed frames, store the ``rectification`` product (per-slot
-    homographies, residuals, flags) and a provenance step. Returns the summary."""
+    homographies, residuals, flags, the lens) and a provenance step. Returns the summary."""
     summary = _summarise(ds, state, unplaced)
+    summary["lens"] = None if lens is None else {"source": lens.source, "rms_px": lens.to_dict()["rms_px"]}
     # derived product with the per-slot geometry and flags
     V, L = ds.n_views, ds.n_lights
     Hs = np.full((V, L, 3, 3), np.nan)
@@ -292,11 +317,14 @@ def finish_rectification(ds, state: dict, unplaced: list, processed: int, root, 
             else:
                 flagbits[v, l] |= 1 << len(FLAG_NAMES)
     if processed:
-        ds.save_derived("rectification", {"homography": Hs, "residual_rmse_px": resid,
+        summary["paths"] = {"rectification": None}
+        d_rect = ds.save_derived("rectification", {"homography": Hs, "residual_rmse_px": resid,
                                           "registration_estimate_px": reg, "flags": flagbits},
                         attrs={"flag_bits": list(FLAG_NAMES) + ["other"], "flagged": summary["flagged"],
-                               "stats": summary["stats"], "holder": spec.to_dict(), "params": params.to_dict()},
+                               "stats": summary["stats"], "holder": spec.to_dict(), "params": params.to_dict(),
+                               "lens": None if lens is None else lens.to_dict()},
                         provenance=provenance_step("rectify", params.to_dict(), [str(root)]))
+        summary["paths"]["rectification"] = str(d_rect.path)
         ds.add_provenance(provenance_step("rectify", {**params.to_dict(), "processed": processed},
                                           [str(root)]))
     return summary
@@ -304,12 +332,13 @@ def finish_rectification(ds, state: dict, unplaced: list, processed: int, root, 
 
 def rectify_record(rec, root, slot, key, *, params: RectifyParams, spec: HolderSpec, flat=None, dark=None,
                    demosaic: str = "bilinear", colour: str = "raw", normalise_exposure: bool = True,
-                   reference=None, orientation_margin: float = 0.05):
+                   reference=None, orientation_margin: float = 0.05, lens=None):
     """Decode and rectify one frame record into its (view, light) ``slot``: the unit of work of
     :func:`rectify_records` and of a batch task (a range of frames).
 
     ``reference`` is the orientation thumbnail of the first good frame (None while there is none: this
-    frame then defines the orientation). ``flat`` and ``dark`` are arrays (or None).
+    frame then defines the orientation). ``flat`` and ``dark`` are arrays (or None); ``lens`` a
+    :class:`~.lens.LensModel` or None (see :func:`resolve_lens`).
 
     Returns ``(entry, image, res, raw)``: the state entry of the frame, the image to write (already
     divided by exposure × gain; None when the frame is flagged or unreadable), the
@@ -332,7 +361,7 @@ def rectify_record(rec, root, slot, key, *, params: RectifyParams, spec: HolderS
     hint = None
     if rec.get("nominal_homography") is not None:
         hint = np.asarray(rec["nominal_homography"], float)
-    res = rectify_frame(img, spec=spec, params=params, saturated=fr.saturated, hint_H=hint)
+    res = rectify_frame(img, spec=spec, params=params, saturated=fr.saturated, hint_H=hint, lens=lens)
     if res.ok and res.method == "hough":
         if reference is None:
             res.stats["orientation"] = ("from the nominal homography" if hint is not None else

@@ -61,6 +61,9 @@ class ProbabilisticBTFModel:
     range_tiles: np.ndarray | None    # (T, t, t) seamless range-map tiles, pixel units
     attrs: dict = field(default_factory=dict)
     path: Path | None = None
+    #: the settings :func:`fit_btf_model` used (not stored; empty for a loaded model): what
+    #: :func:`save_btf_model` needs to refit a subspace whose kind was edited
+    fit_settings: dict = field(default_factory=dict, repr=False)
     _cache: ArrayLRU = field(default_factory=lambda: ArrayLRU(SUBSPACE_CACHE_BYTES), repr=False)
 
     @property
@@ -222,8 +225,8 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
             report(progress, 0.1 + 0.9 * k / D, 1, f"subspace {k + 1}/{D} ({prep['kinds'][k]})")
             subs.append(fit_btf_subspace(ds, prep, k, n_levels=n_levels, orders=orders, psis=psis,
                                          gmrf_radius=gmrf_radius, seed=seed))
-        model = assemble_btf_model(ds, prep, subs, n_levels=n_levels, orders=orders, psis=psis, relight=relight,
-                                   relight_strength=relight_strength, seed=seed, save=save,
+        model = assemble_btf_model(ds, prep, subs, n_levels=n_levels, orders=orders, psis=psis, gmrf_radius=gmrf_radius,
+                                   relight=relight, relight_strength=relight_strength, seed=seed, save=save,
                                    fit_seconds=time.perf_counter() - t0)
         report(progress, 1, 1, "done")
         return model
@@ -260,21 +263,23 @@ def prepare_btf_model(ds, kind="car2d", *, range_tile: int = 64, range_tiles: in
             "segmentation_version": int(seg_d.version), "tile": tile, "range": rm_ref}
 
 
+def _settings(n_levels, orders, psis, gmrf_radius, seed) -> dict:
+    return {"n_levels": n_levels, "orders": tuple(orders), "psis": tuple(psis), "gmrf_radius": gmrf_radius,
+            "seed": seed}
+
+
 def fit_btf_subspace(ds, prep: dict, k: int, *, n_levels: int = 3, orders=(1, 2, 3), psis=(1.0,),
                      gmrf_radius: int = 3, seed: int = 0) -> SubspaceModel:
     """Fit the model of subspace ``k`` to its representative image (one image read)."""
-    v, l = (int(x) for x in prep["representatives"][k])
-    img = ds.read_image(v, l)
-    return fit_subspace(img, prep["kinds"][k], n_levels, orders=orders, psis=psis, gmrf_radius=gmrf_radius,
-                        seed=seed + k)
+    return _fit_one(ds, prep["representatives"][k], prep["kinds"][k], k,
+                    _settings(n_levels, orders, psis, gmrf_radius, seed))
 
 
 def assemble_btf_model(ds, prep: dict, subspaces, *, n_levels: int = 3, orders=(1, 2, 3), psis=(1.0,),
-                       relight: str = "bump", relight_strength: float = 1.0, seed: int = 0, save: bool = True,
-                       fit_seconds: float = 0.0) -> ProbabilisticBTFModel:
+                       gmrf_radius: int = 3, relight: str = "bump", relight_strength: float = 1.0, seed: int = 0,
+                       save: bool = True, fit_seconds: float = 0.0) -> ProbabilisticBTFModel:
     """The model of the fitted ``subspaces`` (:class:`SubspaceModel` s, in subspace order), stored as a new
     version of ``model-<kind>`` when ``save``."""
-    from ...store import provenance_step
     from ... import segment as sg
     seg, _ = sg.load_segmentation(ds, prep["segmentation_version"])
     kinds = list(prep["kinds"])
@@ -287,15 +292,105 @@ def assemble_btf_model(ds, prep: dict, subspaces, *, n_levels: int = 3, orders=(
              "representatives": np.asarray(prep["representatives"]).tolist(), "fit_seconds": round(fit_seconds, 3),
              "raw_bytes_8bit": raw_size_bytes(ds.n_views, ds.n_lights, ds.height, ds.width)}
     model = ProbabilisticBTFModel(kinds, list(subspaces), seg.index.astype(np.int64), ds.views.angles_deg,
-                                  ds.lights.angles_deg, prep["tile"], attrs)
+                                  ds.lights.angles_deg, prep["tile"], attrs,
+                                  fit_settings=_settings(n_levels, orders, psis, gmrf_radius, seed))
     if save:
-        name = f"model-{attrs['kind']}"
-        prov = [provenance_step(f"fit {attrs['kind']}", {k: attrs[k] for k in ("kinds", "n_levels", "orders",
-                                "psis", "relight")} | {"seed": seed}, inputs=[str(ds.path)])]
-        d = ds.save_derived(name, model.to_arrays(), attrs, prov)
-        _record_model_bytes(d.path, attrs)
-        model.path = d.path
+        _store(ds, model, seed)
     return model
+
+
+def _fit_one(ds, representative, kind: str, k: int, settings: dict) -> SubspaceModel:
+    """The model of subspace ``k``: ``kind`` fitted to its representative image (seed + k)."""
+    v, l = (int(x) for x in representative)
+    img = ds.read_image(v, l)
+    return fit_subspace(img, kind, settings["n_levels"], orders=settings["orders"], psis=settings["psis"],
+                        gmrf_radius=settings["gmrf_radius"], seed=settings["seed"] + k)
+
+
+def _store(ds, model: ProbabilisticBTFModel, seed: int) -> None:
+    """Store ``model`` as a new version of ``model-<kind>`` (provenance, exact size on disk); sets its path."""
+    from ...store import provenance_step
+    attrs = model.attrs
+    name = f"model-{attrs['kind']}"
+    prov = [provenance_step(f"fit {attrs['kind']}", {k: attrs[k] for k in ("kinds", "n_levels", "orders",
+                            "psis", "relight")} | {"seed": seed}, inputs=[str(ds.path)])]
+    d = ds.save_derived(name, model.to_arrays(), attrs, prov)
+    _record_model_bytes(d.path, attrs)
+    model.path = d.path
+
+
+def save_btf_model(dataset, model: ProbabilisticBTFModel, kinds=None, *, progress=None) -> ProbabilisticBTFModel:
+    """Store a fitted (preview) model as a new version of the dataset's ``model-<kind>``; returns the stored model.
+
+    ``kinds`` (one per subspace, default: the model's) may differ from the model's for some subspaces (the
+    kinds edited after the preview): only those subspaces are fitted again, with the settings of the fit
+    that made ``model`` (:attr:`ProbabilisticBTFModel.fit_settings`), and the others are stored as they are,
+    which is what fitting the whole model again with these kinds gives (the fit is deterministic), without
+    redoing it. ``model`` itself is not changed. A model without fit settings (loaded from disk) can be
+    stored only with its own kinds.
+    """
+    from ...store import open_dataset
+    kinds = list(model.kinds) if kinds is None else ([kinds] * model.n_subspaces if isinstance(kinds, str)
+                                                     else list(kinds))
+    if len(kinds) != model.n_subspaces:
+        raise InputError("model kinds", f"one kind or {model.n_subspaces} kinds (one per subspace)", f"{len(kinds)}")
+    for k in kinds:
+        if k not in KINDS:
+            raise InputError("model kind", f"one of {KINDS}", repr(k))
+    changed = [k for k in range(model.n_subspaces) if kinds[k] != model.kinds[k]]
+    settings = model.fit_settings
+    if changed and not settings:
+        raise InputError("model kinds", "the kinds of the fitted model (a loaded model has no fit settings to "
+                         "refit a subspace with)", f"kinds changed for subspaces {changed}")
+    own = not hasattr(dataset, "read_image")
+    ds = open_dataset(dataset, "a") if own else dataset
+    try:
+        reps = model.attrs.get("representatives") or []
+        subs = list(model.subspaces)
+        notes = [n for n in model.attrs.get("notes", []) if int(n.split(":", 1)[0].split()[-1]) not in changed]
+        for i, k in enumerate(changed):
+            report(progress, i, len(changed), f"subspace {k + 1} ({kinds[k]})")
+            subs[k] = _fit_one(ds, reps[k], kinds[k], k, settings)
+            notes += [f"subspace {k}: {n}" for n in subs[k].notes]
+        notes.sort(key=lambda n: int(n.split(":", 1)[0].split()[-1]))
+        attrs = dict(model.attrs)
+        attrs.update({"kind": kinds[0] if len(set(kinds)) == 1 else "mrf", "kinds": kinds, "notes": notes})
+        attrs.pop("model_bytes", None)
+        attrs.pop("compression", None)
+        out = ProbabilisticBTFModel(kinds, subs, model.index, model.views, model.lights, model.range_tiles, attrs,
+                                    fit_settings=dict(settings))
+        if not changed:
+            out._cache = model._cache          # the same subspace models: their syntheses stay valid
+        _store(ds, out, int(settings.get("seed", 0)))
+        report(progress, 1, 1, "stored")
+        return out
+    finally:
+        if own:
+            ds.close()
+
+
+def synthesize_subspaces(model: ProbabilisticBTFModel, size, seed: int = 0, relight: bool = False,
+                         progress=None) -> list:
+    """Synthesis of every subspace of ``model`` at ``size`` (the Models panel's gallery).
+
+    Without ``relight`` the smooth subspace images (:meth:`ProbabilisticBTFModel.subspace_image`, RGB); with
+    it the full render for each representative's (view, light) with the model's range-map filter.
+    """
+    out = []
+    reps = model.attrs.get("representatives") or []
+    D = model.n_subspaces
+    for k in range(D):
+        report(progress, k, D, f"synthesis of subspace {k + 1}/{D}")
+        if relight and k < len(reps):
+            v, l = (int(x) for x in reps[k])
+            tv, pv = model.views[v]
+            tl, pl = model.lights[l]
+            out.append(model.render(tl, pl, tv, pv, size, seed=seed))
+        else:
+            s = model.subspace_image(k, tuple(size), seed)
+            out.append(s if s.shape[2] == 3 else np.repeat(s, 3, axis=2))
+    report(progress, D, D, "done")
+    return out
 
 
 def _record_model_bytes(folder: Path, attrs: dict) -> None:
