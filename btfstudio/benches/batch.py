@@ -10,8 +10,12 @@ default), each in a fresh work folder, all in this one run:
 * ``speedup``: the same plan on one worker with one thread (the baseline) and on two workers with one
   thread each, on clusters started and warmed up (imports, numba caches) before the clock starts:
   ``speedup_2_workers`` = baseline seconds / two-worker seconds. The machine's load average is given
-  at the start and end: on a shared 2-core machine other work takes cores from the two workers, so
-  the figure is a floor; rerun the bench on a quiet machine (``--parts speedup``);
+  at the start and end: on a shared 2-core machine other work takes cores from the two workers (and
+  with the kernel's autogroup scheduling every process of one session, both workers included, shares
+  one session's slice), so the figure is a floor; rerun the bench on a quiet machine (``--parts
+  speedup``). ``task_seconds_*`` sum the tasks' own times (their sum doubles when two workers share one
+  core's worth of CPU), and ``schedule_bound_2_workers`` says what the plan's structure allows with free
+  cores (from the one-worker run's task costs: :func:`schedule_bound`);
 * ``kill``: two workers, one SIGKILLed in mid-task at a random moment (seeded by ``--seed``): the run
   completes and ``worker_kill_identical`` compares its products with the reference;
 * ``client``: the ``btfstudio batch --scheduler local:2`` command SIGKILLed after a random share of its
@@ -152,6 +156,25 @@ def cost_table(costs) -> dict:
                      "peak_rss_growth_mb_max": round(max(d["rss"]), 1),
                      "bytes_read_mean": int(sum(d["read"]) / n), "bytes_written_mean": int(sum(d["written"]) / n)}
     return table
+
+
+def schedule_bound(costs, workers: int = 2) -> dict:
+    """What the plan's structure allows on ``workers`` one-thread workers with free cores, from the task
+    costs of the one-worker run: T1 (all task seconds), T∞ (the longest material's chain: its stages one
+    after the other, each phase as long as its longest task), the ideal speedup T1 / max(T1/W, T∞) and
+    the one greedy list scheduling guarantees, T1 / (T1/W + T∞) (Graham). Independent of the load."""
+    t1 = sum(c["seconds"] for c in costs)
+    chains: dict = {}
+    for c in costs:
+        m = c["task"].split("/", 1)[0]
+        key = (c["stage"], c["fn"])
+        chains.setdefault(m, {})
+        chains[m][key] = max(chains[m].get(key, 0.0), c["seconds"])
+    tinf = max((sum(v.values()) for v in chains.values()), default=0.0)
+    w = max(1, int(workers))
+    return {"t1_task_seconds": round(t1, 2), "t_inf_seconds": round(tinf, 2),
+            "ideal_speedup": round(t1 / max(t1 / w, tinf), 3) if t1 else None,
+            "list_scheduling_speedup_at_least": round(t1 / (t1 / w + tinf), 3) if t1 else None}
 
 
 def _probe_fits(dataset, kinds, views) -> dict:
@@ -311,6 +334,9 @@ def run(args) -> dict:
             out["speedup_2_workers"] = round(one["seconds"] / two["seconds"], 3)
             out["speedup"] = out["speedup_2_workers"]
             out["target_speedup_2_workers"] = 1.7
+            out["schedule_bound_2_workers"] = schedule_bound(one["costs"], 2)
+            out["task_seconds_1_worker"] = round(sum(c["seconds"] for c in one["costs"]), 2)
+            out["task_seconds_2_workers"] = round(sum(c["seconds"] for c in two["costs"]), 2)
             if ref is not None:
                 out["seconds_in_process"] = round(ref["seconds"], 2)
         if "client" in parts:
