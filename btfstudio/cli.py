@@ -38,7 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def add_json_flag(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--json", action="store_true", help="print one JSON object as the last stdout line")
+    """``--json`` (kept for callers of this name; the commands use :func:`btfstudio.commands._options.add_json`)."""
+    from .commands._options import add_json
+    add_json(p)
 
 
 def has_display() -> bool:
@@ -48,6 +50,7 @@ def has_display() -> bool:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args._argv = list(argv) if argv is not None else sys.argv[1:]   # for --quality (commands/_quality.py)
     if args.command is None:
         if has_display():
             from .app.main import run_app

@@ -50,6 +50,7 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from ..core.errors import InputError
+from ..core.options import as_dict
 
 #: Stages a plan may list, in the order they run for a material (the source stage comes first).
 STAGES = ("segment", "lm", "plm", "plmc", "mrf", "render")
@@ -267,6 +268,11 @@ def _source(s, base: Path, where: str) -> Source:
     return src
 
 
+def _plain(v):
+    """An option's default as plan (TOML/JSON) data: tuples become lists."""
+    return [_plain(x) for x in v] if isinstance(v, (tuple, list)) else v
+
+
 def _mask_option(mask, base: Path):
     """A mask option: 'dataset' (the dataset's stored mask, if any), 'none', or a mask file (made absolute)."""
     if mask is None or mask in ("dataset", "none"):
@@ -290,9 +296,9 @@ def check_stage_options(stage: str, opts: dict, where: str, base: Path = Path(".
         mask = opts.pop("mask", "dataset")
         return dict(settings_for(stage, **opts), mask=_mask_option(mask, base))
     if stage == "segment":
+        from ..core.segment.options import SegmentOptions
         only(_SEGMENT_KEYS)
-        out = {"clusters": "auto", "bins": 256, "window": None, "step": 1, "scale": "auto", "pca_window": 20,
-               "mask": "dataset"}
+        out = {k: _plain(v) for k, v in as_dict(SegmentOptions()).items() if k in _SEGMENT_KEYS}
         out.update(opts)
         out["mask"] = _mask_option(out["mask"], base)
         c = out["clusters"]
@@ -302,10 +308,9 @@ def check_stage_options(stage: str, opts: dict, where: str, base: Path = Path(".
             raise InputError(where, "scale 'auto' or a number", repr(out["scale"]))
         return out
     if stage == "mrf":
+        from ..core.models.mrf.options import MRFOptions
         only(_MRF_KEYS)
-        out = {"kind": "car2d", "n_levels": 3, "orders": [1, 2, 3], "psis": [1.0], "gmrf_radius": 3,
-               "range_tile": 64, "range_tiles": 4, "tiling_method": "dp", "relight": "bump",
-               "relight_strength": 1.0, "seed": 0}
+        out = {"kind": "car2d", **{k: _plain(v) for k, v in as_dict(MRFOptions()).items()}}
         out.update(opts)
         if out["kind"] not in MRF_KINDS:
             raise InputError(where, f"kind among {', '.join(MRF_KINDS)}", repr(out["kind"]))
@@ -331,7 +336,7 @@ def check_stage_options(stage: str, opts: dict, where: str, base: Path = Path(".
         only(_IMPORT_KEYS)
         return opts
     if stage == "rectify":
-        from ..core.rectify.frame import RectifyParams
+        from ..core.rectify.options import RectifyParams
         keys = tuple(f.name for f in fields(RectifyParams)) + _RECTIFY_EXTRA
         only(keys)
         for k in ("flat", "dark"):

@@ -338,7 +338,7 @@ def import_source(spec, *, src, dataset, format=None, options=None):
 
 # --------------------------------------------------------------------------- rectification
 def _rectify_setup(options):
-    from ..core.rectify.frame import RectifyParams
+    from ..core.rectify.options import RectifyParams
     rp = {k: options[k] for k in RectifyParams.__dataclass_fields__ if k in options}
     return RectifyParams(**rp).check()
 
@@ -498,8 +498,14 @@ def segment_block(spec, *, dataset, views, options, scale):
     return {"bytes_read": len(views) * ds._view_bytes}
 
 
-_SEGMENT_ONLY = ("energy", "eigen_power", "auto_method", "k_min", "k_max", "max_size", "variance_fraction", "seed",
-                 "n_init", "max_iter")
+_SEGMENT_ONLY = ("clusters", "pca_window", "energy", "eigen_power", "auto_method", "k_min", "k_max", "max_size",
+                 "variance_fraction", "seed", "n_init", "max_iter")
+
+
+def _segment_options(options: dict):
+    """The :class:`~btfstudio.core.segment.options.SegmentOptions` of the clustering from a segment stage's options."""
+    from ..core.segment.options import SegmentOptions
+    return SegmentOptions(**{k: options[k] for k in _SEGMENT_ONLY if k in options})
 
 
 def segment_cluster(spec, *, dataset, options, scale, block_parts):
@@ -515,9 +521,8 @@ def segment_cluster(spec, *, dataset, options, scale, block_parts):
                                   window=options.get("window"), step=int(options["step"]), scale=float(scale),
                                   source=str(ds.path))
         d = save_once(spec, ds, "segmentation", lambda: segment_features(
-            ds, df, options["clusters"], pca_window=options.get("pca_window"), save=True, mask_source=mask_source,
-            mask_pixels=None if mask is None else int(mask.sum()),
-            **{k: options[k] for k in _SEGMENT_ONLY if k in options}))
+            ds, df, _segment_options(options), save=True, mask_source=mask_source,
+            mask_pixels=None if mask is None else int(mask.sum())))
     a = d.attrs
     write_json_part(spec, {"version": d.version, "path": str(d.path), "clusters": a.get("clusters"),
                            "clusters_pca": a.get("clusters_pca"), "clusters_split": a.get("clusters_split")})
@@ -563,14 +568,20 @@ def _mrf_kind(options):
     return options.get("kinds") or options["kind"]
 
 
+def _mrf_options(options: dict):
+    """The :class:`~btfstudio.core.models.mrf.options.MRFOptions` of an mrf stage's options (lists as tuples)."""
+    from dataclasses import fields
+    from ..core.models.mrf.options import MRFOptions
+    return MRFOptions(**{f.name: tuple(options[f.name]) if isinstance(options[f.name], list) else options[f.name]
+                         for f in fields(MRFOptions) if f.name in options})
+
+
 def mrf_prepare(spec, *, dataset, options):
     """Segmentation (made when the dataset has none), range map (estimated when none) and its tiles."""
     from ..core.models.mrf.model import prepare_btf_model
     from ..core.store import open_dataset
     with open_dataset(dataset, "a") as ds:
-        prep = prepare_btf_model(ds, _mrf_kind(options), range_tile=int(options["range_tile"]),
-                                 range_tiles=int(options["range_tiles"]), tiling_method=options["tiling_method"],
-                                 seed=int(options["seed"]))
+        prep = prepare_btf_model(ds, _mrf_kind(options), options=_mrf_options(options))
     arrays = {"representatives": prep["representatives"]}
     if prep["tile"] is not None:
         arrays["tile"] = prep["tile"]
@@ -591,9 +602,7 @@ def mrf_subspace(spec, *, dataset, options, prep_part, subspace):
     from ..core.store import open_dataset
     ds = open_dataset(dataset)
     prep = _prep_from_part(read_part(prep_part))
-    s = fit_btf_subspace(ds, prep, subspace, n_levels=int(options["n_levels"]), orders=tuple(options["orders"]),
-                         psis=tuple(options["psis"]), gmrf_radius=int(options["gmrf_radius"]),
-                         seed=int(options["seed"]))
+    s = fit_btf_subspace(ds, prep, subspace, options=_mrf_options(options))
     write_npz_part(spec, {"pack": s.pack()}, {"notes": list(s.notes)})
     return {"bytes_read": ds.image_bytes}
 
@@ -613,10 +622,8 @@ def mrf_save(spec, *, dataset, options, prep_part, subspace_parts):
     kinds = prep["kinds"]
     product = f"model-{kinds[0] if len(set(kinds)) == 1 else 'mrf'}"
     with open_dataset(dataset, "a") as ds:
-        d = save_once(spec, ds, product, lambda: assemble_btf_model(
-            ds, prep, subs, n_levels=int(options["n_levels"]), orders=tuple(options["orders"]),
-            psis=tuple(options["psis"]), gmrf_radius=int(options["gmrf_radius"]), relight=options["relight"],
-            relight_strength=float(options["relight_strength"]), seed=int(options["seed"]), save=True))
+        d = save_once(spec, ds, product, lambda: assemble_btf_model(ds, prep, subs, options=_mrf_options(options),
+                                                                    save=True))
     write_json_part(spec, {"path": str(d.path), "version": d.version, "kind": d.attrs["kind"],
                            "subspaces": d.attrs["subspaces"]})
     return {}

@@ -25,15 +25,15 @@ def add_scheduler_flag(p) -> None:
 
 
 def register(sub):
-    from ..cli import add_json_flag
+    from . import _options as O
     p = sub.add_parser("batch", help="run a batch plan (materials × stages) in process or on a dask cluster",
                        description="Run the stages of a plan (TOML: [[sources]] and [stages.*]) for every "
                                    "material. Resumable: a rerun skips every finished task. See docs/batch.md.")
     p.add_argument("plan", help="the plan (TOML)")
     add_scheduler_flag(p)
     p.add_argument("--workdir", default=None, help="override the plan's work folder")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
-    add_json_flag(p)
+    O.add_quiet(p)
+    O.add_json(p)
     p.set_defaults(func=run)
 
 

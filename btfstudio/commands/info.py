@@ -6,14 +6,14 @@ import json
 from pathlib import Path
 
 from ..core.errors import InputError
+from . import _options as O
 
 
 def register(sub):
-    from ..cli import add_json_flag
     p = sub.add_parser("info", help="describe a dataset, capture session, model, or a UTIA/UBO2003/UBO2014/"
                                     "photometric-stereo source before import")
     p.add_argument("path")
-    add_json_flag(p)
+    O.add_json(p)
     p.set_defaults(func=run)
 
 
@@ -38,7 +38,7 @@ def describers() -> list:
     """The (predicate, describe) pairs of the folder kinds besides datasets, tried in this order: capture
     sessions, then stored models. Listed here, explicitly: no module registers itself by being imported."""
     from ..core.models.describe import describe_model, is_model_folder
-    from ..hardware.capture import describe_session, is_session
+    from ..core.rectify.session import describe_session, is_session
     return [(is_session, describe_session), (is_model_folder, describe_model)]
 
 

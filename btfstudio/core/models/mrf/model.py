@@ -44,6 +44,8 @@ from ...errors import DatasetError, InputError, NumericalWarning
 from ...geometry import HemisphereTriangulation, pair_weights, sph_to_vec_deg
 from ...progress import report
 from ...lru import ArrayLRU
+from ...options import resolve
+from .options import MRFOptions
 from .relight import bump_filter, displacement_filter
 from .subspace import KINDS, SubspaceModel, fit_subspace
 
@@ -61,9 +63,9 @@ class ProbabilisticBTFModel:
     range_tiles: np.ndarray | None    # (T, t, t) seamless range-map tiles, pixel units
     attrs: dict = field(default_factory=dict)
     path: Path | None = None
-    #: the settings :func:`fit_btf_model` used (not stored; empty for a loaded model): what
+    #: the options :func:`fit_btf_model` used (not stored; None for a loaded model): what
     #: :func:`save_btf_model` needs to refit a subspace whose kind was edited
-    fit_settings: dict = field(default_factory=dict, repr=False)
+    fit_options: MRFOptions | None = field(default=None, repr=False)
     _cache: ArrayLRU = field(default_factory=lambda: ArrayLRU(SUBSPACE_CACHE_BYTES), repr=False)
 
     @property
@@ -201,33 +203,31 @@ def _segmentation(ds, progress=None):
     return sg.load_segmentation(ds)
 
 
-def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3), psis=(1.0,),
-                  gmrf_radius: int = 3, range_tile: int = 64, range_tiles: int = 4, tiling_method: str = "dp",
-                  relight: str = "bump", relight_strength: float = 1.0, seed: int = 0, save: bool = True,
-                  progress=None) -> ProbabilisticBTFModel:
+def fit_btf_model(dataset, kind="car2d", *, options: MRFOptions | None = None, save: bool = True, progress=None,
+                  **overrides) -> ProbabilisticBTFModel:
     """Fit the probabilistic BTF model to a dataset (a path or an open :class:`BTFDataset`).
 
-    ``kind`` is one of ``car2d``, ``car3d``, ``gmrf`` or a list with one kind per subspace. The work is
-    :func:`prepare_btf_model` (segmentation, range-map tiles), one :func:`fit_btf_subspace` per
-    subspace (the batch runs them as separate tasks) and :func:`assemble_btf_model`.
+    ``kind`` is one of ``car2d``, ``car3d``, ``gmrf`` or a list with one kind per subspace. ``options``
+    (default ``MRFOptions()``) holds the settings (``n_levels``, ``orders``, ``psis``, ``gmrf_radius``,
+    ``range_tile``, ``range_tiles``, ``tiling_method``, ``relight``, ``relight_strength``, ``seed``);
+    ``overrides`` change single ones by name. The work is :func:`prepare_btf_model` (segmentation,
+    range-map tiles), one :func:`fit_btf_subspace` per subspace (the batch runs them as separate tasks)
+    and :func:`assemble_btf_model`.
     """
     from ...store import open_dataset
+    o = resolve(MRFOptions, options, **overrides)
     own = not hasattr(dataset, "read_image")
     ds = open_dataset(dataset, "a") if own else dataset
     try:
         t0 = time.perf_counter()
         report(progress, 0, 1, "segmentation")
-        prep = prepare_btf_model(ds, kind, range_tile=range_tile, range_tiles=range_tiles,
-                                 tiling_method=tiling_method, seed=seed, progress=progress)
+        prep = prepare_btf_model(ds, kind, options=o, progress=progress)
         D = len(prep["kinds"])
         subs = []
         for k in range(D):
             report(progress, 0.1 + 0.9 * k / D, 1, f"subspace {k + 1}/{D} ({prep['kinds'][k]})")
-            subs.append(fit_btf_subspace(ds, prep, k, n_levels=n_levels, orders=orders, psis=psis,
-                                         gmrf_radius=gmrf_radius, seed=seed))
-        model = assemble_btf_model(ds, prep, subs, n_levels=n_levels, orders=orders, psis=psis, gmrf_radius=gmrf_radius,
-                                   relight=relight, relight_strength=relight_strength, seed=seed, save=save,
-                                   fit_seconds=time.perf_counter() - t0)
+            subs.append(fit_btf_subspace(ds, prep, k, options=o))
+        model = assemble_btf_model(ds, prep, subs, options=o, save=save, fit_seconds=time.perf_counter() - t0)
         report(progress, 1, 1, "done")
         return model
     finally:
@@ -235,13 +235,14 @@ def fit_btf_model(dataset, kind="car2d", *, n_levels: int = 3, orders=(1, 2, 3),
             ds.close()
 
 
-def prepare_btf_model(ds, kind="car2d", *, range_tile: int = 64, range_tiles: int = 4, tiling_method: str = "dp",
-                      seed: int = 0, progress=None) -> dict:
+def prepare_btf_model(ds, kind="car2d", *, options: MRFOptions | None = None, progress=None, **overrides) -> dict:
     """What every subspace fit needs: the segmentation (computed and stored when the dataset has none),
     the kind of each subspace and the seamless range-map tiles (the range map is estimated and stored
     when there is none). Returns a dict of plain values and arrays: ``kinds``, ``representatives``
     (D, 2), ``segmentation_version``, ``tile`` (T, t, t or None) and ``range`` (the range-map
-    reference recorded in the model's attributes)."""
+    reference recorded in the model's attributes). ``options`` and ``overrides`` as :func:`fit_btf_model`'s
+    (the range-map tiles' ``range_tile``, ``range_tiles``, ``tiling_method`` and ``seed`` matter here)."""
+    o = resolve(MRFOptions, options, **overrides)
     seg, seg_d = _segmentation(ds)
     D = seg.n_clusters
     kinds = [kind] * D if isinstance(kind, str) else list(kind)
@@ -253,7 +254,7 @@ def prepare_btf_model(ds, kind="car2d", *, range_tile: int = 64, range_tiles: in
     report(progress, 0.05, 1, "range map")
     try:
         height, rm_d = _range_map(ds)
-        tile = range_map_tiles(height, range_tiles, range_tile, method=tiling_method, seed=seed)
+        tile = range_map_tiles(height, o.range_tiles, o.range_tile, method=o.tiling_method, seed=o.seed)
         rm_ref = {"range_map_version": rm_d.version, "range_tiles": int(len(tile)),
                   "range_tile": int(tile.shape[1])}
     except (DatasetError, InputError) as exc:
@@ -263,24 +264,21 @@ def prepare_btf_model(ds, kind="car2d", *, range_tile: int = 64, range_tiles: in
             "segmentation_version": int(seg_d.version), "tile": tile, "range": rm_ref}
 
 
-def _settings(n_levels, orders, psis, gmrf_radius, seed) -> dict:
-    return {"n_levels": n_levels, "orders": tuple(orders), "psis": tuple(psis), "gmrf_radius": gmrf_radius,
-            "seed": seed}
+def fit_btf_subspace(ds, prep: dict, k: int, *, options: MRFOptions | None = None, **overrides) -> SubspaceModel:
+    """Fit the model of subspace ``k`` to its representative image (one image read); ``prep`` from
+    :func:`prepare_btf_model`, ``options`` (``n_levels``, ``orders``, ``psis``, ``gmrf_radius``, ``seed``
+    matter here) and ``overrides`` as :func:`fit_btf_model`'s."""
+    return _fit_one(ds, prep["representatives"][k], prep["kinds"][k], k, resolve(MRFOptions, options, **overrides))
 
 
-def fit_btf_subspace(ds, prep: dict, k: int, *, n_levels: int = 3, orders=(1, 2, 3), psis=(1.0,),
-                     gmrf_radius: int = 3, seed: int = 0) -> SubspaceModel:
-    """Fit the model of subspace ``k`` to its representative image (one image read)."""
-    return _fit_one(ds, prep["representatives"][k], prep["kinds"][k], k,
-                    _settings(n_levels, orders, psis, gmrf_radius, seed))
-
-
-def assemble_btf_model(ds, prep: dict, subspaces, *, n_levels: int = 3, orders=(1, 2, 3), psis=(1.0,),
-                       gmrf_radius: int = 3, relight: str = "bump", relight_strength: float = 1.0, seed: int = 0,
-                       save: bool = True, fit_seconds: float = 0.0) -> ProbabilisticBTFModel:
+def assemble_btf_model(ds, prep: dict, subspaces, *, options: MRFOptions | None = None, save: bool = True,
+                       fit_seconds: float = 0.0, **overrides) -> ProbabilisticBTFModel:
     """The model of the fitted ``subspaces`` (:class:`SubspaceModel` s, in subspace order), stored as a new
-    version of ``model-<kind>`` when ``save``."""
+    version of ``model-<kind>`` when ``save``; ``options`` and ``overrides`` as :func:`fit_btf_model`'s."""
     from ... import segment as sg
+    o = resolve(MRFOptions, options, **overrides)
+    n_levels, orders, psis, relight, relight_strength = o.n_levels, tuple(o.orders), tuple(o.psis), o.relight, \
+        o.relight_strength
     seg, _ = sg.load_segmentation(ds, prep["segmentation_version"])
     kinds = list(prep["kinds"])
     D = len(kinds)
@@ -292,19 +290,18 @@ def assemble_btf_model(ds, prep: dict, subspaces, *, n_levels: int = 3, orders=(
              "representatives": np.asarray(prep["representatives"]).tolist(), "fit_seconds": round(fit_seconds, 3),
              "raw_bytes_8bit": raw_size_bytes(ds.n_views, ds.n_lights, ds.height, ds.width)}
     model = ProbabilisticBTFModel(kinds, list(subspaces), seg.index.astype(np.int64), ds.views.angles_deg,
-                                  ds.lights.angles_deg, prep["tile"], attrs,
-                                  fit_settings=_settings(n_levels, orders, psis, gmrf_radius, seed))
+                                  ds.lights.angles_deg, prep["tile"], attrs, fit_options=o)
     if save:
-        _store(ds, model, seed)
+        _store(ds, model, o.seed)
     return model
 
 
-def _fit_one(ds, representative, kind: str, k: int, settings: dict) -> SubspaceModel:
+def _fit_one(ds, representative, kind: str, k: int, o: MRFOptions) -> SubspaceModel:
     """The model of subspace ``k``: ``kind`` fitted to its representative image (seed + k)."""
     v, l = (int(x) for x in representative)
     img = ds.read_image(v, l)
-    return fit_subspace(img, kind, settings["n_levels"], orders=settings["orders"], psis=settings["psis"],
-                        gmrf_radius=settings["gmrf_radius"], seed=settings["seed"] + k)
+    return fit_subspace(img, kind, o.n_levels, orders=tuple(o.orders), psis=tuple(o.psis), gmrf_radius=o.gmrf_radius,
+                        seed=o.seed + k)
 
 
 def _store(ds, model: ProbabilisticBTFModel, seed: int) -> None:
@@ -324,7 +321,7 @@ def save_btf_model(dataset, model: ProbabilisticBTFModel, kinds=None, *, progres
 
     ``kinds`` (one per subspace, default: the model's) may differ from the model's for some subspaces (the
     kinds edited after the preview): only those subspaces are fitted again, with the settings of the fit
-    that made ``model`` (:attr:`ProbabilisticBTFModel.fit_settings`), and the others are stored as they are,
+    that made ``model`` (:attr:`ProbabilisticBTFModel.fit_options`), and the others are stored as they are,
     which is what fitting the whole model again with these kinds gives (the fit is deterministic), without
     redoing it. ``model`` itself is not changed. A model without fit settings (loaded from disk) can be
     stored only with its own kinds.
@@ -338,8 +335,8 @@ def save_btf_model(dataset, model: ProbabilisticBTFModel, kinds=None, *, progres
         if k not in KINDS:
             raise InputError("model kind", f"one of {KINDS}", repr(k))
     changed = [k for k in range(model.n_subspaces) if kinds[k] != model.kinds[k]]
-    settings = model.fit_settings
-    if changed and not settings:
+    settings = model.fit_options
+    if changed and settings is None:
         raise InputError("model kinds", "the kinds of the fitted model (a loaded model has no fit settings to "
                          "refit a subspace with)", f"kinds changed for subspaces {changed}")
     own = not hasattr(dataset, "read_image")
@@ -358,10 +355,10 @@ def save_btf_model(dataset, model: ProbabilisticBTFModel, kinds=None, *, progres
         attrs.pop("model_bytes", None)
         attrs.pop("compression", None)
         out = ProbabilisticBTFModel(kinds, subs, model.index, model.views, model.lights, model.range_tiles, attrs,
-                                    fit_settings=dict(settings))
+                                    fit_options=settings)
         if not changed:
             out._cache = model._cache          # the same subspace models: their syntheses stay valid
-        _store(ds, out, int(settings.get("seed", 0)))
+        _store(ds, out, settings.seed if settings is not None else 0)
         report(progress, 1, 1, "stored")
         return out
     finally:
