@@ -66,8 +66,8 @@ _NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 _SEGMENT_KEYS = ("mask", "clusters", "bins", "ranges", "window", "step", "scale", "pca_window", "energy", "eigen_power",
                  "auto_method", "k_min", "k_max", "max_size", "variance_fraction", "seed", "n_init", "max_iter")
-_MRF_KEYS = ("kind", "kinds", "n_levels", "orders", "psis", "gmrf_radius", "range_tile", "range_tiles",
-             "tiling_method", "relight", "relight_strength", "seed")
+_MRF_KEYS = ("kind", "kinds", "n_levels", "orders", "psis", "gmrf_radius", "gmrf_method", "domain", "match",
+             "structure", "range_tile", "range_tiles", "tiling_method", "relight", "relight_strength", "seed")
 _RENDER_KEYS = ("models", "frames", "size", "seed", "tiles", "exposure")
 _SIMULATE_KEYS = ("shadows", "masking", "subsurface", "interreflection", "step_px", "shadow_softness_px", "dtype")
 _RECTIFY_EXTRA = ("demosaic", "colour", "flat", "dark", "normalise_exposure", "views", "lights", "dtype",

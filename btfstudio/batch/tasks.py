@@ -603,7 +603,10 @@ def mrf_subspace(spec, *, dataset, options, prep_part, subspace):
     ds = open_dataset(dataset)
     prep = _prep_from_part(read_part(prep_part))
     s = fit_btf_subspace(ds, prep, subspace, options=_mrf_options(options))
-    write_npz_part(spec, {"pack": s.pack()}, {"notes": list(s.notes)})
+    arrays = {"pack": s.pack()}
+    if s.tiles is not None:
+        arrays["tiles"] = s.tiles
+    write_npz_part(spec, arrays, {"notes": list(s.notes), "fallback": s.fallback, "structure": s.structure})
     return {"bytes_read": ds.image_bytes}
 
 
@@ -616,8 +619,11 @@ def mrf_save(spec, *, dataset, options, prep_part, subspace_parts):
     subs = []
     for p in subspace_parts:
         part = read_part(p)
-        s = SubspaceModel.unpack(part["pack"])
-        s.notes = list(part["meta"]["notes"])
+        s = SubspaceModel.unpack(part["pack"], part.get("tiles"))
+        meta = part["meta"]
+        s.notes = list(meta["notes"])
+        s.fallback = meta.get("fallback", "")
+        s.structure = meta.get("structure") or {}
         subs.append(s)
     kinds = prep["kinds"]
     product = f"model-{kinds[0] if len(set(kinds)) == 1 else 'mrf'}"

@@ -43,11 +43,14 @@ def _load(model_dir):
     return load_btf_model(model_dir)
 
 
-def _matches(meta):
-    a = meta.get("attrs", {})
-    return "kinds" in a and a.get("kind") in ("car2d", "car3d", "gmrf", "mrf")
+def _matches(kind):
+    """A stored model is this kind's (a mixed-kind 'mrf' model is reported as car2d's: one loader serves all)."""
+    def matches(meta):
+        a = meta.get("attrs", {})
+        return "kinds" in a and (a.get("kind") == kind or (kind == "car2d" and a.get("kind") == "mrf"))
+    return matches
 
 
 for _k in ("car2d", "car3d", "gmrf"):
-    register_kind(_k, help=_HELP[_k], options=MRFOptions, fit=_fit(_k), load=_load, matches=_matches,
+    register_kind(_k, help=_HELP[_k], options=MRFOptions, fit=_fit(_k), load=_load, matches=_matches(_k),
                   run_options=MRFRunOptions, batch_options=_batch_options(_k))
