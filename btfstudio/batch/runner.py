@@ -19,7 +19,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from ..core.errors import BTFStudioError, Cancelled, InputError
+from ..core.errors import Cancelled, InputError
 from .cluster import make_executor, parse_scheduler
 from .plan import Plan
 from .stages import AFTER, MaterialContext, phases

@@ -348,7 +348,6 @@ def rectify_plan(spec, *, session, dataset, options):
     reference (the first good frame: it defines the dataset's orientation for marker-less frames)."""
     from ..core.geometry import sampling
     from ..core.rectify.batch import _orientation_thumb, _session_samplings, prepare_rectification, rectify_record
-    from ..core.rectify.raw import decode_frame, load_flat_field
     from ..core.rectify.sim import read_journal as read_session
     params = _rectify_setup(options)
     records = [r for r in read_session(session) if isinstance(r, dict) and "file" in r]
@@ -625,10 +624,9 @@ def mrf_save(spec, *, dataset, options, prep_part, subspace_parts):
 # --------------------------------------------------------------------------- renders
 def render_frame(spec, *, model_dir, frame, size, seed, tiles, exposure, png):
     """Render one frame (θv, φv, θl, φl) of a stored model: a PNG beside the part (linear float32 .npy)."""
-    import json as _json
     from ..core import imageio
     from ..core.models.registry import kind_of_meta
-    meta = _json.loads((Path(model_dir) / "meta.json").read_text())
+    meta = json.loads((Path(model_dir) / "meta.json").read_text())
     k = kind_of_meta(meta)
     if k is None:
         raise InputError(model_dir, "a model of a registered kind", repr(meta.get("attrs", {}).get("kind")))

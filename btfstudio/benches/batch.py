@@ -283,7 +283,7 @@ def run(args) -> dict:
     pd = plan_dict(materials, size, directions, stages)
     rng = random.Random(args.seed)
     scratch = Path(tempfile.mkdtemp(prefix="btf-bench-batch-", dir=args.dir))
-    out = {"load_average_at_start": _load(), "cores": os.cpu_count(), "materials": materials, "size": size,
+    out = {"load_average_at_start": _load(), "materials": materials, "size": size,
            "directions": directions, "stages": ["source"] + list(pd["stages"]), "parts": parts,
            "baseline": "the same plan on one worker with one thread (local:1), started and warmed up before timing"}
 
