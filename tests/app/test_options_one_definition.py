@@ -79,6 +79,10 @@ def _changed(cls):
             v = ("gmrf", "car2d")
         elif f.name in ("max_theta", "max_size"):
             v = 5 if f.name == "max_size" else 60.0
+        elif f.name == "refine_max_iter":
+            v = 7
+        elif f.name == "n_levels":
+            v = 3
         elif f.name == "mask":
             v = "none"
         elif f.name == "ranges":

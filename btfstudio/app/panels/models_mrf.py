@@ -74,6 +74,16 @@ def describe_subspace(sub) -> str:
     return "\n".join(lines)
 
 
+
+
+def _levels_to_spin(n_levels) -> int:
+    """The Levels spin box's value for ``MRFOptions.n_levels`` (0 shows 'auto')."""
+    return 0 if n_levels in (None, "auto") else int(n_levels)
+
+
+def _levels_from_spin(value: int):
+    return "auto" if int(value) == 0 else int(value)
+
 class ModelsMRFPanel(Panel):
     """Fit, inspect, re-seed and accept the probabilistic (MRF) BTF model."""
 
@@ -111,7 +121,8 @@ class ModelsMRFPanel(Panel):
         self.kind_combo.activated.connect(lambda _i: self.set_all_kinds(self.kind_combo.currentData()))
         d = self.DEFAULTS
         self.levels_spin = add_row(top, "Levels", spin_box(
-            1, 6, d.n_levels, tooltip="Gaussian–Laplacian pyramid levels (thesis 7.3.4)"))
+            0, 6, _levels_to_spin(d.n_levels), special="auto",
+            tooltip="Gaussian–Laplacian pyramid levels (thesis 7.3.4); auto: from the texture's correlation length"))
         self.orders_edit = add_row(top, "CAR orders", QLineEdit(",".join(str(o) for o in d.orders)), tooltip=(
             "candidate causal neighbourhood orders, chosen by D_j (order 3 = 6 pixels)"))
         self.orders_edit.setMaximumWidth(90)
@@ -291,7 +302,7 @@ class ModelsMRFPanel(Panel):
 
     def options(self) -> MRFOptions:
         """The fit options the controls say (the others as :attr:`DEFAULTS`); InputError for bad CAR orders."""
-        return resolve(MRFOptions, self.DEFAULTS, n_levels=self.levels_spin.value(), orders=self._orders(),
+        return resolve(MRFOptions, self.DEFAULTS, n_levels=_levels_from_spin(self.levels_spin.value()), orders=self._orders(),
                        seed=self.seed_spin.value())
 
     def _fit_args(self, what: str):
@@ -355,7 +366,7 @@ class ModelsMRFPanel(Panel):
         self.kinds = list(model.kinds)
         self._reps = list(model.attrs.get("representatives") or [])
         a = model.attrs
-        self.levels_spin.setValue(int(a.get("n_levels", self.levels_spin.value())))
+        self.levels_spin.setValue(_levels_to_spin(a.get("n_levels", _levels_from_spin(self.levels_spin.value()))))
         if a.get("orders"):
             self.orders_edit.setText(",".join(str(o) for o in a["orders"]))
         self.originals = [self.ds.read_image(int(v), int(l), allow_missing=True) for v, l in self._reps]
