@@ -27,6 +27,9 @@ def register(sub):
         if name in QUALITY_KINDS:
             from ._quality import add_quality
             add_quality(kp, f"fit {name}")
+        if k.batch_options is not None:
+            from .batch import add_scheduler_flag
+            add_scheduler_flag(kp)
         O.add_quiet(kp)
         O.add_json(kp)
         kp.set_defaults(func=_runner(name))
@@ -42,7 +45,10 @@ def _runner(name):
             quality = apply_quality(args, f"fit {name}")
         options = O.options_from_args(k.options, args, **(quality or {}).get("not_flags", {}))
         run_options = O.options_from_args(k.run_options, args) if k.run_options is not None else None
-        result = k.fit(args.dataset, options, run_options, O.progress_for(args, f"fit {name}"))
+        if getattr(args, "scheduler", None):
+            result = _fit_on_cluster(k, args, options, run_options)
+        else:
+            result = k.fit(args.dataset, options, run_options, O.progress_for(args, f"fit {name}"))
         if quality:
             result["quality"] = quality
         if not args.json:
@@ -52,3 +58,21 @@ def _runner(name):
                 print(f"{key}: {v}")
         return result
     return run
+
+
+def _fit_on_cluster(kind, args, options, run_options) -> dict:
+    """``--scheduler``: the fit as batch tasks (one per view, or per subspace for MRF models)."""
+    from pathlib import Path
+
+    from ..core.store import open_dataset
+    from .batch import run_single_stage
+    stage, stage_options = kind.batch_options(options, run_options)
+    ds = open_dataset(args.dataset)       # a clear error for a bad dataset before any cluster starts
+    work = ds.path / "derived" / f".batch-{stage}"
+    report, part = run_single_stage({"name": "dataset", "dataset": str(ds.path)}, stage, stage_options,
+                                    args.scheduler, work, result="save",
+                                    quiet=args.json or getattr(args, "quiet", False))
+    out = dict(part)
+    out.update(kind=kind.name, model=part["path"], scheduler=report["scheduler"], workers=report["workers"],
+               tasks=report["tasks"], seconds=report["seconds"], dataset=str(Path(args.dataset)))
+    return out

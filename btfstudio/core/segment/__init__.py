@@ -37,12 +37,13 @@ from ..lazy import lazy_exports
 
 _ROOMS = {
     "features": ("DEFAULT_RANGES", "FeatureSpec", "DatasetFeatures", "lab_cumulative_histograms",
-                 "lab_cumulative_histograms_reference", "estimate_scale", "dataset_features", "features_from_fields"),
+                 "lab_cumulative_histograms_reference", "estimate_scale", "dataset_features", "features_from_fields",
+                 "feature_block", "features_from_blocks"),
     "clustering": ("pca_dimensionality", "cluster_means", "inner_variance", "kmeans", "split_clustering",
                    "choose_representatives"),
     "result": ("PRODUCT", "Segmentation", "save_segmentation", "load_segmentation", "version_label"),
     "review": ("SegmentationReview", "save_review"),
     "pictures": ("PALETTE", "cluster_colours", "index_image", "representative_montage"),
-    "workflow": ("segment", "segment_dataset", "segment_path"),
+    "workflow": ("segment", "segment_dataset", "segment_features", "segment_path"),
 }
 __getattr__, __dir__, __all__ = lazy_exports(__name__, globals(), _ROOMS)

@@ -333,65 +333,102 @@ def fit_btf_model(dataset, kind="car2d", *, options: MRFOptions | None = None, s
     (default ``MRFOptions()``) holds the settings (``n_levels``, ``orders``, ``psis``, ``gmrf_radius``,
     ``gmrf_method``, ``match``, ``domain``, ``structure`` for :func:`~.subspace.fit_subspace`; ``range_tile``,
     ``range_tiles``, ``tiling_method``, ``relight``, ``relight_strength``, ``seed``); ``overrides`` change
-    single ones by name.
+    single ones by name. The work is :func:`prepare_btf_model` (segmentation, range-map tiles), one
+    :func:`fit_btf_subspace` per subspace (the batch runs them as separate tasks) and :func:`assemble_btf_model`.
     """
     from ...store import open_dataset
-    o = resolve(MRFOptions, options, **overrides)
-    n_levels, orders, psis, gmrf_radius, seed = o.n_levels, tuple(o.orders), tuple(o.psis), o.gmrf_radius, o.seed
-    range_tile, range_tiles, tiling_method = o.range_tile, o.range_tiles, o.tiling_method
-    relight, relight_strength = o.relight, o.relight_strength
-    gmrf_method, domain, match, structure = o.gmrf_method, o.domain, o.match, o.structure
-    if domain not in DOMAINS or match not in MATCHES or structure not in STRUCTURE_MODES:
-        raise InputError("MRF options", f"domain in {DOMAINS}, match in {MATCHES}, structure in {STRUCTURE_MODES}",
-                         f"{domain!r}, {match!r}, {structure!r}")
+    o = _checked(resolve(MRFOptions, options, **overrides))
     own = not hasattr(dataset, "read_image")
     ds = open_dataset(dataset, "a") if own else dataset
     try:
         t0 = time.perf_counter()
         report(progress, 0, 1, "segmentation")
-        seg, seg_d = _segmentation(ds)
-        D = seg.n_clusters
-        kinds = [kind] * D if isinstance(kind, str) else list(kind)
-        if len(kinds) != D:
-            raise InputError("model kinds", f"one kind or {D} kinds (one per subspace)", f"{len(kinds)}")
-        for k in kinds:
-            if k not in KINDS:
-                raise InputError("model kind", f"one of {KINDS}", repr(k))
-        report(progress, 0.05, 1, "range map")
-        try:
-            height, rm_d = _range_map(ds)
-            tile = range_map_tiles(height, range_tiles, range_tile, method=tiling_method, seed=seed)
-            rm_ref = {"range_map_version": rm_d.version, "range_tiles": int(len(tile)),
-                      "range_tile": int(tile.shape[1])}
-        except (DatasetError, InputError) as exc:
-            warnings.warn(f"{ds.path}: no range map ({exc}); the model will not relight", NumericalWarning)
-            tile, rm_ref = None, {"range_map_version": None, "range_map_error": str(exc)}
-        subs, notes = [], []
+        prep = prepare_btf_model(ds, kind, options=o, progress=progress)
+        D = len(prep["kinds"])
+        subs = []
         for k in range(D):
-            report(progress, 0.1 + 0.9 * k / D, 1, f"subspace {k + 1}/{D} ({kinds[k]})")
-            s = _fit_one(ds, seg.representatives[k], kinds[k], k, o)
-            subs.append(s)
-            notes += [f"subspace {k}: {n}" for n in s.notes]
-        tiled = {str(k): s.fallback for k, s in enumerate(subs) if s.tiled}
-        attrs = {"kind": kinds[0] if len(set(kinds)) == 1 else "mrf", "kinds": kinds, "subspaces": D,
-                 "n_levels": n_levels, "levels": [int(s.n_levels) for s in subs], "orders": list(orders),
-                 "psis": list(psis), "gmrf_method": gmrf_method, "domain": domain, "match": match,
-                 "structure_mode": structure, "tiled": sorted(int(k) for k in tiled), "tiled_why": tiled,
-                 "structure": [_structure_summary(s.structure) for s in subs],
-                 "sparse": bool(seg.attrs.get("sparse", False)), "relight": relight,
-                 "relight_strength": relight_strength, "train_size": [ds.height, ds.width],
-                 "segmentation_version": seg_d.version, **rm_ref, "notes": notes,
-                 "representatives": seg.representatives.tolist(), "fit_seconds": round(time.perf_counter() - t0, 3),
-                 "raw_bytes_8bit": raw_size_bytes(ds.n_views, ds.n_lights, ds.height, ds.width)}
-        model = ProbabilisticBTFModel(kinds, subs, seg.index.astype(np.int64), ds.views.angles_deg,
-                                      ds.lights.angles_deg, tile, attrs, fit_options=o)
-        if save:
-            _store(ds, model, seed)
+            report(progress, 0.1 + 0.9 * k / D, 1, f"subspace {k + 1}/{D} ({prep['kinds'][k]})")
+            subs.append(fit_btf_subspace(ds, prep, k, options=o))
+        model = assemble_btf_model(ds, prep, subs, options=o, save=save, fit_seconds=time.perf_counter() - t0)
         report(progress, 1, 1, "done")
         return model
     finally:
         if own:
             ds.close()
+
+
+def _checked(o: MRFOptions) -> MRFOptions:
+    """``o``, after checking its domain, match and structure choices."""
+    if o.domain not in DOMAINS or o.match not in MATCHES or o.structure not in STRUCTURE_MODES:
+        raise InputError("MRF options", f"domain in {DOMAINS}, match in {MATCHES}, structure in {STRUCTURE_MODES}",
+                         f"{o.domain!r}, {o.match!r}, {o.structure!r}")
+    return o
+
+
+def prepare_btf_model(ds, kind="car2d", *, options: MRFOptions | None = None, progress=None, **overrides) -> dict:
+    """What every subspace fit needs: the segmentation (computed and stored when the dataset has none),
+    the kind of each subspace and the seamless range-map tiles (the range map is estimated and stored
+    when there is none). Returns a dict of plain values and arrays: ``kinds``, ``representatives``
+    (D, 2), ``segmentation_version``, ``tile`` (T, t, t or None) and ``range`` (the range-map
+    reference recorded in the model's attributes). ``options`` and ``overrides`` as :func:`fit_btf_model`'s
+    (the range-map tiles' ``range_tile``, ``range_tiles``, ``tiling_method`` and ``seed`` matter here)."""
+    o = _checked(resolve(MRFOptions, options, **overrides))
+    seg, seg_d = _segmentation(ds)
+    D = seg.n_clusters
+    kinds = [kind] * D if isinstance(kind, str) else list(kind)
+    if len(kinds) != D:
+        raise InputError("model kinds", f"one kind or {D} kinds (one per subspace)", f"{len(kinds)}")
+    for k in kinds:
+        if k not in KINDS:
+            raise InputError("model kind", f"one of {KINDS}", repr(k))
+    report(progress, 0.05, 1, "range map")
+    try:
+        height, rm_d = _range_map(ds)
+        tile = range_map_tiles(height, o.range_tiles, o.range_tile, method=o.tiling_method, seed=o.seed)
+        rm_ref = {"range_map_version": rm_d.version, "range_tiles": int(len(tile)),
+                  "range_tile": int(tile.shape[1])}
+    except (DatasetError, InputError) as exc:
+        warnings.warn(f"{ds.path}: no range map ({exc}); the model will not relight", NumericalWarning)
+        tile, rm_ref = None, {"range_map_version": None, "range_map_error": str(exc)}
+    return {"kinds": kinds, "representatives": np.asarray(seg.representatives, np.int32),
+            "segmentation_version": int(seg_d.version), "tile": tile, "range": rm_ref}
+
+
+def fit_btf_subspace(ds, prep: dict, k: int, *, options: MRFOptions | None = None, **overrides) -> SubspaceModel:
+    """Fit the model of subspace ``k`` to its representative image (one image read); ``prep`` from
+    :func:`prepare_btf_model`, ``options`` (``n_levels``, ``orders``, ``psis``, ``gmrf_radius``, ``seed``
+    and the fitting settings matter here) and ``overrides`` as :func:`fit_btf_model`'s."""
+    return _fit_one(ds, prep["representatives"][k], prep["kinds"][k], k,
+                    _checked(resolve(MRFOptions, options, **overrides)))
+
+
+def assemble_btf_model(ds, prep: dict, subspaces, *, options: MRFOptions | None = None, save: bool = True,
+                       fit_seconds: float = 0.0, **overrides) -> ProbabilisticBTFModel:
+    """The model of the fitted ``subspaces`` (:class:`SubspaceModel` s, in subspace order), stored as a new
+    version of ``model-<kind>`` when ``save``; ``options`` and ``overrides`` as :func:`fit_btf_model`'s."""
+    from ... import segment as sg
+    o = resolve(MRFOptions, options, **overrides)
+    subs = list(subspaces)
+    seg, _ = sg.load_segmentation(ds, prep["segmentation_version"])
+    kinds = list(prep["kinds"])
+    D = len(kinds)
+    notes = [f"subspace {k}: {n}" for k, s in enumerate(subs) for n in s.notes]
+    tiled = {str(k): s.fallback for k, s in enumerate(subs) if s.tiled}
+    attrs = {"kind": kinds[0] if len(set(kinds)) == 1 else "mrf", "kinds": kinds, "subspaces": D,
+             "n_levels": o.n_levels, "levels": [int(s.n_levels) for s in subs], "orders": list(o.orders),
+             "psis": list(o.psis), "gmrf_method": o.gmrf_method, "domain": o.domain, "match": o.match,
+             "structure_mode": o.structure, "tiled": sorted(int(k) for k in tiled), "tiled_why": tiled,
+             "structure": [_structure_summary(s.structure) for s in subs],
+             "sparse": bool(seg.attrs.get("sparse", False)), "relight": o.relight,
+             "relight_strength": o.relight_strength, "train_size": [ds.height, ds.width],
+             "segmentation_version": int(prep["segmentation_version"]), **prep["range"], "notes": notes,
+             "representatives": np.asarray(prep["representatives"]).tolist(), "fit_seconds": round(fit_seconds, 3),
+             "raw_bytes_8bit": raw_size_bytes(ds.n_views, ds.n_lights, ds.height, ds.width)}
+    model = ProbabilisticBTFModel(kinds, subs, seg.index.astype(np.int64), ds.views.angles_deg,
+                                  ds.lights.angles_deg, prep["tile"], attrs, fit_options=o)
+    if save:
+        _store(ds, model, o.seed)
+    return model
 
 
 def _structure_summary(chk: dict) -> dict:

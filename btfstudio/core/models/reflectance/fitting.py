@@ -29,7 +29,7 @@ from .options import OPTIONS, LMOptions, PLMCOptions, PLMOptions, ReflectanceRun
 from .refine import refine_plm, refine_plmc
 from ...options import as_dict
 
-__all__ = ["KINDS", "DEFAULTS", "fit_view", "fit_model", "fit_model_path", "stored_curves", "settings_for"]
+__all__ = ["KINDS", "DEFAULTS", "fit_view", "fit_dataset_view", "assemble_model", "fit_model", "fit_model_path", "stored_curves", "settings_for"]
 
 KINDS = ("lm", "plm", "plmc")
 
@@ -195,15 +195,12 @@ def fit_model(ds, kind: str = "plm", *, options=None, views=None, progress=None,
     averaged over views), ``mae_curve`` (per view), ``mae_lm`` / ``mae_lm_curve``, ``fits``, ``seconds``,
     and when saved ``path``, ``bytes``, ``raw_bytes``, ``compression``.
     """
-    from .model import ReflectanceModel
     settings = settings_for(kind, options, **overrides)
-    seed = int(settings["seed"])
     V = ds.n_views
     views = list(range(V)) if views is None else [int(v) for v in np.atleast_1d(views)]
     for v in views:
         if not 0 <= v < V:
             raise InputError(ds.path, f"view indices in [0, {V})", str(v))
-    lights_deg = ds.lights.angles_deg
     from ...masks import resolve_mask
     mask, mask_source = resolve_mask(ds, mask)
     key = _settings_key(kind, dict(settings, mask=None if mask is None else
@@ -227,16 +224,39 @@ def fit_model(ds, kind: str = "plm", *, options=None, views=None, progress=None,
                 per_view[v] = {k: z[k] for k in z.files}
             continue
         report(progress, n, len(views), f"{kind}: view {n + 1}/{len(views)}")
-        field = ds.read_reflectance_field(v, allow_missing=True)
-        if mask is None:
-            res = fit_view(field, lights_deg, kind, settings, seed=seed + v)
-        else:
-            res = _unmask(fit_view(_masked_field(field, mask), lights_deg, kind, settings, seed=seed + v), mask)
-        with atomic.atomic_path(f) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, **{k: np.asarray(a) for k, a in res.items()})
+        res = fit_dataset_view(ds, v, kind, settings, mask)
+        atomic.write_npz(f, res)
         per_view[v] = res
     report(progress, len(views), len(views), f"{kind}: saving")
+    result = assemble_model(ds, kind, views, per_view, settings, save=save, t0=t0, mask=mask,
+                            mask_source=mask_source)
+    if save:
+        shutil.rmtree(work, ignore_errors=True)
+    return result
+
+
+def fit_dataset_view(ds, view: int, kind: str, settings: dict, mask=None) -> dict:
+    """Fit reflectance field ``view`` of ``ds`` with the complete ``settings`` (:func:`settings_for`).
+
+    The unit of work of :func:`fit_model` and of a batch task (one view): reads one reflectance field
+    (L·H·W·3 float32), seeds the fit with ``settings['seed'] + view``; with ``mask`` (bool (H, W), see
+    :func:`btfstudio.core.masks.resolve_mask`) only the pixels inside are fitted. ``lm_seconds`` is the
+    only entry that depends on the machine.
+    """
+    field = ds.read_reflectance_field(int(view), allow_missing=True)
+    lights_deg, seed = ds.lights.angles_deg, int(settings["seed"]) + int(view)
+    if mask is None:
+        return fit_view(field, lights_deg, kind, settings, seed=seed)
+    return _unmask(fit_view(_masked_field(field, mask), lights_deg, kind, settings, seed=seed), mask)
+
+
+def assemble_model(ds, kind: str, views, per_view: dict, settings: dict, *, save: bool = True,
+                   t0: float | None = None, mask=None, mask_source: str = "none") -> dict:
+    """Stack the per-view results (``{view: fit_view(...)}``) into the model, store it as a new version of
+    ``model-<kind>`` when ``save``; returns :func:`fit_model`'s dict."""
+    from .model import ReflectanceModel
+    t0 = time.perf_counter() if t0 is None else t0
+    lights_deg = ds.lights.angles_deg
     arrays = {}
     names = {"lm": ("params",), "plm": ("params", "coef"), "plmc": ("index", "table", "coef")}[kind]
     for name in names:
@@ -271,7 +291,6 @@ def fit_model(ds, kind: str = "plm", *, options=None, views=None, progress=None,
         result.update(path=str(d.path), bytes=nbytes,
                       compression=compression_ratio(nbytes, len(views), ds.n_lights, H, W))
         model.path = d.path
-        shutil.rmtree(work, ignore_errors=True)
     result["model"] = model
     return result
 

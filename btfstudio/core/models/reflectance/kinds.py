@@ -26,6 +26,20 @@ def _fit(kind):
     return fit
 
 
+def _batch_options(kind):
+    def batch_options(options=None, run: ReflectanceRunOptions | None = None):
+        """(batch stage, its options) of ``btfstudio fit KIND --scheduler`` (:mod:`btfstudio.batch`): the
+        complete fit settings with the run's mask; every view is fitted (one task per view)."""
+        from ...errors import InputError
+        from .fitting import settings_for
+        run = run or ReflectanceRunOptions()
+        if run.views is not None:
+            raise InputError("--views", "all views with --scheduler (batch fits model every reflectance field)",
+                             ",".join(str(v) for v in run.views))
+        return kind, dict(settings_for(kind, options), mask=run.mask)
+    return batch_options
+
+
 def _load(model_dir):
     from .model import load_model
     return _Synth(load_model(model_dir))
@@ -47,4 +61,4 @@ class _Synth:
 
 for _k in ("lm", "plm", "plmc"):
     register_kind(_k, help=_HELP[_k], options=OPTIONS[_k], fit=_fit(_k), load=_load,
-                  run_options=ReflectanceRunOptions)
+                  run_options=ReflectanceRunOptions, batch_options=_batch_options(_k))
