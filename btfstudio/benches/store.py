@@ -150,6 +150,9 @@ def _bench_zarr_sharded(root: Path, views, lights, size, repeats, seed, tile=16,
     import zarr
     V, L = len(views), len(lights)
     path = root / "sharded.zarr"
+    tile = min(tile, size)                  # an image smaller than a tile is one inner chunk
+    while size % tile:                      # the shard (one view) must hold whole inner chunks
+        tile -= 1
     inner = (1, 1 if per_light else L, tile, tile, 3)
     arr = zarr.create_array(store=str(path), shape=(V, L, size, size, 3), chunks=inner, shards=(1, L, size, size, 3),
                             dtype="f4", compressors=None, overwrite=True)
