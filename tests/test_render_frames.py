@@ -57,4 +57,6 @@ def test_a_dropped_frame_frees_its_target_and_spares_are_bounded(renderer):
     fbo.release(); col.release()
     for kind in ("linear", "display"):
         assert len([k for k in renderer._targets if k[0] == kind]) <= renderer.SPARE_FRAME_TARGETS + 2
+    frame_targets = sum(len(v) for v in renderer._frame_slots.values())     # the frames' own pool
+    assert 1 <= frame_targets <= renderer.SPARE_FRAME_TARGETS + 2
     assert b.read()[1].sum() > 50            # a held frame survives the eviction

@@ -3,7 +3,8 @@
 * ``core`` imports neither Qt, OpenGL, the command line (``argparse``, ``btfstudio.cli``,
   ``btfstudio.commands``), ``app``, ``render`` nor ``hardware``;
 * ``hardware`` imports neither Qt, OpenGL, ``app``, ``render``, ``commands`` nor ``cli``;
-* ``render`` imports neither Qt nor ``app``.
+* ``render`` imports neither Qt nor ``app``;
+* ``batch`` (between core and the command line) imports neither Qt, OpenGL, the command line nor ``app``.
 
 Every import counts, at module level or inside a function, absolute or relative, and so does a hidden one:
 ``importlib.import_module("btfstudio.commands.info")`` or ``__import__(...)`` with a literal name.
@@ -24,6 +25,7 @@ RULES = {
     "core": QT + GL + CLI + ("btfstudio.app", "btfstudio.render", "btfstudio.hardware"),
     "hardware": QT + GL + ("btfstudio.app", "btfstudio.render", "btfstudio.commands", "btfstudio.cli"),
     "render": QT + ("btfstudio.app",),
+    "batch": QT + GL + CLI + ("btfstudio.app",),
 }
 FORBIDDEN_IN_CORE = RULES["core"]
 
@@ -90,6 +92,8 @@ CASES = [
     ("hardware", "probe.py", "import pyqtgraph\n", "pyqtgraph"),
     ("render", "probe.py", "from PySide6.QtGui import QImage\n", "PySide6"),
     ("render", "probe.py", "from ..app.widgets import ImageCanvas\n", "btfstudio.app.widgets"),
+    ("batch", "probe.py", "from ..commands.batch import StageBars\n", "btfstudio.commands.batch"),
+    ("batch", "probe.py", "from PySide6.QtCore import QTimer\n", "PySide6"),
 ]
 
 

@@ -35,6 +35,9 @@ WORKFLOW = [
     ("blind comparison sessions", "Sessions",
      "btfstudio session new design.json --out s.sqlite, session run s.sqlite --observer P01 (or --simulate "
      "obs.json), session analyse s.sqlite --report rep, session export s.sqlite --csv"),
+    ("many materials, many machines", "Batch",
+     "btfstudio batch plan.toml --scheduler local:4 (or tcp://HOST:PORT; fit, rectify, segment take --scheduler "
+     "too)"),
 ]
 
 

@@ -24,6 +24,8 @@ def register(sub):
                    help="shape from shading from the single image lit from the nearest light to θ,φ "
                         "(thesis Alg. 2) instead of photometric stereo")
     p.add_argument("--no-save", action="store_true", help="compute and report only, store nothing")
+    from ._quality import add_quality
+    add_quality(p, "rangemap")
     O.add_quiet(p)
     O.add_json(p)
     p.set_defaults(func=run)
@@ -35,7 +37,9 @@ def run(args):
     from ..core.errors import NumericalWarning
     from ..core.rangemap import range_map_from_dataset, sfs_from_dataset
     from ..core.rangemap.options import RangeMapOptions
-    o = O.options_from_args(RangeMapOptions, args)
+    from ._quality import apply_quality
+    quality = apply_quality(args, "rangemap")
+    o = O.options_from_args(RangeMapOptions, args, **(quality or {}).get("not_flags", {}))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NumericalWarning)   # reported in the result instead
         if args.sfs:
@@ -46,6 +50,8 @@ def run(args):
                                          progress=O.progress_for(args, "rangemap"))
     out = res.summary()
     out["dataset"] = str(args.dataset)
+    if quality:
+        out["quality"] = quality
     if not args.json:
         for k, v in out.items():
             print(f"{k}: {json.dumps(v, default=str) if isinstance(v, (list, dict)) else v}")

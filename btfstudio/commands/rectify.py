@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from . import _options as O
 
@@ -30,6 +31,10 @@ def register(sub):
                    help="lens distortion undone before the homography: a rig TOML with a [lens] table "
                         "(btfstudio calibrate lens), 'session' (default: the session's rig.toml [lens], if any) "
                         "or 'none'")
+    from ._quality import add_quality
+    add_quality(p, "rectify")
+    from .batch import add_scheduler_flag
+    add_scheduler_flag(p)
     O.add_quiet(p)
     O.add_json(p)
     p.set_defaults(func=run)
@@ -47,12 +52,19 @@ def run(args):
     from ..core.rectify.batch import rectify_session
     from ..core.rectify.options import RectifyParams
 
-    params = O.options_from_args(RectifyParams, args).check()
+    from ._quality import apply_quality
+    quality = apply_quality(args, "rectify")
+    params = O.options_from_args(RectifyParams, args, **(quality or {}).get("not_flags", {})).check()
     kw = {}
     if args.view_directions:
         kw["views"] = sampling(args.view_directions)
     if args.light_directions:
         kw["lights"] = sampling(args.light_directions)
+    if getattr(args, "scheduler", None):
+        res = _rectify_on_cluster(args, params)
+        if quality:
+            res["quality"] = quality
+        return res
     from ..core.rectify.session import open_session_or_folder
     session = open_session_or_folder(args.session)
     res = rectify_session(session, args.out, params=params, flat=args.flat, dark=args.dark,
@@ -60,6 +72,8 @@ def run(args):
                           colour=args.colour, dtype=args.dtype, material=args.material, follow=args.follow,
                           progress=O.progress_for(args, "rectify"),
                           lens=None if args.lens == "none" else args.lens, **kw)
+    if quality:
+        res["quality"] = quality
     if not args.json:
         print(f"rectified {res['written']}/{res['planned_slots']} slots into {res['dataset']} "
               f"({res['processed']} processed, {res['skipped']} unchanged, {len(res['flagged'])} flagged)",
@@ -67,4 +81,30 @@ def run(args):
         for f in res["flagged"][:50]:
             print(f"  flagged frame {f.get('index')} {f.get('file')}: {', '.join(f.get('flags') or [])}",
                   file=sys.stderr)
+    return res
+
+
+def _rectify_on_cluster(args, params):
+    """``--scheduler``: rectification as batch tasks (a plan task, one task per --frames-per-task frames,
+    a finishing task); the same dataset as without the flag."""
+    from ..core.errors import InputError
+    from .batch import run_single_stage
+    if args.follow:
+        raise InputError("--follow", "no --follow with --scheduler (a batch rectifies the frames there are)",
+                         repr(args.follow))
+    out = Path(args.out).resolve()
+    opts = dict(params.to_dict())
+    opts.update(flat=args.flat, dark=args.dark, normalise_exposure=not args.no_exposure_normalise,
+                demosaic=args.demosaic, colour=args.colour, dtype=args.dtype, material=args.material,
+                views=args.view_directions, lights=args.light_directions, lens=args.lens)
+    opts = {k: v for k, v in opts.items() if v is not None}
+    work = out.parent / f".{out.name}.batch"
+    source = {"name": out.stem, "session": str(Path(args.session).resolve()), "out": str(out)}
+    report, part = run_single_stage(source, "source", {}, args.scheduler, work, result="finish",
+                                    source_options={"rectify": opts}, quiet=args.quiet or args.json)
+    res = dict(part, dataset=str(out), scheduler=report["scheduler"], workers=report["workers"],
+               tasks=report["tasks"], seconds=report["seconds"])
+    if not args.json:
+        print(f"rectified {res['written']}/{res['planned_slots']} slots into {out} ({res['processed']} processed, "
+              f"{res['flagged']} flagged) on {res['scheduler']}", file=sys.stderr)
     return res

@@ -83,6 +83,11 @@ PARAM_COLUMNS = ("level", "plane", "model", "η", "ψ", "D_j", "σ / Σ", "regul
 def parameter_rows(sub) -> list[tuple]:
     """One row per pyramid level and plane of a subspace model, in :data:`PARAM_COLUMNS` order (strings)."""
     rows = []
+    if getattr(sub, "tiled", False):
+        t = sub.tiles
+        rows.append(("–", "–", "tiles", "–", "–", "–", "–", "–",
+                     f"{len(t)} seamless tile(s) of {t.shape[1]}²" if t is not None else "tiles",
+                     f"instead of {KIND_LABELS.get(sub.kind, sub.kind)}: {sub.fallback}"))
     for k, lv in enumerate(sub.levels):
         for c, m in enumerate(lv):
             plane = str(c) if (len(lv) > 1 or sub.kind != "car3d") else "RGB"
@@ -115,6 +120,15 @@ def size_text_of(model) -> str:
     return (f"about {size_text(est)} of parameters (not stored)"
             + (f", about {raw / max(est, 1):.0f}:1 of the 8-bit raw data ({size_text(raw)})" if raw else ""))
 
+
+
+def _levels_to_spin(n_levels) -> int:
+    """The Levels spin box's value for ``MRFOptions.n_levels`` (0 shows 'auto')."""
+    return 0 if n_levels in (None, "auto") else int(n_levels)
+
+
+def _levels_from_spin(value: int):
+    return "auto" if int(value) == 0 else int(value)
 
 class ModelsMRFPanel(Panel):
     """Fit, inspect, re-seed and accept the probabilistic (MRF) BTF model."""
@@ -169,7 +183,8 @@ class ModelsMRFPanel(Panel):
         self.kind_combo.activated.connect(lambda _i: self.set_all_kinds(self.kind_combo.currentData()))
         d = self.DEFAULTS
         self.levels_spin = add_row(top, "Levels", spin_box(
-            1, 6, d.n_levels, tooltip="Gaussian–Laplacian pyramid levels (thesis 7.3.4)"))
+            0, 6, _levels_to_spin(d.n_levels), special="auto",
+            tooltip="Gaussian–Laplacian pyramid levels (thesis 7.3.4); auto: from the texture's correlation length"))
         self.orders_edit = add_row(top, "CAR orders", QLineEdit(",".join(str(o) for o in d.orders)), tooltip=(
             "candidate causal neighbourhood orders, chosen by D_j (order 3 = 6 pixels)"))
         self.orders_edit.setMaximumWidth(90)
@@ -475,7 +490,7 @@ class ModelsMRFPanel(Panel):
 
     def options(self) -> MRFOptions:
         """The fit options the controls say (the others as :attr:`DEFAULTS`); InputError for bad CAR orders."""
-        return resolve(MRFOptions, self.DEFAULTS, n_levels=self.levels_spin.value(), orders=self._orders(),
+        return resolve(MRFOptions, self.DEFAULTS, n_levels=_levels_from_spin(self.levels_spin.value()), orders=self._orders(),
                        seed=self.seed_spin.value())
 
     def _fit_args(self, what: str):
@@ -575,7 +590,7 @@ class ModelsMRFPanel(Panel):
         self.kinds = list(model.kinds)
         self._reps = list(model.attrs.get("representatives") or [])
         a = model.attrs
-        self.levels_spin.setValue(int(a.get("n_levels", self.levels_spin.value())))
+        self.levels_spin.setValue(_levels_to_spin(a.get("n_levels", _levels_from_spin(self.levels_spin.value()))))
         if a.get("orders"):
             self.orders_edit.setText(",".join(str(o) for o in a["orders"]))
         self.originals = [self.ds.read_image(int(v), int(l), allow_missing=True) for v, l in self._reps]
@@ -640,8 +655,13 @@ class ModelsMRFPanel(Panel):
             self.table.setCellWidget(k, 2, combo)
             fitted = sub is not None and sub.kind == self.kinds[k]
             self.table.setItem(k, 3, QTableWidgetItem(("yes" if sub.regularised else "no") if sub else "–"))
-            self.table.setItem(k, 4, QTableWidgetItem("/".join(str(getattr(m, "eta", len(getattr(m, "a", []))))
-                                                               for m in sub.levels[0]) if sub else "–"))
+            if sub is None:
+                eta = "–"
+            elif getattr(sub, "tiled", False) or not sub.levels:
+                eta = "tiled"            # no MRF reproduced this subspace: its seamless tiles stand for it
+            else:
+                eta = "/".join(str(getattr(m, "eta", len(getattr(m, "a", [])))) for m in sub.levels[0])
+            self.table.setItem(k, 4, QTableWidgetItem(eta))
             self.table.setItem(k, 5, QTableWidgetItem(str(sub.n_parameters()) if sub else "–"))
             if sub is not None and not fitted:
                 self.table.item(k, 0).setToolTip("kind changed: fit again to see this kind")

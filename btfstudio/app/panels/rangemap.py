@@ -105,6 +105,9 @@ class RangeMapPanel(Panel):
         self.robust_check.setObjectName("robust_check")
         self.robust_check.setChecked(d.robust)
         og.addWidget(self.robust_check, 2, 0, 1, 2)
+        from ..quality import connect_quality, quality_combo
+        self.quality_combo = add_row(og, "Quality", quality_combo("rangemap"), row=7)
+        connect_quality(self, self.quality_combo, lambda t: t == "rangemap")
         self.compute_button = QPushButton("Compute range map")
         self.compute_button.setObjectName("compute_button")
         self.compute_button.clicked.connect(lambda: self.compute())
@@ -363,6 +366,24 @@ class RangeMapPanel(Panel):
             self.sfs_warning.setText("")
 
     # ------------------------------------------------------------------ running
+    def quality_target(self) -> str:
+        return "rangemap"
+
+    def set_controls(self, options: dict) -> None:
+        """Show range-map options (a quality preset or a trade point): integration method, robust, the lights'
+        θ limit (applied to the checked lights)."""
+        if "method" in options:
+            i = self.method_combo.findData(options["method"])
+            if i >= 0:
+                self.method_combo.setCurrentIndex(i)
+        if "robust" in options:
+            self.robust_check.setChecked(bool(options["robust"]))
+        if "max_theta" in options:
+            t = options["max_theta"]
+            self.theta_spin.setValue(90.0 if t is None else float(t))
+            if self.ds is not None:
+                self.set_lights_max_theta(self.theta_spin.value())
+
     def options(self) -> RangeMapOptions:
         """The range-map options the controls say: the view and checked lights by index, method, kernel, robust
         and λ (the others as :attr:`DEFAULTS`)."""

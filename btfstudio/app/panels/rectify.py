@@ -82,6 +82,9 @@ class RectifyPanel(Panel):
             [("wb", "white-balanced"), ("raw", "camera raw RGB")], current="wb", name="colour_combo",
             tooltip="white-balanced: the as-shot white balance applied (neutral greys look grey); camera raw: the "
                     "sensor's own RGB (looks green-yellow). The dataset records which (its colour space)."))
+        from ..quality import connect_quality, quality_combo
+        self.quality_combo = add_row(opts, "Quality", quality_combo("rectify"))
+        connect_quality(self, self.quality_combo, lambda t: t == "rectify")
         self.open_check = QCheckBox("open the dataset when done")
         self.open_check.setObjectName("open_check")
         self.open_check.setChecked(True)
@@ -252,6 +255,18 @@ class RectifyPanel(Panel):
         self.flag_list.blockSignals(False)
 
     # ------------------------------------------------------------------ run
+    def quality_target(self) -> str:
+        return "rectify"
+
+    def set_controls(self, options: dict) -> None:
+        """Show rectification options (a quality preset or a trade point) in the controls that take them."""
+        if "size" in options:
+            self.size_spin.setValue(int(options["size"]))
+        if "method" in options:
+            i = self.method_combo.findData(options["method"])
+            if i >= 0:
+                self.method_combo.setCurrentIndex(i)
+
     def params(self) -> RectifyParams:
         """The rectification options the controls say (the others as :attr:`DEFAULTS`)."""
         import dataclasses

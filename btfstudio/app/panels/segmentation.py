@@ -71,6 +71,9 @@ class SegmentationPanel(Panel):
             0, 64, 0 if d.clusters == "auto" else int(d.clusters),
             tooltip="0: D from splitting the cluster of largest inner variance (6.2)", name="clusters_spin"))
         self.bins_spin = add_row(top, "Bins", spin_box(8, 1024, d.bins, name="bins_spin"))
+        from ..quality import connect_quality, quality_combo
+        self.quality_combo = add_row(top, "Quality", quality_combo("segment"))
+        connect_quality(self, self.quality_combo, lambda t: t == "segment")
         self.seed_spin = add_row(top, "Seed", spin_box(0, SEED_MAX, d.seed, name="seed_spin"))
         self.run_button = QPushButton("Run segmentation")
         self.run_button.clicked.connect(lambda: self.run_segmentation())
@@ -298,6 +301,15 @@ class SegmentationPanel(Panel):
         self.stops = display.auto_exposure(np.stack(imgs)) if imgs else 0.0
 
     # ------------------------------------------------------------------ running
+    def quality_target(self) -> str:
+        return "segment"
+
+    def set_controls(self, options: dict) -> None:
+        """Show segmentation options (a quality preset or a trade point): the bins (the pixel step, restarts
+        and dimensionality estimate have no control and reach the job through :attr:`DEFAULTS`)."""
+        if "bins" in options:
+            self.bins_spin.setValue(int(options["bins"]))
+
     def options(self) -> SegmentOptions:
         """The segmentation options the controls say (the others as :attr:`DEFAULTS`)."""
         k = self.clusters_spin.value()

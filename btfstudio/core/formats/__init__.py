@@ -1,5 +1,6 @@
 """Exchange formats: UTIA folders, UBO2003 zips, UBO2014 ``.btf`` files, photometric-stereo sets
-(DiLiGenT, Seitz/psmImages and a generic CSV layout; :mod:`.photometric`).
+(DiLiGenT, Seitz/psmImages and a generic CSV layout; :mod:`.photometric`), single photographs with their
+light direction (:mod:`.image`, thesis 7.4.2).
 
 Every importer streams one image at a time into a new dataset built in a hidden folder that is
 renamed at the end (a failed import leaves nothing behind; a cancelled one is resumed by the same
@@ -17,7 +18,7 @@ from __future__ import annotations
 
 from ..errors import InputError
 
-IMPORTERS = ("utia", "ubo2003", "ubo2014", "photometric")
+IMPORTERS = ("utia", "ubo2003", "ubo2014", "photometric", "image")
 EXPORTERS = ("utia", "ubo2003", "ubo2014", "diligent")
 
 
@@ -31,6 +32,8 @@ def importer(kind: str):
         from .ubo2014 import import_ubo2014 as fn
     elif kind == "photometric":
         from .photometric import import_photometric as fn
+    elif kind == "image":
+        from .image import import_image as fn
     else:
         raise InputError("import format", f"one of {IMPORTERS}", repr(kind))
     return fn
@@ -55,8 +58,8 @@ def import_dataset(kind: str, src, out, **kwargs) -> dict:
     """Import ``src`` of format ``kind`` (one of :data:`IMPORTERS`) into a new dataset ``out``.
 
     Keyword arguments go to :func:`.utia.import_utia`, :func:`.ubo2003.import_ubo2003`,
-    :func:`.ubo2014.import_ubo2014` or :func:`.photometric.import_photometric` (``size``, ``resize``,
-    ``dtype``, ``encoding``, ``progress``, ...).
+    :func:`.ubo2014.import_ubo2014`, :func:`.photometric.import_photometric` or :func:`.image.import_image`
+    (``size``, ``resize``, ``dtype``, ``encoding``, ``progress``, ...; ``light`` and ``view`` for a photograph).
     """
     return importer(kind)(src, out, **kwargs)
 

@@ -15,7 +15,9 @@ A kind provides
 * ``fit(dataset_path, options, run, progress) -> dict``: fit, store, return the JSON summary;
 * ``load(model_dir) -> object`` with ``render(θl, φl, θv, φv, size=None) -> (H, W, 3)`` linear image
   (and optionally ``info() -> dict``): used by ``btfstudio synth``;
-* ``matches(meta) -> bool``: whether a stored model folder's ``meta.json`` content is this kind.
+* ``matches(meta) -> bool``: whether a stored model folder's ``meta.json`` content is this kind;
+* optionally ``batch_options(options, run) -> (stage, options dict)``: the batch stage (:mod:`btfstudio.batch`)
+  and its options for ``btfstudio fit KIND --scheduler``.
 
 Nothing here knows the command line: the kinds' options are plain dataclasses.
 """
@@ -39,6 +41,7 @@ class ModelKind:
     load: Callable
     matches: Callable
     run_options: type | None = None
+    batch_options: Callable | None = None
 
 
 _KINDS: dict[str, ModelKind] = {}
@@ -46,12 +49,13 @@ _loaded = False
 
 
 def register_kind(name: str, *, help: str, options: type, fit: Callable, load: Callable,
-                  matches: Callable | None = None, run_options: type | None = None) -> ModelKind:
+                  matches: Callable | None = None, run_options: type | None = None,
+                  batch_options: Callable | None = None) -> ModelKind:
     """Register (or replace) a model kind."""
     if matches is None:
         def matches(meta, _n=name):
             return meta.get("attrs", {}).get("kind") == _n
-    k = ModelKind(name, help, options, fit, load, matches, run_options)
+    k = ModelKind(name, help, options, fit, load, matches, run_options, batch_options)
     _KINDS[name] = k
     return k
 

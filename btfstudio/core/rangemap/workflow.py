@@ -307,7 +307,8 @@ def range_map_from_dataset(dataset, *, options: RangeMapOptions | None = None, s
 
 
 def sfs_from_dataset(dataset, *, view=_D.view, light=(45.0, 0.0), lam: float = _D.lam, max_iter: int = _D.sfs_max_iter,
-                     albedo: float | None = None, save: bool = True, progress=None) -> RangeMapResult:
+                     albedo: float | None = None, init: str | None = None, save: bool = True,
+                     progress=None) -> RangeMapResult:
     """Range map of one image by shape from shading (thesis Alg. 2), stored as ``range_map``.
 
     Parameters
@@ -315,7 +316,7 @@ def sfs_from_dataset(dataset, *, view=_D.view, light=(45.0, 0.0), lam: float = _
     dataset : BTFDataset or path
     view : (θ, φ) in degrees or int
     light : (θ, φ) in degrees (the nearest written light is used) or int
-    lam, max_iter, albedo
+    lam, max_iter, albedo, init
         See :func:`btfstudio.core.rangemap.sfs.shape_from_shading`.
     save : bool, default True
         Store a new ``range_map`` version (method ``sfs``) with provenance.
@@ -336,7 +337,7 @@ def sfs_from_dataset(dataset, *, view=_D.view, light=(45.0, 0.0), lam: float = _
         with warnings.catch_warnings(record=True) as rec:
             warnings.simplefilter("always", NumericalWarning)
             r = shape_from_shading(img, ldeg, lam=lam, max_iter=max_iter, albedo=albedo, spacing=spacing,
-                                   progress=progress)
+                                   init=init, progress=progress)
         msgs = [str(w.message) for w in rec]
         problem = sfs_light_problem(ldeg[0])
         if problem:

@@ -20,7 +20,8 @@ from .options import DEFAULT_RANGES, SegmentOptions
 _D = SegmentOptions()
 
 __all__ = ["DEFAULT_RANGES", "FeatureSpec", "DatasetFeatures", "lab_cumulative_histograms",
-           "lab_cumulative_histograms_reference", "estimate_scale", "dataset_features", "features_from_fields"]
+           "lab_cumulative_histograms_reference", "estimate_scale", "dataset_features", "features_from_fields",
+           "feature_block", "features_from_blocks"]
 
 # linear sRGB -> XYZ (the matrix and white of core/colour.py), rows divided by the D65 white so that
 # X/Xn, Y/Yn, Z/Zn come out directly
@@ -352,12 +353,11 @@ def features_from_fields(fields, shape, *, bins: int = _D.bins, ranges=DEFAULT_R
                 mean_lab[:k] = resume["mean_lab"][:k]
                 if patches is not None:
                     patches[:k] = resume["patches"][:k]
-        f, m = lab_cumulative_histograms(rf, bins, ranges=ranges, window=window, step=step, scale=scale,
-                                         return_mean_lab=True, mask=mask)
+        f, m, pt = _field_features(rf, bins, ranges, window, step, scale, pw, mask)
         feats[v * L:(v + 1) * L] = f
         mean_lab[v * L:(v + 1) * L] = m
         if patches is not None:
-            patches[v * L:(v + 1) * L] = rf[:, pw[0]:pw[1], pw[2]:pw[3], :].reshape(L, -1) * scale
+            patches[v * L:(v + 1) * L] = pt
         n += 1
         if checkpoint is not None:
             checkpoint(n, {"features": feats, "mean_lab": mean_lab, "patches": patches})
@@ -365,6 +365,54 @@ def features_from_fields(fields, shape, *, bins: int = _D.bins, ranges=DEFAULT_R
     if n != V:
         raise InputError(source, f"{V} reflectance fields", f"{n}")
     return DatasetFeatures(feats, mean_lab, patches, (V, L), spec, time.perf_counter() - t0)
+
+
+def _field_features(rf, bins, ranges, window, step, scale, pw, mask=None):
+    """Features, mean Lab and PCA-window pixels (or None) of the images of one reflectance field."""
+    f, m = lab_cumulative_histograms(rf, bins, ranges=ranges, window=window, step=step, scale=scale,
+                                     return_mean_lab=True, mask=mask)
+    pt = None if pw is None else rf[:, pw[0]:pw[1], pw[2]:pw[3], :].reshape(len(rf), -1) * scale
+    return f, m, pt
+
+
+def feature_block(ds, views, *, bins: int = _D.bins, ranges=DEFAULT_RANGES, window=None, step: int = _D.step,
+                  scale: float = 1.0, pca_window: int | None = _D.pca_window, mask=None) -> dict:
+    """Features of the images of the given views of ``ds``: the unit of work of a batch task.
+
+    Reads one reflectance field per view (one contiguous read each) and returns ``features``,
+    ``mean_lab`` and (when ``pca_window``) ``patches`` for those views' images, in (view, light)
+    order: exactly the rows :func:`dataset_features` computes for them, so blocks stacked in view
+    order equal a whole pass byte for byte. ``scale`` must be a number (see :func:`estimate_scale`);
+    ``mask`` a bool (H, W) array or None (see :func:`btfstudio.core.masks.resolve_mask`).
+    """
+    rng, win = _check_spec(bins, ranges, window, step, (ds.height, ds.width), str(ds.path))
+    pw = _pca_window(win, pca_window)
+    out = {"features": [], "mean_lab": [], "patches": []}
+    for v in views:
+        f, m, pt = _field_features(ds.read_reflectance_field(int(v)), bins, ranges, window, step, float(scale), pw,
+                                   mask)
+        out["features"].append(f)
+        out["mean_lab"].append(m.astype(np.float32))
+        if pt is not None:
+            out["patches"].append(pt.astype(np.float32))
+    return {k: np.concatenate(a) for k, a in out.items() if a}
+
+
+def features_from_blocks(blocks, shape, image_shape, *, bins: int = _D.bins, ranges=DEFAULT_RANGES, window=None,
+                         step: int = _D.step, scale: float = 1.0, source: str = "images") -> DatasetFeatures:
+    """:class:`DatasetFeatures` of a (V, L) dataset of ``image_shape`` (H, W) images from its
+    :func:`feature_block` results, given in view order."""
+    rng, win = _check_spec(bins, ranges, window, step, image_shape, source)
+    spec = FeatureSpec(int(bins), tuple(tuple(map(float, r)) for r in rng), None if window is None else win,
+                       int(step), float(scale))
+    feats = np.concatenate([b["features"] for b in blocks]).astype(np.float32)
+    V, L = shape
+    if feats.shape[0] != V * L:
+        raise InputError(source, f"features of {V * L} images", f"{feats.shape[0]}")
+    mean_lab = np.concatenate([b["mean_lab"] for b in blocks]).astype(np.float32)
+    patches = (np.concatenate([b["patches"] for b in blocks]).astype(np.float32)
+               if all("patches" in b for b in blocks) else None)
+    return DatasetFeatures(feats, mean_lab, patches, (V, L), spec)
 
 
 def _prefetched(read, n):

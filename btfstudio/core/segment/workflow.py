@@ -17,7 +17,7 @@ from .result import Segmentation, save_segmentation
 
 _D = SegmentOptions()
 
-__all__ = ["segment", "segment_dataset", "segment_path"]
+__all__ = ["segment", "segment_dataset", "segment_features", "segment_path"]
 
 
 def segment(features, shape, n_clusters=_D.clusters, *, patches=None, mean_lab=None, energy: float = _D.energy,
@@ -123,15 +123,30 @@ def segment_dataset(ds, n_clusters=None, *, options: SegmentOptions | None = Non
     m, mask_source = resolve_mask(ds, o.mask)
     df = dataset_features(ds, bins=o.bins, ranges=o.ranges, window=o.window, step=o.step, scale=o.scale,
                           pca_window=o.pca_window, cache=o.cache, progress=p_feat, mask=m)
+    return segment_features(ds, df, o, save=save, progress=p_seg, seconds_features=time.perf_counter() - t0,
+                            mask_source=mask_source, mask_pixels=None if m is None else int(m.sum()))
+
+
+def segment_features(ds, df, options: SegmentOptions | None = None, *, save: bool = True,
+                     progress: Progress | None = None, seconds_features: float | None = None,
+                     mask_source: str = "none", mask_pixels: int | None = None, **overrides):
+    """Cluster the features ``df`` (:class:`~.features.DatasetFeatures`) of dataset ``ds`` (:func:`segment`)
+    and store the result when ``save``: the second half of :func:`segment_dataset` (the batch's clustering
+    task calls it on the features of its blocks). ``options`` (the clustering settings of
+    :class:`SegmentOptions` matter here: ``clusters``, ``energy``, ``k_max``, ``seed``, ...) and
+    ``overrides`` as :func:`segment_dataset`'s; ``mask_source`` and ``mask_pixels`` say which mask the
+    features counted (see :func:`btfstudio.core.masks.resolve_mask`). Returns (Segmentation, Derived or None)."""
+    o = resolve(SegmentOptions, options, **overrides)
     t1 = time.perf_counter()
-    seg = segment(df.features, df.shape, o.clusters, patches=df.patches, mean_lab=df.mean_lab, progress=p_seg,
+    seg = segment(df.features, df.shape, o.clusters, patches=df.patches, mean_lab=df.mean_lab, progress=progress,
                   energy=o.energy, eigen_power=o.eigen_power, auto_method=o.auto_method, k_min=o.k_min,
                   k_max=o.k_max, max_size=o.max_size, variance_fraction=o.variance_fraction, seed=o.seed,
                   n_init=o.n_init, max_iter=o.max_iter)
     t2 = time.perf_counter()
     seg.params.update({"features": df.spec.as_dict(), "pca_window": o.pca_window, "mask": mask_source,
-                       "mask_pixels": None if m is None else int(m.sum())})
-    seg.attrs.update({"seconds_features": round(t1 - t0, 3), "seconds_clustering": round(t2 - t1, 3),
+                       "mask_pixels": mask_pixels})
+    seg.attrs.update({"seconds_features": round(df.seconds if seconds_features is None else seconds_features, 3),
+                      "seconds_clustering": round(t2 - t1, 3),
                       "features_cached": bool(df.cached), "features_resumed_from_view": int(df.resumed_from),
                       "reviewed": False})
     derived = save_segmentation(ds, seg) if save else None

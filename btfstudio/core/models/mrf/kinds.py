@@ -27,16 +27,32 @@ def _fit(kind):
     return fit
 
 
+def _batch_options(kind):
+    def batch_options(options: MRFOptions | None = None, run: MRFRunOptions | None = None):
+        """(batch stage, its options) of ``btfstudio fit KIND --scheduler`` (:mod:`btfstudio.batch`): the model's
+        settings with the kind (and the per-subspace kinds); one task per subspace."""
+        from ...options import as_dict
+        opts = {k: list(v) if isinstance(v, tuple) else v for k, v in as_dict(options or MRFOptions()).items()}
+        opts["kind"] = kind
+        if run is not None and run.kinds:
+            opts["kinds"] = list(run.kinds)
+        return "mrf", opts
+    return batch_options
+
+
 def _load(model_dir):
     from .model import load_btf_model
     return load_btf_model(model_dir)
 
 
-def _matches(meta):
-    a = meta.get("attrs", {})
-    return "kinds" in a and a.get("kind") in ("car2d", "car3d", "gmrf", "mrf")
+def _matches(kind):
+    """A stored model is this kind's (a mixed-kind 'mrf' model is reported as car2d's: one loader serves all)."""
+    def matches(meta):
+        a = meta.get("attrs", {})
+        return "kinds" in a and (a.get("kind") == kind or (kind == "car2d" and a.get("kind") == "mrf"))
+    return matches
 
 
 for _k in ("car2d", "car3d", "gmrf"):
-    register_kind(_k, help=_HELP[_k], options=MRFOptions, fit=_fit(_k), load=_load, matches=_matches,
-                  run_options=MRFRunOptions)
+    register_kind(_k, help=_HELP[_k], options=MRFOptions, fit=_fit(_k), load=_load, matches=_matches(_k),
+                  run_options=MRFRunOptions, batch_options=_batch_options(_k))

@@ -6,21 +6,40 @@ from dataclasses import dataclass
 
 from ...options import option
 
-__all__ = ["MRFOptions", "MRFRunOptions", "RELIGHT"]
+__all__ = ["MRFOptions", "MRFRunOptions", "RELIGHT", "DOMAINS", "MATCHES", "STRUCTURE_MODES", "GMRF_METHODS",
+           "DEFAULT_ORDERS"]
 
 #: Range-map filters used at synthesis.
 RELIGHT = ("bump", "displacement", "none")
+#: The domain the MRF models (:mod:`.marginals`).
+DOMAINS = ("linear", "log")
+#: Marginal matching after synthesis (:mod:`.marginals`).
+MATCHES = ("none", "final", "levels")
+#: The structure check of the fit (:func:`.subspace.fit_subspace`).
+STRUCTURE_MODES = ("off", "check", "fallback")
+#: GMRF estimators (:func:`.gmrf.fit_gmrf`).
+GMRF_METHODS = ("ml", "ls")
+#: Candidate CAR orders: hierarchical causal neighbourhoods up to η = 22 (radius √13).
+DEFAULT_ORDERS = tuple(range(1, 9))
 
 
 @dataclass(frozen=True)
 class MRFOptions:
     """Pyramid, neighbourhoods and range-map tiles of the probabilistic BTF model (thesis 7.3, 7.4)."""
 
-    n_levels: int = option(3, "Gaussian-Laplacian pyramid levels (thesis 7.3.4)", flag="--levels")
-    orders: tuple = option((1, 2, 3), "candidate causal neighbourhood orders for CAR, chosen by D_j (order 3 = 6 "
-                                      "pixels)", kind="ints")
+    n_levels: int | str = option("auto", "Gaussian-Laplacian pyramid levels (thesis 7.3.4), or 'auto' from the "
+                                         "texture's correlation length", flag="--levels", kind="auto_int")
+    orders: tuple = option(DEFAULT_ORDERS, "candidate causal neighbourhood orders for CAR, chosen by D_j among the "
+                                           "stable ones (order 3 = 6 pixels, order 8 = 22)", kind="ints")
     psis: tuple = option((1.0,), "candidate forgetting factors for CAR", kind="floats")
     gmrf_radius: int = option(3, "GMRF candidate lag radius")
+    gmrf_method: str = option("ml", "GMRF estimate: constrained exact likelihood (ml, always a valid GMRF) or "
+                                    "the thesis's pseudo-likelihood (ls, shrunk to validity)", choices=GMRF_METHODS)
+    match: str = option("levels", "marginal histogram matching after synthesis: every pyramid plane and the "
+                                  "colour channels (levels), the colour channels only (final), none", choices=MATCHES)
+    domain: str = option("linear", "domain the MRF models (log: log(x + 1% of the mean))", choices=DOMAINS)
+    structure: str = option("fallback", "check each subspace's spectral peaks and orientation (check); also tile "
+                                        "a subspace no MRF reproduces (fallback)", choices=STRUCTURE_MODES)
     relight: str = option("bump", "range-map filter used at synthesis", choices=RELIGHT)
     range_tile: int = option(64, "stored range-map tile size")
     range_tiles: int = option(4, "stored range-map tiles", cli=False)

@@ -29,7 +29,7 @@ from .options import OPTIONS, LMOptions, PLMCOptions, PLMOptions, ReflectanceRun
 from .refine import refine_plm, refine_plmc
 from ...options import as_dict
 
-__all__ = ["KINDS", "DEFAULTS", "fit_view", "fit_model", "fit_model_path", "stored_curves", "settings_for"]
+__all__ = ["KINDS", "DEFAULTS", "fit_view", "fit_dataset_view", "assemble_model", "fit_model", "fit_model_path", "stored_curves", "settings_for"]
 
 KINDS = ("lm", "plm", "plmc")
 
@@ -47,6 +47,15 @@ DEFAULTS = {"lm": _own(LMOptions), "plm": _own(PLMOptions, LMOptions), "plmc": _
 def _lm_options(opts):
     keys = ("start_mode", "init_sample", "max_iter", "tol", "saturation", "n_max", "n_min", "retry_rel", "n_peak")
     return {k: opts[k] for k in keys if k in opts}
+
+
+def _refine_options(settings):
+    """The LM options of the refinement's lobe refits: the LM stage's, with ``refine_max_iter`` (when set) as
+    their iteration budget (the refits start from the current lobes, so they need fewer iterations)."""
+    o = _lm_options(settings)
+    if settings.get("refine_max_iter"):
+        o["max_iter"] = int(settings["refine_max_iter"])
+    return o
 
 
 def settings_for(kind: str, options=None, **overrides) -> dict:
@@ -100,7 +109,8 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
                                                 degree=int(settings["degree"]), white=white,
                                                 mapping=settings["mapping"],
                                                 keep_identity=bool(settings["keep_identity"]),
-                                                domain=settings.get("refine_domain", "linear"), **lmo)
+                                                domain=settings.get("refine_domain", "linear"),
+                                                **_refine_options(settings))
                 out["params"] = params
                 out["refine_history"] = np.asarray(hist)
                 lm = lafortune_eval(params, lights_deg)
@@ -121,7 +131,8 @@ def fit_view(field, lights_deg, kind: str, settings: dict, seed: int = 0) -> dic
                 F, lights_deg, idx, table, coef, iterations=int(settings["refine"]),
                 reassign=bool(settings.get("reassign", True)), degree=int(settings["degree"]), white=white,
                 mapping=settings["mapping"], keep_identity=bool(settings["keep_identity"]),
-                table_dtype=settings["table_dtype"], domain=settings.get("refine_domain", "linear"), **lmo)
+                table_dtype=settings["table_dtype"], domain=settings.get("refine_domain", "linear"),
+                **_refine_options(settings))
             out["refine_history"] = np.asarray(hist)
         out.update(index=idx, table=table, coef=coef, subset=sub)
         t32 = table.astype(np.float32)
@@ -184,15 +195,12 @@ def fit_model(ds, kind: str = "plm", *, options=None, views=None, progress=None,
     averaged over views), ``mae_curve`` (per view), ``mae_lm`` / ``mae_lm_curve``, ``fits``, ``seconds``,
     and when saved ``path``, ``bytes``, ``raw_bytes``, ``compression``.
     """
-    from .model import ReflectanceModel
     settings = settings_for(kind, options, **overrides)
-    seed = int(settings["seed"])
     V = ds.n_views
     views = list(range(V)) if views is None else [int(v) for v in np.atleast_1d(views)]
     for v in views:
         if not 0 <= v < V:
             raise InputError(ds.path, f"view indices in [0, {V})", str(v))
-    lights_deg = ds.lights.angles_deg
     from ...masks import resolve_mask
     mask, mask_source = resolve_mask(ds, mask)
     key = _settings_key(kind, dict(settings, mask=None if mask is None else
@@ -216,16 +224,39 @@ def fit_model(ds, kind: str = "plm", *, options=None, views=None, progress=None,
                 per_view[v] = {k: z[k] for k in z.files}
             continue
         report(progress, n, len(views), f"{kind}: view {n + 1}/{len(views)}")
-        field = ds.read_reflectance_field(v, allow_missing=True)
-        if mask is None:
-            res = fit_view(field, lights_deg, kind, settings, seed=seed + v)
-        else:
-            res = _unmask(fit_view(_masked_field(field, mask), lights_deg, kind, settings, seed=seed + v), mask)
-        with atomic.atomic_path(f) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, **{k: np.asarray(a) for k, a in res.items()})
+        res = fit_dataset_view(ds, v, kind, settings, mask)
+        atomic.write_npz(f, res)
         per_view[v] = res
     report(progress, len(views), len(views), f"{kind}: saving")
+    result = assemble_model(ds, kind, views, per_view, settings, save=save, t0=t0, mask=mask,
+                            mask_source=mask_source)
+    if save:
+        shutil.rmtree(work, ignore_errors=True)
+    return result
+
+
+def fit_dataset_view(ds, view: int, kind: str, settings: dict, mask=None) -> dict:
+    """Fit reflectance field ``view`` of ``ds`` with the complete ``settings`` (:func:`settings_for`).
+
+    The unit of work of :func:`fit_model` and of a batch task (one view): reads one reflectance field
+    (L·H·W·3 float32), seeds the fit with ``settings['seed'] + view``; with ``mask`` (bool (H, W), see
+    :func:`btfstudio.core.masks.resolve_mask`) only the pixels inside are fitted. ``lm_seconds`` is the
+    only entry that depends on the machine.
+    """
+    field = ds.read_reflectance_field(int(view), allow_missing=True)
+    lights_deg, seed = ds.lights.angles_deg, int(settings["seed"]) + int(view)
+    if mask is None:
+        return fit_view(field, lights_deg, kind, settings, seed=seed)
+    return _unmask(fit_view(_masked_field(field, mask), lights_deg, kind, settings, seed=seed), mask)
+
+
+def assemble_model(ds, kind: str, views, per_view: dict, settings: dict, *, save: bool = True,
+                   t0: float | None = None, mask=None, mask_source: str = "none") -> dict:
+    """Stack the per-view results (``{view: fit_view(...)}``) into the model, store it as a new version of
+    ``model-<kind>`` when ``save``; returns :func:`fit_model`'s dict."""
+    from .model import ReflectanceModel
+    t0 = time.perf_counter() if t0 is None else t0
+    lights_deg = ds.lights.angles_deg
     arrays = {}
     names = {"lm": ("params",), "plm": ("params", "coef"), "plmc": ("index", "table", "coef")}[kind]
     for name in names:
@@ -260,7 +291,6 @@ def fit_model(ds, kind: str = "plm", *, options=None, views=None, progress=None,
         result.update(path=str(d.path), bytes=nbytes,
                       compression=compression_ratio(nbytes, len(views), ds.n_lights, H, W))
         model.path = d.path
-        shutil.rmtree(work, ignore_errors=True)
     result["model"] = model
     return result
 
